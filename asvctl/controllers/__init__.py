@@ -1,0 +1,24 @@
+"""Controllers behind one interface (:class:`Controller`), built by name with :func:`make_controller`."""
+
+from __future__ import annotations
+
+from ..errors import InputError
+from .base import ControlContext, Controller
+
+CONTROLLER_NAMES = ("pid", "excitation")
+
+
+def make_controller(name: str, **options) -> Controller:
+    """A controller by name; ``options`` go to its constructor."""
+    if name == "pid":
+        from .pid import PIDController
+
+        return PIDController(**options)
+    if name == "excitation":
+        from .excitation import ExcitationController, ExcitationSettings
+
+        return ExcitationController(ExcitationSettings(**options) if options else None)
+    raise InputError(f"unknown controller '{name}'; use one of {', '.join(CONTROLLER_NAMES)}")
+
+
+__all__ = ["CONTROLLER_NAMES", "ControlContext", "Controller", "make_controller"]

@@ -1,0 +1,57 @@
+"""The one small interface every controller implements."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..model import VesselParams
+from ..trajectories import Trajectory
+
+
+@dataclass(frozen=True)
+class ControlContext:
+    """What a controller may know about a run before it starts.
+
+    Attributes
+    ----------
+    params : VesselParams
+        The vessel model the controller designs with (its *belief*; the
+        simulator may use another).
+    trajectory : Trajectory
+        The reference; ``trajectory(t)`` gives q_d(t), shape (6,).
+    dt : float
+        Control period [s].
+    seed : int
+        Seed for any randomness the controller itself uses.
+    """
+
+    params: VesselParams
+    trajectory: Trajectory
+    dt: float = 0.1
+    seed: int = 0
+
+
+class Controller:
+    """Base class: ``reset(ctx)`` once per run, then ``act(t, q)`` every control step.
+
+    ``act`` gets the *measured* state ``q = [x, y, psi, u, v, r]`` (shape (6,))
+    and returns four thrusts [N]; the simulator saturates them. After each
+    call, ``status`` holds a short string for the log (NMPC solver status;
+    empty for others).
+    """
+
+    name: str = "controller"
+    status: str = ""
+
+    def reset(self, ctx: ControlContext) -> None:
+        self.ctx = ctx
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def settings(self) -> dict[str, Any]:
+        """Resolved settings, recorded in log metadata."""
+        return {}

@@ -1,0 +1,64 @@
+"""Seeded excitation signals for identification experiments.
+
+``multisine``: per thruster, a sum of sines at log-spaced frequencies in
+[f_low, f_high] Hz with random phases (different per thruster, so surge, sway
+and yaw are excited independently), scaled to ``level * f_max`` peak.
+``prbs``: per thruster, a random ±``level * f_max`` level held for a random
+number of control steps between ``min_hold`` and ``max_hold``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from .base import ControlContext, Controller
+
+
+@dataclass(frozen=True)
+class ExcitationSettings:
+    signal: str = "multisine"
+    level: float = 0.8  # fraction of f_max at the peak
+    f_low: float = 0.005  # Hz
+    f_high: float = 0.5  # Hz
+    components: int = 16
+    min_hold: int = 5  # steps (prbs)
+    max_hold: int = 40
+
+
+class ExcitationController(Controller):
+    name = "excitation"
+
+    def __init__(self, settings: ExcitationSettings | None = None):
+        self.s = settings or ExcitationSettings()
+        if self.s.signal not in ("multisine", "prbs"):
+            raise InputError(f"unknown excitation signal '{self.s.signal}'; use multisine or prbs")
+
+    def reset(self, ctx: ControlContext) -> None:
+        super().reset(ctx)
+        rng = np.random.default_rng(np.random.SeedSequence([ctx.seed, 0xE1]))
+        s = self.s
+        self._freqs = 2 * np.pi * np.geomspace(s.f_low, s.f_high, s.components)
+        self._phase = rng.uniform(0, 2 * np.pi, (4, s.components))
+        # normalise each channel to its peak over a long grid (so the level is a true bound)
+        grid = np.arange(0, 1.0 / s.f_low, 0.05)
+        peaks = np.abs(np.sin(grid[:, None, None] * self._freqs + self._phase).sum(-1)).max(0)
+        self._gain = s.level * ctx.params.f_max / peaks
+        self._rng = rng
+        self._level = rng.choice([-1.0, 1.0], 4) * s.level * ctx.params.f_max
+        self._hold = rng.integers(s.min_hold, s.max_hold + 1, 4)
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        if self.s.signal == "multisine":
+            return self._gain * np.sin(t * self._freqs + self._phase).sum(-1)
+        self._hold -= 1
+        flip = self._hold <= 0
+        if flip.any():
+            self._level[flip] *= -1
+            self._hold[flip] = self._rng.integers(self.s.min_hold, self.s.max_hold + 1, int(flip.sum()))
+        return self._level.copy()
+
+    def settings(self) -> dict:
+        return asdict(self.s)

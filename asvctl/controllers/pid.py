@@ -1,0 +1,69 @@
+"""A model-based feedback tracking controller (the simple baseline).
+
+Outer loop: the desired body velocity is the reference velocity plus a PI
+correction of the position and heading errors (both in the body frame).
+Inner loop: the body force is ``D nu* + C(nu) nu + M K_v (nu* - nu)``
+(drag and Coriolis feed-forward, proportional velocity feedback), allocated to
+the thrusters through the pseudo-inverse of B. When a thrust would saturate,
+all four are scaled down together so the force direction is kept, and the
+integrators freeze (anti-windup).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..model import wrap_angle
+from .base import ControlContext, Controller
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of :class:`PIDController` (per axis surge, sway, yaw)."""
+
+    kp: tuple[float, float, float] = (0.8, 0.8, 1.5)  # 1/s: position/heading error -> velocity
+    ki: tuple[float, float, float] = (0.1, 0.1, 0.1)  # 1/s^2
+    kv: tuple[float, float, float] = (2.0, 2.0, 3.0)  # 1/s: velocity error -> acceleration
+    i_max: float = 0.5  # clamp of each integral state [m or rad * s]
+
+
+class PIDController(Controller):
+    name = "pid"
+
+    def __init__(self, gains: PIDGains | None = None):
+        self.gains = gains or PIDGains()
+
+    def reset(self, ctx: ControlContext) -> None:
+        super().reset(ctx)
+        p = ctx.params
+        self._B_pinv = np.linalg.pinv(p.B)
+        self._m = np.array([p.m11, p.m22, p.m33])
+        self._d = np.array([p.d11, p.d22, p.d33])
+        self._kp, self._ki, self._kv = (np.asarray(g, float) for g in (self.gains.kp, self.gains.ki, self.gains.kv))
+        self._integral = np.zeros(3)
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        p, dt = self.ctx.params, self.ctx.dt
+        qd = self.ctx.trajectory(t)
+        psi, nu = q[2], q[3:6]
+        c, s = np.cos(psi), np.sin(psi)
+        ex, ey = qd[0] - q[0], qd[1] - q[1]
+        err = np.array([c * ex + s * ey, -s * ex + c * ey, wrap_angle(qd[2] - psi)])
+        dpsi = qd[2] - psi
+        nu_ref = np.array([qd[3] * np.cos(dpsi), qd[3] * np.sin(dpsi), qd[5]])
+        nu_star = nu_ref + self._kp * err + self._ki * self._integral
+        u, v, r = nu
+        coriolis = np.array([-p.m22 * v * r, p.m11 * u * r, (p.m22 - p.m11) * u * v])
+        tau = self._d * nu_star + coriolis + self._m * self._kv * (nu_star - nu)
+        f = self._B_pinv @ tau
+        peak = np.max(np.abs(f))
+        if peak > p.f_max:
+            f *= p.f_max / peak
+        else:
+            self._integral = np.clip(self._integral + err * dt, -self.gains.i_max, self.gains.i_max)
+        return f
+
+    def settings(self) -> dict:
+        return asdict(self.gains)

@@ -1,0 +1,308 @@
+"""Wind, waves, current and measurement noise (SPEC §4), bundled as scenarios.
+
+A :class:`Scenario` is a frozen description; :meth:`Scenario.make` turns it
+into an :class:`Environment` holding the random processes of ``n`` vessels.
+The environment draws from four independent generators spawned from one seed
+(wind, waves, current, noise), and every step draws the same number of
+variates whatever the vessel does, so two runs with the same seed see the same
+random sequences (common random numbers for ``compare``).
+
+Directions (``direction`` fields) are the inertial angle the wind, waves or
+current *travel towards*, measured like psi; ``None`` draws one per run,
+uniform in [-pi, pi).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError
+from .model import wrap_angle
+
+SCENARIO_SCHEMA = "asvctl.scenario/1"
+KNOT = 0.514444  # m/s
+G = 9.81
+
+# Wind model constants (Roboat, SPEC §4)
+RHO_AIR = 1.225
+A_FW, A_LW, L_OA = 0.045, 0.09, 0.9
+CD_T, DELTA = 0.9, 0.6
+
+
+def wind_force(u, v, psi, speed, direction):
+    """Blendermann-type wind force and moment in the body frame.
+
+    Parameters
+    ----------
+    u, v, psi : array_like
+        Body velocities [m/s] and heading [rad] of the vessel(s).
+    speed, direction : array_like
+        Wind speed V_w [m/s] and the inertial direction it blows towards [rad].
+
+    Returns
+    -------
+    X, Y, N : ndarray
+        Force [N, N] and moment [N m].
+    """
+    rel = direction - psi
+    u_rw = u - speed * np.cos(rel)
+    v_rw = v - speed * np.sin(rel)
+    v2 = u_rw * u_rw + v_rw * v_rw
+    gamma = -np.arctan2(v_rw, u_rw)
+    cdl_af = np.where(np.abs(gamma) <= 0.5 * np.pi, 0.55, 0.60)
+    cdl = cdl_af * A_FW / A_LW
+    den = 1.0 - 0.5 * DELTA * (1.0 - cdl / CD_T) * np.sin(2.0 * gamma) ** 2
+    cx = -cdl_af * np.cos(gamma) / den
+    cy = CD_T * np.sin(gamma) / den
+    # |gamma| (not signed gamma as in the authors' code) keeps C_N antisymmetric in gamma
+    cn = -0.18 * (np.abs(gamma) - 0.5 * np.pi) * cy
+    q = 0.5 * RHO_AIR * v2
+    return q * cx * A_FW, q * cy * A_LW, q * cn * A_LW * L_OA
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Constant-speed wind. ``speed`` [m/s]; ``direction`` [rad] or None (drawn per run)."""
+
+    speed: float = 0.0
+    direction: float | None = None
+
+
+@dataclass(frozen=True)
+class Waves:
+    """Linear (2nd-order) Pierson–Moskowitz approximation plus a slow drift, for force F and yaw moment N.
+
+    ``x1' = x2``, ``x2' = -w_e^2 x1 - 2 lambda w_e x2 + K w(t)``, ``F = x2 + d``, ``d' = w_d(t)``
+    with ``|d| <= drift_max``. The gain is ``K = force_std * sqrt(4 lambda w0)`` so that, at
+    ``w_e = w0``, the oscillatory part has stationary standard deviation ``force_std``;
+    ``w(t)`` is unit-intensity white noise and ``w_d`` white noise of intensity ``drift_intensity``.
+    Both are sampled as N(0, q/dt) per step, so statistics do not depend on dt.
+    """
+
+    force_std: float = 0.0  # N, stationary std of the oscillatory force
+    moment_std: float = 0.0  # N m
+    drift_max: float = 0.0  # N
+    moment_drift_max: float = 0.0  # N m
+    drift_intensity: float = 0.0  # N^2/s
+    moment_drift_intensity: float = 0.0  # (N m)^2/s
+    w0: float = 0.8  # rad/s, modal frequency
+    damping: float = 0.1  # lambda
+    direction: float | None = None
+
+    @property
+    def enabled(self) -> bool:
+        return max(self.force_std, self.moment_std, self.drift_max, self.moment_drift_max) > 0
+
+
+@dataclass(frozen=True)
+class Current:
+    """Gauss–Markov current speed ``V' + mu V = w``, saturated to [0, v_max].
+
+    ``speed`` is the initial speed [m/s] (None: drawn uniform in [0.5 v_max, v_max]);
+    ``intensity`` the white-noise intensity [m^2/s^3]; 0 with a fixed ``direction``
+    gives a steady current.
+    """
+
+    v_max: float = 0.0
+    speed: float | None = None
+    mu: float = 0.01
+    intensity: float = 0.0
+    direction: float | None = None
+
+    @property
+    def enabled(self) -> bool:
+        return self.v_max > 0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Disturbances and measurement noise of a simulated run."""
+
+    name: str = "calm"
+    wind: Wind = field(default_factory=Wind)
+    waves: Waves = field(default_factory=Waves)
+    current: Current = field(default_factory=Current)
+    noise_std: tuple[float, float, float, float, float, float] = (0.0,) * 6
+
+    @property
+    def is_calm(self) -> bool:
+        """True when nothing acts on the vessel (measurement noise may still be set)."""
+        return self.wind.speed == 0 and not self.waves.enabled and not self.current.enabled
+
+    def with_noise(self, std) -> "Scenario":
+        """Copy with measurement noise ``std`` (a float for all six components, or six values)."""
+        std = tuple(float(s) for s in (np.broadcast_to(np.asarray(std, float), (6,))))
+        return Scenario(self.name, self.wind, self.waves, self.current, std)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["noise_std"] = list(self.noise_std)
+        return {"schema": SCENARIO_SCHEMA, **d}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "scenario") -> "Scenario":
+        if not isinstance(d, dict):
+            raise ScenarioError(f"{source}: a scenario must be a JSON object")
+        parts = {"wind": Wind, "waves": Waves, "current": Current}
+        allowed = {"schema", "name", "noise_std", *parts}
+        unknown = sorted(set(d) - allowed)
+        if unknown:
+            raise ScenarioError(f"{source}: unknown keys {', '.join(unknown)} (allowed: {', '.join(sorted(allowed))})")
+        kwargs: dict[str, Any] = {"name": str(d.get("name", Path(source).stem))}
+        for key, kind in parts.items():
+            sub = d.get(key, {})
+            names = {f.name for f in fields(kind)}
+            if not isinstance(sub, dict) or set(sub) - names:
+                raise ScenarioError(f"{source}: {key} takes only {', '.join(sorted(names))}")
+            for k, val in sub.items():
+                if val is not None and (isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val)):
+                    raise ScenarioError(f"{source}: {key}.{k} must be a number, got {val!r}")
+                if val is not None and k != "direction" and val < 0:
+                    raise ScenarioError(f"{source}: {key}.{k} must be >= 0, got {val!r}")
+            kwargs[key] = kind(**sub)
+        noise = d.get("noise_std", [0.0] * 6)
+        if isinstance(noise, (int, float)):
+            noise = [float(noise)] * 6
+        if not (isinstance(noise, list) and len(noise) == 6 and all(isinstance(x, (int, float)) and x >= 0 for x in noise)):
+            raise ScenarioError(f"{source}: noise_std must be one number or six numbers >= 0 (x, y, psi, u, v, r)")
+        kwargs["noise_std"] = tuple(float(x) for x in noise)
+        return cls(**kwargs)
+
+    def make(self, n: int = 1, seed: int | np.random.SeedSequence | None = 0) -> "Environment":
+        """The random processes of ``n`` vessels, seeded by ``seed``."""
+        return Environment(self, n, seed)
+
+
+#: Evaluation-level measurement noise of ``paper``: a LiDAR-SLAM-like estimate (SPEC §4).
+PAPER_NOISE = (0.02, 0.02, 0.02, 0.02, 0.02, 0.02)
+
+SCENARIOS: dict[str, Scenario] = {
+    "calm": Scenario(name="calm"),
+    "paper": Scenario(
+        name="paper",
+        wind=Wind(speed=4 * KNOT),
+        waves=Waves(force_std=0.3, moment_std=0.03, drift_max=0.3, moment_drift_max=0.03,
+                    drift_intensity=1e-3, moment_drift_intensity=1e-5),
+        current=Current(v_max=0.2, mu=0.01, intensity=2e-5),
+        noise_std=PAPER_NOISE,
+    ),
+}
+
+
+def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
+    """A named scenario (``calm``, ``paper``) or one read from a JSON file."""
+    if isinstance(name_or_path, Scenario):
+        return name_or_path
+    key = str(name_or_path)
+    if key in SCENARIOS:
+        return SCENARIOS[key]
+    path = Path(key)
+    if path.suffix.lower() != ".json":
+        raise ScenarioError(f"unknown scenario '{key}'; use one of {', '.join(SCENARIOS)} or a .json file")
+    if not path.is_file():
+        raise ScenarioError(f"scenario file {path} does not exist")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"scenario file {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    return Scenario.from_dict(doc, source=str(path))
+
+
+def _direction(value: float | None, rng: np.random.Generator, n: int) -> np.ndarray:
+    # always draw, so fixing one direction does not shift the other streams
+    drawn = rng.uniform(-np.pi, np.pi, n)
+    return drawn if value is None else np.full(n, float(value))
+
+
+class Environment:
+    """Random disturbance processes of ``n`` vessels (one scenario, one seed).
+
+    Use :meth:`forces` at the start of a control step (forces held over the
+    step), :meth:`advance` after it, and :meth:`measure` for the noisy state a
+    controller sees. States ``q`` are passed as ``(6, n)`` arrays.
+    """
+
+    def __init__(self, scenario: Scenario, n: int = 1, seed: int | np.random.SeedSequence | None = 0):
+        self.scenario = scenario
+        self.n = n
+        ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        self._rng_wind, self._rng_waves, self._rng_current, self._rng_noise = (
+            np.random.default_rng(s) for s in ss.spawn(4))
+        sc = scenario
+        self.wind_direction = _direction(sc.wind.direction, self._rng_wind, n)
+        self.wave_direction = _direction(sc.waves.direction, self._rng_waves, n)
+        self.current_direction = _direction(sc.current.direction, self._rng_current, n)
+        cur = sc.current
+        v0 = self._rng_current.uniform(0.5 * cur.v_max, cur.v_max, n)
+        self.current_speed = v0 if cur.speed is None else np.full(n, min(float(cur.speed), cur.v_max))
+        w = sc.waves
+        # start the oscillators in their stationary distribution at w0, the drift uniformly in its band
+        z = self._rng_waves.standard_normal((4, n))
+        self.wave_state = np.zeros((6, n))
+        self.wave_state[0] = z[0] * w.force_std / w.w0
+        self.wave_state[1] = z[1] * w.force_std
+        self.wave_state[3] = z[2] * w.moment_std / w.w0
+        self.wave_state[4] = z[3] * w.moment_std
+        u = self._rng_waves.uniform(-0.5, 0.5, (2, n))
+        self.wave_state[2] = u[0] * w.drift_max
+        self.wave_state[5] = u[1] * w.moment_drift_max
+        self._noise_std = np.asarray(sc.noise_std, float)[:, None]
+
+    def wave_force(self) -> tuple[np.ndarray, np.ndarray]:
+        """Wave force magnitude F [N] and moment N [N m] now, shape (n,) each."""
+        s = self.wave_state
+        return s[1] + s[2], s[4] + s[5]
+
+    def forces(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Wind + wave body force ``(3, n)`` and inertial current velocity ``(2, n)`` for states ``q (6, n)``."""
+        sc = self.scenario
+        psi, u, v = q[2], q[3], q[4]
+        tau = np.zeros((3, self.n))
+        if sc.wind.speed > 0:
+            tau += np.array(wind_force(u, v, psi, sc.wind.speed, self.wind_direction))
+        if sc.waves.enabled:
+            F, N = self.wave_force()
+            rel = self.wave_direction - psi
+            tau[0] += F * np.cos(rel)
+            tau[1] += F * np.sin(rel)
+            tau[2] += N
+        cur = np.stack([self.current_speed * np.cos(self.current_direction),
+                        self.current_speed * np.sin(self.current_direction)])
+        return tau, cur
+
+    def advance(self, dt: float, q: np.ndarray) -> None:
+        """Step the wave and current processes by ``dt`` given the vessel states ``q (6, n)``."""
+        sc = self.scenario
+        w = sc.waves
+        if w.enabled:
+            xi = self._rng_waves.standard_normal((4, self.n))
+            speed = np.hypot(q[3], q[4])
+            we = np.abs(w.w0 - (w.w0 ** 2 / G) * speed * np.cos(self.wave_direction - q[2]))
+            gain = np.sqrt(4 * w.damping * w.w0)
+            s = self.wave_state
+            sq = math.sqrt(dt)
+            for i0, std, k in ((0, w.force_std, 0), (3, w.moment_std, 1)):
+                # semi-implicit Euler: velocity first, then position with the new velocity (stable oscillator)
+                s[i0 + 1] += dt * (-we ** 2 * s[i0] - 2 * w.damping * we * s[i0 + 1]) + std * gain * sq * xi[k]
+                s[i0] += dt * s[i0 + 1]
+            s[2] = np.clip(s[2] + math.sqrt(w.drift_intensity * dt) * xi[2], -w.drift_max, w.drift_max)
+            s[5] = np.clip(s[5] + math.sqrt(w.moment_drift_intensity * dt) * xi[3], -w.moment_drift_max, w.moment_drift_max)
+        c = sc.current
+        if c.enabled:
+            xi = self._rng_current.standard_normal(self.n)
+            v = self.current_speed
+            self.current_speed = np.clip(v - dt * c.mu * v + math.sqrt(c.intensity * dt) * xi, 0.0, c.v_max)
+
+    def measure(self, q: np.ndarray) -> np.ndarray:
+        """Noisy copy of ``q (6, n)`` as a controller sees it (heading wrapped)."""
+        if not np.any(self._noise_std):
+            return q.copy()
+        out = q + self._noise_std * self._rng_noise.standard_normal(q.shape)
+        out[2] = wrap_angle(out[2])
+        return out

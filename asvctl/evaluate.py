@@ -1,0 +1,119 @@
+"""Closed-loop tracking runs and their metrics (SPEC §10)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .controllers import ControlContext, Controller
+from .disturbances import Scenario, load_scenario
+from .logs import ENV, MEAS, REF, STATE, THRUST, Log, make_meta
+from .model import VesselParams, wrap_angle
+from .sim import DT, Simulator
+from .trajectories import Trajectory
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Tracking figures of one run.
+
+    mean_error : mean of e_p(t) = |p - p_d| [m] (the paper's average tracking error)
+    rmse : sqrt(mean e_p^2) [m]
+    heading_rmse : sqrt(mean wrap(psi - psi_d)^2) [rad]
+    e_ave : sqrt(mean_t sum_i |f_i|) [N] (the paper's energy figure)
+    compute_median_s, compute_p99_s : controller time per step [s]
+    """
+
+    mean_error: float
+    rmse: float
+    heading_rmse: float
+    e_ave: float
+    compute_median_s: float
+    compute_p99_s: float
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self.__dict__)
+
+
+def metrics(df: pd.DataFrame, t_start: float = 0.0) -> Metrics:
+    """Metrics of a tracking log (rows with ``t >= t_start``)."""
+    d = df[df["t"] >= t_start - 1e-9]
+    ep = np.hypot(d["x"] - d["x_ref"], d["y"] - d["y_ref"]).to_numpy()
+    eh = wrap_angle((d["psi"] - d["psi_ref"]).to_numpy())
+    f = d[THRUST].to_numpy()
+    ct = d["compute_time_s"].to_numpy() if "compute_time_s" in d else np.zeros(len(d))
+    return Metrics(float(ep.mean()), float(np.sqrt((ep ** 2).mean())), float(np.sqrt((eh ** 2).mean())),
+                   float(np.sqrt(np.abs(f).sum(1).mean())), float(np.median(ct)), float(np.percentile(ct, 99)))
+
+
+def run_tracking(controller: Controller, trajectory: Trajectory, *, params: VesselParams | None = None,
+                 scenario: Scenario | str = "calm", seed: int = 0, duration: float | None = None,
+                 controller_params: VesselParams | None = None, dt: float = DT) -> Log:
+    """Simulate ``controller`` tracking ``trajectory`` and return the log.
+
+    Parameters
+    ----------
+    controller : Controller
+    trajectory : Trajectory
+    params : VesselParams
+        The simulated ("true") vessel; Roboat defaults when None.
+    scenario : Scenario or name
+    seed : int
+        Seeds the disturbances and noise (and the controller's own randomness).
+    duration : float
+        Seconds to simulate; the trajectory's default when None.
+    controller_params : VesselParams
+        The model the controller is given; ``params`` when None.
+
+    Notes
+    -----
+    The run starts on the reference at rest with the reference heading. Row k
+    holds the state at ``t_k``, the thrust applied over ``[t_k, t_k + dt)``
+    (after saturation) and the wind/wave force and current of that step.
+    """
+    params = params or VesselParams()
+    scenario = load_scenario(scenario)
+    duration = trajectory.default_duration if duration is None else float(duration)
+    steps = int(round(duration / dt))
+    t = np.arange(steps) * dt
+    ref = trajectory(t)
+    q0 = np.array([ref[0, 0], ref[0, 1], ref[0, 2], 0.0, 0.0, 0.0])
+    sim = Simulator(params, scenario, n=1, dt=dt)
+    sim.reset(q0, seed)
+    controller.reset(ControlContext(controller_params or params, trajectory, dt, seed))
+    states = np.empty((steps, 6))
+    meas = np.empty((steps, 6))
+    thrust = np.empty((steps, 4))
+    env = np.empty((steps, 5))
+    ctime = np.empty(steps)
+    status: list[str] = []
+    fm = params.f_max
+    for k in range(steps):
+        states[k] = sim.state[0]
+        meas[k] = sim.measure()[0]
+        tic = time.perf_counter()
+        f = controller.act(float(t[k]), meas[k])
+        ctime[k] = time.perf_counter() - tic
+        status.append(controller.status)
+        thrust[k] = np.clip(f, -fm, fm)
+        sim.step(thrust[k])
+        env[k, :3] = sim.tau_env[0]
+        env[k, 3:] = sim.current_body[0]
+    cols: dict[str, Any] = {"t": t}
+    cols.update(zip(STATE, states.T))
+    cols.update(zip(THRUST, thrust.T))
+    cols.update(zip(REF, ref.T))
+    if any(scenario.noise_std):
+        cols.update(zip(MEAS, meas.T))
+    cols.update(zip(ENV, env.T))
+    cols["compute_time_s"] = ctime
+    if any(status):
+        cols["solver_status"] = status
+    meta = make_meta(controller={"name": controller.name, "settings": controller.settings()},
+                     trajectory=trajectory.to_dict(), scenario=scenario.to_dict(), seed=int(seed),
+                     vessel=params.to_dict(), duration=duration, dt=dt)
+    return Log(pd.DataFrame(cols), meta)

@@ -1,0 +1,305 @@
+"""Vessel parameters, the 3-DOF dynamics, and the vessel file.
+
+The dynamics are written **once**, as scalar arithmetic on state components,
+and evaluated with whichever math namespace fits the caller:
+
+* ``math`` on Python floats (the fast single-vessel simulator path),
+* ``numpy`` on arrays of shape ``(n,)`` (batched simulation),
+* ``casadi`` on ``SX``/``MX`` symbols (the NMPC prediction model).
+
+Model (SPEC §3), with ``q = [x, y, psi, u, v, r]`` and thrust ``f = [f1..f4]``::
+
+    eta_dot = R(psi) nu
+    M nu_dot + C(nu) nu_r + D nu_r = B f + tau_env,   nu_r = nu - nu_c
+
+where ``nu_c`` is the current velocity in the body frame (no yaw component).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .errors import VesselFileError
+
+VESSEL_SCHEMA = "asvctl.vessel/1"
+STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
+THRUST_NAMES = ("f1", "f2", "f3", "f4")
+
+
+@dataclass(frozen=True)
+class VesselParams:
+    """Rigid-body, hydrodynamic and actuator parameters of a 4-thruster vessel.
+
+    Defaults are the paper's identified MIT quarter-scale Roboat.
+
+    Attributes
+    ----------
+    m11, m22, m33 : float
+        Diagonal of the mass + added-mass matrix M [kg, kg, kg m^2].
+    d11, d22, d33 : float
+        Diagonal of the linear drag matrix D [kg/s, kg/s, kg m^2/s].
+    a, b : float
+        Lever arms of the left/right and bow/stern thruster pairs [m]; enter B.
+    f_max : float
+        Per-thruster saturation |f_i| <= f_max [N].
+    thrust_lag : float
+        Time constant of a first-order thruster lag [s]; 0 means ideal thrusters.
+    length, beam, mass : float
+        Hull length [m], beam [m] and dry mass [kg] (documentation; the wind model uses its own areas).
+    """
+
+    m11: float = 12.0
+    m22: float = 24.0
+    m33: float = 1.5
+    d11: float = 6.0
+    d22: float = 8.0
+    d33: float = 1.35
+    a: float = 0.45
+    b: float = 0.90
+    f_max: float = 6.0
+    thrust_lag: float = 0.0
+    length: float = 0.90
+    beam: float = 0.45
+    mass: float = 15.0
+
+    def __post_init__(self) -> None:
+        for name in ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "f_max", "length", "beam", "mass"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise VesselFileError(f"vessel parameter {name} must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.thrust_lag) and self.thrust_lag >= 0):
+            raise VesselFileError(f"vessel parameter thrust_lag must be >= 0 s, got {self.thrust_lag!r}")
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The identifiable parameters ``(m11, m22, m33, d11, d22, d33)``, shape (6,)."""
+        return np.array([self.m11, self.m22, self.m33, self.d11, self.d22, self.d33])
+
+    def with_theta(self, theta: Sequence[float]) -> "VesselParams":
+        """Copy with ``(m11, m22, m33, d11, d22, d33)`` replaced."""
+        keys = ("m11", "m22", "m33", "d11", "d22", "d33")
+        return replace(self, **{k: float(v) for k, v in zip(keys, theta)})
+
+    @property
+    def B(self) -> np.ndarray:
+        """Thrust configuration matrix, shape (3, 4): ``tau = B @ f``."""
+        a2, b2 = self.a / 2, self.b / 2
+        return np.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0], [a2, -a2, b2, -b2]])
+
+    @property
+    def M(self) -> np.ndarray:
+        return np.diag([self.m11, self.m22, self.m33])
+
+    @property
+    def D(self) -> np.ndarray:
+        return np.diag([self.d11, self.d22, self.d33])
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+# ---------------------------------------------------------------------------
+# Dynamics, written once
+# ---------------------------------------------------------------------------
+
+def thrust_to_tau(f1, f2, f3, f4, p: VesselParams):
+    """Body-frame force/moment ``(X, Y, N)`` of the four thrusters (``B @ f``)."""
+    return f1 + f2, f3 + f4, 0.5 * p.a * (f1 - f2) + 0.5 * p.b * (f3 - f4)
+
+
+def rhs(q, tau, current, p: VesselParams, ops=math):
+    """Time derivative of ``q`` for any math namespace.
+
+    Parameters
+    ----------
+    q : sequence of 6
+        ``(x, y, psi, u, v, r)``; each entry a float, an array of shape (n,) or a CasADi symbol.
+    tau : sequence of 3
+        Total body-frame force ``(X, Y, N)`` [N, N, N m]: thrust plus wind and waves.
+    current : sequence of 2 or None
+        Inertial current velocity ``(c_x, c_y)`` [m/s]; ``None`` for still water.
+    p : VesselParams
+    ops : module
+        Namespace providing ``cos`` and ``sin`` (``math``, ``numpy`` or ``casadi``).
+
+    Returns
+    -------
+    tuple of 6
+        ``(x_dot, y_dot, psi_dot, u_dot, v_dot, r_dot)``.
+    """
+    psi, u, v, r = q[2], q[3], q[4], q[5]
+    c, s = ops.cos(psi), ops.sin(psi)
+    if current is None:
+        ur, vr = u, v
+    else:
+        # inertial current rotated into the body frame: R(psi)^T [c_x, c_y]
+        ur = u - (c * current[0] + s * current[1])
+        vr = v - (-s * current[0] + c * current[1])
+    X, Y, N = tau[0], tau[1], tau[2]
+    # M nu_dot = tau - C(nu) nu_r - D nu_r, with r_r = r (the current has no yaw rate)
+    u_dot = (X + p.m22 * v * r - p.d11 * ur) / p.m11
+    v_dot = (Y - p.m11 * u * r - p.d22 * vr) / p.m22
+    r_dot = (N - (p.m22 * v * ur - p.m11 * u * vr) - p.d33 * r) / p.m33
+    return (c * u - s * v, s * u + c * v, r, u_dot, v_dot, r_dot)
+
+
+def rk4(q, h, tau0, tau_mid, tau_end, current, p: VesselParams, ops=math):
+    """One classical RK4 step of :func:`rhs` over ``h`` seconds.
+
+    ``tau0``, ``tau_mid`` and ``tau_end`` are the forces at the start, middle and
+    end of the step (identical for ideal thrusters; they differ under thrust lag).
+    """
+    k1 = rhs(q, tau0, current, p, ops)
+    h2 = 0.5 * h
+    k2 = rhs([qi + h2 * ki for qi, ki in zip(q, k1)], tau_mid, current, p, ops)
+    k3 = rhs([qi + h2 * ki for qi, ki in zip(q, k2)], tau_mid, current, p, ops)
+    k4 = rhs([qi + h * ki for qi, ki in zip(q, k3)], tau_end, current, p, ops)
+    h6 = h / 6.0
+    return [qi + h6 * (a + 2.0 * (b + c) + d) for qi, a, b, c, d in zip(q, k1, k2, k3, k4)]
+
+
+def dynamics(q: np.ndarray, f: np.ndarray, p: VesselParams, tau_env: np.ndarray | None = None,
+             current: np.ndarray | None = None) -> np.ndarray:
+    """NumPy dynamics batched over leading axes.
+
+    Parameters
+    ----------
+    q : array (..., 6)
+    f : array (..., 4)
+        Thrusts [N] (not saturated here).
+    tau_env : array (..., 3), optional
+        Wind + wave force in the body frame.
+    current : array (..., 2), optional
+        Inertial current velocity.
+
+    Returns
+    -------
+    array (..., 6)
+    """
+    q = np.asarray(q, dtype=float)
+    f = np.asarray(f, dtype=float)
+    tau = list(thrust_to_tau(f[..., 0], f[..., 1], f[..., 2], f[..., 3], p))
+    if tau_env is not None:
+        tau = [tau[i] + tau_env[..., i] for i in range(3)]
+    cur = None if current is None else (current[..., 0], current[..., 1])
+    out = rhs([q[..., i] for i in range(6)], tau, cur, p, np)
+    return np.stack(np.broadcast_arrays(*out), axis=-1)
+
+
+def casadi_dynamics(p: VesselParams):
+    """CasADi ``Function('asv_rhs', [q(6), f(4), tau_env(3), current(2)], [q_dot(6)])``."""
+    import casadi as ca
+
+    q = ca.SX.sym("q", 6)
+    f = ca.SX.sym("f", 4)
+    tau_env = ca.SX.sym("tau_env", 3)
+    cur = ca.SX.sym("current", 2)
+    tau = thrust_to_tau(f[0], f[1], f[2], f[3], p)
+    tau = [tau[i] + tau_env[i] for i in range(3)]
+    out = rhs([q[i] for i in range(6)], tau, [cur[0], cur[1]], p, ca)
+    return ca.Function("asv_rhs", [q, f, tau_env, cur], [ca.vertcat(*out)])
+
+
+def casadi_rk4_step(p: VesselParams, dt: float, substeps: int = 1):
+    """CasADi ``Function('asv_step', [q, f, tau_env, current], [q_next])``: RK4 over ``dt`` with ideal thrusters."""
+    import casadi as ca
+
+    q = ca.SX.sym("q", 6)
+    f = ca.SX.sym("f", 4)
+    tau_env = ca.SX.sym("tau_env", 3)
+    cur = ca.SX.sym("current", 2)
+    tau = thrust_to_tau(f[0], f[1], f[2], f[3], p)
+    tau = [tau[i] + tau_env[i] for i in range(3)]
+    x = [q[i] for i in range(6)]
+    for _ in range(substeps):
+        x = rk4(x, dt / substeps, tau, tau, tau, [cur[0], cur[1]], p, ca)
+    return ca.Function("asv_step", [q, f, tau_env, cur], [ca.vertcat(*x)])
+
+
+def kinetic_energy(q: np.ndarray, p: VesselParams) -> np.ndarray:
+    """``0.5 nu^T M nu`` for q of shape (..., 6) [J]."""
+    q = np.asarray(q)
+    return 0.5 * (p.m11 * q[..., 3] ** 2 + p.m22 * q[..., 4] ** 2 + p.m33 * q[..., 5] ** 2)
+
+
+def wrap_angle(a):
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def saturate(f: np.ndarray, f_max: float) -> np.ndarray:
+    """Clip every thrust to ``[-f_max, f_max]``."""
+    return np.clip(f, -f_max, f_max)
+
+
+# ---------------------------------------------------------------------------
+# Vessel file
+# ---------------------------------------------------------------------------
+
+_PARAM_KEYS = tuple(fl.name for fl in fields(VesselParams))
+_REQUIRED_KEYS = ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "f_max")
+
+
+def vessel_to_json(p: VesselParams, identification: dict[str, Any] | None = None) -> str:
+    doc: dict[str, Any] = {"schema": VESSEL_SCHEMA, **p.to_dict()}
+    if identification is not None:
+        doc["identification"] = identification
+    return json.dumps(doc, indent=2, sort_keys=False) + "\n"
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def save_vessel(path: str | os.PathLike, p: VesselParams, identification: dict[str, Any] | None = None) -> None:
+    """Write a vessel file (schema ``asvctl.vessel/1``) atomically."""
+    atomic_write_text(path, vessel_to_json(p, identification))
+
+
+def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, Any] | None]:
+    """Read and validate a vessel file; returns the parameters and the optional identification block."""
+    path = Path(path)
+    if not path.is_file():
+        raise VesselFileError(f"vessel file {path} does not exist; pass a file written by `asvctl identify` or omit --vessel")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise VesselFileError(f"vessel file {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(doc, dict) or doc.get("schema") != VESSEL_SCHEMA:
+        raise VesselFileError(f"vessel file {path} lacks \"schema\": \"{VESSEL_SCHEMA}\"; is it a vessel file?")
+    missing = [k for k in _REQUIRED_KEYS if k not in doc]
+    if missing:
+        raise VesselFileError(f"vessel file {path} is missing {', '.join(missing)}")
+    unknown = [k for k in doc if k not in _PARAM_KEYS and k not in ("schema", "identification")]
+    if unknown:
+        raise VesselFileError(f"vessel file {path} has unknown keys {', '.join(unknown)}")
+    bad = [k for k in _PARAM_KEYS if k in doc and (isinstance(doc[k], bool) or not isinstance(doc[k], (int, float)))]
+    if bad:
+        raise VesselFileError(f"vessel file {path}: {', '.join(bad)} must be numbers")
+    try:
+        params = VesselParams(**{k: float(doc[k]) for k in _PARAM_KEYS if k in doc})
+    except VesselFileError as exc:
+        raise VesselFileError(f"vessel file {path}: {exc}") from None
+    return params, doc.get("identification")
+
+
+def load_vessel(path: str | os.PathLike | None) -> VesselParams:
+    """Vessel parameters from ``path``, or the Roboat defaults when ``path`` is None."""
+    if path is None:
+        return VesselParams()
+    return read_vessel_file(path)[0]
