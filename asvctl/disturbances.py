@@ -104,9 +104,9 @@ class Waves:
 class Current:
     """Gauss–Markov current speed ``V' + mu V = w``, saturated to [0, v_max].
 
-    ``speed`` is the initial speed [m/s] (None: drawn uniform in [0.5 v_max, v_max]);
-    ``intensity`` the white-noise intensity [m^2/s^3]; 0 with a fixed ``direction``
-    gives a steady current.
+    ``speed`` is the initial speed [m/s] (None: drawn uniform in [0, v_max]);
+    ``intensity`` the white-noise intensity [m^2/s^3]. ``mu = 0`` and ``intensity = 0``
+    with a fixed ``speed`` and ``direction`` give a steady current.
     """
 
     v_max: float = 0.0
@@ -239,7 +239,7 @@ class Environment:
         self.wave_direction = _direction(sc.waves.direction, self._rng_waves, n)
         self.current_direction = _direction(sc.current.direction, self._rng_current, n)
         cur = sc.current
-        v0 = self._rng_current.uniform(0.5 * cur.v_max, cur.v_max, n)
+        v0 = self._rng_current.uniform(0.0, cur.v_max, n)
         self.current_speed = v0 if cur.speed is None else np.full(n, min(float(cur.speed), cur.v_max))
         w = sc.waves
         # start the oscillators in their stationary distribution at w0, the drift uniformly in its band

@@ -1,0 +1,57 @@
+"""Integration accuracy and closed-loop behaviour of the simulator."""
+
+import numpy as np
+import pytest
+
+from asvctl.controllers import make_controller
+from asvctl.evaluate import metrics, run_tracking
+from asvctl.model import VesselParams
+from asvctl.sim import DEFAULT_SUBSTEPS, Simulator, rollout
+from asvctl.trajectories import make_trajectory
+
+
+def _pid_thrusts():
+    return run_tracking(make_controller("pid"), make_trajectory("sinusoid"), duration=60).data[["f1", "f2", "f3", "f4"]].to_numpy()
+
+
+def test_default_substep_is_mm_accurate_over_60_s():
+    """The convergence test behind DEFAULT_SUBSTEPS: replay 60 s of pid thrusts with 1 vs 64 substeps."""
+    f = _pid_thrusts()
+    q0 = np.array([0, 0, make_trajectory("sinusoid")(0.0)[2], 0, 0, 0])
+    fine = rollout(Simulator(substeps=64), q0, f)[:, 0]
+    coarse = rollout(Simulator(substeps=DEFAULT_SUBSTEPS), q0, f)[:, 0]
+    err = np.hypot(*(fine[:, :2] - coarse[:, :2]).T).max()
+    assert err < 1e-5  # 0.01 mm; measured ~1e-8 m
+    # and the test can fail: a 20x longer step is visibly less accurate
+    coarse20 = rollout(Simulator(dt=2.0), q0, f[::20])[:, 0]
+    assert np.hypot(*(fine[::20, :2] - coarse20[:, :2]).T).max() > 1e-4
+
+
+@pytest.mark.parametrize("name", ["sinusoid", "c-curve", "line"])
+def test_pid_tracks_in_calm_water(name):
+    log = run_tracking(make_controller("pid"), make_trajectory(name), scenario="calm")
+    assert metrics(log.data).mean_error < 0.10
+
+
+def test_pid_tracks_under_paper_disturbances_with_more_effort():
+    calm = metrics(run_tracking(make_controller("pid"), make_trajectory("sinusoid"), scenario="calm").data)
+    paper = metrics(run_tracking(make_controller("pid"), make_trajectory("sinusoid"), scenario="paper", seed=1).data)
+    assert paper.mean_error < 0.10
+    assert paper.e_ave > calm.e_ave
+
+
+def test_paper_scenario_runs_are_seeded():
+    """Same seed, same disturbed trajectory to the bit; another seed, another one."""
+    p = VesselParams()
+    f = np.random.default_rng(0).uniform(-3, 3, (50, 4))
+    a = rollout(Simulator(p, make_paper()), np.zeros(6), f, seed=3)
+    b = rollout(Simulator(p, make_paper()), np.zeros(6), f, seed=3)
+    np.testing.assert_array_equal(a, b)
+    c = rollout(Simulator(p, make_paper()), np.zeros(6), f, seed=4)
+    assert np.abs(a - c).max() > 1e-3
+
+
+def make_paper():
+    from asvctl.disturbances import SCENARIOS
+
+    return SCENARIOS["paper"]
