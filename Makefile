@@ -27,6 +27,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py
+	$(PY) benchmarks/bench_identify.py
 
 clean:
 	rm -rf $(VENV) out runs benchmarks/results *.egg-info

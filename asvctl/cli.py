@@ -80,6 +80,36 @@ def track(
     console.print(table)
 
 
+@app.command()
+@_one_line_errors
+def identify(
+    logs: list[Path] = typer.Argument(..., help="Parquet logs with t, u, v, r, f1..f4 (current_u/current_v used if present)."),
+    out: Path = typer.Option(Path("vessel.json"), "--out", "-o", help="Vessel file to write."),
+    a: float = typer.Option(0.45, help="Lever arm of the left/right thrusters [m]."),
+    b: float = typer.Option(0.90, help="Lever arm of the bow/stern thrusters [m]."),
+    f_max: float = typer.Option(6.0, "--f-max", help="Thrust limit written into the vessel file [N]."),
+    method: str = typer.Option("simulation", help="equation | simulation (equation error, then simulation error)."),
+    validation_fraction: float = typer.Option(0.2, help="Share of each file (its end) held out for validation."),
+) -> None:
+    """Least-squares fit of M and D from logs, written to a vessel file."""
+    from .identify import THETA_NAMES, identify as run_identify
+    from .model import save_vessel
+
+    res = run_identify(logs, a=a, b=b, f_max=f_max, method=method, validation_fraction=validation_fraction)
+    save_vessel(out, res.params, res.to_dict())
+    table = Table(title=f"asvctl identify ({method}): {sum(f['rows'] for f in res.files)} rows from {len(res.files)} file(s)")
+    for col in ("parameter", "estimate", "std. error", "equation error"):
+        table.add_column(col, justify="right")
+    for name, est, se, eq in zip(THETA_NAMES, res.theta, res.stderr, res.theta_equation):
+        table.add_row(name, f"{est:.4g}", f"{se:.2g}", f"{eq:.4g}")
+    console.print(table)
+    console.print("held-out NRMSE  " + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse.items())
+                  + f"   condition number {res.condition_number:.3g}")
+    for note in res.notes:
+        console.print(f"note: {note}")
+    console.print(f"vessel file written to {out}")
+
+
 def _input_error(msg: str):
     from .errors import InputError
 

@@ -114,6 +114,23 @@ def thrust_to_tau(f1, f2, f3, f4, p: VesselParams):
     return f1 + f2, f3 + f4, 0.5 * p.a * (f1 - f2) + 0.5 * p.b * (f3 - f4)
 
 
+def body_rhs(nu, tau, current_body, p: VesselParams, ops=math):
+    """Body-frame accelerations ``(u_dot, v_dot, r_dot)`` from ``M nu_dot = tau - C(nu) nu_r - D nu_r``.
+
+    ``nu = (u, v, r)``; ``current_body = (u_c, v_c)`` is the current in the body
+    frame (``None`` for still water); the current has no yaw rate, so r_r = r.
+    """
+    u, v, r = nu[0], nu[1], nu[2]
+    if current_body is None:
+        ur, vr = u, v
+    else:
+        ur, vr = u - current_body[0], v - current_body[1]
+    X, Y, N = tau[0], tau[1], tau[2]
+    return ((X + p.m22 * v * r - p.d11 * ur) / p.m11,
+            (Y - p.m11 * u * r - p.d22 * vr) / p.m22,
+            (N - (p.m22 * v * ur - p.m11 * u * vr) - p.d33 * r) / p.m33)
+
+
 def rhs(q, tau, current, p: VesselParams, ops=math):
     """Time derivative of ``q`` for any math namespace.
 
@@ -136,31 +153,24 @@ def rhs(q, tau, current, p: VesselParams, ops=math):
     """
     psi, u, v, r = q[2], q[3], q[4], q[5]
     c, s = ops.cos(psi), ops.sin(psi)
-    if current is None:
-        ur, vr = u, v
-    else:
-        # inertial current rotated into the body frame: R(psi)^T [c_x, c_y]
-        ur = u - (c * current[0] + s * current[1])
-        vr = v - (-s * current[0] + c * current[1])
-    X, Y, N = tau[0], tau[1], tau[2]
-    # M nu_dot = tau - C(nu) nu_r - D nu_r, with r_r = r (the current has no yaw rate)
-    u_dot = (X + p.m22 * v * r - p.d11 * ur) / p.m11
-    v_dot = (Y - p.m11 * u * r - p.d22 * vr) / p.m22
-    r_dot = (N - (p.m22 * v * ur - p.m11 * u * vr) - p.d33 * r) / p.m33
-    return (c * u - s * v, s * u + c * v, r, u_dot, v_dot, r_dot)
+    # inertial current rotated into the body frame: R(psi)^T [c_x, c_y]
+    cb = None if current is None else (c * current[0] + s * current[1], -s * current[0] + c * current[1])
+    acc = body_rhs((u, v, r), tau, cb, p, ops)
+    return (c * u - s * v, s * u + c * v, r, *acc)
 
 
-def rk4(q, h, tau0, tau_mid, tau_end, current, p: VesselParams, ops=math):
-    """One classical RK4 step of :func:`rhs` over ``h`` seconds.
+def rk4(q, h, tau0, tau_mid, tau_end, current, p: VesselParams, ops=math, deriv=rhs):
+    """One classical RK4 step of ``deriv`` (default :func:`rhs`) over ``h`` seconds.
 
     ``tau0``, ``tau_mid`` and ``tau_end`` are the forces at the start, middle and
     end of the step (identical for ideal thrusters; they differ under thrust lag).
+    ``deriv(q, tau, current, p, ops)`` may also be :func:`body_rhs` (velocities only).
     """
-    k1 = rhs(q, tau0, current, p, ops)
+    k1 = deriv(q, tau0, current, p, ops)
     h2 = 0.5 * h
-    k2 = rhs([qi + h2 * ki for qi, ki in zip(q, k1)], tau_mid, current, p, ops)
-    k3 = rhs([qi + h2 * ki for qi, ki in zip(q, k2)], tau_mid, current, p, ops)
-    k4 = rhs([qi + h * ki for qi, ki in zip(q, k3)], tau_end, current, p, ops)
+    k2 = deriv([qi + h2 * ki for qi, ki in zip(q, k1)], tau_mid, current, p, ops)
+    k3 = deriv([qi + h2 * ki for qi, ki in zip(q, k2)], tau_mid, current, p, ops)
+    k4 = deriv([qi + h * ki for qi, ki in zip(q, k3)], tau_end, current, p, ops)
     h6 = h / 6.0
     return [qi + h6 * (a + 2.0 * (b + c) + d) for qi, a, b, c, d in zip(q, k1, k2, k3, k4)]
 

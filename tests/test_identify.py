@@ -1,0 +1,174 @@
+"""Identification: parameters recovered from synthetic logs, honest standard errors, bad input."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from asvctl.cli import app
+from asvctl.controllers import make_controller
+from asvctl.disturbances import Current, Scenario
+from asvctl.errors import IdentificationError, LogFormatError
+from asvctl.evaluate import run_tracking
+from asvctl.identify import identify
+from asvctl.model import VesselParams, read_vessel_file
+from asvctl.trajectories import make_trajectory
+
+ROBOAT = VesselParams()
+HEAVY = VesselParams(m11=24, m22=48, m33=3.0, d11=18, d22=24, d33=4.05)  # 2x masses, 3x drag
+NOISE = (0.0, 0.0, 0.0, 0.02, 0.02, 0.01)
+runner = CliRunner()
+
+
+def excitation_log(path, true=ROBOAT, noise=False, seed=0, duration=600, scenario=None, keep=None):
+    """A real-vessel-like log: t, u, v, r, f1..f4 (the noisy estimate in u, v, r when noise is on)."""
+    sc = scenario or Scenario(name="noise" if noise else "calm", noise_std=NOISE if noise else (0.0,) * 6)
+    d = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), params=true, scenario=sc,
+                     seed=seed, duration=duration).data
+    if noise:
+        for c in "uvr":
+            d[c] = d[f"{c}_meas"]
+    cols = ["t", "u", "v", "r", "f1", "f2", "f3", "f4", *(keep or [])]
+    d[cols].to_parquet(path, index=False)
+    return path
+
+
+def test_recovery_from_asvctl_track_excitation_no_noise(tmp_path):
+    log = tmp_path / "exc.parquet"
+    res = runner.invoke(app, ["track", "--controller", "excitation", "--duration", "600", "--out", str(log)])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "vessel.json"
+    res = runner.invoke(app, ["identify", str(log), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    params, ident = read_vessel_file(out)
+    np.testing.assert_allclose(params.theta, ROBOAT.theta, rtol=0.02)
+    assert set(ident) >= {"estimates", "standard_errors", "validation_nrmse", "condition_number", "files", "method"}
+    assert ident["files"][0]["rows"] == 6000 and ident["method"] == "simulation"
+    assert "still water" not in res.output  # simulated logs carry current_u/current_v (zeros here)
+    # the vessel file feeds track
+    res = runner.invoke(app, ["track", "--vessel", str(out), "--duration", "5", "--out", str(tmp_path / "t.parquet")])
+    assert res.exit_code == 0, res.output
+
+
+@pytest.mark.parametrize("true", [ROBOAT, HEAVY], ids=["roboat", "heavy"])
+@pytest.mark.parametrize("noise, tol", [(False, 0.02), (True, 0.05)], ids=["clean", "noisy"])
+def test_recovery(tmp_path, true, noise, tol):
+    res = identify([excitation_log(tmp_path / "a.parquet", true, noise=noise)])
+    np.testing.assert_allclose(res.theta, true.theta, rtol=tol)
+    # the first stage alone is the weaker estimate under noise (errors in variables), stage 2 fixes it
+    if noise:
+        assert np.abs(res.theta / true.theta - 1).max() < np.abs(res.theta_equation / true.theta - 1).max()
+
+
+def test_standard_errors_match_the_spread_over_repeats(tmp_path):
+    est, se = [], []
+    for seed in range(20):
+        r = identify([excitation_log(tmp_path / f"{seed}.parquet", noise=True, seed=seed)])
+        est.append(r.theta)
+        se.append(r.stderr)
+    ratio = np.std(est, axis=0, ddof=1) / np.mean(se, axis=0)
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+
+
+def test_several_files_and_gaps_are_separate_segments(tmp_path):
+    a = excitation_log(tmp_path / "a.parquet", duration=300, seed=1)
+    b = excitation_log(tmp_path / "b.parquet", duration=300, seed=2)
+    # cut a hole in b: the rows around it must not be differentiated or simulated across
+    d = pd.read_parquet(b)
+    d = d.drop(index=range(1000, 1200)).reset_index(drop=True)
+    d.to_parquet(b, index=False)
+    res = identify([a, b])
+    np.testing.assert_allclose(res.theta, ROBOAT.theta, rtol=0.02)
+    assert [f["rows"] for f in res.files] == [3000, 2800]
+
+
+def test_logged_current_is_used(tmp_path):
+    sc = Scenario(name="cur", current=Current(v_max=0.2, speed=0.2, mu=0.0, intensity=0.0, direction=1.0))
+    path = excitation_log(tmp_path / "c.parquet", scenario=sc, duration=300, keep=["current_u", "current_v"])
+    res = identify([path])
+    np.testing.assert_allclose(res.theta, ROBOAT.theta, rtol=0.02)
+    assert not any("still water" in n for n in res.notes)
+    d = pd.read_parquet(path).drop(columns=["current_u", "current_v"])
+    d.to_parquet(path, index=False)
+    blind = identify([path], method="equation")  # same data, current unknown: visibly worse
+    assert np.abs(blind.theta / ROBOAT.theta - 1).max() > 0.05
+
+
+def _cli_fail(tmp_path, args):
+    out = tmp_path / "v.json"
+    res = runner.invoke(app, ["identify", *map(str, args), "--out", str(out)])
+    assert res.exit_code == 2
+    assert not out.exists() and not list(tmp_path.glob(".v.json*"))
+    return " ".join(res.output.split())
+
+
+def test_missing_file(tmp_path):
+    msg = _cli_fail(tmp_path, [tmp_path / "none.parquet"])
+    assert msg == f"error: log file {tmp_path / 'none.parquet'} does not exist"
+
+
+def test_missing_column_is_named(tmp_path):
+    p = excitation_log(tmp_path / "a.parquet", duration=60)
+    pd.read_parquet(p).drop(columns=["f3"]).to_parquet(p, index=False)
+    assert _cli_fail(tmp_path, [p]) == f"error: {p}: missing required column(s) f3"
+
+
+def test_non_increasing_time(tmp_path):
+    p = excitation_log(tmp_path / "a.parquet", duration=60)
+    d = pd.read_parquet(p)
+    d.loc[10, "t"] = 0.5
+    d.to_parquet(p, index=False)
+    assert _cli_fail(tmp_path, [p]) == (f"error: {p}: time column t is not strictly increasing at row 10 "
+                                        "(t=0.9 then 0.5); sort the log or drop duplicate rows")
+
+
+def test_nan_rows_are_dropped_and_counted(tmp_path):
+    p = excitation_log(tmp_path / "a.parquet", duration=600)
+    d = pd.read_parquet(p)
+    d.loc[[100, 200, 300], "v"] = np.nan
+    d.to_parquet(p, index=False)
+    res = runner.invoke(app, ["identify", str(p), "--out", str(tmp_path / "v.json")])
+    assert res.exit_code == 0 and "dropped 3 row(s) with NaN values" in " ".join(res.output.split())
+    np.testing.assert_allclose(read_vessel_file(tmp_path / "v.json")[0].theta, ROBOAT.theta, rtol=0.02)
+    d.loc[50:, "u"] = np.nan  # too few rows remain
+    d.to_parquet(p, index=False)
+    with pytest.raises(IdentificationError, match=r"too little data: \d+ usable rows for estimation, need at least 300"):
+        identify([p])
+
+
+def test_too_little_data(tmp_path):
+    p = excitation_log(tmp_path / "a.parquet", duration=20)
+    assert _cli_fail(tmp_path, [p]) == ("error: too little data: 160 usable rows for estimation, need at least 300 "
+                                        "(30 s at 10 Hz); log a longer run")
+
+
+def test_no_sway_excitation_names_the_parameters(tmp_path):
+    p = excitation_log(tmp_path / "a.parquet", duration=300)
+    d = pd.read_parquet(p)
+    d[["f3", "f4"]] = 0.0  # the bow/stern thrusters never ran...
+    d["v"] = 0.0  # ...so the vessel never moved sideways
+    d.to_parquet(p, index=False)
+    msg = _cli_fail(tmp_path, [p])
+    assert msg.startswith("error: too little excitation in sway (input RMS 0): m22, d22 cannot be identified "
+                          "(condition number ")
+    assert msg.endswith("log a run that excites surge, sway and yaw (e.g. asvctl track --controller excitation)")
+
+
+def test_collinear_inputs_are_ill_conditioned(tmp_path):
+    """Surge and yaw driven by the same signal: d11 and d33-type columns become collinear."""
+    p = excitation_log(tmp_path / "a.parquet", duration=300)
+    d = pd.read_parquet(p)
+    d["f2"] = d["f1"]  # no differential thrust: no yaw input
+    d[["f3", "f4"]] = np.column_stack([d["f1"], d["f1"]])  # sway input is a copy of surge input
+    d["r"] = 0.0
+    d["v"] = d["u"] * (24 / 12) * 0  # no sway response either
+    d.to_parquet(p, index=False)
+    with pytest.raises(IdentificationError, match=r"too little excitation"):
+        identify([p])
+
+
+def test_bad_method(tmp_path):
+    p = excitation_log(tmp_path / "a.parquet", duration=60)
+    assert _cli_fail(tmp_path, [p, "--method", "magic"]) == "error: unknown method 'magic'; use equation or simulation"
