@@ -28,6 +28,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py
 	$(PY) benchmarks/bench_identify.py
+	$(PY) benchmarks/bench_nmpc.py
 
 clean:
 	rm -rf $(VENV) out runs benchmarks/results *.egg-info

@@ -47,13 +47,16 @@ def _one_line_errors(fn: Callable) -> Callable:
 @app.command()
 @_one_line_errors
 def track(
-    controller: str = typer.Option("pid", "--controller", "-c", help="pid | excitation"),
+    controller: str = typer.Option("pid", "--controller", "-c", help="pid | excitation | nmpc | nmpc-offset-free"),
     trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", help="sinusoid | c-curve | line | random-sinusoid"),
     scenario: str = typer.Option("calm", "--scenario", "-s", help="calm | paper | FILE.json"),
     seed: int = typer.Option(0, help="Seeds disturbances, noise and the controller's randomness."),
     duration: Optional[float] = typer.Option(None, help="Seconds to simulate [default: the trajectory's own]."),
     vessel: Optional[Path] = typer.Option(None, help="Vessel file (asvctl.vessel/1) for the simulated vessel and the controller's model."),
     out: Path = typer.Option(Path("out/track.parquet"), "--out", "-o", help="Parquet log to write."),
+    nmpc_config: Optional[Path] = typer.Option(None, help="JSON file of NMPC settings (horizon, weights, solver, ...)."),
+    horizon: Optional[int] = typer.Option(None, help="NMPC horizon in steps of 0.1 s [default: 40]."),
+    solver: Optional[str] = typer.Option(None, help="NMPC solver: sqp-rti | fatrop | ipopt [default: sqp-rti]."),
 ) -> None:
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .controllers import make_controller
@@ -65,7 +68,7 @@ def track(
 
     if duration is not None and duration <= 0:
         raise _input_error(f"--duration must be > 0 s, got {duration:g}")
-    ctrl = make_controller(controller)
+    ctrl = make_controller(controller, **_nmpc_options(controller, nmpc_config, horizon, solver))
     traj = make_trajectory(trajectory, seed=seed)
     sc = load_scenario(scenario)
     params = load_vessel(vessel)
@@ -108,6 +111,19 @@ def identify(
     for note in res.notes:
         console.print(f"note: {note}")
     console.print(f"vessel file written to {out}")
+
+
+def _nmpc_options(controller: str, config: Optional[Path], horizon: Optional[int], solver: Optional[str]) -> dict:
+    """NMPC settings from --nmpc-config and the --horizon/--solver overrides (empty for other controllers)."""
+    overrides = {k: v for k, v in (("horizon", horizon), ("solver", solver)) if v is not None}
+    if not controller.startswith("nmpc"):
+        if overrides or config is not None:
+            raise _input_error(f"--nmpc-config, --horizon and --solver apply to nmpc controllers, not '{controller}'")
+        return {}
+    from .controllers.nmpc import NMPCSettings
+
+    settings = NMPCSettings.from_file(config, **overrides) if config is not None else NMPCSettings(**overrides)
+    return {"settings": settings}
 
 
 def _input_error(msg: str):

@@ -217,20 +217,39 @@ def casadi_dynamics(p: VesselParams):
     return ca.Function("asv_rhs", [q, f, tau_env, cur], [ca.vertcat(*out)])
 
 
-def casadi_rk4_step(p: VesselParams, dt: float, substeps: int = 1):
-    """CasADi ``Function('asv_step', [q, f, tau_env, current], [q_next])``: RK4 over ``dt`` with ideal thrusters."""
+#: order of the vessel parameters when they are CasADi inputs (see ``parametric=True``)
+CASADI_PARAM_NAMES = ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b")
+
+
+def casadi_params_vector(p: VesselParams) -> np.ndarray:
+    """``p`` as the numeric vector a ``parametric`` CasADi function takes."""
+    return np.array([getattr(p, k) for k in CASADI_PARAM_NAMES])
+
+
+def casadi_rk4_step(p: VesselParams | None, dt: float, substeps: int = 1, parametric: bool = False):
+    """CasADi ``Function('asv_step', [q, f, tau_env, current(, vessel)], [q_next])``: RK4 over ``dt``.
+
+    With ``parametric=True`` the vessel parameters are a fifth input (``CASADI_PARAM_NAMES``
+    order) instead of constants, so one compiled function serves every vessel.
+    """
     import casadi as ca
+    from types import SimpleNamespace
 
     q = ca.SX.sym("q", 6)
     f = ca.SX.sym("f", 4)
     tau_env = ca.SX.sym("tau_env", 3)
     cur = ca.SX.sym("current", 2)
+    inputs = [q, f, tau_env, cur]
+    if parametric:
+        theta = ca.SX.sym("vessel", len(CASADI_PARAM_NAMES))
+        p = SimpleNamespace(**{k: theta[i] for i, k in enumerate(CASADI_PARAM_NAMES)})
+        inputs.append(theta)
     tau = thrust_to_tau(f[0], f[1], f[2], f[3], p)
     tau = [tau[i] + tau_env[i] for i in range(3)]
     x = [q[i] for i in range(6)]
     for _ in range(substeps):
         x = rk4(x, dt / substeps, tau, tau, tau, [cur[0], cur[1]], p, ca)
-    return ca.Function("asv_step", [q, f, tau_env, cur], [ca.vertcat(*x)])
+    return ca.Function("asv_step", inputs, [ca.vertcat(*x)])
 
 
 def kinetic_energy(q: np.ndarray, p: VesselParams) -> np.ndarray:

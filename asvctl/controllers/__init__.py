@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..errors import InputError
 from .base import ControlContext, Controller
 
-CONTROLLER_NAMES = ("pid", "excitation")
+CONTROLLER_NAMES = ("pid", "excitation", "nmpc", "nmpc-offset-free")
 
 
 def make_controller(name: str, **options) -> Controller:
@@ -18,6 +18,14 @@ def make_controller(name: str, **options) -> Controller:
         from .excitation import ExcitationController, ExcitationSettings
 
         return ExcitationController(ExcitationSettings(**options) if options else None)
+    if name in ("nmpc", "nmpc-offset-free"):
+        from dataclasses import replace
+
+        from .nmpc import NMPCController, NMPCSettings
+
+        settings = options.pop("settings", None) or NMPCSettings()
+        settings = replace(settings, offset_free=name == "nmpc-offset-free", **options)  # validated in __post_init__
+        return NMPCController(settings)
     raise InputError(f"unknown controller '{name}'; use one of {', '.join(CONTROLLER_NAMES)}")
 
 

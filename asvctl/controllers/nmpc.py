@@ -1,0 +1,316 @@
+"""Nonlinear MPC baseline with CasADi (SPEC §8), and an offset-free variant.
+
+Formulation (built once per run, solved through one CasADi ``Function``):
+
+* decision variables stage-wise ``w = [x_0, u_0, x_1, u_1, ..., x_N]`` (6 + 4 per stage),
+* multiple shooting with the RK4 step of :func:`asvctl.model.casadi_rk4_step` at dt = 0.1 s,
+  so the prediction model is the simulator's own dynamics,
+* ``|f_i| <= f_max`` as simple bounds,
+* cost ``sum_k q_pos |p_k - p_d,k|^2 + q_psi 2 (1 - cos(psi_k - psi_d,k))
+  + q_vel ((u_k - u_d,k)^2 + v_k^2) + q_r (r_k - r_d,k)^2 + r_thrust |f_k|^2 + r_rate |f_k - f_k-1|^2``
+  with the stage terms on states weighted by ``q_terminal`` at k = N,
+* warm start by shifting the last solution (primal and, for interior-point solvers, dual).
+
+Solvers: ``fatrop`` (structure-exploiting interior point, stage-wise ordering
+detected automatically), ``sqp-rti`` (``sqpmethod`` with one SQP iteration per
+control step, QP by ``qrqp``), and ``ipopt`` (the slow reference).
+
+A failed or non-converged solve never stops a run: the previous plan shifted
+by one step is applied and the status is logged.
+
+Offset-free (``offset_free=True``): a body-frame force ``d`` enters the
+prediction model (as ``tau_env``); it is updated each step from the one-step
+prediction error of the velocities, ``d <- d + gain * M (nu_meas - nu_pred) / dt``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import casadi_params_vector, casadi_rk4_step
+from .base import ControlContext, Controller
+
+SOLVERS = ("fatrop", "sqp-rti", "ipopt")
+NX, NS = 10, 14  # stage state (vessel state + previous thrust), stage size (state + thrust)
+
+
+@dataclass(frozen=True)
+class NMPCSettings:
+    """NMPC options (CLI: ``--nmpc-config FILE.json`` with any of these keys)."""
+
+    horizon: int = 40  # steps of dt (40 = 4 s)
+    solver: str = "sqp-rti"
+    q_pos: float = 20.0
+    q_psi: float = 2.0
+    q_vel: float = 1.0
+    q_r: float = 0.2
+    r_thrust: float = 0.005
+    r_rate: float = 0.05
+    q_terminal: float = 5.0
+    max_iter: int = 30  # interior-point iterations per step (fatrop / ipopt)
+    tol: float = 1e-6
+    qpsol: str = "hpipm"  # QP solver of sqp-rti: hpipm (Riccati, structure-exploiting) or qrqp
+    compile: str = "auto"  # C-compile the NLP functions: auto (when a C compiler is found) | always | never
+    offset_free: bool = False
+    disturbance_gain: float = 0.05  # per-step gain of the disturbance estimator
+    disturbance_max: float = 6.0  # clamp of each estimated force component [N, N, N m]
+
+    def __post_init__(self):
+        if self.solver not in SOLVERS:
+            raise InputError(f"unknown NMPC solver '{self.solver}'; use one of {', '.join(SOLVERS)}")
+        if self.horizon < 2:
+            raise InputError(f"NMPC horizon must be at least 2 steps, got {self.horizon}")
+        if self.qpsol not in ("hpipm", "qrqp"):
+            raise InputError(f"unknown NMPC QP solver '{self.qpsol}'; use hpipm or qrqp")
+        if self.compile not in ("auto", "always", "never"):
+            raise InputError(f"NMPC compile must be auto, always or never, got '{self.compile}'")
+
+    @classmethod
+    def from_file(cls, path: str | Path, **overrides) -> "NMPCSettings":
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"NMPC settings file {path} does not exist")
+        try:
+            doc = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise InputError(f"NMPC settings file {path} is not valid JSON ({exc.msg})") from None
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(doc) - names)
+        if unknown:
+            raise InputError(f"NMPC settings file {path}: unknown keys {', '.join(unknown)} "
+                             f"(allowed: {', '.join(sorted(names))})")
+        return replace(cls(**doc), **overrides)
+
+
+def _shift(v: np.ndarray, block: int) -> np.ndarray:
+    """Drop the first ``block`` entries (rows) and repeat the last ``block`` at the end."""
+    return np.concatenate([v[block:], v[-block:]])
+
+
+FORMULATION_VERSION = "1"  # bump when _nlp changes, so cached compiled libraries are rebuilt
+
+
+def _nlp(N: int, dt: float) -> dict:
+    """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
+
+    Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), vessel (8), weights (7)]``; the vessel
+    and the weights are parameters, so one compiled library serves every vessel and tuning.
+    """
+    import casadi as ca
+
+    step = casadi_rk4_step(None, dt, parametric=True)
+    x, u, r = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("r", 6)
+    d, th, wq = ca.SX.sym("d", 3), ca.SX.sym("th", 8), ca.SX.sym("wq", 7)
+    dyn = ca.Function("dyn", [x, u, d, th], [ca.vertcat(step(x[:6], u, d, ca.DM.zeros(2), th), u)])
+    track = (wq[0] * ((x[0] - r[0]) ** 2 + (x[1] - r[1]) ** 2) + wq[1] * 2 * (1 - ca.cos(x[2] - r[2]))
+             + wq[2] * ((x[3] - r[3]) ** 2 + (x[4] - r[4]) ** 2) + wq[3] * (x[5] - r[5]) ** 2)
+    stage = ca.Function("stage", [x, u, r, wq], [track + wq[4] * ca.sumsqr(u) + wq[5] * ca.sumsqr(u - x[6:10])])
+    term = ca.Function("term", [x, r, wq], [wq[6] * track])
+    W = ca.MX.sym("w", NS * N + NX)
+    P = ca.MX.sym("p", 6 * (N + 1) + 3 + 8 + 7)
+    o = 6 * (N + 1)
+    ref, dd, TH, WQ = ca.reshape(P[:o], 6, N + 1), P[o:o + 3], P[o + 3:o + 11], P[o + 11:]
+    Wm = ca.reshape(W[:NS * N], NS, N)
+    Xk, Uk = Wm[:NX, :], Wm[NX:, :]
+    Xn = ca.horzcat(Wm[:NX, 1:], W[NS * N:])
+    g = Xn - dyn.map(N)(Xk, Uk, dd, TH)  # x_{k+1} - F(x_k, u_k): stage-wise gap constraints
+    J = ca.sum2(stage.map(N)(Xk, Uk, ref[:, :N], WQ)) + term(W[NS * N:], ref[:, N], WQ)
+    return {"x": W, "f": J, "g": ca.vec(g), "p": P}
+
+
+def _cache_dir() -> Path:
+    import os
+
+    return Path(os.environ.get("ASVCTL_CACHE_DIR", Path.home() / ".cache" / "asvctl"))
+
+
+def _compiled_library(solver, tag: str, required: bool) -> Path | None:
+    """Generate C for the solver's NLP functions, compile it once, and cache the shared library."""
+    import hashlib
+    import os
+    import shutil
+    import subprocess
+    import tempfile
+
+    import casadi as ca
+
+    cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
+    if cc is None:
+        if required:
+            raise InputError("NMPC compile=always needs a C compiler (cc or gcc) on PATH; install one or use compile=never")
+        return None
+    key = hashlib.sha256(f"{ca.__version__}|{FORMULATION_VERSION}|{tag}".encode()).hexdigest()[:16]
+    lib = _cache_dir() / f"nmpc-{tag}-{key}.so"
+    if lib.is_file():
+        return lib
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        src = "nmpc_deps.c"
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)
+            solver.generate_dependencies(src)
+        finally:
+            os.chdir(cwd)
+        out = Path(tmp) / "lib.so"
+        res = subprocess.run([cc, "-shared", "-fPIC", "-O2", str(Path(tmp) / src), "-o", str(out), "-lm"],
+                             capture_output=True, text=True)
+        if res.returncode != 0:
+            if required:
+                raise InputError(f"compiling the NMPC functions failed: {res.stderr.strip().splitlines()[-1:]}")
+            return None
+        tmp_lib = lib.with_name(f".{lib.name}.{os.getpid()}.tmp")
+        shutil.copy(out, tmp_lib)
+        os.replace(tmp_lib, lib)
+    return lib
+
+
+class NMPCController(Controller):
+    """Nominal (or offset-free) NMPC; see the module docstring."""
+
+    def __init__(self, settings: NMPCSettings | None = None):
+        self.s = settings or NMPCSettings()
+        self.name = "nmpc-offset-free" if self.s.offset_free else "nmpc"
+        self._built_for = None
+        self.fail_next = 0  # test hook: number of upcoming solves to treat as failed
+
+    # -- problem --------------------------------------------------------------
+    def _build(self, ctx: ControlContext) -> None:
+        """Build (or load from the compile cache) the solver ``Function`` for this horizon and dt."""
+        import casadi as ca
+
+        s = self.s
+        N = s.horizon
+        nlp = _nlp(N, ctx.dt)
+        ng = NX * N
+        if s.solver == "ipopt":
+            plugin = "ipopt"
+            opts = {"ipopt": {"print_level": 0, "max_iter": s.max_iter, "tol": s.tol, "sb": "yes",
+                              "warm_start_init_point": "yes", "mu_init": 1e-3}, "print_time": False}
+        elif s.solver == "fatrop":
+            plugin = "fatrop"
+            opts = {"structure_detection": "auto", "equality": [True] * ng, "print_time": False,
+                    "fatrop": {"print_level": 0, "max_iter": s.max_iter, "tol": s.tol, "mu_init": 1e-2}}
+        else:
+            plugin = "sqpmethod"
+            if s.qpsol == "hpipm":
+                qp_opts = {"N": N, "nx": [NX] * (N + 1), "nu": [4] * N + [0], "ng": [0] * (N + 1),
+                           "error_on_fail": False, "hpipm": {"mode": "speed_abs", "iter_max": 50}}
+            else:
+                qp_opts = {"print_iter": False, "print_header": False, "error_on_fail": False}
+            opts = {"max_iter": 1, "qpsol": s.qpsol, "print_header": False, "print_iteration": False,
+                    "print_status": False, "print_time": False, "hessian_approximation": "exact",
+                    "error_on_fail": False, "qpsol_options": qp_opts}
+        solver = ca.nlpsol("nmpc", plugin, nlp, opts)
+        self.compiled = False
+        if s.compile != "never":
+            lib = _compiled_library(solver, f"{plugin}-{s.qpsol}-N{N}-dt{ctx.dt:g}", required=s.compile == "always")
+            if lib is not None:
+                solver = ca.nlpsol("nmpc", plugin, str(lib), opts)
+                self.compiled = True
+        self._solver = solver
+        self._nw = NS * N + NX
+        self._built_for = (ctx.dt, s)
+        self._step = casadi_rk4_step(None, ctx.dt, parametric=True)
+
+    def reset(self, ctx: ControlContext) -> None:
+        super().reset(ctx)
+        if self._built_for != (ctx.dt, self.s):
+            self._build(ctx)
+        N = self.s.horizon
+        p = ctx.params
+        self._lbx = np.full(self._nw, -np.inf)
+        self._ubx = np.full(self._nw, np.inf)
+        for k in range(N):
+            self._lbx[NS * k + NX:NS * (k + 1)] = -p.f_max
+            self._ubx[NS * k + NX:NS * (k + 1)] = p.f_max
+        s = self.s
+        self._fixed = np.concatenate([casadi_params_vector(p), [s.q_pos, s.q_psi, s.q_vel, s.q_r,
+                                                                 s.r_thrust, s.r_rate, s.q_terminal]])
+        self._theta = casadi_params_vector(p)
+        self._w = None
+        self._lam_x = np.zeros(self._nw)
+        self._lam_g = np.zeros(NX * N)
+        self._plan = np.zeros((N, 4))
+        self._u_prev = np.zeros(4)
+        self._d = np.zeros(3)
+        self._last = None  # (q, f) of the previous step, for the disturbance estimator
+        p = ctx.params
+        self._m = np.array([p.m11, p.m22, p.m33])
+        self._t_ref = np.arange(N + 1) * ctx.dt
+        self.status = ""
+
+    # -- control --------------------------------------------------------------
+    def _update_disturbance(self, q: np.ndarray) -> None:
+        if self._last is None:
+            return
+        q_prev, f_prev = self._last
+        pred = np.array(self._step(q_prev, f_prev, self._d, np.zeros(2), self._theta)).ravel()
+        force = self._m * (q[3:] - pred[3:]) / self.ctx.dt
+        lim = self.s.disturbance_max
+        self._d = np.clip(self._d + self.s.disturbance_gain * force, -lim, lim)
+
+    def _solve(self, w0: np.ndarray, params: np.ndarray):
+        """One call of the solver; returns the primal/dual solution or None when it failed."""
+        if self.fail_next > 0:
+            self.fail_next -= 1
+            raise RuntimeError("injected solver failure")
+        sol = self._solver(x0=w0, p=params, lbx=self._lbx, ubx=self._ubx, lbg=0, ubg=0,
+                           lam_x0=self._lam_x, lam_g0=self._lam_g)
+        stats = self._solver.stats()
+        status = str(stats.get("return_status", ""))
+        w = np.array(sol["x"]).ravel()
+        if self.s.solver == "sqp-rti":
+            # one SQP iteration by design: "maximum iterations" is the normal outcome
+            ok = status.lower() in ("solve_succeeded", "maximum_iterations_exceeded") and bool(np.all(np.isfinite(w)))
+        else:
+            ok = bool(stats.get("success", False))
+        self.status = "ok" if ok else (status or "failed")
+        return (w, sol) if ok else None
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        s, N = self.s, self.s.horizon
+        if s.offset_free:
+            self._update_disturbance(q)
+        ref = self.ctx.trajectory(t + self._t_ref)  # (N+1, 6)
+        # keep the reference heading on the vessel's branch of the circle
+        ref[:, 2] = q[2] + np.angle(np.exp(1j * (ref[:, 2] - q[2])))
+        if self._w is None:
+            w0 = np.zeros(self._nw)
+            for k in range(N + 1):
+                w0[NS * k:NS * k + 6] = ref[k]
+        else:
+            w0 = self._w
+        x0 = np.concatenate([q, self._u_prev])
+        w0[:NX] = x0
+        self._lbx[:NX] = x0
+        self._ubx[:NX] = x0
+        try:
+            out = self._solve(w0, np.concatenate([ref.ravel(), self._d, self._fixed]))
+        except RuntimeError as exc:
+            self.status = f"error: {str(exc).splitlines()[0]}"[:80]
+            out = None
+        if out is not None:
+            w, sol = out
+            self._plan = w[:-NX].reshape(N, NS)[:, NX:].copy()
+            # shift for the next warm start: drop stage 0, repeat the last stage
+            self._w = _shift(w, NS)
+            self._lam_x = _shift(np.array(sol["lam_x"]).ravel(), NS)
+            self._lam_g = _shift(np.array(sol["lam_g"]).ravel(), NX)
+        else:
+            # keep going on the previous plan shifted by one step
+            self._plan = _shift(self._plan, 1)
+            if self._w is not None:
+                self._w = _shift(self._w, NS)
+        f = np.clip(self._plan[0], -self.ctx.params.f_max, self.ctx.params.f_max)
+        self._u_prev = f
+        self._last = (q.copy(), f)
+        return f
+
+    def settings(self) -> dict:
+        return asdict(self.s)

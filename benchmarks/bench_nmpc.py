@@ -1,0 +1,57 @@
+"""NMPC solve time, chosen solver vs IPOPT on the same problem, and tracking under `paper`.
+
+    python benchmarks/bench_nmpc.py
+
+Each configuration runs the default sinusoid (60 s, `paper` scenario, seed 0) in
+closed loop; `compute_time_s` (one `act` call: reference, solve, warm-start
+shift) gives median and p99. Writes benchmarks/results/nmpc.json.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from asvctl.controllers import make_controller
+from asvctl.evaluate import metrics, run_tracking
+from asvctl.trajectories import make_trajectory
+
+CONFIGS = {
+    "sqp-rti/hpipm (default)": {},
+    "sqp-rti/qrqp": {"qpsol": "qrqp"},
+    "fatrop": {"solver": "fatrop"},
+    "ipopt": {"solver": "ipopt"},
+    "sqp-rti/hpipm, not compiled": {"compile": "never"},
+}
+
+
+def main() -> None:
+    traj = make_trajectory("sinusoid")
+    rows = {}
+    for name, kw in CONFIGS.items():
+        ctrl = make_controller("nmpc", **kw)
+        m = metrics(run_tracking(ctrl, traj, scenario="paper", seed=0).data, t_start=5.0)
+        rows[name] = {"median_ms": m.compute_median_s * 1e3, "p99_ms": m.compute_p99_s * 1e3,
+                      "mean_error_m": m.mean_error, "compiled": getattr(ctrl, "compiled", False)}
+    paper = {}
+    for name in ("nmpc", "nmpc-offset-free"):
+        ms = [metrics(run_tracking(make_controller(name), traj, scenario="paper", seed=s).data) for s in (0, 1, 2)]
+        paper[name] = {"mean_error_m": [m.mean_error for m in ms], "rmse_m": [m.rmse for m in ms],
+                       "e_ave_N": [m.e_ave for m in ms]}
+    d = rows["sqp-rti/hpipm (default)"]
+    out = {"median_ms": d["median_ms"], "p99_ms": d["p99_ms"], "ipopt_median_ms": rows["ipopt"]["median_ms"],
+           "horizon": 40, "configs": rows, "paper_scenario_3_seeds": paper}
+    print(f"{'configuration':<32}{'median ms':>10}{'p99 ms':>10}{'mean err m':>12}{'compiled':>10}")
+    for name, r in rows.items():
+        print(f"{name:<32}{r['median_ms']:>10.3f}{r['p99_ms']:>10.3f}{r['mean_error_m']:>12.5f}{r['compiled']!s:>10}")
+    for name, r in paper.items():
+        print(f"paper scenario {name}: mean error {np.round(r['mean_error_m'], 4)} m, E_ave {np.round(r['e_ave_N'], 3)} N")
+    path = Path(__file__).parent / "results" / "nmpc.json"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

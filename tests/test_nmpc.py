@@ -1,0 +1,103 @@
+"""NMPC: tracking quality, agreement with IPOPT, offset-free action, failure handling."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from asvctl.cli import app
+from asvctl.controllers import ControlContext, make_controller
+from asvctl.controllers.nmpc import NMPCSettings
+from asvctl.disturbances import Current, Scenario
+from asvctl.errors import InputError
+from asvctl.evaluate import metrics, run_tracking
+from asvctl.logs import read_log
+from asvctl.model import VesselParams, casadi_params_vector, casadi_rk4_step
+from asvctl.sim import Simulator, rollout
+from asvctl.trajectories import make_trajectory
+
+SIN = make_trajectory("sinusoid")
+CROSS = Scenario(name="cross", current=Current(v_max=0.2, speed=0.2, mu=0.0, intensity=0.0, direction=np.pi / 2))
+
+
+def test_calm_tracking_is_within_2_cm():
+    m = metrics(run_tracking(make_controller("nmpc"), SIN, scenario="calm").data, t_start=5.0)
+    assert m.mean_error <= 0.02
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_chosen_solver_matches_converged_ipopt(seed):
+    rti = metrics(run_tracking(make_controller("nmpc"), SIN, scenario="paper", seed=seed).data, t_start=5.0)
+    ref = metrics(run_tracking(make_controller("nmpc", solver="ipopt", tol=1e-9, max_iter=200), SIN,
+                               scenario="paper", seed=seed).data, t_start=5.0)
+    assert rti.mean_error == pytest.approx(ref.mean_error, rel=0.05)
+
+
+def test_offset_free_halves_the_error_under_a_cross_current():
+    nominal = metrics(run_tracking(make_controller("nmpc"), SIN, scenario=CROSS).data, t_start=5.0)
+    offset_free = metrics(run_tracking(make_controller("nmpc-offset-free"), SIN, scenario=CROSS).data, t_start=5.0)
+    assert offset_free.mean_error <= 0.5 * nominal.mean_error
+
+
+def test_a_failed_solve_applies_the_shifted_plan_and_is_logged():
+    ctrl = make_controller("nmpc")
+    ctrl.reset(ControlContext(VesselParams(), SIN))
+    q = np.array([*SIN(0.0)[:3], 0, 0, 0])
+    ctrl.act(0.0, q)
+    plan = ctrl._plan.copy()
+    ctrl.fail_next = 2
+    f1 = ctrl.act(0.1, q)
+    assert ctrl.status == "error: injected solver failure"
+    f2 = ctrl.act(0.2, q)
+    np.testing.assert_array_equal(f1, plan[1])
+    np.testing.assert_array_equal(f2, plan[2])
+    ctrl.act(0.3, q)
+    assert ctrl.status == "ok"
+
+
+def test_a_run_survives_solver_failures():
+    class Flaky(type(make_controller("nmpc"))):
+        def act(self, t, q):
+            if abs(t - 10.0) < 1e-9:
+                self.fail_next = 5
+            return super().act(t, q)
+
+    log = run_tracking(Flaky(NMPCSettings()), SIN, scenario="calm", duration=20)
+    status = log.data["solver_status"]
+    assert (status == "error: injected solver failure").sum() == 5 and (status == "ok").sum() == 195
+    assert metrics(log.data, t_start=5.0).mean_error < 0.02
+
+
+def test_prediction_model_equals_the_simulator():
+    rng = np.random.default_rng(0)
+    p = VesselParams(m11=20, d33=2.0)
+    step = casadi_rk4_step(None, 0.1, parametric=True)
+    for _ in range(20):
+        q0 = rng.normal(size=6)
+        f = rng.uniform(-6, 6, 4)
+        sim = rollout(Simulator(p), q0, f[None])[-1, 0]
+        pred = np.array(step(q0, f, np.zeros(3), np.zeros(2), casadi_params_vector(p))).ravel()
+        np.testing.assert_allclose(pred, sim, atol=1e-12)
+
+
+def test_settings_file_and_errors(tmp_path):
+    path = tmp_path / "nmpc.json"
+    path.write_text(json.dumps({"horizon": 20, "q_pos": 5.0}))
+    s = NMPCSettings.from_file(path, solver="ipopt")
+    assert (s.horizon, s.q_pos, s.solver) == (20, 5.0, "ipopt")
+    path.write_text(json.dumps({"horizn": 20}))
+    with pytest.raises(InputError, match="unknown keys horizn"):
+        NMPCSettings.from_file(path)
+    with pytest.raises(InputError, match="unknown NMPC solver 'acados'; use one of fatrop, sqp-rti, ipopt"):
+        NMPCSettings(solver="acados")
+
+
+def test_track_cli_logs_status_and_compute_time(tmp_path):
+    out = tmp_path / "n.parquet"
+    res = CliRunner().invoke(app, ["track", "--controller", "nmpc-offset-free", "--horizon", "20", "--duration", "5",
+                                   "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    log = read_log(out)
+    assert (log.data["solver_status"] == "ok").all() and (log.data["compute_time_s"] > 0).all()
+    assert log.meta["controller"]["name"] == "nmpc-offset-free" and log.meta["controller"]["settings"]["horizon"] == 20
