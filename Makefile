@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py
 	$(PY) benchmarks/bench_identify.py
 	$(PY) benchmarks/bench_nmpc.py
+	$(PY) benchmarks/bench_drl.py
 
 clean:
 	rm -rf $(VENV) out runs benchmarks/results *.egg-info

@@ -7,7 +7,6 @@ stderr and exit code 2; nothing else in the package imports typer or rich.
 from __future__ import annotations
 
 import functools
-import sys
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -47,7 +46,7 @@ def _one_line_errors(fn: Callable) -> Callable:
 @app.command()
 @_one_line_errors
 def track(
-    controller: str = typer.Option("pid", "--controller", "-c", help="pid | excitation | nmpc | nmpc-offset-free"),
+    controller: str = typer.Option("pid", "--controller", "-c", help="pid | excitation | nmpc | nmpc-offset-free | drl"),
     trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", help="sinusoid | c-curve | line | random-sinusoid"),
     scenario: str = typer.Option("calm", "--scenario", "-s", help="calm | paper | FILE.json"),
     seed: int = typer.Option(0, help="Seeds disturbances, noise and the controller's randomness."),
@@ -57,6 +56,7 @@ def track(
     nmpc_config: Optional[Path] = typer.Option(None, help="JSON file of NMPC settings (horizon, weights, solver, ...)."),
     horizon: Optional[int] = typer.Option(None, help="NMPC horizon in steps of 0.1 s [default: 40]."),
     solver: Optional[str] = typer.Option(None, help="NMPC solver: sqp-rti | fatrop | ipopt [default: sqp-rti]."),
+    policy: Optional[Path] = typer.Option(None, help="TorchScript policy for --controller drl [default: the shipped one]."),
 ) -> None:
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .controllers import make_controller
@@ -68,12 +68,19 @@ def track(
 
     if duration is not None and duration <= 0:
         raise _input_error(f"--duration must be > 0 s, got {duration:g}")
-    ctrl = make_controller(controller, **_nmpc_options(controller, nmpc_config, horizon, solver))
+    options = _nmpc_options(controller, nmpc_config, horizon, solver)
+    if policy is not None:
+        if controller != "drl":
+            raise _input_error(f"--policy applies to --controller drl, not '{controller}'")
+        options["policy"] = policy
+    ctrl = make_controller(controller, **options)
     traj = make_trajectory(trajectory, seed=seed)
     sc = load_scenario(scenario)
     params = load_vessel(vessel)
     log = run_tracking(ctrl, traj, params=params, scenario=sc, seed=seed, duration=duration)
-    log.meta["command"] = " ".join(["asvctl", *sys.argv[1:]]) if sys.argv and "asvctl" in sys.argv[0] else None
+    log.meta["command"] = _command("track", controller=controller, trajectory=trajectory, scenario=scenario, seed=seed,
+                                   duration=duration, vessel=vessel, out=out, nmpc_config=nmpc_config,
+                                   horizon=horizon, solver=solver, policy=policy)
     write_log(out, log.data, log.meta)
     m = metrics(log.data)
     table = Table(title=f"asvctl track: {controller} on {trajectory} ({sc.name}, seed {seed})", show_header=True)
@@ -111,6 +118,76 @@ def identify(
     for note in res.notes:
         console.print(f"note: {note}")
     console.print(f"vessel file written to {out}")
+
+
+@app.command()
+@_one_line_errors
+def train(
+    episodes: int = typer.Option(3000, help="Training episodes (the paper: about 3000)."),
+    reward: str = typer.Option("paper", help="paper (five terms) | simple (position + heading, the ablation)."),
+    scenario: str = typer.Option("paper", help="Training disturbances: calm | paper | FILE.json."),
+    vessel: Optional[Path] = typer.Option(None, help="Vessel file; Roboat defaults without it."),
+    seed: int = typer.Option(0, help="Seeds the environment, exploration noise and networks."),
+    obs_noise: Optional[float] = typer.Option(None, help="Training measurement-noise std on all six state components [default: the scenario's]."),
+    batch_size: int = typer.Option(64, help="DDPG minibatch size."),
+    eval_every: int = typer.Option(100, help="Evaluate on the held-out trajectories every this many episodes."),
+    threads: int = typer.Option(1, help="torch threads."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Run folder [default: runs/<reward>-seed<seed>]."),
+    resume: Optional[Path] = typer.Option(None, help="Continue the run in this folder for --episodes more episodes."),
+) -> None:
+    """Train a DDPG tracking policy and export it as TorchScript (run folder: config, curve, policies)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .rl.train import TrainConfig, train as run_train
+
+    if resume is not None:
+        import json as _json
+
+        if not (resume / "config.json").is_file() or not (resume / "model_last.zip").is_file():
+            raise _input_error(f"--resume {resume}: not a run folder (needs config.json and model_last.zip)")
+        from dataclasses import replace
+
+        cfg = replace(TrainConfig.from_dict(_json.loads((resume / "config.json").read_text())), episodes=episodes)
+        run_dir = resume
+    else:
+        cfg = TrainConfig(episodes=episodes, reward=reward, scenario=scenario,
+                          vessel=str(vessel) if vessel else None, seed=seed, obs_noise=obs_noise,
+                          batch_size=batch_size, eval_every=eval_every, threads=threads)
+        run_dir = out or Path("runs") / f"{reward}-seed{seed}"
+    from .disturbances import load_scenario
+    from .model import load_vessel
+
+    load_scenario(cfg.scenario), load_vessel(cfg.vessel)  # fail fast on bad names/files
+    command = _command("train", episodes=episodes, reward=cfg.reward, scenario=cfg.scenario, vessel=cfg.vessel,
+                       seed=cfg.seed, obs_noise=cfg.obs_noise, batch_size=cfg.batch_size, eval_every=cfg.eval_every,
+                       threads=cfg.threads, out=None if resume else run_dir, resume=resume)
+    with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task("train", total=cfg.episodes, info="")
+        window: list[float] = []
+        last_eval = [float("nan")]
+
+        def progress(row: dict) -> None:
+            window.append(row["return"])
+            del window[:-20]
+            if row["eval_mean_error"] == row["eval_mean_error"]:
+                last_eval[0] = row["eval_mean_error"]
+            bar.update(task, advance=1, info=f"steps {row['steps']}  mean return {sum(window) / len(window):.1f}  "
+                                              f"eval error {last_eval[0]:.3f} m")
+
+        res = run_train(cfg, run_dir, resume=resume is not None, command=command, progress=progress)
+    state = "interrupted, checkpoint saved" if res.interrupted else "done"
+    console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; "
+                  f"best eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}")
+
+
+def _command(name: str, **options) -> str:
+    """The resolved command line (every option that is set), recorded in run folders and logs."""
+    parts = ["asvctl", name]
+    for key, value in options.items():
+        if value is not None:
+            parts += [f"--{key.replace('_', '-')}", str(value)]
+    return " ".join(parts)
 
 
 def _nmpc_options(controller: str, config: Optional[Path], horizon: Optional[int], solver: Optional[str]) -> dict:

@@ -59,6 +59,8 @@ class Trajectory:
         """Reference state ``q_d = [x_d, y_d, psi_d, u_d, v_d, r_d]``, shape ``t.shape + (6,)``."""
         (x, y), (dx, dy), (ddx, ddy) = self.path(t)
         speed2 = dx * dx + dy * dy
+        if np.ndim(x) == 0:  # one time: skip the array machinery (controllers call this every step)
+            return np.array([x, y, math.atan2(dy, dx), math.sqrt(speed2), 0.0, (dx * ddy - dy * ddx) / speed2])
         out = np.stack(np.broadcast_arrays(
             x, y, np.arctan2(dy, dx), np.sqrt(speed2), np.zeros_like(x), (dx * ddy - dy * ddx) / speed2), axis=-1)
         return out

@@ -11,7 +11,7 @@ runner = CliRunner()
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--controller", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free"),
+    (["--controller", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl"),
     (["--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line, random-sinusoid"),
     (["--scenario", "storm"], "error: unknown scenario 'storm'; use one of calm, paper or a .json file"),
     (["--duration", "-1"], "error: --duration must be > 0 s, got -1"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..errors import InputError
 from .base import ControlContext, Controller
 
-CONTROLLER_NAMES = ("pid", "excitation", "nmpc", "nmpc-offset-free")
+CONTROLLER_NAMES = ("pid", "excitation", "nmpc", "nmpc-offset-free", "drl")
 
 
 def make_controller(name: str, **options) -> Controller:
@@ -18,6 +18,10 @@ def make_controller(name: str, **options) -> Controller:
         from .excitation import ExcitationController, ExcitationSettings
 
         return ExcitationController(ExcitationSettings(**options) if options else None)
+    if name == "drl":
+        from .policy import PolicyController
+
+        return PolicyController(**options)
     if name in ("nmpc", "nmpc-offset-free"):
         from dataclasses import replace
 

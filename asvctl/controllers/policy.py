@@ -1,0 +1,80 @@
+"""The ``drl`` controller: a TorchScript policy written by ``asvctl train``.
+
+The observation is built by the same :class:`asvctl.rl.observation.ObservationBuilder`
+the training environment uses; the policy's metadata (observation layout, f_max)
+is checked against it before the run, and a mismatch is refused.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PolicyError
+from .base import ControlContext, Controller
+
+DEFAULT_POLICY = "default-policy.pt"
+
+
+def default_policy_path() -> Path:
+    """The policy shipped in ``asvctl/data``."""
+    return Path(str(resources.files("asvctl") / "data" / DEFAULT_POLICY))
+
+
+class PolicyController(Controller):
+    name = "drl"
+
+    def __init__(self, policy: str | Path | None = None, threads: int = 1):
+        from ..rl.export import load_policy
+
+        self.path = Path(policy) if policy is not None else default_policy_path()
+        if policy is None and not self.path.is_file():
+            raise PolicyError(f"no default policy is shipped at {self.path}; pass --policy FILE")
+        self.module, self.meta = load_policy(self.path)
+        self.threads = threads
+
+    def reset(self, ctx: ControlContext) -> None:
+        import torch
+
+        from ..rl.observation import ObsConfig, ObservationBuilder
+
+        super().reset(ctx)
+        obs = self.meta.get("observation", {})
+        try:
+            cfg = ObsConfig(history=int(obs["history"]), integral=bool(obs["integral"]),
+                            integral_tau=float(obs["integral_tau"]))
+        except (KeyError, TypeError, ValueError):
+            raise PolicyError(f"{self.path}: metadata lacks the observation settings (history, integral)") from None
+        if obs.get("layout") != cfg.layout():
+            raise PolicyError(f"{self.path}: observation layout {obs.get('layout')} does not match this asvctl's "
+                              f"{cfg.layout()}; retrain the policy with this version")
+        f_max = float(self.meta.get("f_max", float("nan")))
+        if abs(f_max - ctx.params.f_max) > 1e-9:
+            raise PolicyError(f"{self.path}: trained for f_max = {f_max:g} N but the vessel has "
+                              f"f_max = {ctx.params.f_max:g} N; use a policy trained for this vessel")
+        if abs(float(self.meta.get("dt", ctx.dt)) - ctx.dt) > 1e-12:
+            raise PolicyError(f"{self.path}: trained at dt = {self.meta['dt']} s, run uses {ctx.dt} s")
+        torch.set_num_threads(self.threads)
+        self._torch = torch
+        self._obs = ObservationBuilder(cfg, ctx.dt)
+        self._first = True
+        self._a_prev = np.zeros(4)
+        self._f_max = f_max
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        qd = self.ctx.trajectory(t)
+        if self._first:
+            obs = self._obs.reset(q, qd)
+            self._first = False
+        else:
+            obs = self._obs(q, qd, self._a_prev)
+        with self._torch.inference_mode():
+            f = self.module(self._torch.from_numpy(obs)).numpy().astype(float)
+        self._a_prev = np.clip(f / self._f_max, -1.0, 1.0)
+        return f
+
+    def settings(self) -> dict:
+        return {"policy": str(self.path), "trained": {k: self.meta.get(k) for k in ("seed", "reward", "scenario",
+                                                                                     "episodes", "obs_noise")}}

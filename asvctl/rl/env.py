@@ -1,0 +1,138 @@
+"""Gymnasium environment for trajectory tracking (``asvctl/Tracking-v0``)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..disturbances import Scenario, load_scenario
+from ..model import VesselParams, load_vessel
+from ..sim import DT, Simulator
+from ..trajectories import Trajectory, make_trajectory, random_sinusoid
+from .observation import ObsConfig, ObservationBuilder
+from .reward import RewardConfig, reward
+
+
+class TrackingEnv(gym.Env):
+    """
+    ## Description
+
+    A four-thruster holonomic surface vessel (default: the MIT quarter-scale
+    Roboat) must follow a reference trajectory under wind, waves, current and
+    measurement noise, in the asvctl simulator (10 Hz control, RK4).
+
+    ## Action Space
+
+    ``Box(-1, 1, (4,), float32)``: the four thrusts divided by ``f_max``.
+
+    | Num | Action | Unit |
+    |-----|--------|------|
+    | 0 | left thruster f1 / f_max | - |
+    | 1 | right thruster f2 / f_max | - |
+    | 2 | bow thruster f3 / f_max | - |
+    | 3 | stern thruster f4 / f_max | - |
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (14 H + 2,), float32)`` (``+ 2`` with the error integral), built by
+    :class:`asvctl.rl.observation.ObservationBuilder` from the *measured* state; frames newest first.
+
+    | Num (frame k) | Observation | Unit |
+    |-----|-------------|------|
+    | 0, 1 | position error p_d - p in the body frame | m |
+    | 2, 3 | sin, cos of the heading error psi_d - psi | - |
+    | 4-6 | body velocities u, v, r | m/s, m/s, rad/s |
+    | 7-9 | reference velocities u_d, v_d, r_d | m/s, m/s, rad/s |
+    | 10-13 | previous action | - |
+    | last 2 | leaky integral of the position error, body frame | m s |
+
+    ## Rewards
+
+    The paper's five-term reward (:mod:`asvctl.rl.reward`), or its two-term ``simple``
+    ablation, computed on the true state; -25 when the position error exceeds 1 m.
+
+    ## Starting State
+
+    A trajectory of the chosen family (``random-sinusoid``: random amplitude, wavelength,
+    speed and direction); the vessel starts at rest within 0.2 m of its first point, with a
+    heading within ±45° of the reference heading.
+
+    ## Episode End
+
+    Terminated when the position error exceeds ``e_bound`` (1 m); truncated after
+    ``episode_s`` (30 s, 300 steps).
+
+    ## Arguments
+
+    ``gymnasium.make("asvctl/Tracking-v0", vessel=None, scenario="paper", trajectory="random-sinusoid",
+    reward="paper", history=2, integral=True, lookahead=0.5, episode_s=30.0, obs_noise=None)``
+
+    * ``vessel``: vessel file path or :class:`VesselParams` (Roboat defaults when None)
+    * ``scenario``: ``calm``, ``paper``, a JSON file or a :class:`Scenario`
+    * ``trajectory``: ``random-sinusoid`` or a fixed family name / :class:`Trajectory`
+    * ``obs_noise``: measurement noise std on all six state components (overrides the scenario's)
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, vessel: str | VesselParams | None = None, scenario: str | Scenario = "paper",
+                 trajectory: str | Trajectory = "random-sinusoid", reward: str = "paper", history: int = 2,
+                 integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
+                 obs_noise: float | None = None):
+        super().__init__()
+        self.params = vessel if isinstance(vessel, VesselParams) else load_vessel(vessel)
+        sc = load_scenario(scenario)
+        self.scenario = sc if obs_noise is None else sc.with_noise(obs_noise)
+        self.trajectory_spec = trajectory
+        self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead)
+        if reward not in ("paper", "simple"):
+            from ..errors import InputError
+
+            raise InputError(f"unknown reward '{reward}'; use paper or simple")
+        self.obs_cfg = ObsConfig(history=history, integral=integral)
+        self.episode_steps = int(round(episode_s / DT))
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_cfg.size,), np.float32)
+        self._sim = Simulator(self.params, self.scenario)
+        self._obs = ObservationBuilder(self.obs_cfg, DT)
+
+    def _pick_trajectory(self) -> Trajectory:
+        spec = self.trajectory_spec
+        if isinstance(spec, Trajectory):
+            return spec
+        if spec == "random-sinusoid":
+            return random_sinusoid(self.np_random)
+        return make_trajectory(spec)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        self.traj = self._pick_trajectory()
+        qd = self.traj(0.0)
+        r0, a0 = 0.2 * rng.uniform(), rng.uniform(-math.pi, math.pi)
+        q0 = np.array([qd[0] + r0 * math.cos(a0), qd[1] + r0 * math.sin(a0),
+                       qd[2] + rng.uniform(-math.pi / 4, math.pi / 4), 0.0, 0.0, 0.0])
+        self._sim.reset(q0, seed=int(rng.integers(2 ** 63)))
+        self._k = 0
+        self._f_prev = np.zeros(4)
+        return self._obs.reset(self._sim.measure()[0], qd), {}
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        f = a * self.params.f_max
+        self._sim.step(f)
+        self._k += 1
+        qd = self.traj(self._k * DT)
+        q = self._sim.state[0]
+        r, out, terms = reward(q, qd, f, self._f_prev, self.reward_cfg)
+        self._f_prev = f
+        obs = self._obs(self._sim.measure()[0], qd, a)
+        truncated = self._k >= self.episode_steps and not out
+        return obs, float(r), bool(out), bool(truncated), terms

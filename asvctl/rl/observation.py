@@ -1,0 +1,89 @@
+"""The policy's observation, shared by the training environment and the ``drl`` controller.
+
+One frame (14 numbers) at time t, from the *measured* state and the reference::
+
+    e_xb, e_yb      position error p_d - p rotated into the body frame [m]
+    sin_epsi, cos_epsi   heading error psi_d - psi
+    u, v, r         body velocities [m/s, m/s, rad/s]
+    u_d, v_d, r_d   reference velocities
+    a1..a4          previous action (thrust / f_max, in [-1, 1])
+
+The observation stacks the last ``history`` frames (newest first) and, with
+``integral=True``, appends a leaky integral of the inertial position error
+(time constant ``integral_tau`` s) rotated into the body frame (2 numbers,
+m s): the integral action a steady current needs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+FRAME = ("e_xb", "e_yb", "sin_epsi", "cos_epsi", "u", "v", "r", "u_d", "v_d", "r_d", "a1", "a2", "a3", "a4")
+
+
+@dataclass(frozen=True)
+class ObsConfig:
+    history: int = 2
+    integral: bool = True
+    integral_tau: float = 20.0
+
+    @property
+    def size(self) -> int:
+        return self.history * len(FRAME) + (2 if self.integral else 0)
+
+    def layout(self) -> list[str]:
+        names = [f"{n}[t-{k}]" for k in range(self.history) for n in FRAME]
+        return names + (["i_xb", "i_yb"] if self.integral else [])
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "layout": self.layout()}
+
+
+class ObservationBuilder:
+    """Builds observations step by step; ``reset`` at the start of a run."""
+
+    def __init__(self, cfg: ObsConfig, dt: float = 0.1):
+        self.cfg = cfg
+        self.dt = dt
+        n = len(FRAME)
+        self._out = np.zeros(cfg.size, dtype=np.float32)  # frames newest first, then the integral
+        self._n = n
+        self._ix = self._iy = 0.0
+        self._leak = math.exp(-dt / cfg.integral_tau)
+
+    def _write_frame(self, q, qd, a_prev) -> None:
+        c, s = math.cos(q[2]), math.sin(q[2])
+        ex, ey = qd[0] - q[0], qd[1] - q[1]
+        de = qd[2] - q[2]
+        self._out[:self._n] = (c * ex + s * ey, -s * ex + c * ey, math.sin(de), math.cos(de),
+                               q[3], q[4], q[5], qd[3], qd[4], qd[5], a_prev[0], a_prev[1], a_prev[2], a_prev[3])
+
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """First observation of a run (history filled with the first frame, no previous action)."""
+        self._ix = self._iy = 0.0
+        self._write_frame(q, qd, (0.0, 0.0, 0.0, 0.0))
+        n, H = self._n, self.cfg.history
+        for k in range(1, H):
+            self._out[k * n:(k + 1) * n] = self._out[:n]
+        return self._output(q)
+
+    def __call__(self, q: np.ndarray, qd: np.ndarray, a_prev: np.ndarray) -> np.ndarray:
+        """Observation after a step: measured state ``q``, reference ``qd``, previous action in [-1, 1]."""
+        n, H = self._n, self.cfg.history
+        if H > 1:
+            self._out[n:H * n] = self._out[:(H - 1) * n]
+        self._write_frame(q, qd, a_prev)
+        if self.cfg.integral:
+            self._ix = self._leak * self._ix + self.dt * (qd[0] - q[0])
+            self._iy = self._leak * self._iy + self.dt * (qd[1] - q[1])
+        return self._output(q)
+
+    def _output(self, q) -> np.ndarray:
+        if self.cfg.integral:
+            c, s = math.cos(q[2]), math.sin(q[2])
+            self._out[-2] = c * self._ix + s * self._iy
+            self._out[-1] = -s * self._ix + c * self._iy
+        return self._out.copy()

@@ -1,0 +1,106 @@
+"""The paper's five-term tracking reward (SPEC §9), as small pure functions.
+
+With ``e_p = |p - p_d|``, ``e_v = |(u - u_d, v - v_d)|``:
+
+* ``r_p = 2^(-k1 (mu e_v + 1) e_p) - 1``
+* ``r_psi = exp(-k2 e)`` if ``e <= pi/2`` else ``-exp(k2 (e - pi))``, ``e = |wrap(psi - psi_s)|``,
+  ``psi_s`` the line-of-sight heading towards the point ``L`` ahead of the reference point along its tangent
+* ``r_w = exp(-k3 |r - r_d|) - 1``
+* ``r_a = exp(-k4 sum_i |f_i(t) - f_i(t-1)|) - 1``
+* ``r_e = exp(-k5 sum_i f_i^2) - 1``
+
+``r = l1 r_p + l2 r_psi + l3 r_w + l4 r_a + l5 r_e`` while ``e_p <= e_bound``, else
+``-25`` and the episode ends. ``simple`` keeps ``l1 r_p + l2 r_psi`` (the paper's ablation).
+Thrusts ``f`` are in newtons.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward parameters (the paper's table) and the line-of-sight lookahead ``L`` [m]."""
+
+    kind: str = "paper"  # paper | simple
+    mu: float = 3.0
+    k1: float = 4.0
+    k2: float = 3.0
+    k3: float = 1.0
+    k4: float = 0.033
+    k5: float = 0.017
+    l1: float = 1.5
+    l2: float = 0.5
+    l3: float = 1.0
+    l4: float = 0.5
+    l5: float = 0.2
+    e_bound: float = 1.0
+    out_of_bound: float = -25.0
+    lookahead: float = 0.5
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def sight_heading(q: np.ndarray, qd: np.ndarray, lookahead: float) -> float:
+    """Heading from the vessel to the point ``lookahead`` ahead of the reference along its tangent."""
+    xs = qd[0] + lookahead * math.cos(qd[2])
+    ys = qd[1] + lookahead * math.sin(qd[2])
+    return math.atan2(ys - q[1], xs - q[0])
+
+
+def r_position(e_p: float, e_v: float, c: RewardConfig) -> float:
+    return 2.0 ** (-c.k1 * (c.mu * e_v + 1.0) * e_p) - 1.0
+
+
+def r_heading(e: float, c: RewardConfig) -> float:
+    e = abs(e)
+    return math.exp(-c.k2 * e) if e <= 0.5 * math.pi else -math.exp(c.k2 * (e - math.pi))
+
+
+def r_yaw_rate(r: float, r_d: float, c: RewardConfig) -> float:
+    return math.exp(-c.k3 * abs(r - r_d)) - 1.0
+
+
+def r_action(f: np.ndarray, f_prev: np.ndarray, c: RewardConfig) -> float:
+    return math.exp(-c.k4 * float(np.abs(f - f_prev).sum())) - 1.0
+
+
+def r_energy(f: np.ndarray, c: RewardConfig) -> float:
+    return math.exp(-c.k5 * float(np.dot(f, f))) - 1.0
+
+
+def reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: RewardConfig) -> tuple[float, bool, dict]:
+    """Reward of one step and whether the vessel left the bound.
+
+    Parameters
+    ----------
+    q, qd : (6,) true state and reference ``[x, y, psi, u, v, r]``
+    f, f_prev : (4,) thrust of this step and of the previous one [N]
+
+    Returns
+    -------
+    reward, out_of_bound, terms (dict of the five terms and e_p)
+    """
+    e_p = math.hypot(q[0] - qd[0], q[1] - qd[1])
+    if e_p > c.e_bound:
+        return c.out_of_bound, True, {"e_p": e_p}
+    e_v = math.hypot(q[3] - qd[3], q[4] - qd[4])
+    terms = {"r_p": r_position(e_p, e_v, c),
+             "r_psi": r_heading(wrap(q[2] - sight_heading(q, qd, c.lookahead)), c)}
+    total = c.l1 * terms["r_p"] + c.l2 * terms["r_psi"]
+    if c.kind == "paper":
+        terms["r_w"] = r_yaw_rate(q[5], qd[5], c)
+        terms["r_a"] = r_action(f, f_prev, c)
+        terms["r_e"] = r_energy(f, c)
+        total += c.l3 * terms["r_w"] + c.l4 * terms["r_a"] + c.l5 * terms["r_e"]
+    terms["e_p"] = e_p
+    return total, False, terms

@@ -1,0 +1,90 @@
+"""DRL timings: policy inference per control step and training throughput.
+
+    python benchmarks/bench_drl.py [--train-steps 3000]
+
+``policy_step_us``: median over repeats of one ``drl`` controller step
+(reference lookup, observation building, TorchScript forward, one torch
+thread). ``train_env_steps_per_s``: env steps per second of `asvctl train`
+(DDPG, one gradient step per env step, batch 64, 300-300 networks, `paper`
+scenario) measured after ``learning_starts``. Writes benchmarks/results/drl.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from asvctl.controllers import ControlContext, make_controller
+from asvctl.controllers.policy import default_policy_path
+from asvctl.model import VesselParams
+from asvctl.rl.env import TrackingEnv
+from asvctl.rl.train import TrainConfig, train
+from asvctl.trajectories import make_trajectory
+
+
+def policy_step_us(policy: Path, reps: int = 7, inner: int = 2000) -> float:
+    ctrl = make_controller("drl", policy=policy)
+    traj = make_trajectory("sinusoid")
+    ctrl.reset(ControlContext(VesselParams(), traj))
+    q = np.array([*traj(0.0)[:3], 0.0, 0.0, 0.0])
+    for k in range(200):
+        ctrl.act(0.1 * k, q)
+    times = []
+    for _ in range(reps):
+        tic = time.perf_counter()
+        for k in range(inner):
+            ctrl.act(0.1 * k, q)
+        times.append((time.perf_counter() - tic) / inner)
+    return float(np.median(times)) * 1e6
+
+
+def env_step_us(reps: int = 5, inner: int = 1000) -> float:
+    env = TrackingEnv()
+    env.reset(seed=0)
+    a = np.zeros(4, np.float32)
+    times = []
+    for _ in range(reps):
+        tic = time.perf_counter()
+        for _ in range(inner):
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        times.append((time.perf_counter() - tic) / inner)
+    return float(np.median(times)) * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--train-steps", type=int, default=3000)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        policy = default_policy_path()
+        if not policy.is_file():  # timing does not depend on the weights
+            train(TrainConfig(episodes=1, learning_starts=10, eval_every=1, eval_duration=1), Path(tmp) / "p")
+            policy = Path(tmp) / "p" / "policy.pt"
+        step_us = policy_step_us(policy)
+        cfg = TrainConfig(episodes=10 ** 6, max_steps=args.train_steps, learning_starts=1000, eval_every=10 ** 6)
+        tic = time.time()
+        res = train(cfg, Path(tmp) / "t")
+        wall = time.time() - tic
+    import pandas as pd  # noqa: F401
+
+    # steps after learning_starts over the time they took (the first 1000 random steps are cheap)
+    out = {"policy_step_us": step_us, "env_step_us": env_step_us(),
+           "train_env_steps_per_s": (res.steps - 1000) / max(res.wall_s - 1000 * env_step_us() * 1e-6, 1e-9),
+           "train_wall_s": wall, "train_steps": res.steps}
+    print(f"{'metric':<26}{'value':>12}")
+    for k, v in out.items():
+        print(f"{k:<26}{v:>12.4g}")
+    path = Path(__file__).parent / "results" / "drl.json"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,162 @@
+"""DRL: environment contracts, training smoke test with resume, export fidelity, the drl controller."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from asvctl.cli import app
+from asvctl.controllers import ControlContext, make_controller
+from asvctl.errors import PolicyError
+from asvctl.evaluate import run_tracking
+from asvctl.logs import read_log
+from asvctl.model import VesselParams
+from asvctl.rl import ENV_ID, register
+from asvctl.rl.env import TrackingEnv
+from asvctl.rl.export import export_policy, load_policy
+from asvctl.rl.train import TrainConfig, train
+from asvctl.trajectories import make_trajectory
+
+runner = CliRunner()
+
+
+def test_env_passes_both_checkers():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    register()
+    env = gym.make(ENV_ID).unwrapped
+    check_env(env, skip_render_check=True)
+    sb3_check_env(TrackingEnv(), warn=False)
+
+
+def _rollout(seed, steps=80):
+    env = TrackingEnv()
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(0)
+    out = [obs]
+    for _ in range(steps):
+        obs, r, term, trunc, _ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        out.append(np.append(obs, r))
+        if term or trunc:
+            break
+    return out
+
+
+def test_seeded_reset_and_step_are_deterministic():
+    a, b, c = _rollout(3), _rollout(3), _rollout(4)
+    assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_episode_ends_out_of_bound_with_minus_25():
+    env = TrackingEnv(scenario="calm")
+    env.reset(seed=0)
+    for _ in range(300):
+        _, r, term, trunc, info = env.step(np.array([1, 1, 1, 1], np.float32))  # full ahead, off the path
+        if term:
+            break
+    assert term and r == -25.0 and info["e_p"] > 1.0 and not trunc
+
+
+def test_calm_episode_truncates_at_30_s():
+    env = TrackingEnv(scenario="calm", trajectory="line")
+    env.reset(seed=0)
+    n = 0
+    while True:
+        n += 1
+        _, _, term, trunc, _ = env.step(np.zeros(4, np.float32))  # drifts slowly; line at 0.2 m/s leaves it behind
+        if term or trunc:
+            break
+    assert (term and n < 300) or (trunc and n == 300)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("run") / "r"
+    res = runner.invoke(app, ["train", "--episodes", "3", "--eval-every", "3", "--out", str(run), "--seed", "1"])
+    assert res.exit_code == 0, res.output
+    return run
+
+
+def test_train_writes_a_complete_run_folder(tiny_run):
+    for name in ("config.json", "command.txt", "versions.json", "learning_curve.parquet", "policy.pt",
+                 "policy_last.pt", "model_last.zip"):
+        assert (tiny_run / name).is_file(), name
+    import pandas as pd
+
+    curve = pd.read_parquet(tiny_run / "learning_curve.parquet")
+    assert list(curve["episode"]) == [1, 2, 3] and curve["eval_mean_error"].notna().iloc[-1]
+    assert json.loads((tiny_run / "config.json").read_text())["seed"] == 1
+    assert "asvctl train --episodes 3" in (tiny_run / "command.txt").read_text()
+    assert (tiny_run / "policy.pt").stat().st_size < 1_000_000
+
+
+def test_resume_continues_the_step_count(tiny_run):
+    import pandas as pd
+
+    before = pd.read_parquet(tiny_run / "learning_curve.parquet")
+    res = runner.invoke(app, ["train", "--episodes", "2", "--resume", str(tiny_run)])
+    assert res.exit_code == 0, res.output
+    after = pd.read_parquet(tiny_run / "learning_curve.parquet")
+    assert list(after["episode"]) == [1, 2, 3, 4, 5]
+    assert after["steps"].iloc[3] > before["steps"].iloc[-1]
+
+
+def test_exported_policy_equals_the_sb3_actor(tmp_path):
+    from stable_baselines3 import DDPG
+
+    env = TrackingEnv()
+    model = DDPG("MlpPolicy", env, policy_kwargs={"net_arch": [300, 300]}, seed=0, device="cpu")
+    meta = {"f_max": 6.0, "observation": env.obs_cfg.to_dict(), "dt": 0.1}
+    export_policy(model, tmp_path / "p.pt", meta)
+    scripted = torch.jit.load(str(tmp_path / "p.pt"))
+    obs = np.random.default_rng(0).normal(size=(64, env.observation_space.shape[0])).astype(np.float32)
+    ours = scripted(torch.from_numpy(obs)).detach().numpy()
+    sb3 = np.stack([model.predict(o, deterministic=True)[0] for o in obs]) * 6.0
+    np.testing.assert_allclose(ours, sb3, atol=1e-6)
+    _, back = load_policy(tmp_path / "p.pt")
+    assert back["schema"] == "asvctl.policy/1" and back["f_max"] == 6.0
+
+
+def test_drl_controller_runs_and_refuses_mismatches(tiny_run, tmp_path):
+    out = tmp_path / "d.parquet"
+    res = runner.invoke(app, ["track", "--controller", "drl", "--policy", str(tiny_run / "policy.pt"),
+                              "--duration", "5", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert read_log(out).meta["controller"]["name"] == "drl"
+    ctrl = make_controller("drl", policy=tiny_run / "policy.pt")
+    with pytest.raises(PolicyError, match=r"trained for f_max = 6 N but the vessel has f_max = 4 N"):
+        ctrl.reset(ControlContext(VesselParams(f_max=4.0), make_trajectory("sinusoid")))
+    # a policy whose observation layout differs is refused
+    module, meta = load_policy(tiny_run / "policy.pt")
+    meta["observation"]["layout"] = meta["observation"]["layout"][:-1]
+    torch.jit.save(module, str(tmp_path / "bad.pt"), _extra_files={"asvctl.json": json.dumps(meta)})
+    with pytest.raises(PolicyError, match="observation layout"):
+        make_controller("drl", policy=tmp_path / "bad.pt").reset(
+            ControlContext(VesselParams(), make_trajectory("sinusoid")))
+    res = runner.invoke(app, ["track", "--controller", "drl", "--policy", str(tmp_path / "none.pt")])
+    assert res.exit_code == 2 and "does not exist" in res.output
+    (tmp_path / "junk.pt").write_text("junk")
+    res = runner.invoke(app, ["track", "--controller", "drl", "--policy", str(tmp_path / "junk.pt")])
+    assert res.exit_code == 2 and "is not a TorchScript policy" in res.output
+
+
+def test_drl_controller_reproduces_the_env_observation(tiny_run):
+    """The controller's observation equals the env's when both see the same states."""
+    ctrl = make_controller("drl", policy=tiny_run / "policy.pt")
+    log = run_tracking(ctrl, make_trajectory("sinusoid"), scenario="calm", duration=3)
+    env = TrackingEnv(scenario="calm", trajectory="sinusoid")
+    env.reset(seed=0)
+    # replay the logged thrusts through the env from the same start state
+    env._sim.reset(np.array([*make_trajectory("sinusoid")(0.0)[:3], 0, 0, 0]))
+    obs = env._obs.reset(env._sim.measure()[0], env.traj(0.0))
+    module, _ = load_policy(tiny_run / "policy.pt")
+    f_log = log.data[["f1", "f2", "f3", "f4"]].to_numpy()
+    for k in range(len(f_log) - 1):
+        f = module(torch.from_numpy(obs)).detach().numpy()
+        np.testing.assert_allclose(f, f_log[k], atol=1e-5)
+        obs, *_ = env.step((f / 6.0).astype(np.float32))
