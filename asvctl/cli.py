@@ -181,6 +181,56 @@ def train(
                   f"best eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}")
 
 
+@app.command()
+@_one_line_errors
+def compare(
+    controllers: list[str] = typer.Argument(..., help="Controllers to compare: drl, nmpc, nmpc-offset-free, pid."),
+    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", help="sinusoid | c-curve | line"),
+    scenario: str = typer.Option("paper", "--scenario", "-s", help="calm | paper | FILE.json"),
+    repeats: int = typer.Option(3, help="Repeats; each repeat draws one disturbance/noise realisation for all controllers."),
+    seed: int = typer.Option(0, help="Base seed of the repeats."),
+    policy: Optional[Path] = typer.Option(None, help="TorchScript policy for drl [default: the shipped one]."),
+    vessel: Optional[Path] = typer.Option(None, help="Vessel file (simulated vessel and controllers' model)."),
+    duration: Optional[float] = typer.Option(None, help="Seconds per run [default: the trajectory's own]."),
+    out: Path = typer.Option(Path("out/compare"), "--out", "-o", help="Folder for logs, summary and settings."),
+) -> None:
+    """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics."""
+    from .evaluate import compare as run_compare
+
+    with console.status("running") as status:
+        res = run_compare(controllers, trajectory, scenario=scenario, repeats=repeats, seed=seed, policy=policy,
+                          vessel=vessel, out_dir=out, duration=duration,
+                          progress=lambda row: status.update(f"{row['controller']} repeat {row['repeat']} done"))
+    first = res.summary.iloc[0]
+    table = Table(title=f"asvctl compare on {trajectory} ({scenario}, {repeats} repeats; ratio to {first['controller']})")
+    cols = [("mean error [m]", "mean_error", "{:.4f}"), ("RMSE [m]", "rmse", "{:.4f}"),
+            ("heading RMSE [rad]", "heading_rmse", "{:.4f}"), ("E_ave [N]", "e_ave", "{:.3f}"),
+            ("compute median [ms]", "compute_median_s", "{:.3f}"), ("compute p99 [ms]", "compute_p99_s", "{:.3f}")]
+    table.add_column("controller")
+    for title, _, _ in cols:
+        table.add_column(title, justify="right")
+    for _, row in res.summary.iterrows():
+        cells = []
+        for _, key, fmt in cols:
+            scale = 1e3 if key.startswith("compute") else 1.0
+            ratio = row[key] / first[key] if first[key] else float("nan")
+            cells.append(f"{fmt.format(row[key] * scale)} ({ratio:.2f}x)")
+        table.add_row(row["controller"], *cells)
+    console.print(table)
+    console.print(f"logs, summary.parquet/csv and settings.json in {out}")
+
+
+@app.command()
+@_one_line_errors
+def report(folder: Path = typer.Argument(..., help="A folder written by `asvctl compare`.")) -> None:
+    """Figures (PNG), report.html (images embedded) and report.md from a compare folder."""
+    from .report import report as run_report
+
+    files = run_report(folder)
+    console.print(f"report written to {files['html']} (and {files['md'].name}, "
+                  f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})")
+
+
 def _command(name: str, **options) -> str:
     """The resolved command line (every option that is set), recorded in run folders and logs."""
     parts = ["asvctl", name]

@@ -117,3 +117,99 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, params: Vess
                      trajectory=trajectory.to_dict(), scenario=scenario.to_dict(), seed=int(seed),
                      vessel=params.to_dict(), duration=duration, dt=dt)
     return Log(pd.DataFrame(cols), meta)
+
+
+# ---------------------------------------------------------------------------
+# compare
+# ---------------------------------------------------------------------------
+
+COMPARE_CONTROLLERS = ("drl", "nmpc", "nmpc-offset-free", "pid")
+COMPARE_TRAJECTORIES = ("sinusoid", "c-curve", "line")
+SUMMARY_METRICS = ("mean_error", "rmse", "heading_rmse", "e_ave", "compute_median_s", "compute_p99_s")
+
+
+@dataclass
+class CompareResult:
+    """Per-run metrics (``runs``), their mean over repeats per controller (``summary``), and the output folder."""
+
+    runs: pd.DataFrame
+    summary: pd.DataFrame
+    out_dir: Any
+    settings: dict
+
+
+def repeat_seed(seed: int, repeat: int) -> int:
+    """The disturbance/noise seed of one repeat; every controller of the repeat gets the same one."""
+    return int(np.random.SeedSequence([seed, repeat]).generate_state(1)[0])
+
+
+def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: str = "paper", repeats: int = 3,
+            seed: int = 0, policy=None, vessel=None, out_dir="out/compare", duration: float | None = None,
+            controller_factory=None, progress=None) -> CompareResult:
+    """Run ``controllers`` side by side on ``trajectory`` under common random numbers.
+
+    Writes ``<controller>-<trajectory>-<repeat>.parquet`` for every run, ``summary.parquet`` and
+    ``summary.csv`` (one row per run, then one ``aggregate`` row per controller: the mean over
+    repeats) and ``settings.json`` into ``out_dir``; files are written under temporary names first.
+    """
+    import json
+    import os
+    from pathlib import Path
+
+    from .controllers import make_controller
+    from .errors import InputError
+    from .logs import write_log
+    from .model import load_vessel
+    from .trajectories import make_trajectory
+
+    if not controllers:
+        raise InputError("name at least one controller; use any of " + ", ".join(COMPARE_CONTROLLERS))
+    bad = [c for c in controllers if c not in COMPARE_CONTROLLERS]
+    if bad:
+        raise InputError(f"unknown controller '{bad[0]}'; use any of {', '.join(COMPARE_CONTROLLERS)}")
+    if len(set(controllers)) != len(controllers):
+        raise InputError("each controller may be named once")
+    if trajectory not in COMPARE_TRAJECTORIES:
+        raise InputError(f"unknown trajectory '{trajectory}'; use one of {', '.join(COMPARE_TRAJECTORIES)}")
+    if repeats < 1:
+        raise InputError(f"--repeats must be at least 1, got {repeats}")
+    sc = load_scenario(scenario)
+    params = load_vessel(vessel)
+    traj = make_trajectory(trajectory)
+
+    def build(name):
+        if controller_factory is not None:
+            return controller_factory(name)
+        return make_controller(name, policy=policy) if name == "drl" else make_controller(name)
+
+    built = {name: build(name) for name in controllers}  # fail on a bad policy before any run
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for r in range(repeats):
+        s = repeat_seed(seed, r)
+        for name, ctrl in built.items():
+            log = run_tracking(ctrl, traj, params=params, scenario=sc, seed=s, duration=duration)
+            log.meta["repeat"] = r
+            write_log(out / f"{name}-{trajectory}-{r}.parquet", log.data, log.meta)
+            rows.append({"controller": name, "repeat": r, "seed": s, **metrics(log.data).as_dict()})
+            if progress:
+                progress(rows[-1])
+    runs = pd.DataFrame(rows)
+    agg = runs.groupby("controller", sort=False)[list(SUMMARY_METRICS)].mean().reset_index()
+    agg.insert(1, "repeat", "aggregate")
+    agg.insert(2, "seed", -1)
+    table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
+    settings = {"schema": "asvctl.compare/1", "controllers": list(controllers), "trajectory": traj.to_dict(),
+                "trajectory_name": trajectory, "scenario": sc.to_dict(), "repeats": repeats, "seed": seed,
+                "repeat_seeds": [repeat_seed(seed, r) for r in range(repeats)], "vessel": params.to_dict(),
+                "vessel_file": None if vessel is None else str(vessel),
+                "policy": str(getattr(built.get("drl"), "path", "")) or None,
+                "controller_settings": {n: c.settings() for n, c in built.items()}}
+    for name, writer in (("summary.parquet", lambda p: table.to_parquet(p, index=False)),
+                         ("summary.csv", lambda p: table.to_csv(p, index=False)),
+                         ("settings.json", lambda p: Path(p).write_text(json.dumps(settings, indent=2, default=str)))):
+        tmp = out / f".{name}.tmp"
+        writer(tmp)
+        os.replace(tmp, out / name)
+    return CompareResult(runs, agg, out, settings)

@@ -1,0 +1,117 @@
+"""compare and report: metrics recomputed from the logs, common random numbers, report files, bad input."""
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from asvctl.cli import app
+from asvctl.logs import read_log
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp")
+    res = runner.invoke(app, ["compare", "pid", "nmpc", "--trajectory", "sinusoid", "--repeats", "2",
+                              "--duration", "15", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "ratio to pid" in res.output
+    return out
+
+
+def test_summary_metrics_match_an_independent_recomputation(folder):
+    summary = pd.read_parquet(folder / "summary.parquet")
+    runs = summary[summary["repeat"] != "aggregate"]
+    for _, row in runs.iterrows():
+        d = pd.read_parquet(folder / f"{row.controller}-sinusoid-{row['repeat']}.parquet")
+        ex, ey = d.x.to_numpy() - d.x_ref.to_numpy(), d.y.to_numpy() - d.y_ref.to_numpy()
+        e = np.sqrt(ex ** 2 + ey ** 2)
+        dpsi = np.angle(np.exp(1j * (d.psi.to_numpy() - d.psi_ref.to_numpy())))
+        f = d[["f1", "f2", "f3", "f4"]].to_numpy()
+        assert row.mean_error == pytest.approx(e.mean(), rel=1e-12)
+        assert row.rmse == pytest.approx(np.sqrt((e ** 2).mean()), rel=1e-12)
+        assert row.heading_rmse == pytest.approx(np.sqrt((dpsi ** 2).mean()), rel=1e-9)
+        assert row.e_ave == pytest.approx(np.sqrt(np.abs(f).sum(axis=1).mean()), rel=1e-12)
+        assert row.compute_median_s == pytest.approx(np.median(d.compute_time_s), rel=1e-12)
+    agg = summary[summary["repeat"] == "aggregate"].set_index("controller")
+    for c in ("pid", "nmpc"):
+        assert agg.loc[c, "mean_error"] == pytest.approx(runs[runs.controller == c].mean_error.mean(), rel=1e-12)
+    csv = pd.read_csv(folder / "summary.csv")
+    assert len(csv) == len(summary) == 6
+
+
+def _draws(folder, ctrl, r):
+    d = read_log(folder / f"{ctrl}-sinusoid-{r}.parquet").data
+    speed = np.hypot(d.current_u, d.current_v)  # the current's speed and inertial direction do not depend on the vessel
+    direction = np.angle(np.exp(1j * (d.psi + np.arctan2(d.current_v, d.current_u))))
+    noise = np.column_stack([d[f"{c}_meas"] - d[c] for c in ("x", "y", "u", "v", "r")]
+                            + [np.angle(np.exp(1j * (d.psi_meas - d.psi)))])
+    return speed.to_numpy(), direction, noise
+
+
+def test_common_random_numbers_within_a_repeat_and_not_across(folder):
+    for r in (0, 1):
+        s_pid, d_pid, n_pid = _draws(folder, "pid", r)
+        s_mpc, d_mpc, n_mpc = _draws(folder, "nmpc", r)
+        np.testing.assert_allclose(s_pid, s_mpc, atol=1e-12)
+        moving = s_pid > 1e-3  # the direction of a (near-)zero current is numerically meaningless
+        assert moving.sum() > 0.5 * len(moving)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (d_pid - d_mpc)))[moving], 0, atol=1e-9)
+        np.testing.assert_allclose(n_pid, n_mpc, atol=1e-9)
+    s0, d0, n0 = _draws(folder, "pid", 0)
+    s1, d1, n1 = _draws(folder, "pid", 1)
+    assert np.abs(s0 - s1).max() > 1e-3 and np.abs(n0 - n1).max() > 1e-3
+
+
+def test_settings_record_the_run(folder):
+    s = json.loads((folder / "settings.json").read_text())
+    assert s["controllers"] == ["pid", "nmpc"] and s["repeats"] == 2 and s["scenario"]["name"] == "paper"
+    assert len(set(s["repeat_seeds"])) == 2
+
+
+def test_report_writes_figures_html_and_markdown(folder):
+    res = runner.invoke(app, ["report", str(folder)])
+    assert res.exit_code == 0, res.output
+    for name in ("trajectories.png", "error.png", "thrust.png", "metrics.png", "report.html", "report.md"):
+        assert (folder / name).stat().st_size > 1000, name
+    page = (folder / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 4 and "src=\"trajectories.png\"" not in page
+    md = (folder / "report.md").read_text()
+    assert "| paper: nmpc | 0.1460 |" in md and "| pid |" in md
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
+def test_report_html_loads_all_images_in_headless_chromium(folder, tmp_path):
+    runner.invoke(app, ["report", str(folder)])
+    dom = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                          "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                          f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000", "--dump-dom",
+                          (folder / "report.html").as_uri()], capture_output=True, text=True, timeout=120)
+    assert 'data-images-loaded="true"' in dom.stdout and 'data-image-count="4"' in dom.stdout, dom.stderr[-2000:]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["compare", "pid", "lqr"], "error: unknown controller 'lqr'; use any of drl, nmpc, nmpc-offset-free, pid"),
+    (["compare", "pid", "--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line"),
+    (["compare", "drl", "--policy", "missing.pt"], "error: policy file missing.pt does not exist; pass --policy with a file written by `asvctl train`"),
+])
+def test_compare_bad_input(tmp_path, args, message):
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and message in " ".join(res.output.split())
+    assert not (tmp_path / "o" / "summary.parquet").exists()
+
+
+def test_report_refuses_empty_and_foreign_folders(tmp_path):
+    res = runner.invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 2 and "is not a compare folder" in " ".join(res.output.split())
+    (tmp_path / "settings.json").write_text('{"schema": "something/else"}')
+    res = runner.invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 2 and "is not a compare folder" in " ".join(res.output.split())
+    res = runner.invoke(app, ["report", str(tmp_path / "nope")])
+    assert res.exit_code == 2 and "is not a folder" in " ".join(res.output.split())
