@@ -55,3 +55,20 @@ def make_paper():
     from asvctl.disturbances import SCENARIOS
 
     return SCENARIOS["paper"]
+
+
+@pytest.mark.parametrize("scenario", ["calm", "paper"])
+def test_compiled_kernel_equals_the_numpy_path(scenario):
+    from asvctl.compiled import c_compiler
+    from asvctl.disturbances import load_scenario
+
+    if c_compiler() is None:
+        pytest.skip("no C compiler: the simulator runs the NumPy path only")
+    rng = np.random.default_rng(5)
+    q0 = rng.normal(size=(16, 6)) * [1, 1, 1, 0.3, 0.3, 0.3]
+    f = rng.uniform(-6, 6, size=(60, 16, 4))
+    sc = load_scenario(scenario)
+    a = rollout(Simulator(scenario=sc, n=16, backend="numpy"), q0, f, seed=2)
+    b = rollout(Simulator(scenario=sc, n=16, backend="compiled"), q0, f, seed=2)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    assert Simulator(n=16)._kernel is not None  # auto picks the kernel when it can

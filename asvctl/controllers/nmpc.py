@@ -123,51 +123,22 @@ def _nlp(N: int, dt: float) -> dict:
     return {"x": W, "f": J, "g": ca.vec(g), "p": P}
 
 
-def _cache_dir() -> Path:
-    import os
-
-    return Path(os.environ.get("ASVCTL_CACHE_DIR", Path.home() / ".cache" / "asvctl"))
-
-
 def _compiled_library(solver, tag: str, required: bool) -> Path | None:
-    """Generate C for the solver's NLP functions, compile it once, and cache the shared library."""
-    import hashlib
+    """The solver's NLP functions as C, compiled once and cached (see :mod:`asvctl.compiled`)."""
     import os
-    import shutil
-    import subprocess
-    import tempfile
 
-    import casadi as ca
+    from ..compiled import build_library
 
-    cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
-    if cc is None:
-        if required:
-            raise InputError("NMPC compile=always needs a C compiler (cc or gcc) on PATH; install one or use compile=never")
-        return None
-    key = hashlib.sha256(f"{ca.__version__}|{FORMULATION_VERSION}|{tag}".encode()).hexdigest()[:16]
-    lib = _cache_dir() / f"nmpc-{tag}-{key}.so"
-    if lib.is_file():
-        return lib
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        src = "nmpc_deps.c"
+    def write(folder: Path) -> list[Path]:
         cwd = os.getcwd()
         try:
-            os.chdir(tmp)
-            solver.generate_dependencies(src)
+            os.chdir(folder)  # generate_dependencies writes into the working directory
+            solver.generate_dependencies("nmpc_deps.c")
         finally:
             os.chdir(cwd)
-        out = Path(tmp) / "lib.so"
-        res = subprocess.run([cc, "-shared", "-fPIC", "-O2", str(Path(tmp) / src), "-o", str(out), "-lm"],
-                             capture_output=True, text=True)
-        if res.returncode != 0:
-            if required:
-                raise InputError(f"compiling the NMPC functions failed: {res.stderr.strip().splitlines()[-1:]}")
-            return None
-        tmp_lib = lib.with_name(f".{lib.name}.{os.getpid()}.tmp")
-        shutil.copy(out, tmp_lib)
-        os.replace(tmp_lib, lib)
-    return lib
+        return [folder / "nmpc_deps.c"]
+
+    return build_library(f"nmpc-{tag}", f"{FORMULATION_VERSION}|{tag}", write, required=required)
 
 
 class NMPCController(Controller):
