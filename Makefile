@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench install clean
+.PHONY: demo test bench results install clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,9 @@ $(STAMP): $(PY) pyproject.toml constraints.txt
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/asvctl track --controller pid --trajectory sinusoid --scenario paper --seed 0 --out out/demo/pid-sinusoid.parquet
-	@echo "log written to out/demo/pid-sinusoid.parquet"
+	$(VENV)/bin/asvctl compare drl nmpc --trajectory sinusoid --out out/demo
+	$(VENV)/bin/asvctl report out/demo
+	@echo "report: $(CURDIR)/out/demo/report.html"
 
 test: $(STAMP)
 	$(PY) -m pytest
@@ -30,6 +31,10 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_identify.py
 	$(PY) benchmarks/bench_nmpc.py
 	$(PY) benchmarks/bench_drl.py
+
+# regenerate the numbers of docs/results.md (several minutes)
+results: $(STAMP)
+	$(PY) benchmarks/paper_table.py
 
 clean:
 	rm -rf $(VENV) out runs benchmarks/results *.egg-info

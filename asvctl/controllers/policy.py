@@ -62,9 +62,22 @@ class PolicyController(Controller):
         self._first = True
         self._a_prev = np.zeros(4)
         self._f_max = f_max
+        self._preview_k0, self._preview = 0, np.empty((0, 6))
+
+    def _reference(self, t: float) -> np.ndarray:
+        """q_d(t), from a preview of the next 256 control steps computed in one vectorised call."""
+        dt = self.ctx.dt
+        k = int(round(t / dt))
+        if abs(t - k * dt) > 1e-9:  # off the control grid: evaluate directly
+            return self.ctx.trajectory(t)
+        i = k - self._preview_k0
+        if not 0 <= i < len(self._preview):
+            self._preview_k0, i = k, 0
+            self._preview = self.ctx.trajectory((k + np.arange(256)) * dt)
+        return self._preview[i]
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
-        qd = self.ctx.trajectory(t)
+        qd = self._reference(t)
         if self._first:
             obs = self._obs.reset(q, qd)
             self._first = False
