@@ -1,0 +1,32 @@
+"""The policies shipped in asvctl/data: present, self-describing, and as good as recorded."""
+
+import json
+
+import pytest
+
+from asvctl.controllers import make_controller
+from asvctl.controllers.policy import default_policy_path
+from asvctl.evaluate import compare
+from asvctl.rl.export import load_policy
+
+DATA = default_policy_path().parent
+
+
+def test_default_policy_is_shipped_small_and_self_describing():
+    path = default_policy_path()
+    assert path.is_file() and path.stat().st_size < 1_000_000
+    _, meta = load_policy(path)
+    assert meta["reward"]["kind"] == "paper" and meta["scenario"]["name"] == "paper"
+    assert meta["train_config"]["episodes"] >= 100
+    record = json.loads((DATA / "default-policy.json").read_text())
+    assert record["command"].startswith("asvctl train ") and record["seed"] == meta["seed"]
+    assert make_controller("drl").path == path  # used when --policy is not given
+
+
+def test_default_policy_meets_the_papers_error_on_unseen_seeds(tmp_path):
+    """Default sinusoid, `paper` scenario, 3 repeats whose seeds training never used (base seed 1)."""
+    res = compare(["drl"], "sinusoid", scenario="paper", repeats=3, seed=1, out_dir=tmp_path)
+    mean_error = float(res.summary.set_index("controller").loc["drl", "mean_error"])
+    assert mean_error <= 0.068
+    record = json.loads((DATA / "default-policy.json").read_text())
+    assert mean_error == pytest.approx(record["evaluation"]["mean_error"], rel=1e-6)
