@@ -14,7 +14,6 @@ uniform in [-pi, pi).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -22,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
+from .errors import ScenarioError, read_json_file
 from .model import wrap_angle
 
 SCENARIO_SCHEMA = "asvctl.scenario/1"
@@ -205,13 +204,7 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     path = Path(key)
     if path.suffix.lower() != ".json":
         raise ScenarioError(f"unknown scenario '{key}'; use one of {', '.join(SCENARIOS)} or a .json file")
-    if not path.is_file():
-        raise ScenarioError(f"scenario file {path} does not exist")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ScenarioError(f"scenario file {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return Scenario.from_dict(doc, source=str(path))
+    return Scenario.from_dict(read_json_file(path, "scenario file", ScenarioError), source=str(path))
 
 
 def _direction(value: float | None, rng: np.random.Generator, n: int) -> np.ndarray:

@@ -26,7 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import VesselFileError
+from .errors import VesselFileError, read_json_file
 
 VESSEL_SCHEMA = "asvctl.vessel/1"
 STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
@@ -303,12 +303,8 @@ def save_vessel(path: str | os.PathLike, p: VesselParams, identification: dict[s
 def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, Any] | None]:
     """Read and validate a vessel file; returns the parameters and the optional identification block."""
     path = Path(path)
-    if not path.is_file():
-        raise VesselFileError(f"vessel file {path} does not exist; pass a file written by `asvctl identify` or omit --vessel")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise VesselFileError(f"vessel file {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    doc = read_json_file(path, "vessel file", VesselFileError,
+                         "; pass a file written by `asvctl identify` or omit --vessel")
     if not isinstance(doc, dict) or doc.get("schema") != VESSEL_SCHEMA:
         raise VesselFileError(f"vessel file {path} lacks \"schema\": \"{VESSEL_SCHEMA}\"; is it a vessel file?")
     missing = [k for k in _REQUIRED_KEYS if k not in doc]

@@ -1,6 +1,5 @@
 """Identification: parameters recovered from synthetic logs, honest standard errors, bad input."""
 
-import json
 
 import numpy as np
 import pandas as pd
@@ -10,7 +9,7 @@ from typer.testing import CliRunner
 from asvctl.cli import app
 from asvctl.controllers import make_controller
 from asvctl.disturbances import Current, Scenario
-from asvctl.errors import IdentificationError, LogFormatError
+from asvctl.errors import IdentificationError
 from asvctl.evaluate import run_tracking
 from asvctl.identify import identify
 from asvctl.model import VesselParams, read_vessel_file

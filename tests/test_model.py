@@ -1,6 +1,5 @@
 """Physics checks of the vessel model against independent references."""
 
-import math
 
 import numpy as np
 import pytest

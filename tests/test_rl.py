@@ -17,7 +17,6 @@ from asvctl.model import VesselParams
 from asvctl.rl import ENV_ID, register
 from asvctl.rl.env import TrackingEnv
 from asvctl.rl.export import export_policy, load_policy
-from asvctl.rl.train import TrainConfig, train
 from asvctl.trajectories import make_trajectory
 
 runner = CliRunner()

@@ -25,13 +25,12 @@ prediction error of the velocities, ``d <- d + gain * M (nu_meas - nu_pred) / dt
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, read_json_file
 from ..model import casadi_params_vector, casadi_rk4_step
 from .base import ControlContext, Controller
 
@@ -72,13 +71,7 @@ class NMPCSettings:
 
     @classmethod
     def from_file(cls, path: str | Path, **overrides) -> "NMPCSettings":
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"NMPC settings file {path} does not exist")
-        try:
-            doc = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise InputError(f"NMPC settings file {path} is not valid JSON ({exc.msg})") from None
+        doc = read_json_file(path, "NMPC settings file")
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(doc) - names)
         if unknown:
