@@ -81,20 +81,18 @@ class _BatchKernel:
             src.write_text(src.read_text() + sizes + _KERNEL_C)
             return [src]
 
-        lib = build_library("asv-batch-step", f"kernel1|{dt!r}|{substeps}", write, flags=("-O3",))
+        lib = build_library("asv-batch-step", f"kernel1|{dt!r}|{substeps}", write, flags=("-O3", "-fno-math-errno"))
         if lib is None:
             return None
         fn = ctypes.CDLL(str(lib)).asv_batch
-        P = ctypes.POINTER(ctypes.c_double)
-        fn.argtypes = [ctypes.c_longlong, P, P, P, P, P, P]
+        fn.argtypes = [ctypes.c_longlong] + [ctypes.c_void_p] * 6  # raw addresses: cheaper than POINTER casts
         fn.restype = ctypes.c_int
         return fn
 
 
-def _ptr(a: np.ndarray):
-    import ctypes
-
-    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+def _ptr(a: np.ndarray) -> int:
+    """Address of a C-contiguous float64 array's data, for the kernel."""
+    return a.ctypes.data
 
 
 class Simulator:
@@ -152,6 +150,7 @@ class Simulator:
         self._theta = casadi_params_vector(self.params)
         self._theta_ptr = _ptr(self._theta)
         self._zeros3, self._zeros2 = np.zeros((self.n, 3)), np.zeros((self.n, 2))
+        self._zeros3_ptr, self._zeros2_ptr = _ptr(self._zeros3), _ptr(self._zeros2)
 
     # -- state -------------------------------------------------------------
     @property
@@ -194,7 +193,10 @@ class Simulator:
             self._qs = q
             self.t += self.dt
             return
-        fn = np.clip(np.broadcast_to(np.asarray(f, dtype=float), (self.n, 4)), -fm, fm)  # (n, 4) contiguous
+        f = np.asarray(f, dtype=float)
+        if f.shape != (self.n, 4):
+            f = np.broadcast_to(f, (self.n, 4))
+        fn = np.clip(f, -fm, fm)  # (n, 4) contiguous
         q = self._q
         calm = self.scenario.is_calm
         if calm:
@@ -208,10 +210,11 @@ class Simulator:
         if self._kernel is not None:
             # the kernel works on (n, 6) rows; self._q stays a (6, n) view of them
             qn = np.ascontiguousarray(q.T)
-            te = self._zeros3 if calm else self.tau_env
-            cu = self._zeros2 if current is None else np.ascontiguousarray(cur.T)
+            te = self._zeros3_ptr if calm else _ptr(self.tau_env)
+            cur_rows = None if current is None else np.ascontiguousarray(cur.T)  # kept alive over the call
+            cu = self._zeros2_ptr if cur_rows is None else _ptr(cur_rows)
             out = np.empty((self.n, 6))
-            self._kernel(self.n, _ptr(qn), _ptr(fn), _ptr(te), _ptr(cu), self._theta_ptr, _ptr(out))
+            self._kernel(self.n, _ptr(qn), _ptr(fn), te, cu, self._theta_ptr, _ptr(out))
             self._q = out.T
             if not calm:
                 self.env.advance(self.dt, q)
