@@ -115,3 +115,14 @@ def test_report_refuses_empty_and_foreign_folders(tmp_path):
     assert res.exit_code == 2 and "is not a compare folder" in " ".join(res.output.split())
     res = runner.invoke(app, ["report", str(tmp_path / "nope")])
     assert res.exit_code == 2 and "is not a folder" in " ".join(res.output.split())
+
+
+def test_compare_refuses_a_policy_trained_for_another_vessel(tmp_path):
+    from asvctl.model import VesselParams, save_vessel
+
+    save_vessel(tmp_path / "v.json", VesselParams(f_max=4.0))
+    res = runner.invoke(app, ["compare", "drl", "nmpc", "--vessel", str(tmp_path / "v.json"), "--duration", "2",
+                              "--out", str(tmp_path / "o")])
+    msg = " ".join(res.output.split())
+    assert res.exit_code == 2 and "trained for f_max = 6 N but the vessel has f_max = 4 N" in msg
+    assert not list((tmp_path / "o").glob("*.parquet"))

@@ -159,3 +159,28 @@ def test_drl_controller_reproduces_the_env_observation(tiny_run):
         f = module(torch.from_numpy(obs)).detach().numpy()
         np.testing.assert_allclose(f, f_log[k], atol=1e-5)
         obs, *_ = env.step((f / 6.0).astype(np.float32))
+
+
+def test_ctrl_c_leaves_a_usable_checkpoint(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "asvctl.cli", "train", "--episodes", "100000", "--out", str(run)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 120
+    while not (run / "config.json").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(4.0)  # a few episodes in
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, out
+    assert "interrupted, checkpoint saved" in " ".join(out.split())
+    for name in ("model_last.zip", "policy.pt", "policy_last.pt", "learning_curve.parquet"):
+        assert (run / name).is_file(), name
+    module, meta = load_policy(run / "policy_last.pt")
+    assert meta["interrupted"] is True
+    obs = torch.zeros(1, TrackingEnv().observation_space.shape[0])
+    assert module(obs).shape == (1, 4)
