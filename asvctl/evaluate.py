@@ -145,7 +145,7 @@ def repeat_seed(seed: int, repeat: int) -> int:
 
 def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: str = "paper", repeats: int = 3,
             seed: int = 0, policy=None, vessel=None, out_dir="out/compare", duration: float | None = None,
-            controller_factory=None, progress=None) -> CompareResult:
+            progress=None) -> CompareResult:
     """Run ``controllers`` side by side on ``trajectory`` under common random numbers.
 
     Writes ``<controller>-<trajectory>-<repeat>.parquet`` for every run, ``summary.parquet`` and
@@ -178,8 +178,6 @@ def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: s
     traj = make_trajectory(trajectory)
 
     def build(name):
-        if controller_factory is not None:
-            return controller_factory(name)
         return make_controller(name, policy=policy) if name == "drl" else make_controller(name)
 
     built = {name: build(name) for name in controllers}  # fail on a bad policy before any run

@@ -12,12 +12,12 @@ scenario) measured after ``learning_starts``. Writes benchmarks/results/drl.json
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from _results import emit
 
 from asvctl.controllers import ControlContext, make_controller
 from asvctl.controllers.policy import default_policy_path
@@ -72,18 +72,11 @@ def main() -> None:
         tic = time.time()
         res = train(cfg, Path(tmp) / "t")
         wall = time.time() - tic
-    import pandas as pd  # noqa: F401
-
     # steps after learning_starts over the time they took (the first 1000 random steps are cheap)
     out = {"policy_step_us": step_us, "env_step_us": env_step_us(),
            "train_env_steps_per_s": (res.steps - 1000) / max(res.wall_s - 1000 * env_step_us() * 1e-6, 1e-9),
            "train_wall_s": wall, "train_steps": res.steps}
-    print(f"{'metric':<26}{'value':>12}")
-    for k, v in out.items():
-        print(f"{k:<26}{v:>12.4g}")
-    path = Path(__file__).parent / "results" / "drl.json"
-    path.parent.mkdir(exist_ok=True)
-    path.write_text(json.dumps(out, indent=2))
+    emit("drl", out)
 
 
 if __name__ == "__main__":

@@ -9,12 +9,12 @@ Writes benchmarks/results/identify.json with ``seconds_per_hour_of_data``
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from _results import emit
 
 from asvctl.controllers import make_controller
 from asvctl.disturbances import Scenario
@@ -47,12 +47,7 @@ def main() -> None:
             errs.append(float(np.abs(res.theta / VesselParams().theta - 1).max()))
     out = {"seconds_per_hour_of_data": float(np.median(times)), "runs_s": times,
            "max_relative_error": float(np.median(errs)), "rows": 36000}
-    print(f"{'metric':<30}{'value':>12}")
-    for k in ("seconds_per_hour_of_data", "max_relative_error", "rows"):
-        print(f"{k:<30}{out[k]:>12.4g}")
-    path = Path(__file__).parent / "results" / "identify.json"
-    path.parent.mkdir(exist_ok=True)
-    path.write_text(json.dumps(out, indent=2))
+    emit("identify", out, ("seconds_per_hour_of_data", "max_relative_error", "rows"))
 
 
 if __name__ == "__main__":

@@ -9,10 +9,9 @@ shift) gives median and p99. Writes benchmarks/results/nmpc.json.
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 
 import numpy as np
+from _results import emit
 
 from asvctl.controllers import make_controller
 from asvctl.evaluate import metrics, run_tracking
@@ -48,9 +47,7 @@ def main() -> None:
         print(f"{name:<32}{r['median_ms']:>10.3f}{r['p99_ms']:>10.3f}{r['mean_error_m']:>12.5f}{r['compiled']!s:>10}")
     for name, r in paper.items():
         print(f"paper scenario {name}: mean error {np.round(r['mean_error_m'], 4)} m, E_ave {np.round(r['e_ave_N'], 3)} N")
-    path = Path(__file__).parent / "results" / "nmpc.json"
-    path.parent.mkdir(exist_ok=True)
-    path.write_text(json.dumps(out, indent=2))
+    emit("nmpc", out, ("median_ms", "p99_ms", "ipopt_median_ms", "horizon"))
 
 
 if __name__ == "__main__":

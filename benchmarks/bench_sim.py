@@ -10,12 +10,11 @@ calm) and the substep convergence errors over a 60 s pid run.
 
 from __future__ import annotations
 
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from _results import emit
 
 from asvctl.controllers import make_controller
 from asvctl.evaluate import run_tracking
@@ -69,12 +68,7 @@ def main() -> None:
         **convergence(),
         "python": platform.python_version(), "machine": platform.machine(),
     }
-    print(f"{'metric':<36}{'value':>14}")
-    for k, v in res.items():
-        print(f"{k:<36}{v:>14.6g}" if isinstance(v, float) else f"{k:<36}{v!s:>14}")
-    out = Path(__file__).parent / "results" / "sim.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(res, indent=2))
+    emit("sim", res)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,22 @@
+"""Shared output of the benchmark scripts: a metric table on stdout and JSON in benchmarks/results/."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Iterable
+
+
+def emit(name: str, results: dict[str, Any], table_keys: Iterable[str] | None = None) -> Path:
+    """Print ``table_keys`` (default: every scalar) of ``results`` and write ``results/<name>.json``."""
+    keys = list(table_keys) if table_keys is not None else [k for k, v in results.items()
+                                                           if isinstance(v, (int, float, str))]
+    width = max(len(k) for k in keys) + 2
+    print(f"{'metric':<{width}}{'value':>14}")
+    for k in keys:
+        v = results[k]
+        print(f"{k:<{width}}{v:>14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{k:<{width}}{v!s:>14}")
+    path = Path(__file__).parent / "results" / f"{name}.json"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(results, indent=2, default=float) + "\n")
+    return path
