@@ -14,7 +14,7 @@ sinusoid       amplitude 1.0, wavelength 8.0, speed 0.2 (along the axis),       
                direction 0.0, x0 0, y0 0
 c-curve        radius 3.0, speed 0.2, turn +1 (towards +y) / -1, direction 0.0   47.1 (a half circle)
 line           speed 0.2, direction 0.0                                          60
-random-sinusoid amplitude U[0.5, 1.5], wavelength U[6, 12], speed U[0.15, 0.3],  30
+random-sinusoid amplitude U[0.5, 1.5], wavelength U[6, 12], speed U[0.15, 0.3],  60 (training episodes: 30)
                direction U[-pi, pi) drawn from the seed
 ============== ================================================================ ========
 """
