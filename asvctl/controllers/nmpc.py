@@ -28,10 +28,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+import math
+
 import numpy as np
 
 from ..errors import InputError, read_json_file
-from ..model import casadi_params_vector, casadi_rk4_step
+from ..model import casadi_params_vector, casadi_rk4_step, rk4, thrust_to_tau
 from .base import ControlContext, Controller
 
 SOLVERS = ("fatrop", "sqp-rti", "ipopt")
@@ -180,7 +182,17 @@ class NMPCController(Controller):
         self._solver = solver
         self._nw = NS * N + NX
         self._built_for = (ctx.dt, s)
-        self._step = casadi_rk4_step(None, ctx.dt, parametric=True)
+        # call through CasADi's buffer interface: inputs and outputs live in these NumPy arrays,
+        # which saves the ~0.6 ms per step that converting them to and from DM costs
+        nw, ng, npar = self._nw, NX * N, nlp["p"].numel()
+        self._io_in = {"x0": np.zeros(nw), "p": np.zeros(npar), "lbx": np.zeros(nw), "ubx": np.zeros(nw),
+                       "lbg": np.zeros(ng), "ubg": np.zeros(ng), "lam_x0": np.zeros(nw), "lam_g0": np.zeros(ng)}
+        self._io_out = {solver.name_out(i): np.zeros(solver.nnz_out(i)) for i in range(solver.n_out())}
+        self._buffer, self._trigger = solver.buffer()
+        for i in range(solver.n_in()):
+            self._buffer.set_arg(i, memoryview(self._io_in[solver.name_in(i)]))
+        for i in range(solver.n_out()):
+            self._buffer.set_res(i, memoryview(self._io_out[solver.name_out(i)]))
 
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
@@ -188,15 +200,15 @@ class NMPCController(Controller):
             self._build(ctx)
         N = self.s.horizon
         p = ctx.params
-        self._lbx = np.full(self._nw, -np.inf)
-        self._ubx = np.full(self._nw, np.inf)
+        self._lbx, self._ubx = self._io_in["lbx"], self._io_in["ubx"]
+        self._lbx[:] = -np.inf
+        self._ubx[:] = np.inf
         for k in range(N):
             self._lbx[NS * k + NX:NS * (k + 1)] = -p.f_max
             self._ubx[NS * k + NX:NS * (k + 1)] = p.f_max
         s = self.s
         self._fixed = np.concatenate([casadi_params_vector(p), [s.q_pos, s.q_psi, s.q_vel, s.q_r,
                                                                  s.r_thrust, s.r_rate, s.q_terminal]])
-        self._theta = casadi_params_vector(p)
         self._w = None
         self._lam_x = np.zeros(self._nw)
         self._lam_g = np.zeros(NX * N)
@@ -214,8 +226,11 @@ class NMPCController(Controller):
         if self._last is None:
             return
         q_prev, f_prev = self._last
-        pred = np.array(self._step(q_prev, f_prev, self._d, np.zeros(2), self._theta)).ravel()
-        force = self._m * (q[3:] - pred[3:]) / self.ctx.dt
+        # one-step prediction with the model's own RK4 on floats (the NLP's step, without a CasADi call)
+        tb = thrust_to_tau(*f_prev.tolist(), self.ctx.params)
+        tau = [tb[i] + float(self._d[i]) for i in range(3)]
+        pred = rk4(q_prev.tolist(), self.ctx.dt, tau, tau, tau, None, self.ctx.params, math)
+        force = self._m * (q[3:] - np.array(pred[3:])) / self.ctx.dt
         lim = self.s.disturbance_max
         self._d = np.clip(self._d + self.s.disturbance_gain * force, -lim, lim)
 
@@ -224,11 +239,16 @@ class NMPCController(Controller):
         if self.fail_next > 0:
             self.fail_next -= 1
             raise RuntimeError("injected solver failure")
-        sol = self._solver(x0=w0, p=params, lbx=self._lbx, ubx=self._ubx, lbg=0, ubg=0,
-                           lam_x0=self._lam_x, lam_g0=self._lam_g)
-        stats = self._solver.stats()
+        io = self._io_in
+        io["x0"][:] = w0
+        io["p"][:] = params
+        io["lam_x0"][:] = self._lam_x
+        io["lam_g0"][:] = self._lam_g
+        self._trigger()
+        sol = self._io_out
+        stats = self._buffer.stats()
         status = str(stats.get("return_status", ""))
-        w = np.array(sol["x"]).ravel()
+        w = sol["x"].copy()
         if self.s.solver == "sqp-rti":
             # one SQP iteration by design: "maximum iterations" is the normal outcome
             ok = status.lower() in ("solve_succeeded", "maximum_iterations_exceeded") and bool(np.all(np.isfinite(w)))
@@ -264,8 +284,8 @@ class NMPCController(Controller):
             self._plan = w[:-NX].reshape(N, NS)[:, NX:].copy()
             # shift for the next warm start: drop stage 0, repeat the last stage
             self._w = _shift(w, NS)
-            self._lam_x = _shift(np.array(sol["lam_x"]).ravel(), NS)
-            self._lam_g = _shift(np.array(sol["lam_g"]).ravel(), NX)
+            self._lam_x = _shift(sol["lam_x"], NS)
+            self._lam_g = _shift(sol["lam_g"], NX)
         else:
             # keep going on the previous plan shifted by one step
             self._plan = _shift(self._plan, 1)
