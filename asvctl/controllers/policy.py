@@ -23,46 +23,26 @@ def default_policy_path() -> Path:
     return Path(str(resources.files("asvctl") / "data" / DEFAULT_POLICY))
 
 
-class PolicyController(Controller):
-    name = "drl"
+class ObservationController(Controller):
+    """A controller that maps the training observation to thrusts: subclasses give ``_forward``.
 
-    def __init__(self, policy: str | Path | None = None, threads: int = 1):
-        from ..rl.export import load_policy
+    Builds the observation exactly as the training environment does and feeds
+    the previous action back; shared by the ``drl`` controller and the
+    evaluation of a policy during training.
+    """
 
-        self.path = Path(policy) if policy is not None else default_policy_path()
-        if policy is None and not self.path.is_file():
-            raise PolicyError(f"no default policy is shipped at {self.path}; pass --policy FILE")
-        self.module, self.meta = load_policy(self.path)
-        self.threads = threads
+    def _start(self, ctx: ControlContext, cfg, f_max: float) -> None:
+        from ..rl.observation import ObservationBuilder
 
-    def reset(self, ctx: ControlContext) -> None:
-        import torch
-
-        from ..rl.observation import ObsConfig, ObservationBuilder
-
-        super().reset(ctx)
-        obs = self.meta.get("observation", {})
-        try:
-            cfg = ObsConfig(history=int(obs["history"]), integral=bool(obs["integral"]),
-                            integral_tau=float(obs["integral_tau"]))
-        except (KeyError, TypeError, ValueError):
-            raise PolicyError(f"{self.path}: metadata lacks the observation settings (history, integral)") from None
-        if obs.get("layout") != cfg.layout():
-            raise PolicyError(f"{self.path}: observation layout {obs.get('layout')} does not match this asvctl's "
-                              f"{cfg.layout()}; retrain the policy with this version")
-        f_max = float(self.meta.get("f_max", float("nan")))
-        if abs(f_max - ctx.params.f_max) > 1e-9:
-            raise PolicyError(f"{self.path}: trained for f_max = {f_max:g} N but the vessel has "
-                              f"f_max = {ctx.params.f_max:g} N; use a policy trained for this vessel")
-        if abs(float(self.meta.get("dt", ctx.dt)) - ctx.dt) > 1e-12:
-            raise PolicyError(f"{self.path}: trained at dt = {self.meta['dt']} s, run uses {ctx.dt} s")
-        torch.set_num_threads(self.threads)
-        self._torch = torch
         self._obs = ObservationBuilder(cfg, ctx.dt)
         self._first = True
         self._a_prev = np.zeros(4)
         self._f_max = f_max
         self._preview_k0, self._preview = 0, np.empty((0, 6))
+
+    def _forward(self, obs: np.ndarray) -> np.ndarray:
+        """Thrusts [N] for one observation."""
+        raise NotImplementedError
 
     def _reference(self, t: float) -> np.ndarray:
         """q_d(t), from a preview of the next 256 control steps computed in one vectorised call."""
@@ -83,10 +63,51 @@ class PolicyController(Controller):
             self._first = False
         else:
             obs = self._obs(q, qd, self._a_prev)
-        with self._torch.inference_mode():
-            f = self.module(self._torch.from_numpy(obs)).numpy().astype(float)
+        f = self._forward(obs)
         self._a_prev = np.clip(f / self._f_max, -1.0, 1.0)
         return f
+
+
+class PolicyController(ObservationController):
+    name = "drl"
+
+    def __init__(self, policy: str | Path | None = None, threads: int = 1):
+        from ..rl.export import load_policy
+
+        self.path = Path(policy) if policy is not None else default_policy_path()
+        if policy is None and not self.path.is_file():
+            raise PolicyError(f"no default policy is shipped at {self.path}; pass --policy FILE")
+        self.module, self.meta = load_policy(self.path)
+        self.threads = threads
+
+    def reset(self, ctx: ControlContext) -> None:
+        import torch
+
+        from ..rl.observation import ObsConfig
+
+        super().reset(ctx)
+        obs = self.meta.get("observation", {})
+        try:
+            cfg = ObsConfig(history=int(obs["history"]), integral=bool(obs["integral"]),
+                            integral_tau=float(obs["integral_tau"]))
+        except (KeyError, TypeError, ValueError):
+            raise PolicyError(f"{self.path}: metadata lacks the observation settings (history, integral)") from None
+        if obs.get("layout") != cfg.layout():
+            raise PolicyError(f"{self.path}: observation layout {obs.get('layout')} does not match this asvctl's "
+                              f"{cfg.layout()}; retrain the policy with this version")
+        f_max = float(self.meta.get("f_max", float("nan")))
+        if abs(f_max - ctx.params.f_max) > 1e-9:
+            raise PolicyError(f"{self.path}: trained for f_max = {f_max:g} N but the vessel has "
+                              f"f_max = {ctx.params.f_max:g} N; use a policy trained for this vessel")
+        if abs(float(self.meta.get("dt", ctx.dt)) - ctx.dt) > 1e-12:
+            raise PolicyError(f"{self.path}: trained at dt = {self.meta['dt']} s, run uses {ctx.dt} s")
+        torch.set_num_threads(self.threads)
+        self._torch = torch
+        self._start(ctx, cfg, f_max)
+
+    def _forward(self, obs: np.ndarray) -> np.ndarray:
+        with self._torch.inference_mode():
+            return self.module(self._torch.from_numpy(obs)).numpy().astype(float)
 
     def settings(self) -> dict:
         return {"policy": str(self.path), "trained": {k: self.meta.get(k) for k in ("seed", "reward", "scenario",

@@ -126,29 +126,21 @@ def policy_meta(cfg: TrainConfig, env, extra: dict[str, Any]) -> dict[str, Any]:
             "seed": cfg.seed, "obs_noise": cfg.obs_noise, "train_config": cfg.to_dict(), **extra}
 
 
-class _SB3Controller:
-    """Adapter: the SB3 actor as an asvctl controller, for evaluation during training."""
+def _sb3_controller(model, obs_cfg):
+    """The SB3 actor as an asvctl controller (same observation path as ``drl``), for evaluation."""
+    from ..controllers.policy import ObservationController
 
-    name = "drl"
-    status = ""
+    class SB3Controller(ObservationController):
+        name = "drl"
 
-    def __init__(self, model, obs_cfg):
-        self.model, self.obs_cfg = model, obs_cfg
+        def reset(self, ctx):
+            super().reset(ctx)
+            self._start(ctx, obs_cfg, ctx.params.f_max)
 
-    def reset(self, ctx):
-        from .observation import ObservationBuilder
+        def _forward(self, obs):
+            return model.predict(obs, deterministic=True)[0] * self._f_max
 
-        self.ctx, self._obs, self._first, self._a = ctx, ObservationBuilder(self.obs_cfg, ctx.dt), True, np.zeros(4)
-
-    def act(self, t, q):
-        qd = self.ctx.trajectory(t)
-        obs = self._obs.reset(q, qd) if self._first else self._obs(q, qd, self._a)
-        self._first = False
-        self._a = self.model.predict(obs, deterministic=True)[0]
-        return self._a * self.ctx.params.f_max
-
-    def settings(self):
-        return {}
+    return SB3Controller()
 
 
 def evaluate_model(model, env, cfg: TrainConfig) -> dict[str, float]:
@@ -160,7 +152,7 @@ def evaluate_model(model, env, cfg: TrainConfig) -> dict[str, float]:
     base = load_scenario(cfg.scenario)  # the scenario's own (evaluation) noise level, whatever obs_noise was
     errs, energies = [], []
     for traj, seed in zip(eval_trajectories(), EVAL_SEEDS):
-        log = run_tracking(_SB3Controller(model, env.obs_cfg), traj, params=env.params, scenario=base, seed=seed,
+        log = run_tracking(_sb3_controller(model, env.obs_cfg), traj, params=env.params, scenario=base, seed=seed,
                            duration=cfg.eval_duration)
         m = metrics(log.data)
         errs.append(m.mean_error)
