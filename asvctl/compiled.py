@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Callable
 
 from .errors import InputError
+from .fileio import atomic_output
 
 
 def cache_dir() -> Path:
@@ -58,7 +59,6 @@ def build_library(tag: str, key: str, write_source: Callable[[Path], list[Path]]
                 last = (res.stderr.strip().splitlines() or ["unknown error"])[-1]
                 raise InputError(f"compiling {tag} failed: {last}")
             return None
-        tmp_lib = lib.with_name(f".{lib.name}.{os.getpid()}.tmp")
-        shutil.copy(out, tmp_lib)
-        os.replace(tmp_lib, lib)
+        with atomic_output(lib) as tmp_lib:
+            shutil.copy(out, tmp_lib)
     return lib

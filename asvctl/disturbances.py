@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError, read_json_file
+from .errors import ScenarioError
+from .fileio import read_json_file
 from .model import wrap_angle
 
 SCENARIO_SCHEMA = "asvctl.scenario/1"

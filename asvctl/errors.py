@@ -34,16 +34,3 @@ class IdentificationError(AsvctlError, RuntimeError):
 class PolicyError(InputError):
     """A policy file that is missing, unreadable or does not match the vessel/observation."""
 
-
-def read_json_file(path, what: str, error: type[InputError] = InputError, missing_hint: str = ""):
-    """Parse the JSON file ``path``; a missing or malformed file raises ``error`` naming ``what`` it should be."""
-    import json
-    from pathlib import Path
-
-    path = Path(path)
-    if not path.is_file():
-        raise error(f"{what} {path} does not exist{missing_hint}")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise error(f"{what} {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None

@@ -153,10 +153,10 @@ def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: s
     repeats) and ``settings.json`` into ``out_dir``; files are written under temporary names first.
     """
     import json
-    import os
     from pathlib import Path
 
     from .controllers import make_controller
+    from .fileio import atomic_output
     from .errors import InputError
     from .logs import write_log
     from .model import load_vessel
@@ -206,8 +206,7 @@ def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: s
                 "controller_settings": {n: c.settings() for n, c in built.items()}}
     for name, writer in (("summary.parquet", lambda p: table.to_parquet(p, index=False)),
                          ("summary.csv", lambda p: table.to_csv(p, index=False)),
-                         ("settings.json", lambda p: Path(p).write_text(json.dumps(settings, indent=2, default=str)))):
-        tmp = out / f".{name}.tmp"
-        writer(tmp)
-        os.replace(tmp, out / name)
+                         ("settings.json", lambda p: p.write_text(json.dumps(settings, indent=2, default=str)))):
+        with atomic_output(out / name) as tmp:
+            writer(tmp)
     return CompareResult(runs, agg, out, settings)

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import LogFormatError
+from .fileio import atomic_output
 
 LOG_SCHEMA = "asvctl.log/1"
 META_KEY = b"asvctl"
@@ -87,13 +88,8 @@ def write_log(path: str | os.PathLike, data: pd.DataFrame, meta: dict[str, Any] 
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), META_KEY: json.dumps(meta).encode()})
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_output(path) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -26,7 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import VesselFileError, read_json_file
+from .errors import VesselFileError
+from .fileio import atomic_write_text, read_json_file
 
 VESSEL_SCHEMA = "asvctl.vessel/1"
 STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
@@ -281,18 +282,6 @@ def vessel_to_json(p: VesselParams, identification: dict[str, Any] | None = None
     if identification is not None:
         doc["identification"] = identification
     return json.dumps(doc, indent=2, sort_keys=False) + "\n"
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def save_vessel(path: str | os.PathLike, p: VesselParams, identification: dict[str, Any] | None = None) -> None:

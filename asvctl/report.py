@@ -8,13 +8,13 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .errors import InputError
+from .fileio import atomic_output, atomic_write_text
 from .logs import read_log
 
 #: the paper's simulation figures (SPEC §11), shown where our setting matches
@@ -110,10 +110,9 @@ def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
@@ -163,7 +162,7 @@ def report(folder: str | Path) -> dict[str, Path]:
                                                            "|" + "---|" * len(heads)]
     md += ["| " + " | ".join([name, *cells]) + " |" for name, cells in rows + paper_rows]
     md += [""] + [f"![{k}]({p.name})" for k, p in figs.items()] + [""]
-    _write(folder / "report.md", "\n".join(md))
+    atomic_write_text(folder / "report.md", "\n".join(md))
     imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
                      f"<figcaption>{k}</figcaption></figure>" for k, p in figs.items())
     trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in [name, *cells]) + "</tr>"
@@ -185,11 +184,5 @@ td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</
 }});</script>
 </body></html>
 """
-    _write(folder / "report.html", page)
+    atomic_write_text(folder / "report.html", page)
     return {"html": folder / "report.html", "md": folder / "report.md", **figs}
-
-
-def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)

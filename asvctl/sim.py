@@ -126,6 +126,9 @@ class Simulator:
                  dt: float = DT, substeps: int = DEFAULT_SUBSTEPS, backend: str = "auto"):
         self.params = params or VesselParams()
         self.scenario = scenario or SCENARIOS["calm"]
+        # fixed for the simulator's life: decided once, not on every (hot) step
+        self._calm = self.scenario.is_calm
+        self._has_current = self.scenario.current.enabled
         self.n = int(n)
         self.dt = float(dt)
         self.substeps = int(substeps)
@@ -167,7 +170,7 @@ class Simulator:
         self._q = np.ascontiguousarray(q0).T  # (6, n) view of (n, 6) rows
         self._f_act = np.zeros((4, self.n))
         self.env = self.scenario.make(self.n, seed)
-        fast = self.n == 1 and self.scenario.is_calm and self.params.thrust_lag == 0
+        fast = self.n == 1 and self._calm and self.params.thrust_lag == 0
         self._qs = [float(v) for v in self._q[:, 0]] if fast else None
         self.tau_env = np.zeros((self.n, 3))
         self.current_body = np.zeros((self.n, 2))
@@ -198,7 +201,7 @@ class Simulator:
             f = np.broadcast_to(f, (self.n, 4))
         fn = np.clip(f, -fm, fm)  # (n, 4) contiguous
         q = self._q
-        calm = self.scenario.is_calm
+        calm = self._calm
         if calm:
             tau_env, current = (0.0, 0.0, 0.0), None
         else:
@@ -206,7 +209,7 @@ class Simulator:
             c, s = np.cos(q[2]), np.sin(q[2])
             self.tau_env = np.ascontiguousarray(tau_env.T)
             self.current_body = np.stack([c * cur[0] + s * cur[1], -s * cur[0] + c * cur[1]], axis=1)
-            current = (cur[0], cur[1]) if self.scenario.current.enabled else None
+            current = (cur[0], cur[1]) if self._has_current else None
         if self._kernel is not None:
             # the kernel works on (n, 6) rows; self._q stays a (6, n) view of them
             qn = np.ascontiguousarray(q.T)

@@ -43,6 +43,42 @@ def policy_step_us(policy: Path, reps: int = 7, inner: int = 2000) -> float:
     return float(np.median(times)) * 1e6
 
 
+def forward_us(policy: Path, reps: int = 7, inner: int = 3000) -> dict[str, float]:
+    """The network alone: TorchScript call vs the same weights as NumPy mat-vecs (one thread)."""
+    import torch
+
+    from asvctl.rl.export import load_policy
+
+    module, _ = load_policy(policy)
+    torch.set_num_threads(1)
+    sd = module.state_dict()  # mu.<i>.weight / mu.<i>.bias of the Linear layers, in order
+    idx = sorted({int(k.split(".")[1]) for k in sd if k.endswith(".weight")})
+    layers = [(sd[f"mu.{i}.weight"].numpy(), sd[f"mu.{i}.bias"].numpy()) for i in idx]
+    obs = np.zeros(layers[0][0].shape[1], np.float32)
+    x = torch.from_numpy(obs)
+
+    def numpy_mlp():
+        h = obs
+        for i, (W, b) in enumerate(layers):
+            h = W @ h + b
+            h = np.maximum(h, 0.0) if i < len(layers) - 1 else np.tanh(h)
+        return h
+
+    out = {}
+    with torch.inference_mode():
+        for name, fn in (("torchscript_forward_us", lambda: module(x)), ("numpy_mlp_us", numpy_mlp)):
+            for _ in range(200):
+                fn()
+            times = []
+            for _ in range(reps):
+                tic = time.perf_counter()
+                for _ in range(inner):
+                    fn()
+                times.append((time.perf_counter() - tic) / inner)
+            out[name] = float(np.median(times)) * 1e6
+    return out
+
+
 def env_step_us(reps: int = 5, inner: int = 1000) -> float:
     env = TrackingEnv()
     env.reset(seed=0)
@@ -68,12 +104,13 @@ def main() -> None:
             train(TrainConfig(episodes=1, learning_starts=10, eval_every=1, eval_duration=1), Path(tmp) / "p")
             policy = Path(tmp) / "p" / "policy.pt"
         step_us = policy_step_us(policy)
+        network = forward_us(policy)
         cfg = TrainConfig(episodes=10 ** 6, max_steps=args.train_steps, learning_starts=1000, eval_every=10 ** 6)
         tic = time.time()
         res = train(cfg, Path(tmp) / "t")
         wall = time.time() - tic
     # steps after learning_starts over the time they took (the first 1000 random steps are cheap)
-    out = {"policy_step_us": step_us, "env_step_us": env_step_us(),
+    out = {"policy_step_us": step_us, **network, "env_step_us": env_step_us(),
            "train_env_steps_per_s": (res.steps - 1000) / max(res.wall_s - 1000 * env_step_us() * 1e-6, 1e-9),
            "train_wall_s": wall, "train_steps": res.steps}
     emit("drl", out)

@@ -24,30 +24,49 @@ from asvctl.model import VesselParams
 from asvctl.trajectories import make_trajectory
 
 
+def excitation_log(path: Path, true: VesselParams, noise: bool, seed: int, duration: float = 600) -> Path:
+    """A real-vessel-like log (t, u, v, r, f1..f4) from the excitation controller; noisy u, v, r on request."""
+    sc = Scenario(name="noise", noise_std=(0, 0, 0, 0.02, 0.02, 0.01) if noise else (0.0,) * 6)
+    d = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), params=true, scenario=sc,
+                     seed=seed, duration=duration).data
+    if noise:
+        for c in "uvr":
+            d[c] = d[f"{c}_meas"]
+    d[["t", "u", "v", "r", "f1", "f2", "f3", "f4"]].to_parquet(path, index=False)
+    return path
+
+
+def recovery(tmp: Path) -> dict[str, float]:
+    """Worst relative parameter error, stage 1 alone and both stages, 10 min of data, seed 0."""
+    out = {}
+    vessels = {"roboat": VesselParams(),
+               "heavy": VesselParams(m11=24, m22=48, m33=3.0, d11=18, d22=24, d33=4.05)}  # 2x masses, 3x drag
+    for name, true in vessels.items():
+        for noise in (False, True):
+            res = identify([excitation_log(tmp / "r.parquet", true, noise, seed=0)])
+            tag = f"{name}_{'noisy' if noise else 'clean'}"
+            out[f"{tag}_worst_err_pct"] = 100 * float(np.abs(res.theta / true.theta - 1).max())
+            out[f"{tag}_stage1_worst_err_pct"] = 100 * float(np.abs(res.theta_equation / true.theta - 1).max())
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    sc = Scenario(name="noise", noise_std=(0, 0, 0, 0.02, 0.02, 0.01))
     with tempfile.TemporaryDirectory() as tmp:
-        paths = []
-        for k in range(6):  # six 10-minute logs = one hour
-            d = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), scenario=sc, seed=k,
-                             duration=600).data
-            for c in "uvr":
-                d[c] = d[f"{c}_meas"]
-            p = Path(tmp) / f"log{k}.parquet"
-            d[["t", "u", "v", "r", "f1", "f2", "f3", "f4"]].to_parquet(p, index=False)
-            paths.append(p)
+        # six 10-minute noisy logs = one hour
+        paths = [excitation_log(Path(tmp) / f"log{k}.parquet", VesselParams(), True, seed=k) for k in range(6)]
         times, errs = [], []
         for _ in range(args.repeats):
             tic = time.perf_counter()
             res = identify(paths)
             times.append(time.perf_counter() - tic)
             errs.append(float(np.abs(res.theta / VesselParams().theta - 1).max()))
+        rec = recovery(Path(tmp))
     out = {"seconds_per_hour_of_data": float(np.median(times)), "runs_s": times,
-           "max_relative_error": float(np.median(errs)), "rows": 36000}
-    emit("identify", out, ("seconds_per_hour_of_data", "max_relative_error", "rows"))
+           "max_relative_error": float(np.median(errs)), "rows": 36000, **rec}
+    emit("identify", out, ["seconds_per_hour_of_data", "max_relative_error", "rows", *rec])
 
 
 if __name__ == "__main__":

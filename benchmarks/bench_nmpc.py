@@ -31,9 +31,14 @@ def main() -> None:
     rows = {}
     for name, kw in CONFIGS.items():
         ctrl = make_controller("nmpc", **kw)
-        m = metrics(run_tracking(ctrl, traj, scenario="paper", seed=0).data, t_start=5.0)
+        log = run_tracking(ctrl, traj, scenario="paper", seed=0)
+        m = metrics(log.data, t_start=5.0)
         rows[name] = {"median_ms": m.compute_median_s * 1e3, "p99_ms": m.compute_p99_s * 1e3,
                       "mean_error_m": m.mean_error, "compiled": getattr(ctrl, "compiled", False)}
+        if not kw:  # where the default's time goes: CasADi's own timers, mean per step over the run
+            stats = ctrl._buffer.stats()
+            rows[name]["timers_ms_per_step"] = {k[7:]: v * 1e3 / len(log.data) for k, v in stats.items()
+                                                if k.startswith("t_wall_") and v > 0}
     paper = {}
     for name in ("nmpc", "nmpc-offset-free"):
         ms = [metrics(run_tracking(make_controller(name), traj, scenario="paper", seed=s).data) for s in (0, 1, 2)]
@@ -45,6 +50,8 @@ def main() -> None:
     print(f"{'configuration':<32}{'median ms':>10}{'p99 ms':>10}{'mean err m':>12}{'compiled':>10}")
     for name, r in rows.items():
         print(f"{name:<32}{r['median_ms']:>10.3f}{r['p99_ms']:>10.3f}{r['mean_error_m']:>12.5f}{r['compiled']!s:>10}")
+    print("default, CasADi timers per step [ms]:",
+          {k: round(v, 3) for k, v in d["timers_ms_per_step"].items()})
     for name, r in paper.items():
         print(f"paper scenario {name}: mean error {np.round(r['mean_error_m'], 4)} m, E_ave {np.round(r['e_ave_N'], 3)} N")
     emit("nmpc", out, ("median_ms", "p99_ms", "ipopt_median_ms", "horizon"))

@@ -54,6 +54,9 @@ def main() -> None:
     batch.reset(np.zeros(6))
     F = np.tile(f, (n, 1))
     batch_s = _median_time(lambda: batch.step(F), reps=7, inner=100)
+    fallback = Simulator(n=n, backend="numpy")  # what a machine without a C compiler gets
+    fallback.reset(np.zeros(6))
+    fallback_s = _median_time(lambda: fallback.step(F), reps=7, inner=50)
     from asvctl.disturbances import SCENARIOS
 
     paper = Simulator(scenario=SCENARIOS["paper"])
@@ -63,6 +66,7 @@ def main() -> None:
         "single_step_us": single_s * 1e6,
         "batched_vessel_steps_per_s": n / batch_s,
         "batched_step_us_1024": batch_s * 1e6,
+        "batched_numpy_fallback_vessel_steps_per_s": n / fallback_s,
         "single_step_paper_scenario_us": paper_s * 1e6,
         "default_substeps": DEFAULT_SUBSTEPS,
         **convergence(),

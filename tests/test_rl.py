@@ -62,15 +62,16 @@ def test_episode_ends_out_of_bound_with_minus_25():
 
 
 def test_calm_episode_truncates_at_30_s():
-    env = TrackingEnv(scenario="calm", trajectory="line")
+    from asvctl.trajectories import Line
+
+    # a reference that barely moves: an unpowered vessel in calm water stays within the 1 m bound
+    env = TrackingEnv(scenario="calm", trajectory=Line(speed=0.001))
     env.reset(seed=0)
-    n = 0
-    while True:
+    n, term, trunc = 0, False, False
+    while not (term or trunc):
         n += 1
-        _, _, term, trunc, _ = env.step(np.zeros(4, np.float32))  # drifts slowly; line at 0.2 m/s leaves it behind
-        if term or trunc:
-            break
-    assert (term and n < 300) or (trunc and n == 300)
+        _, _, term, trunc, info = env.step(np.zeros(4, np.float32))
+    assert trunc and not term and n == 300 and info["e_p"] < 1.0
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,8 @@ import math
 
 import numpy as np
 
-from ..errors import InputError, read_json_file
+from ..errors import InputError
+from ..fileio import read_json_file
 from ..model import casadi_params_vector, casadi_rk4_step, rk4, thrust_to_tau
 from .base import ControlContext, Controller
 

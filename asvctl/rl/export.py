@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import PolicyError
+from ..fileio import atomic_output
 
 POLICY_SCHEMA = "asvctl.policy/1"
 META_NAME = "asvctl.json"
@@ -46,13 +47,8 @@ def export_policy(model, path: str | os.PathLike, meta: dict[str, Any]) -> Path:
     meta = {"schema": POLICY_SCHEMA, **meta}
     scripted = _module(model.actor.mu, meta["f_max"])
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_output(path) as tmp:
         torch.jit.save(scripted, str(tmp), _extra_files={META_NAME: json.dumps(meta)})
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -121,7 +121,9 @@ def versions() -> dict[str, str]:
 
 
 def policy_meta(cfg: TrainConfig, env, extra: dict[str, Any]) -> dict[str, Any]:
-    return {"observation": env.obs_cfg.to_dict(), "f_max": env.params.f_max, "dt": 0.1,
+    from ..sim import DT
+
+    return {"observation": env.obs_cfg.to_dict(), "f_max": env.params.f_max, "dt": DT,
             "vessel": env.params.to_dict(), "scenario": env.scenario.to_dict(), "reward": env.reward_cfg.to_dict(),
             "seed": cfg.seed, "obs_noise": cfg.obs_noise, "train_config": cfg.to_dict(), **extra}
 
@@ -161,13 +163,12 @@ def evaluate_model(model, env, cfg: TrainConfig) -> dict[str, float]:
 
 
 def _write_curve(run_dir: Path, curve: list[dict[str, Any]]) -> None:
-    import os
-
     import pandas as pd
 
-    tmp = run_dir / f".learning_curve.{os.getpid()}.tmp"
-    pd.DataFrame(curve).to_parquet(tmp, index=False)
-    os.replace(tmp, run_dir / "learning_curve.parquet")
+    from ..fileio import atomic_output
+
+    with atomic_output(run_dir / "learning_curve.parquet") as tmp:
+        pd.DataFrame(curve).to_parquet(tmp, index=False)
 
 
 @dataclass
