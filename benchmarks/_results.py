@@ -3,8 +3,24 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+
+def median_time(fn: Callable[[], Any], reps: int = 7, inner: int = 1000, warmup: int = 0) -> float:
+    """Median over ``reps`` repeats of the mean wall time [s] of one ``fn()`` call (``inner`` calls each)."""
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(reps):
+        tic = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        out.append((time.perf_counter() - tic) / inner)
+    return float(np.median(out))
 
 
 def emit(name: str, results: dict[str, Any], table_keys: Iterable[str] | None = None) -> Path:

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import emit
+from _results import emit, median_time
 
 from asvctl.controllers import ControlContext, make_controller
 from asvctl.controllers.policy import default_policy_path
@@ -32,15 +32,8 @@ def policy_step_us(policy: Path, reps: int = 7, inner: int = 2000) -> float:
     traj = make_trajectory("sinusoid")
     ctrl.reset(ControlContext(VesselParams(), traj))
     q = np.array([*traj(0.0)[:3], 0.0, 0.0, 0.0])
-    for k in range(200):
-        ctrl.act(0.1 * k, q)
-    times = []
-    for _ in range(reps):
-        tic = time.perf_counter()
-        for k in range(inner):
-            ctrl.act(0.1 * k, q)
-        times.append((time.perf_counter() - tic) / inner)
-    return float(np.median(times)) * 1e6
+    step = iter(range(10 ** 9))
+    return median_time(lambda: ctrl.act(0.1 * next(step), q), reps, inner, warmup=200) * 1e6
 
 
 def forward_us(policy: Path, reps: int = 7, inner: int = 3000) -> dict[str, float]:
@@ -64,34 +57,22 @@ def forward_us(policy: Path, reps: int = 7, inner: int = 3000) -> dict[str, floa
             h = np.maximum(h, 0.0) if i < len(layers) - 1 else np.tanh(h)
         return h
 
-    out = {}
     with torch.inference_mode():
-        for name, fn in (("torchscript_forward_us", lambda: module(x)), ("numpy_mlp_us", numpy_mlp)):
-            for _ in range(200):
-                fn()
-            times = []
-            for _ in range(reps):
-                tic = time.perf_counter()
-                for _ in range(inner):
-                    fn()
-                times.append((time.perf_counter() - tic) / inner)
-            out[name] = float(np.median(times)) * 1e6
-    return out
+        return {"torchscript_forward_us": median_time(lambda: module(x), reps, inner, warmup=200) * 1e6,
+                "numpy_mlp_us": median_time(numpy_mlp, reps, inner, warmup=200) * 1e6}
 
 
 def env_step_us(reps: int = 5, inner: int = 1000) -> float:
     env = TrackingEnv()
     env.reset(seed=0)
     a = np.zeros(4, np.float32)
-    times = []
-    for _ in range(reps):
-        tic = time.perf_counter()
-        for _ in range(inner):
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                env.reset()
-        times.append((time.perf_counter() - tic) / inner)
-    return float(np.median(times)) * 1e6
+
+    def step():
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+
+    return median_time(step, reps, inner) * 1e6
 
 
 def main() -> None:
@@ -110,8 +91,9 @@ def main() -> None:
         res = train(cfg, Path(tmp) / "t")
         wall = time.time() - tic
     # steps after learning_starts over the time they took (the first 1000 random steps are cheap)
-    out = {"policy_step_us": step_us, **network, "env_step_us": env_step_us(),
-           "train_env_steps_per_s": (res.steps - 1000) / max(res.wall_s - 1000 * env_step_us() * 1e-6, 1e-9),
+    env_us = env_step_us()
+    out = {"policy_step_us": step_us, **network, "env_step_us": env_us,
+           "train_env_steps_per_s": (res.steps - 1000) / max(res.wall_s - 1000 * env_us * 1e-6, 1e-9),
            "train_wall_s": wall, "train_steps": res.steps}
     emit("drl", out)
 

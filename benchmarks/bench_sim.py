@@ -11,25 +11,14 @@ calm) and the substep convergence errors over a 60 s pid run.
 from __future__ import annotations
 
 import platform
-import time
 
 import numpy as np
-from _results import emit
+from _results import emit, median_time
 
 from asvctl.controllers import make_controller
 from asvctl.evaluate import run_tracking
 from asvctl.sim import DEFAULT_SUBSTEPS, Simulator, rollout
 from asvctl.trajectories import make_trajectory
-
-
-def _median_time(fn, reps: int, inner: int) -> float:
-    out = []
-    for _ in range(reps):
-        tic = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        out.append((time.perf_counter() - tic) / inner)
-    return float(np.median(out))
 
 
 def convergence() -> dict[str, float]:
@@ -48,20 +37,20 @@ def main() -> None:
     f = np.array([3.0, 2.0, 0.5, -0.5])
     single = Simulator()
     single.reset(np.zeros(6))
-    single_s = _median_time(lambda: single.step(f), reps=7, inner=5000)
+    single_s = median_time(lambda: single.step(f), reps=7, inner=5000)
     n = 1024
     batch = Simulator(n=n)
     batch.reset(np.zeros(6))
     F = np.tile(f, (n, 1))
-    batch_s = _median_time(lambda: batch.step(F), reps=7, inner=100)
+    batch_s = median_time(lambda: batch.step(F), reps=7, inner=100)
     fallback = Simulator(n=n, backend="numpy")  # what a machine without a C compiler gets
     fallback.reset(np.zeros(6))
-    fallback_s = _median_time(lambda: fallback.step(F), reps=7, inner=50)
+    fallback_s = median_time(lambda: fallback.step(F), reps=7, inner=50)
     from asvctl.disturbances import SCENARIOS
 
     paper = Simulator(scenario=SCENARIOS["paper"])
     paper.reset(np.zeros(6))
-    paper_s = _median_time(lambda: paper.step(f), reps=7, inner=1000)
+    paper_s = median_time(lambda: paper.step(f), reps=7, inner=1000)
     res = {
         "single_step_us": single_s * 1e6,
         "batched_vessel_steps_per_s": n / batch_s,
