@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fileio import read_json_file
-from ..model import casadi_params_vector, casadi_rk4_step, rk4, thrust_to_tau
+from ..model import casadi_params_vector, casadi_rk4_step, rk4, thrust_to_tau, wrap_angle
 from .base import ControlContext, Controller
 
 SOLVERS = ("fatrop", "sqp-rti", "ipopt")
@@ -217,6 +217,7 @@ class NMPCController(Controller):
         self._u_prev = np.zeros(4)
         self._d = np.zeros(3)
         self._last = None  # (q, f) of the previous step, for the disturbance estimator
+        self._psi = None  # the previous step's heading, unwrapped (continuous over the run)
         p = ctx.params
         self._m = np.array([p.m11, p.m22, p.m33])
         self._t_ref = np.arange(N + 1) * ctx.dt
@@ -262,9 +263,16 @@ class NMPCController(Controller):
         s, N = self.s, self.s.horizon
         if s.offset_free:
             self._update_disturbance(q)
+        # The measurement arrives wrapped to [-pi, pi); the prediction (warm start, shooting
+        # gaps) needs a continuous heading, so unwrap it against the previous step's heading.
+        q = np.array(q, dtype=float)
+        if self._psi is not None:
+            q[2] = self._psi + wrap_angle(q[2] - self._psi)
+        self._psi = q[2]
         ref = self.ctx.trajectory(t + self._t_ref)  # (N+1, 6)
-        # keep the reference heading on the vessel's branch of the circle
-        ref[:, 2] = q[2] + np.angle(np.exp(1j * (ref[:, 2] - q[2])))
+        # the reference heading, continuous along the horizon, on the vessel's branch at stage 0
+        ref[:, 2] = np.unwrap(ref[:, 2])
+        ref[:, 2] += q[2] + wrap_angle(ref[0, 2] - q[2]) - ref[0, 2]
         if self._w is None:
             w0 = np.zeros(self._nw)
             for k in range(N + 1):
