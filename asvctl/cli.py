@@ -7,6 +7,8 @@ stderr and exit code 2; nothing else in the package imports typer or rich.
 from __future__ import annotations
 
 import functools
+import os
+import sys
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -32,14 +34,33 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
         raise typer.Exit(0)
 
 
+def _error(message: str) -> None:
+    """One line on stderr (never wrapped, never parsed as rich markup)."""
+    err_console.print("error: " + " ".join(str(message).split()), style="bold red", markup=False, highlight=False,
+                      soft_wrap=True)
+
+
 def _one_line_errors(fn: Callable) -> Callable:
+    """Library errors and file-system errors become one line and exit 2; anything else one line and exit 1."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except (typer.Exit, typer.Abort, KeyboardInterrupt):
+            raise
         except AsvctlError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            _error(str(exc))
             raise typer.Exit(2) from None
+        except OSError as exc:  # a disk that is full, a path that vanished, permissions changed mid-run
+            where = f"{exc.filename}: " if exc.filename else ""
+            _error(f"{where}{exc.strerror or exc}; check the path and free space, then rerun")
+            raise typer.Exit(2) from None
+        except Exception as exc:
+            if os.environ.get("ASVCTL_DEBUG"):
+                raise
+            _error(f"internal error ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+                   "please report it, and set ASVCTL_DEBUG=1 to see the traceback")
+            raise typer.Exit(1) from None
     return wrapper
 
 
@@ -59,15 +80,18 @@ def track(
     policy: Optional[Path] = typer.Option(None, help="TorchScript policy for --controller drl [default: the shipped one]."),
 ) -> None:
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
+    from . import checks
     from .controllers import make_controller
     from .disturbances import load_scenario
     from .evaluate import metrics, run_tracking
     from .logs import write_log
     from .model import load_vessel
+    from .sim import DT
     from .trajectories import make_trajectory
 
-    if duration is not None and duration <= 0:
-        raise _input_error(f"--duration must be > 0 s, got {duration:g}")
+    checks.seed(seed)
+    checks.duration(duration, DT)
+    checks.output_file(out)
     options = _nmpc_options(controller, nmpc_config, horizon, solver)
     if policy is not None:
         if controller != "drl":
@@ -102,9 +126,11 @@ def identify(
     validation_fraction: float = typer.Option(0.2, help="Share of each file (its end) held out for validation."),
 ) -> None:
     """Least-squares fit of M and D from logs, written to a vessel file."""
+    from . import checks
     from .identify import THETA_NAMES, identify as run_identify
     from .model import save_vessel
 
+    checks.output_file(out)
     res = run_identify(logs, a=a, b=b, f_max=f_max, method=method, validation_fraction=validation_fraction)
     save_vessel(out, res.params, res.to_dict())
     table = Table(title=f"asvctl identify ({method}): {sum(f['rows'] for f in res.files)} rows from {len(res.files)} file(s)")
@@ -116,44 +142,66 @@ def identify(
     console.print("held-out NRMSE  " + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse.items())
                   + f"   condition number {res.condition_number:.3g}")
     for note in res.notes:
-        console.print(f"note: {note}")
+        if note.startswith("warning:"):
+            err_console.print(note, style="yellow", markup=False, highlight=False, soft_wrap=True)
+        else:
+            console.print(f"note: {note}", markup=False, highlight=False)
     console.print(f"vessel file written to {out}")
+
+
+#: train options that define a run; on --resume each must be left out or agree with the run's config
+RESUME_FIXED = ("reward", "scenario", "vessel", "seed", "obs_noise", "batch_size", "eval_every")
 
 
 @app.command()
 @_one_line_errors
 def train(
-    episodes: int = typer.Option(3000, help="Training episodes (the paper: about 3000)."),
+    ctx: typer.Context,
+    episodes: int = typer.Option(3000, help="Training episodes (the paper: about 3000); with --resume, further episodes."),
     reward: str = typer.Option("paper", help="paper (five terms) | simple (position + heading, the ablation)."),
     scenario: str = typer.Option("paper", help="Training disturbances: calm | paper | FILE.json."),
     vessel: Optional[Path] = typer.Option(None, help="Vessel file; Roboat defaults without it."),
     seed: int = typer.Option(0, help="Seeds the environment, exploration noise and networks."),
     obs_noise: Optional[float] = typer.Option(None, help="Training measurement-noise std on all six state components [default: the scenario's]."),
     batch_size: int = typer.Option(64, help="DDPG minibatch size."),
-    eval_every: int = typer.Option(100, help="Evaluate on the held-out trajectories every this many episodes."),
+    eval_every: int = typer.Option(100, help="Evaluate (and checkpoint) every this many episodes."),
     threads: int = typer.Option(1, help="torch threads."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Run folder [default: runs/<reward>-seed<seed>]."),
     resume: Optional[Path] = typer.Option(None, help="Continue the run in this folder for --episodes more episodes."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing run folder (its files are deleted)."),
 ) -> None:
     """Train a DDPG tracking policy and export it as TorchScript (run folder: config, curve, policies)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .rl.train import TrainConfig, train as run_train
+    from .rl.train import TrainConfig, check_run_folder, train as run_train
 
+    given = {name for name in RESUME_FIXED if ctx.get_parameter_source(name).name == "COMMANDLINE"}
     if resume is not None:
         import json as _json
-
-        if not (resume / "config.json").is_file() or not (resume / "model_last.zip").is_file():
-            raise _input_error(f"--resume {resume}: not a run folder (needs config.json and model_last.zip)")
         from dataclasses import replace
 
-        cfg = replace(TrainConfig.from_dict(_json.loads((resume / "config.json").read_text())), episodes=episodes)
+        if out is not None or force:
+            raise _input_error("--resume continues the run in its own folder; drop --out and --force")
+        check_run_folder(resume, resume=True, force=False)
+        try:
+            cfg = TrainConfig.from_dict(_json.loads((resume / "config.json").read_text()))
+        except (ValueError, TypeError) as exc:
+            raise _input_error(f"--resume {resume}: config.json is not a valid run config ({exc})") from None
+        asked = {"reward": reward, "scenario": scenario, "vessel": str(vessel) if vessel else None, "seed": seed,
+                 "obs_noise": obs_noise, "batch_size": batch_size, "eval_every": eval_every}
+        clash = [n for n in sorted(given) if asked[n] != getattr(cfg, n)]
+        if clash:
+            n = clash[0]
+            raise _input_error(f"--{n.replace('_', '-')} {asked[n]} contradicts the run being resumed "
+                               f"({n} = {getattr(cfg, n)}); drop it, or start a new run with --out")
+        cfg = replace(cfg, episodes=episodes, threads=threads)
         run_dir = resume
     else:
         cfg = TrainConfig(episodes=episodes, reward=reward, scenario=scenario,
                           vessel=str(vessel) if vessel else None, seed=seed, obs_noise=obs_noise,
                           batch_size=batch_size, eval_every=eval_every, threads=threads)
         run_dir = out or Path("runs") / f"{reward}-seed{seed}"
+        check_run_folder(run_dir, resume=False, force=force)
     from .disturbances import load_scenario
     from .model import load_vessel
 
@@ -175,10 +223,12 @@ def train(
             bar.update(task, advance=1, info=f"steps {row['steps']}  mean return {sum(window) / len(window):.1f}  "
                                               f"eval error {last_eval[0]:.3f} m")
 
-        res = run_train(cfg, run_dir, resume=resume is not None, command=command, progress=progress)
+        res = run_train(cfg, run_dir, resume=resume is not None, force=force, command=command, progress=progress)
     state = "interrupted, checkpoint saved" if res.interrupted else "done"
     console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; "
-                  f"best eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}")
+                  f"best eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}", markup=False)
+    if res.interrupted:
+        console.print(f"continue with: asvctl train --resume {res.run_dir} --episodes N", markup=False)
 
 
 @app.command()
@@ -193,22 +243,29 @@ def compare(
     vessel: Optional[Path] = typer.Option(None, help="Vessel file (simulated vessel and controllers' model)."),
     duration: Optional[float] = typer.Option(None, help="Seconds per run [default: the trajectory's own]."),
     out: Path = typer.Option(Path("out/compare"), "--out", "-o", help="Folder for logs, summary and settings."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing compare folder once the new one is complete."),
 ) -> None:
     """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics."""
-    from .evaluate import compare as run_compare
+    from .evaluate import CompareInterrupted, compare as run_compare
 
-    with console.status("running") as status:
-        res = run_compare(controllers, trajectory, scenario=scenario, repeats=repeats, seed=seed, policy=policy,
-                          vessel=vessel, out_dir=out, duration=duration,
-                          progress=lambda row: status.update(f"{row['controller']} repeat {row['repeat']} done"))
+    try:
+        with console.status("running") as status:
+            res = run_compare(controllers, trajectory, scenario=scenario, repeats=repeats, seed=seed, policy=policy,
+                              vessel=vessel, out_dir=out, duration=duration, force=force,
+                              progress=lambda row: status.update(f"{row['controller']} repeat {row['repeat']} done"))
+    except CompareInterrupted:
+        err_console.print(f"interrupted before the first repeat finished: nothing kept, {out} left as it was",
+                          markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
     first = res.summary.iloc[0]
-    table = Table(title=f"asvctl compare on {trajectory} ({scenario}, {repeats} repeats; ratio to {first['controller']})")
+    table = Table(title=f"asvctl compare on {trajectory} ({scenario}, {res.repeats_done} repeats; "
+                        f"ratio to {first['controller']})")
     cols = [("mean error [m]", "mean_error", "{:.4f}"), ("RMSE [m]", "rmse", "{:.4f}"),
             ("heading RMSE [rad]", "heading_rmse", "{:.4f}"), ("E_ave [N]", "e_ave", "{:.3f}"),
             ("compute median [ms]", "compute_median_s", "{:.3f}"), ("compute p99 [ms]", "compute_p99_s", "{:.3f}")]
     table.add_column("controller")
     for title, _, _ in cols:
-        table.add_column(title, justify="right")
+        table.add_column(title.replace("[", "\\["), justify="right")
     for _, row in res.summary.iterrows():
         cells = []
         for _, key, fmt in cols:
@@ -217,18 +274,23 @@ def compare(
             cells.append(f"{fmt.format(row[key] * scale)} ({ratio:.2f}x)")
         table.add_row(row["controller"], *cells)
     console.print(table)
-    console.print(f"logs, summary.parquet/csv and settings.json in {out}")
+    if res.interrupted:
+        console.print(f"interrupted: kept the {res.repeats_done} of {repeats} repeats that finished for every "
+                      f"controller in {out} (summary over those)", markup=False)
+    else:
+        console.print(f"logs, summary.parquet/csv and settings.json in {out}", markup=False)
 
 
 @app.command()
 @_one_line_errors
-def report(folder: Path = typer.Argument(..., help="A folder written by `asvctl compare`.")) -> None:
-    """Figures (PNG), report.html (images embedded) and report.md from a compare folder."""
-    from .report import report as run_report
+def report(folder: Path = typer.Argument(..., help="A folder written by `asvctl compare`, or a folder holding such folders.")) -> None:
+    """Figures (PNG), report.html (images embedded) and report.md from a compare folder (or each one under FOLDER)."""
+    from .report import compare_folders, report as run_report
 
-    files = run_report(folder)
-    console.print(f"report written to {files['html']} (and {files['md'].name}, "
-                  f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})")
+    for sub in compare_folders(folder):
+        files = run_report(sub)
+        console.print(f"report written to {files['html']} (and {files['md'].name}, "
+                      f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
 
 
 def _command(name: str, **options) -> str:
@@ -259,8 +321,29 @@ def _input_error(msg: str):
     return InputError(msg)
 
 
+def run(argv: list[str] | None = None) -> int:
+    """Run the CLI on ``argv`` and return the exit code; usage errors, too, are one line on stderr."""
+    try:  # typer >= 0.20 carries its own click; older ones use click's classes
+        from typer.exceptions import TyperException as UsageProblem
+    except ImportError:  # pragma: no cover
+        from click import ClickException as UsageProblem
+
+    try:
+        rv = app(args=argv, prog_name="asvctl", standalone_mode=False)
+    except typer.Exit as exc:
+        return exc.exit_code
+    except typer.Abort:
+        return 130
+    except UsageProblem as exc:  # a bad option value, a missing argument, an unknown option
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see {ctx.command_path} --help)" if ctx is not None else " (see asvctl --help)"
+        _error(exc.format_message() + hint)
+        return exc.exit_code
+    return rv if isinstance(rv, int) else 0
+
+
 def main() -> None:  # console-script entry point
-    app()
+    sys.exit(run())
 
 
 if __name__ == "__main__":

@@ -149,6 +149,9 @@ class Scenario:
     def from_dict(cls, d: dict[str, Any], source: str = "scenario") -> "Scenario":
         if not isinstance(d, dict):
             raise ScenarioError(f"{source}: a scenario must be a JSON object")
+        if "schema" in d and d["schema"] != SCENARIO_SCHEMA:
+            raise ScenarioError(f"{source}: schema {d['schema']!r} is not {SCENARIO_SCHEMA}; "
+                                "pass a scenario file, not a vessel or settings file")
         parts = {"wind": Wind, "waves": Waves, "current": Current}
         allowed = {"schema", "name", "noise_std", *parts}
         unknown = sorted(set(d) - allowed)
@@ -166,10 +169,14 @@ class Scenario:
                 if val is not None and k != "direction" and val < 0:
                     raise ScenarioError(f"{source}: {key}.{k} must be >= 0, got {val!r}")
             kwargs[key] = kind(**sub)
+        if kwargs["waves"].enabled and kwargs["waves"].w0 <= 0:
+            raise ScenarioError(f"{source}: waves.w0 (the modal frequency) must be > 0 rad/s, "
+                                f"got {kwargs['waves'].w0!r}")
         noise = d.get("noise_std", [0.0] * 6)
-        if isinstance(noise, (int, float)):
-            noise = [float(noise)] * 6
-        if not (isinstance(noise, list) and len(noise) == 6 and all(isinstance(x, (int, float)) and x >= 0 for x in noise)):
+        if isinstance(noise, (int, float)) and not isinstance(noise, bool):
+            noise = [noise] * 6
+        if not (isinstance(noise, list) and len(noise) == 6 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                                and math.isfinite(x) and x >= 0 for x in noise)):
             raise ScenarioError(f"{source}: noise_std must be one number or six numbers >= 0 (x, y, psi, u, v, r)")
         kwargs["noise_std"] = tuple(float(x) for x in noise)
         return cls(**kwargs)

@@ -75,9 +75,12 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, params: Vess
     holds the state at ``t_k``, the thrust applied over ``[t_k, t_k + dt)``
     (after saturation) and the wind/wave force and current of that step.
     """
+    from . import checks
+
     params = params or VesselParams()
     scenario = load_scenario(scenario)
-    duration = trajectory.default_duration if duration is None else float(duration)
+    checks.seed(seed)
+    duration = trajectory.default_duration if duration is None else checks.duration(duration, dt)
     steps = int(round(duration / dt))
     t = np.arange(steps) * dt
     ref = trajectory(t)
@@ -130,12 +133,22 @@ SUMMARY_METRICS = ("mean_error", "rmse", "heading_rmse", "e_ave", "compute_media
 
 @dataclass
 class CompareResult:
-    """Per-run metrics (``runs``), their mean over repeats per controller (``summary``), and the output folder."""
+    """Per-run metrics (``runs``), their mean over repeats per controller (``summary``), and the output folder.
+
+    ``interrupted`` is True when Ctrl-C stopped the runs; the folder then holds the
+    ``repeats_done`` repeats that finished for every controller (None: nothing was kept).
+    """
 
     runs: pd.DataFrame
     summary: pd.DataFrame
     out_dir: Any
     settings: dict
+    interrupted: bool = False
+    repeats_done: int = 0
+
+
+class CompareInterrupted(KeyboardInterrupt):
+    """Ctrl-C before the first repeat completed: nothing was kept."""
 
 
 def repeat_seed(seed: int, repeat: int) -> int:
@@ -143,21 +156,30 @@ def repeat_seed(seed: int, repeat: int) -> int:
     return int(np.random.SeedSequence([seed, repeat]).generate_state(1)[0])
 
 
+def log_name(controller: str, trajectory: str, repeat: int) -> str:
+    """File name of one run's log in a compare folder."""
+    return f"{controller}-{trajectory}-{repeat}.parquet"
+
+
 def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: str = "paper", repeats: int = 3,
             seed: int = 0, policy=None, vessel=None, out_dir="out/compare", duration: float | None = None,
-            progress=None) -> CompareResult:
+            force: bool = False, progress=None) -> CompareResult:
     """Run ``controllers`` side by side on ``trajectory`` under common random numbers.
 
     Writes ``<controller>-<trajectory>-<repeat>.parquet`` for every run, ``summary.parquet`` and
     ``summary.csv`` (one row per run, then one ``aggregate`` row per controller: the mean over
-    repeats) and ``settings.json`` into ``out_dir``; files are written under temporary names first.
+    repeats) and ``settings.json``. The folder is a unit: it is built under a temporary name and
+    moved to ``out_dir`` when complete; an existing non-empty ``out_dir`` is refused unless
+    ``force`` (then replaced at the end), and a second writer of the same folder is refused.
+    Ctrl-C keeps the repeats that finished for every controller (see :class:`CompareResult`).
     """
     import json
     from pathlib import Path
 
+    from . import checks
     from .controllers import make_controller
-    from .fileio import atomic_output
     from .errors import InputError
+    from .fileio import atomic_output, staged_folder
     from .logs import write_log
     from .model import load_vessel
     from .trajectories import make_trajectory
@@ -171,8 +193,12 @@ def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: s
         raise InputError("each controller may be named once")
     if trajectory not in COMPARE_TRAJECTORIES:
         raise InputError(f"unknown trajectory '{trajectory}'; use one of {', '.join(COMPARE_TRAJECTORIES)}")
-    if repeats < 1:
-        raise InputError(f"--repeats must be at least 1, got {repeats}")
+    checks.integer("--repeats", repeats, low=1, high=1000)
+    checks.seed(seed)
+    checks.duration(duration, DT)
+    if policy is not None and "drl" not in controllers:
+        raise InputError("--policy applies to the drl controller; add drl to the controllers or drop --policy")
+    out = checks.output_folder(out_dir)
     sc = load_scenario(scenario)
     params = load_vessel(vessel)
     traj = make_trajectory(trajectory)
@@ -181,32 +207,45 @@ def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: s
         return make_controller(name, policy=policy) if name == "drl" else make_controller(name)
 
     built = {name: build(name) for name in controllers}  # fail on a bad policy before any run
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for r in range(repeats):
-        s = repeat_seed(seed, r)
-        for name, ctrl in built.items():
-            log = run_tracking(ctrl, traj, params=params, scenario=sc, seed=s, duration=duration)
-            log.meta["repeat"] = r
-            write_log(out / f"{name}-{trajectory}-{r}.parquet", log.data, log.meta)
-            rows.append({"controller": name, "repeat": r, "seed": s, **metrics(log.data).as_dict()})
-            if progress:
-                progress(rows[-1])
-    runs = pd.DataFrame(rows)
-    agg = runs.groupby("controller", sort=False)[list(SUMMARY_METRICS)].mean().reset_index()
-    agg.insert(1, "repeat", "aggregate")
-    agg.insert(2, "seed", -1)
-    table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
+    for ctrl in built.values():  # and on a policy/vessel mismatch
+        ctrl.reset(ControlContext(params, traj, DT, seed))
     settings = {"schema": "asvctl.compare/1", "controllers": list(controllers), "trajectory": traj.to_dict(),
                 "trajectory_name": trajectory, "scenario": sc.to_dict(), "repeats": repeats, "seed": seed,
                 "repeat_seeds": [repeat_seed(seed, r) for r in range(repeats)], "vessel": params.to_dict(),
                 "vessel_file": None if vessel is None else str(vessel),
                 "policy": str(getattr(built.get("drl"), "path", "")) or None,
                 "controller_settings": {n: c.settings() for n, c in built.items()}}
-    for name, writer in (("summary.parquet", lambda p: table.to_parquet(p, index=False)),
-                         ("summary.csv", lambda p: table.to_csv(p, index=False)),
-                         ("settings.json", lambda p: p.write_text(json.dumps(settings, indent=2, default=str)))):
-        with atomic_output(out / name) as tmp:
-            writer(tmp)
-    return CompareResult(runs, agg, out, settings)
+    rows: list[dict] = []
+    interrupted = False
+    with staged_folder(out, replace=force) as stage:
+        try:
+            for r in range(repeats):
+                s = repeat_seed(seed, r)
+                for name, ctrl in built.items():
+                    log = run_tracking(ctrl, traj, params=params, scenario=sc, seed=s, duration=duration)
+                    log.meta["repeat"] = r
+                    write_log(stage / log_name(name, trajectory, r), log.data, log.meta)
+                    rows.append({"controller": name, "repeat": r, "seed": s, **metrics(log.data).as_dict()})
+                    if progress:
+                        progress(rows[-1])
+        except KeyboardInterrupt:
+            interrupted = True
+            done = len(rows) // len(built)
+            if done == 0:
+                raise CompareInterrupted() from None
+            for stray in stage.glob(f"*-{trajectory}-{done}.parquet"):  # the unfinished repeat
+                stray.unlink()
+            rows = rows[:done * len(built)]
+            settings.update(repeats=done, repeat_seeds=settings["repeat_seeds"][:done], interrupted=True,
+                            repeats_asked=repeats)
+        runs = pd.DataFrame(rows)
+        agg = runs.groupby("controller", sort=False)[list(SUMMARY_METRICS)].mean().reset_index()
+        agg.insert(1, "repeat", "aggregate")
+        agg.insert(2, "seed", -1)
+        table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
+        for name, writer in (("summary.parquet", lambda p: table.to_parquet(p, index=False)),
+                             ("summary.csv", lambda p: table.to_csv(p, index=False)),
+                             ("settings.json", lambda p: p.write_text(json.dumps(settings, indent=2, default=str)))):
+            with atomic_output(stage / name) as tmp:
+                writer(tmp)
+    return CompareResult(runs, agg, Path(out), settings, interrupted, settings["repeats"])

@@ -39,9 +39,92 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 def read_json_file(path, what: str, error: type[InputError] = InputError, missing_hint: str = "") -> Any:
     """Parse the JSON file ``path``; a missing or malformed file raises ``error`` naming ``what`` it should be."""
     path = Path(path)
+    if path.is_dir():
+        raise error(f"{what} {path} is a folder; give the file itself")
     if not path.is_file():
         raise error(f"{what} {path} does not exist{missing_hint}")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise error(f"{what} {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        return json.loads(path.read_text(), parse_constant=_no_constant)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        where = f" ({exc.msg} at line {exc.lineno})" if isinstance(exc, json.JSONDecodeError) else " (not UTF-8 text)"
+        raise error(f"{what} {path} is not valid JSON{where}") from None
+    except ValueError as exc:  # NaN / Infinity, which JSON does not have
+        raise error(f"{what} {path}: {exc}") from None
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a JSON number; write a finite number")
+
+
+class FolderBusyError(InputError):
+    """Another process holds the folder's lock."""
+
+
+@contextmanager
+def folder_lock(path: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on the output folder ``path`` (a ``.NAME.lock`` file beside it).
+
+    A second writer is refused at once, not queued. The lock is an ``flock``, so a killed
+    writer releases it with its process; the lock file is removed on the way out.
+    """
+    import fcntl
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lock = path.parent / f".{path.name}.lock"
+    fh = open(lock, "a+")
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderBusyError(f"{path} is being written by another asvctl process; wait for it to finish "
+                                  "or choose another --out") from None
+        try:
+            yield
+        finally:
+            lock.unlink(missing_ok=True)
+    finally:
+        fh.close()
+
+
+def stale_staging(path: Path) -> list[Path]:
+    """Staging folders of ``path`` left by killed writers (call while holding :func:`folder_lock`)."""
+    return sorted([*path.parent.glob(f".{path.name}.old-*"), *path.parent.glob(f".{path.name}.partial-*")])
+
+
+@contextmanager
+def staged_folder(path: str | os.PathLike, *, replace: bool = False) -> Iterator[Path]:
+    """Build a folder under a temporary name and move it to ``path`` only when the block completes.
+
+    ``path`` is never seen half-written: it is absent, the previous complete folder, or the new
+    complete one. An existing non-empty ``path`` is refused unless ``replace``; then it is swapped
+    out after the new folder is complete. A failed block removes the staging folder. Staging folders
+    of killed writers are removed first (the lock proves their writers are gone).
+    """
+    import shutil
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path} is a file; give a folder")
+    with folder_lock(path):
+        for old in stale_staging(path):
+            if old.name.startswith(f".{path.name}.old-") and not path.exists():
+                os.replace(old, path)  # killed between the two renames: put the complete old folder back
+            else:
+                shutil.rmtree(old, ignore_errors=True)
+        if path.is_dir() and any(path.iterdir()) and not replace:
+            raise InputError(f"{path} already holds files; pass --force to replace it, or choose another --out")
+        stage = path.parent / f".{path.name}.partial-{os.getpid()}"
+        stage.mkdir()
+        try:
+            yield stage
+            if path.exists():
+                trash = path.parent / f".{path.name}.old-{os.getpid()}"
+                os.replace(path, trash)
+                os.replace(stage, path)
+                shutil.rmtree(trash, ignore_errors=True)
+            else:
+                os.replace(stage, path)
+        finally:
+            if stage.exists():
+                shutil.rmtree(stage, ignore_errors=True)

@@ -36,6 +36,7 @@ THETA_NAMES = ("m11", "m22", "m33", "d11", "d22", "d33")
 CHANNELS = ("u", "v", "r")
 MIN_ROWS = 300  # 30 s at 10 Hz for estimation
 MAX_CONDITION = 1e4
+POOR_NRMSE = 0.3  # held-out NRMSE above which the fit is reported as poor (good fits here: below 0.1)
 
 
 @dataclass
@@ -100,12 +101,15 @@ def _split(t: np.ndarray) -> list[slice]:
 
 
 def load_pieces(paths: Sequence[str | Path], validation_fraction: float):
-    """Read logs and split them into estimation and validation pieces."""
+    """Read logs and split them into estimation and validation pieces (all logs at one sample interval)."""
     est, val, files, notes = [], [], [], []
     have_current = []
+    intervals: dict[str, float] = {}
     for path in paths:
         log = read_log(path, required=IDENTIFY_REQUIRED, allow_nan=True)
         df = log.data
+        if len(df) > 1:
+            intervals[str(path)] = float(np.median(np.diff(df["t"].to_numpy(float))))
         cols = [*IDENTIFY_REQUIRED] + [c for c in ("current_u", "current_v") if c in df]
         nan = df[cols].isna().any(axis=1).to_numpy()
         if nan.any():
@@ -125,6 +129,10 @@ def load_pieces(paths: Sequence[str | Path], validation_fraction: float):
                 a, b = lo + sl.start, lo + sl.stop
                 if b - a >= 15:
                     part.append(Piece(t[a:b], nu[a:b], f[a:b], None if cur is None else cur[a:b]))
+    if intervals and max(intervals.values()) > 1.01 * min(intervals.values()):
+        shown = ", ".join(f"{Path(k).name} {v:g} s" for k, v in intervals.items())
+        raise InputError(f"the logs have different sample intervals ({shown}); identify logs of one rate "
+                         "together, or resample them to one interval first")
     if not any(have_current):
         notes.append("no current_u/current_v columns: still water assumed (nu_r = nu)")
     elif not all(have_current):
@@ -231,8 +239,13 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     InputError, LogFormatError : bad options or files
     IdentificationError : too little data or too little excitation
     """
+    from . import checks
+
     if method not in ("equation", "simulation"):
         raise InputError(f"unknown method '{method}'; use equation or simulation")
+    checks.number("--a", a, low=0.0, low_open=True, high=100.0)
+    checks.number("--b", b, low=0.0, low_open=True, high=100.0)
+    checks.number("--f-max", f_max, low=0.0, low_open=True, high=1e6)
     if not 0 <= validation_fraction < 0.9:
         raise InputError(f"--validation-fraction must be in [0, 0.9), got {validation_fraction:g}")
     if not paths:
@@ -277,6 +290,11 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         notes.append(f"no piece is longer than one {segment_s:g} s segment: equation-error estimate only")
     params = base.with_theta(theta)
     nrmse = _validate(params, val or est, seg_len, window)
+    worst = max(nrmse, key=lambda c: -1.0 if math.isnan(nrmse[c]) else nrmse[c])
+    if nrmse[worst] > POOR_NRMSE:
+        notes.append(f"warning: poor held-out fit ({worst} NRMSE {nrmse[worst]:.2f} > {POOR_NRMSE:g}); the model "
+                     "does not explain the data: check --a/--b, the thruster order f1..f4, and unmodelled "
+                     "disturbances (wind, waves, current) in the logs")
     return IdentificationResult(params, theta, stderr, theta_eq, nrmse, cond, method, files, notes)
 
 

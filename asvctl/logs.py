@@ -57,6 +57,11 @@ def validate(df: pd.DataFrame, required: Iterable[str] = REQUIRED, source: str =
         if nan_rows.size:
             shown = ", ".join(str(i) for i in nan_rows[:5]) + (" ..." if nan_rows.size > 5 else "")
             raise LogFormatError(f"{source}: NaN values in {nan_rows.size} row(s) (rows {shown})")
+    inf_rows = np.flatnonzero(np.isinf(df[numeric_cols].to_numpy(dtype=float)).any(axis=1))
+    if inf_rows.size:
+        shown = ", ".join(str(i) for i in inf_rows[:5]) + (" ..." if inf_rows.size > 5 else "")
+        raise LogFormatError(f"{source}: infinite values in {inf_rows.size} row(s) (rows {shown}); "
+                             "drop or fix those rows")
     if "t" in df.columns and len(df) > 1:
         t = df["t"].to_numpy(dtype=float)
         d = np.diff(t)
@@ -98,6 +103,8 @@ def read_log(path: str | os.PathLike, required: Iterable[str] = REQUIRED, allow_
     import pyarrow.parquet as pq
 
     path = Path(path)
+    if path.is_dir():
+        raise LogFormatError(f"log file {path} is a folder; pass the Parquet files in it (e.g. {path}/*.parquet)")
     if not path.is_file():
         raise LogFormatError(f"log file {path} does not exist")
     try:

@@ -28,28 +28,104 @@ COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}"), ("rmse", "RMSE [m]",
            ("compute_median_s", "compute median [ms]", 1e3, "{:.3f}"), ("compute_p99_s", "compute p99 [ms]", 1e3, "{:.3f}")]
 
 
+COMPARE_SCHEMA = "asvctl.compare/1"
+
+
+def _is_compare_folder(folder: Path) -> bool:
+    try:
+        return json.loads((folder / "settings.json").read_text()).get("schema") == COMPARE_SCHEMA
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def compare_folders(folder: str | Path) -> list[Path]:
+    """``folder`` itself when it is a compare folder, else every compare folder below it (sorted)."""
+    folder = Path(folder)
+    if not folder.exists():
+        raise InputError(f"{folder} does not exist; pass the --out folder of `asvctl compare`")
+    if not folder.is_dir():
+        raise InputError(f"{folder} is not a folder; pass the --out folder of `asvctl compare`")
+    if (folder / "settings.json").is_file() or (folder / "summary.parquet").is_file():
+        return [folder]  # a compare folder, perhaps a broken one: load_compare says what is wrong
+    found = sorted(p.parent for p in folder.rglob("settings.json")
+                   if not any(part.startswith(".") for part in p.relative_to(folder).parts) and _is_compare_folder(p.parent))
+    if not found:
+        raise InputError(f"{folder} holds no compare folder (settings.json of schema {COMPARE_SCHEMA}); "
+                         "run `asvctl compare ... --out FOLDER` first")
+    return found
+
+
+def _settings(folder: Path) -> dict:
+    """settings.json of a compare folder, checked for the keys the report reads."""
+    sfile = folder / "settings.json"
+    broken = f"{folder}: settings.json is damaged"
+    hint = "; rerun `asvctl compare ... --out FOLDER --force`"
+    if not sfile.is_file():
+        raise InputError(f"{folder} is not a compare folder (no settings.json); run `asvctl compare ... --out FOLDER` first")
+    try:
+        settings = json.loads(sfile.read_text())
+    except (ValueError, UnicodeDecodeError):
+        raise InputError(f"{broken} (not valid JSON){hint}") from None
+    if not isinstance(settings, dict) or settings.get("schema") != COMPARE_SCHEMA:
+        raise InputError(f"{folder} is not a compare folder (settings.json is not of schema {COMPARE_SCHEMA}); "
+                         "run `asvctl compare ... --out FOLDER` first")
+    ok = (isinstance(settings.get("controllers"), list) and settings["controllers"]
+          and all(isinstance(c, str) for c in settings["controllers"])
+          and isinstance(settings.get("repeats"), int) and not isinstance(settings["repeats"], bool)
+          and 1 <= settings["repeats"] <= 1000 and isinstance(settings.get("trajectory_name"), str)
+          and isinstance(settings.get("scenario"), dict) and isinstance(settings.get("seed"), int))
+    if not ok:
+        raise InputError(f"{broken} (controllers, repeats, trajectory_name, scenario or seed missing or of the "
+                         f"wrong type){hint}")
+    return settings
+
+
 def load_compare(folder: str | Path):
-    """Settings, summary table and logs (``{(controller, repeat): Log}``) of a compare folder."""
+    """Settings, summary table and logs (``{(controller, repeat): Log}``) of a compare folder.
+
+    The folder must be consistent: every log the settings name is present, there is no other
+    log, and each log's metrics equal its row of the summary. Anything else is refused.
+    """
+    from .evaluate import SUMMARY_METRICS, log_name, metrics
+
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder} is not a folder; pass the --out folder of `asvctl compare`")
-    sfile = folder / "settings.json"
+    settings = _settings(folder)
+    hint = "; rerun `asvctl compare ... --out FOLDER --force`"
+    spath = folder / "summary.parquet"
+    if not spath.is_file():
+        raise InputError(f"{folder}: summary.parquet is missing (the compare did not finish){hint}")
     try:
-        settings = json.loads(sfile.read_text()) if sfile.is_file() else {}
-    except json.JSONDecodeError:
-        settings = {}
-    if settings.get("schema") != "asvctl.compare/1" or not (folder / "summary.parquet").is_file():
-        raise InputError(f"{folder} is not a compare folder (no settings.json of schema asvctl.compare/1 and "
-                         "summary.parquet); run `asvctl compare ... --out FOLDER` first")
-    summary = pd.read_parquet(folder / "summary.parquet")
+        summary = pd.read_parquet(spath)
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        raise InputError(f"{folder}: summary.parquet is damaged ({type(exc).__name__}){hint}") from None
+    need = {"controller", "repeat", *SUMMARY_METRICS}
+    if not need <= set(summary.columns):
+        raise InputError(f"{folder}: summary.parquet lacks columns {', '.join(sorted(need - set(summary.columns)))}{hint}")
+    name, ctrls, repeats = settings["trajectory_name"], settings["controllers"], settings["repeats"]
+    expected = {log_name(c, name, r): (c, r) for c in ctrls for r in range(repeats)}
+    extra = sorted(p.name for p in folder.glob("*.parquet") if p.name != "summary.parquet" and p.name not in expected)
+    if extra:
+        raise InputError(f"{folder}: log {extra[0]} is not part of this compare (settings name "
+                         f"{len(expected)} logs); the folder is mixed{hint}")
+    runs = summary[summary["repeat"].astype(str) != "aggregate"]
     logs = {}
-    name = settings["trajectory_name"]
-    for c in settings["controllers"]:
-        for r in range(settings["repeats"]):
-            path = folder / f"{c}-{name}-{r}.parquet"
-            if not path.is_file():
-                raise InputError(f"{folder}: log {path.name} is missing; rerun `asvctl compare`")
-            logs[(c, r)] = read_log(path, required=["t", "x", "y", "psi", "f1", "f2", "f3", "f4", "x_ref", "y_ref"])
+    for fname, (c, r) in expected.items():
+        path = folder / fname
+        if not path.is_file():
+            raise InputError(f"{folder}: log {fname} is missing{hint}")
+        log = read_log(path, required=["t", "x", "y", "psi", "f1", "f2", "f3", "f4", "x_ref", "y_ref", "psi_ref"])
+        row = runs[(runs["controller"] == c) & (runs["repeat"].astype(str) == str(r))]
+        if len(row) != 1:
+            raise InputError(f"{folder}: summary.parquet has {len(row)} rows for {c} repeat {r}, expected 1{hint}")
+        got = metrics(log.data).mean_error
+        if not np.isclose(got, float(row["mean_error"].iloc[0]), rtol=1e-9, atol=1e-12):
+            raise InputError(f"{folder}: log {fname} does not match summary.parquet (mean error {got:.6g} m vs "
+                             f"{float(row['mean_error'].iloc[0]):.6g} m); the folder is mixed{hint}")
+        logs[(c, r)] = log
+    if len(runs) != len(expected):
+        raise InputError(f"{folder}: summary.parquet has {len(runs)} runs but settings name {len(expected)}{hint}")
     return settings, summary, logs
 
 

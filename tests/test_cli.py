@@ -14,7 +14,7 @@ runner = CliRunner()
     (["--controller", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl"),
     (["--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line, random-sinusoid"),
     (["--scenario", "storm"], "error: unknown scenario 'storm'; use one of calm, paper or a .json file"),
-    (["--duration", "-1"], "error: --duration must be > 0 s, got -1"),
+    (["--duration", "-1"], "error: --duration must be > 0 s, got -1 s"),
     (["--vessel", "nope.json"], "error: vessel file nope.json does not exist"),
 ])
 def test_bad_names_are_rejected(tmp_path, args, message):

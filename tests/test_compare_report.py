@@ -109,12 +109,12 @@ def test_compare_bad_input(tmp_path, args, message):
 
 def test_report_refuses_empty_and_foreign_folders(tmp_path):
     res = runner.invoke(app, ["report", str(tmp_path)])
-    assert res.exit_code == 2 and "is not a compare folder" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "holds no compare folder" in " ".join(res.output.split())
     (tmp_path / "settings.json").write_text('{"schema": "something/else"}')
     res = runner.invoke(app, ["report", str(tmp_path)])
     assert res.exit_code == 2 and "is not a compare folder" in " ".join(res.output.split())
     res = runner.invoke(app, ["report", str(tmp_path / "nope")])
-    assert res.exit_code == 2 and "is not a folder" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "does not exist" in " ".join(res.output.split())
 
 
 def test_compare_refuses_a_policy_trained_for_another_vessel(tmp_path):

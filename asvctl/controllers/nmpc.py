@@ -63,6 +63,28 @@ class NMPCSettings:
     disturbance_max: float = 6.0  # clamp of each estimated force component [N, N, N m]
 
     def __post_init__(self):
+        from .. import checks
+
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type == "int":
+                object.__setattr__(self, f.name, checks.integer(f"NMPC setting {f.name}", value))
+            elif f.type == "float":
+                object.__setattr__(self, f.name, checks.number(f"NMPC setting {f.name}", value, low=0.0))
+            elif f.type == "bool" and not isinstance(value, bool):
+                raise InputError(f"NMPC setting {f.name} must be true or false, got {value!r}")
+            elif f.type == "str" and not isinstance(value, str):
+                raise InputError(f"NMPC setting {f.name} must be a string, got {value!r}")
+        if self.horizon > 400:
+            raise InputError(f"NMPC horizon must be at most 400 steps (40 s), got {self.horizon}")
+        if self.max_iter < 1:
+            raise InputError(f"NMPC setting max_iter must be at least 1, got {self.max_iter}")
+        if self.tol <= 0:
+            raise InputError(f"NMPC setting tol must be > 0, got {self.tol:g}")
+        if self.q_pos <= 0:
+            raise InputError(f"NMPC setting q_pos must be > 0 (the position error must cost something), got {self.q_pos:g}")
+        if self.disturbance_gain > 1:
+            raise InputError(f"NMPC setting disturbance_gain must be in [0, 1], got {self.disturbance_gain:g}")
         if self.solver not in SOLVERS:
             raise InputError(f"unknown NMPC solver '{self.solver}'; use one of {', '.join(SOLVERS)}")
         if self.horizon < 2:
@@ -80,6 +102,8 @@ class NMPCSettings:
         if unknown:
             raise InputError(f"NMPC settings file {path}: unknown keys {', '.join(unknown)} "
                              f"(allowed: {', '.join(sorted(names))})")
+        if not isinstance(doc, dict):
+            raise InputError(f"NMPC settings file {path}: must be a JSON object of settings")
         return replace(cls(**doc), **overrides)
 
 

@@ -104,6 +104,14 @@ class PolicyController(ObservationController):
         torch.set_num_threads(self.threads)
         self._torch = torch
         self._start(ctx, cfg, f_max)
+        try:  # one forward pass on a zero observation: the network must take this layout and give 4 thrusts
+            out = self._forward(np.zeros(cfg.size, dtype=np.float32))
+        except Exception as exc:  # TorchScript raises RuntimeError variants on a shape mismatch
+            raise PolicyError(f"{self.path}: the network does not accept the {cfg.size}-value observation its "
+                              f"metadata declares ({type(exc).__name__}); re-export it with `asvctl train`") from None
+        if np.shape(out) != (4,):
+            raise PolicyError(f"{self.path}: the network outputs shape {tuple(np.shape(out))}, not the 4 thrusts "
+                              "f1..f4; re-export it with `asvctl train`")
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
         with self._torch.inference_mode():

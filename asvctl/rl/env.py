@@ -114,12 +114,16 @@ class TrackingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         rng = self.np_random
+        # the stream's position before this episode's draws: a training checkpoint restores it,
+        # so a resumed run starts with the episode an uninterrupted run would have had next
+        self.rng_state_at_reset = rng.bit_generator.state
         self.traj = self._pick_trajectory()
         qd = self.traj(0.0)
         r0, a0 = 0.2 * rng.uniform(), rng.uniform(-math.pi, math.pi)
         q0 = np.array([qd[0] + r0 * math.cos(a0), qd[1] + r0 * math.sin(a0),
                        qd[2] + rng.uniform(-math.pi / 4, math.pi / 4), 0.0, 0.0, 0.0])
-        self._sim.reset(q0, seed=int(rng.integers(2 ** 63)))
+        self.episode_seed = int(rng.integers(2 ** 63))  # seeds this episode's disturbances and noise
+        self._sim.reset(q0, seed=self.episode_seed)
         self._k = 0
         self._f_prev = np.zeros(4)
         return self._obs.reset(self._sim.measure()[0], qd), {}

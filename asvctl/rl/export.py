@@ -57,6 +57,8 @@ def load_policy(path: str | os.PathLike):
     import torch
 
     path = Path(path)
+    if path.is_dir():
+        raise PolicyError(f"policy file {path} is a folder; pass the policy.pt inside it (e.g. {path}/policy.pt)")
     if not path.is_file():
         raise PolicyError(f"policy file {path} does not exist; pass --policy with a file written by `asvctl train`")
     extra = {META_NAME: ""}

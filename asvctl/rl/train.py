@@ -8,7 +8,9 @@ A run folder holds::
     learning_curve.parquet one row per episode (steps, return, length, eval error where evaluated)
     policy.pt              best policy by evaluation error (TorchScript, thrust in N)
     policy_last.pt         the last policy
-    model_last.zip, replay_buffer.pkl   for --resume
+    model_last.zip, replay.npz, rng_state.pkl, checkpoint.json
+                           the checkpoint for --resume (written at every evaluation and at the end;
+                           the replay buffer's filled part only; the random streams; the counters)
 """
 
 from __future__ import annotations
@@ -73,12 +75,33 @@ class TrainConfig:
     max_steps: int | None = None
 
     def __post_init__(self):
-        if self.episodes < 1:
-            raise InputError(f"--episodes must be at least 1, got {self.episodes}")
+        from .. import checks
+
         if self.reward not in ("paper", "simple"):
             raise InputError(f"unknown reward '{self.reward}'; use paper or simple")
-        if self.obs_noise is not None and self.obs_noise < 0:
-            raise InputError(f"--obs-noise must be >= 0, got {self.obs_noise:g}")
+        if not isinstance(self.scenario, str):
+            raise InputError(f"scenario must be a name or a file path, got {self.scenario!r}")
+        checks.seed(self.seed)
+        for name, low, high in (("episodes", 1, 10 ** 7), ("history", 1, 100), ("batch_size", 1, 1 << 16),
+                                ("buffer_size", 1, 10 ** 8), ("learning_starts", 0, None), ("eval_every", 1, None),
+                                ("threads", 1, 1024)):
+            checks.integer(f"--{name.replace('_', '-')}", getattr(self, name), low=low, high=high)
+        if self.max_steps is not None:
+            checks.integer("--max-steps", self.max_steps, low=1)
+        if self.obs_noise is not None:
+            checks.number("--obs-noise", self.obs_noise, low=0.0)
+        checks.number("--learning-rate", self.learning_rate, low=0.0, low_open=True, high=1.0)
+        checks.number("--gamma", self.gamma, low=0.0, low_open=True, high=1.0)
+        checks.number("--tau", self.tau, low=0.0, low_open=True, high=1.0)
+        checks.number("--ou-theta", self.ou_theta, low=0.0)
+        checks.number("--ou-sigma", self.ou_sigma, low=0.0)
+        checks.number("--lookahead", self.lookahead, low=0.0)
+        checks.number("--eval-duration", self.eval_duration, low=0.1, high=checks.DURATION_MAX)
+        if not self.net or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096
+                                   for n in self.net):
+            raise InputError(f"--net must be one or more layer widths in [1, 4096], got {list(self.net)}")
+        if not isinstance(self.integral, bool):
+            raise InputError(f"integral must be true or false, got {self.integral!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -171,6 +194,78 @@ def _write_curve(run_dir: Path, curve: list[dict[str, Any]]) -> None:
         pd.DataFrame(curve).to_parquet(tmp, index=False)
 
 
+#: what a run folder must hold to be resumed
+CHECKPOINT_FILES = ("config.json", "model_last.zip", "checkpoint.json", "rng_state.pkl", "replay.npz")
+#: the replay buffer's per-transition arrays that a checkpoint keeps (the filled part only)
+_BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _save_buffer(buffer, path: Path) -> None:
+    """The filled part of an SB3 replay buffer, compressed (a fresh buffer is mostly zeros)."""
+    from ..fileio import atomic_output
+
+    n = buffer.buffer_size if buffer.full else buffer.pos
+    arrays = {k: getattr(buffer, k)[:n] for k in _BUFFER_FIELDS if getattr(buffer, k, None) is not None}
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, pos=buffer.pos, full=buffer.full, **arrays)
+
+
+def _load_buffer(buffer, path: Path) -> None:
+    with np.load(path) as z:
+        n = None
+        for k in _BUFFER_FIELDS:
+            if k in z.files:
+                a = z[k]
+                getattr(buffer, k)[:len(a)] = a
+                n = len(a)
+        buffer.pos, buffer.full = int(z["pos"]), bool(z["full"])
+    if n is not None and n > buffer.buffer_size:
+        raise InputError(f"replay buffer of {n} transitions does not fit buffer_size {buffer.buffer_size}")
+
+
+def _checkpoint(model, env, run_dir: Path, counters: dict[str, Any]) -> None:
+    """Everything --resume needs, each file atomic; ``checkpoint.json`` last, so it names a complete set.
+
+    Random streams: the env's generator (trajectories, starts, disturbance seeds), NumPy's global
+    generator (SB3's exploration noise and minibatch sampling) and torch's.
+    """
+    import pickle
+
+    import torch
+
+    from ..fileio import atomic_output, atomic_write_text
+
+    with atomic_output(run_dir / "model_last.zip") as tmp:
+        with open(tmp, "wb") as fh:  # a file object: SB3 would append ".zip" to a path
+            model.save(fh)
+    _save_buffer(model.replay_buffer, run_dir / "replay.npz")
+    rng = {"env": env.rng_state_at_reset, "numpy": np.random.get_state(),
+           "torch": torch.get_rng_state(), "noise": model.action_noise}
+    with atomic_output(run_dir / "rng_state.pkl") as tmp:
+        tmp.write_bytes(pickle.dumps(rng))
+    atomic_write_text(run_dir / "checkpoint.json", json.dumps(counters, indent=2) + "\n")
+
+
+def _restore(model, env, run_dir: Path) -> dict[str, Any]:
+    """Load the replay buffer and random streams of a checkpoint into ``model`` and ``env``."""
+    import pickle
+
+    import torch
+
+    _load_buffer(model.replay_buffer, run_dir / "replay.npz")
+    rng = pickle.loads((run_dir / "rng_state.pkl").read_bytes())
+    venv = model.get_env()
+    venv.reset()  # consumes the seed DDPG.load handed the VecEnv, so the next reset draws from the restored stream
+    # the state before the draws of the episode that had just begun when the checkpoint was taken
+    env.np_random.bit_generator.state = rng["env"]
+    np.random.set_state(rng["numpy"])
+    torch.set_rng_state(rng["torch"])
+    model.action_noise = rng["noise"]
+    model._last_obs = venv.reset()  # the first resumed episode: drawn from the continued stream
+    return json.loads((run_dir / "checkpoint.json").read_text())
+
+
 @dataclass
 class TrainResult:
     run_dir: Path
@@ -181,37 +276,75 @@ class TrainResult:
     interrupted: bool
 
 
-def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, command: str = "",
+def check_run_folder(run_dir: str | Path, *, resume: bool, force: bool) -> Path:
+    """Refuse a run folder that would end up mixed: an existing one without resume/force, or a resume of a non-run."""
+    from .. import checks
+
+    run_dir = checks.output_folder(run_dir)
+    if resume:
+        missing = [n for n in CHECKPOINT_FILES if not (run_dir / n).is_file()]
+        if missing:
+            raise InputError(f"--resume {run_dir}: not a resumable run folder (missing {', '.join(missing)}); "
+                             "start a new run with --out")
+    elif run_dir.is_dir() and any(run_dir.iterdir()) and not force:
+        raise InputError(f"run folder {run_dir} already holds a run; pass --resume {run_dir} to continue it, "
+                         "--force to replace it, or choose another --out")
+    return run_dir
+
+
+def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force: bool = False, command: str = "",
           progress: Callable[[dict[str, Any]], None] | None = None) -> TrainResult:
     """Train DDPG on ``asvctl/Tracking-v0`` and write the run folder.
 
     ``progress`` is called after every episode with a dict (episode, steps, return, eval error).
-    Ctrl-C (KeyboardInterrupt) stops training and still writes a usable checkpoint and policy.
+    Ctrl-C (KeyboardInterrupt) stops training and still writes a usable checkpoint and policy; a
+    checkpoint is also written at every evaluation, so a killed run resumes from the last one.
+
+    With ``resume``, ``cfg.episodes`` is the number of *further* episodes; the random streams,
+    the episode and step counts and the wall time continue from the checkpoint, and
+    ``config.json`` records the new total. A folder that already holds a run is refused unless
+    ``resume`` or ``force`` (which deletes it first); a second writer of the folder is refused.
     """
+    import shutil
+
+    from ..fileio import folder_lock
+
+    run_dir = check_run_folder(run_dir, resume=resume, force=force)
+    with folder_lock(run_dir):
+        if force and not resume and run_dir.is_dir():
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        return _train(cfg, run_dir, resume, command, progress)
+
+
+def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress) -> TrainResult:
+    import dataclasses
+
     import pandas as pd
     import torch
     from stable_baselines3 import DDPG
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
+    from ..fileio import atomic_write_text
     from .export import export_policy
 
-    run_dir = Path(run_dir)
     torch.set_num_threads(cfg.threads)
     env = make_env(cfg)
     curve: list[dict[str, Any]] = []
-    done_episodes = 0
+    done_episodes, prior_wall = 0, 0.0
     best = math.inf
     if resume:
         model = DDPG.load(run_dir / "model_last.zip", env=env, device="cpu")
-        if (run_dir / "replay_buffer.pkl").is_file():
-            model.load_replay_buffer(run_dir / "replay_buffer.pkl")
-        old = pd.read_parquet(run_dir / "learning_curve.parquet")
-        curve = old.to_dict("records")
-        done_episodes = int(old["episode"].max()) if len(old) else 0
-        best = float(np.nanmin(old["eval_mean_error"])) if old["eval_mean_error"].notna().any() else math.inf
+        counters = _restore(model, env, run_dir)
+        done_episodes, prior_wall = int(counters["episodes"]), float(counters["wall_s"])
+        if (run_dir / "learning_curve.parquet").is_file():  # rows past the checkpoint were lost with the kill
+            old = pd.read_parquet(run_dir / "learning_curve.parquet")
+            curve = old[old["episode"] <= done_episodes].to_dict("records")
+        evals = [r["eval_mean_error"] for r in curve if r["eval_mean_error"] == r["eval_mean_error"]]
+        best = min(evals) if evals else math.inf
+        cfg = dataclasses.replace(cfg, episodes=done_episodes + cfg.episodes)
     else:
-        run_dir.mkdir(parents=True, exist_ok=True)
         noise = OrnsteinUhlenbeckActionNoise(mean=np.zeros(4), sigma=cfg.ou_sigma * np.ones(4), theta=cfg.ou_theta,
                                              dt=1.0)
         model = DDPG("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
@@ -219,18 +352,29 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, comman
                      train_freq=(1, "step"), gradient_steps=1, action_noise=noise,
                      policy_kwargs={"net_arch": list(cfg.net)}, seed=cfg.seed, device="cpu", verbose=0)
         env.reset(seed=cfg.seed)
-    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    atomic_write_text(run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
     with open(run_dir / "command.txt", "a") as fh:
         fh.write((command or "asvctl.rl.train.train(...)") + "\n")
-    (run_dir / "versions.json").write_text(json.dumps(versions(), indent=2) + "\n")
-    target = done_episodes + cfg.episodes if resume else cfg.episodes
+    atomic_write_text(run_dir / "versions.json", json.dumps(versions(), indent=2) + "\n")
+    target = cfg.episodes
     t0 = time.time()
-    state = {"episodes": done_episodes, "return": 0.0, "length": 0}
+    state = {"episodes": done_episodes, "return": 0.0, "length": 0, "episode_seed": None}
+
+    def wall() -> float:
+        return prior_wall + time.time() - t0
 
     def save(tag: str, extra: dict[str, Any]) -> None:
         export_policy(model, run_dir / f"policy{tag}.pt", policy_meta(cfg, env, extra))
 
+    def checkpoint() -> None:
+        _write_curve(run_dir, curve)
+        _checkpoint(model, env, run_dir, {"episodes": state["episodes"], "steps": int(model.num_timesteps),
+                                          "wall_s": wall()})
+
     class Callback(BaseCallback):
+        def _on_training_start(self) -> None:
+            state["episode_seed"] = env.episode_seed  # the first episode, drawn by SB3's reset in learn()
+
         def _on_step(self) -> bool:
             nonlocal best
             state["return"] += float(self.locals["rewards"][0])
@@ -238,20 +382,22 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, comman
             if self.locals["dones"][0]:
                 state["episodes"] += 1
                 row = {"episode": state["episodes"], "steps": int(self.num_timesteps), "return": state["return"],
-                       "length": state["length"], "wall_s": time.time() - t0,
+                       "length": state["length"], "wall_s": wall(), "episode_seed": state["episode_seed"],
                        "eval_mean_error": math.nan, "eval_e_ave": math.nan}
-                if state["episodes"] % cfg.eval_every == 0 or state["episodes"] == target:
+                evaluated = state["episodes"] % cfg.eval_every == 0 or state["episodes"] == target
+                if evaluated:
                     ev = evaluate_model(model, env, cfg)
                     row.update(ev)
                     if ev["eval_mean_error"] < best:
                         best = ev["eval_mean_error"]
                         save("", {"episodes": state["episodes"], "steps": int(self.num_timesteps), **ev})
                 curve.append(row)
-                if not math.isnan(row["eval_mean_error"]):  # keep the curve on disk readable while training
-                    _write_curve(run_dir, curve)
+                state["return"], state["length"] = 0.0, 0
+                state["episode_seed"] = env.episode_seed  # the VecEnv has already reset for the next episode
+                if evaluated and state["episodes"] < target:
+                    checkpoint()  # a killed run resumes from here
                 if progress:
                     progress(row)
-                state["return"], state["length"] = 0.0, 0
                 if state["episodes"] >= target:
                     return False
             return cfg.max_steps is None or self.num_timesteps < cfg.max_steps
@@ -261,13 +407,10 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, comman
         model.learn(total_timesteps=10 ** 9, callback=Callback(), reset_num_timesteps=not resume)
     except KeyboardInterrupt:
         interrupted = True
-    wall = time.time() - t0
-    model.save(run_dir / "model_last.zip")
-    model.save_replay_buffer(run_dir / "replay_buffer.pkl")
-    _write_curve(run_dir, curve)
+    checkpoint()
     last = curve[-1] if curve else {}
     save("_last", {"episodes": state["episodes"], "steps": int(model.num_timesteps),
                    "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
     if not (run_dir / "policy.pt").exists():  # no evaluation happened yet: the last policy is the best we have
         save("", {"episodes": state["episodes"], "steps": int(model.num_timesteps)})
-    return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall, best, interrupted)
+    return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall(), best, interrupted)
