@@ -40,8 +40,20 @@ def test_offset_free_halves_the_error_under_a_cross_current():
     assert offset_free.mean_error <= 0.5 * nominal.mean_error
 
 
+class FailingNMPC(type(make_controller("nmpc"))):
+    """Faults injected from outside the product code: the next ``fail_next`` solver calls raise."""
+
+    fail_next = 0
+
+    def _solve(self, w0, params):
+        if self.fail_next > 0:
+            self.fail_next -= 1
+            raise RuntimeError("injected solver failure")
+        return super()._solve(w0, params)
+
+
 def test_a_failed_solve_applies_the_shifted_plan_and_is_logged():
-    ctrl = make_controller("nmpc")
+    ctrl = FailingNMPC(NMPCSettings())
     ctrl.reset(ControlContext(VesselParams(), SIN))
     q = np.array([*SIN(0.0)[:3], 0, 0, 0])
     ctrl.act(0.0, q)
@@ -57,7 +69,7 @@ def test_a_failed_solve_applies_the_shifted_plan_and_is_logged():
 
 
 def test_a_run_survives_solver_failures():
-    class Flaky(type(make_controller("nmpc"))):
+    class Flaky(FailingNMPC):
         def act(self, t, q):
             if abs(t - 10.0) < 1e-9:
                 self.fail_next = 5

@@ -97,13 +97,13 @@ class NMPCSettings:
     @classmethod
     def from_file(cls, path: str | Path, **overrides) -> "NMPCSettings":
         doc = read_json_file(path, "NMPC settings file")
+        if not isinstance(doc, dict):
+            raise InputError(f"NMPC settings file {path}: must be a JSON object of settings")
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(doc) - names)
         if unknown:
             raise InputError(f"NMPC settings file {path}: unknown keys {', '.join(unknown)} "
                              f"(allowed: {', '.join(sorted(names))})")
-        if not isinstance(doc, dict):
-            raise InputError(f"NMPC settings file {path}: must be a JSON object of settings")
         return replace(cls(**doc), **overrides)
 
 
@@ -168,7 +168,6 @@ class NMPCController(Controller):
         self.s = settings or NMPCSettings()
         self.name = "nmpc-offset-free" if self.s.offset_free else "nmpc"
         self._built_for = None
-        self.fail_next = 0  # test hook: number of upcoming solves to treat as failed
 
     # -- problem --------------------------------------------------------------
     def _build(self, ctx: ControlContext) -> None:
@@ -262,9 +261,6 @@ class NMPCController(Controller):
 
     def _solve(self, w0: np.ndarray, params: np.ndarray):
         """One call of the solver; returns the primal/dual solution or None when it failed."""
-        if self.fail_next > 0:
-            self.fail_next -= 1
-            raise RuntimeError("injected solver failure")
         io = self._io_in
         io["x0"][:] = w0
         io["p"][:] = params

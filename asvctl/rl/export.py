@@ -69,9 +69,9 @@ def load_policy(path: str | os.PathLike):
                           "pass a .pt file written by `asvctl train`") from None
     try:
         meta = json.loads(extra[META_NAME] or "{}")
-    except json.JSONDecodeError:
+    except ValueError:  # not JSON, or not UTF-8 (a damaged archive)
         meta = {}
-    if meta.get("schema") != POLICY_SCHEMA:
+    if not isinstance(meta, dict) or meta.get("schema") != POLICY_SCHEMA:
         raise PolicyError(f"{path} has no asvctl metadata (schema {POLICY_SCHEMA}); export it with `asvctl train`")
     module.eval()
     return module, meta
