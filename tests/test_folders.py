@@ -1,0 +1,183 @@
+"""Folders as units: compare and train folders are never left mixed, whatever happens to the writer.
+
+Faults are injected from outside the product code: the CLI runs in a subprocess that
+receives SIGKILL or SIGINT at a random moment (seeded, so a failure reproduces).
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from asvctl.cli import app
+from asvctl.report import load_compare
+
+runner = CliRunner()
+CLI = [sys.executable, "-m", "asvctl.cli"]
+COMPARE = ["compare", "pid", "nmpc", "--duration", "2", "--repeats", "3", "--scenario", "paper"]
+
+
+def _compare(out: Path, *extra: str):
+    return runner.invoke(app, [*COMPARE, "--out", str(out), *extra])
+
+
+def test_compare_refuses_a_non_empty_folder_and_force_replaces_it_whole(tmp_path):
+    out = tmp_path / "cmp"
+    assert _compare(out).exit_code == 0
+    first = (out / "summary.csv").read_text()
+    res = _compare(out, "--seed", "7")
+    assert res.exit_code == 2 and "already holds files; pass --force" in " ".join(res.output.split())
+    assert (out / "summary.csv").read_text() == first  # untouched
+    assert _compare(out, "--seed", "7", "--force").exit_code == 0
+    assert (out / "summary.csv").read_text() != first
+    assert json.loads((out / "settings.json").read_text())["seed"] == 7
+    load_compare(out)  # consistent
+    assert not list(tmp_path.glob(".cmp.*"))  # no staging folder or lock left
+
+
+def test_a_failing_compare_leaves_the_old_folder_as_it_was(tmp_path):
+    out = tmp_path / "cmp"
+    assert _compare(out).exit_code == 0
+    before = sorted(p.name for p in out.iterdir())
+    # a controller that fails half-way: the policy is checked before any run, so use a vessel the drl policy refuses
+    (tmp_path / "v.json").write_text(json.dumps({"schema": "asvctl.vessel/1", "m11": 12, "m22": 24, "m33": 1.5,
+                                                 "d11": 6, "d22": 8, "d33": 1.35, "a": 0.45, "b": 0.9, "f_max": 4}))
+    res = runner.invoke(app, ["compare", "pid", "drl", "--vessel", str(tmp_path / "v.json"), "--out", str(out),
+                              "--force"])
+    assert res.exit_code == 2
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_report_refuses_mixed_folders(tmp_path):
+    out = tmp_path / "cmp"
+    assert _compare(out).exit_code == 0
+    other = tmp_path / "other"
+    assert runner.invoke(app, [*COMPARE, "--seed", "5", "--out", str(other)]).exit_code == 0
+    # a log from another compare under the same name: metrics disagree with the summary
+    shutil.copy(other / "pid-sinusoid-1.parquet", out / "pid-sinusoid-1.parquet")
+    res = runner.invoke(app, ["report", str(out)])
+    assert res.exit_code == 2 and "does not match summary.parquet" in " ".join(res.output.split())
+    shutil.copy(other / "pid-sinusoid-1.parquet", out / "pid-sinusoid-1.parquet")
+    # an extra log that no settings name
+    shutil.copy(other / "nmpc-sinusoid-2.parquet", out / "nmpc-sinusoid-9.parquet")
+    res = runner.invoke(app, ["report", str(other)])
+    assert res.exit_code == 0
+    res = runner.invoke(app, ["report", str(out)])
+    assert res.exit_code == 2 and "nmpc-sinusoid-9.parquet is not part of this compare" in " ".join(res.output.split())
+    # a damaged settings file
+    (other / "settings.json").write_text('{"schema": "asvctl.compare/1", "controllers": 3}')
+    res = runner.invoke(app, ["report", str(other)])
+    assert res.exit_code == 2 and "settings.json is damaged" in " ".join(res.output.split())
+    (other / "settings.json").write_text("{")
+    res = runner.invoke(app, ["report", str(other)])
+    assert res.exit_code == 2 and "settings.json is damaged (not valid JSON)" in " ".join(res.output.split())
+
+
+def test_report_of_a_parent_folder_reports_every_compare_under_it(tmp_path):
+    for name in ("a", "b"):
+        assert runner.invoke(app, [*COMPARE[:3], "--duration", "1", "--repeats", "1", "--out",
+                                   str(tmp_path / "out" / name)]).exit_code == 0
+    res = runner.invoke(app, ["report", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "out" / "a" / "report.html").is_file() and (tmp_path / "out" / "b" / "report.html").is_file()
+
+
+def _wait_for(path_glob, root: Path, timeout: float = 120.0) -> None:
+    deadline = time.time() + timeout
+    while not list(root.glob(path_glob)):
+        assert time.time() < deadline, f"{path_glob} never appeared"
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_kill_9_during_compare_leaves_the_folder_absent_or_complete(tmp_path, trial):
+    rng = random.Random(trial)
+    out = tmp_path / "cmp"
+    proc = subprocess.Popen([*CLI, *COMPARE, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _wait_for(".cmp.partial-*/*.parquet", tmp_path)  # runs are being written
+    time.sleep(rng.uniform(0.0, 1.5))
+    proc.kill()
+    proc.wait(timeout=30)
+    if out.exists():  # it had finished: then it is complete
+        load_compare(out)
+    res = runner.invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == (0 if out.exists() else 2)
+    # the next compare into the same folder takes over the stale staging folder and succeeds
+    assert _compare(out, "--force").exit_code == 0
+    load_compare(out)
+    assert not list(tmp_path.glob(".cmp.*"))
+
+
+def test_sigint_during_compare_keeps_the_finished_repeats_and_says_so(tmp_path):
+    out = tmp_path / "cmp"
+    cmd = [*CLI, "compare", "pid", "nmpc", "--duration", "3", "--repeats", "20", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _wait_for(".cmp.partial-*/nmpc-sinusoid-1.parquet", tmp_path)  # two repeats done
+    proc.send_signal(signal.SIGINT)
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, text
+    settings, summary, logs = load_compare(out)
+    kept = settings["repeats"]
+    assert settings["interrupted"] is True and 2 <= kept < 20
+    assert f"kept the {kept} of 20 repeats" in " ".join(text.split())
+    assert sorted(logs) == [(c, r) for c in ("nmpc", "pid") for r in range(kept)]
+    assert len(summary[summary["repeat"] != "aggregate"]) == 2 * kept
+
+
+def test_train_refuses_an_existing_run_folder_and_contradicting_resume_flags(tmp_path):
+    run = tmp_path / "r"
+    base = ["train", "--episodes", "2", "--eval-every", "2", "--out", str(run)]
+    assert runner.invoke(app, base).exit_code == 0
+    res = runner.invoke(app, base)
+    assert res.exit_code == 2 and f"run folder {run} already holds a run; pass --resume" in " ".join(res.output.split())
+    res = runner.invoke(app, ["train", "--episodes", "1", "--resume", str(run), "--reward", "simple"])
+    assert res.exit_code == 2 and "--reward simple contradicts the run being resumed (reward = paper)" in " ".join(
+        res.output.split())
+    res = runner.invoke(app, ["train", "--episodes", "1", "--resume", str(run), "--seed", "0"])  # agrees: accepted
+    assert res.exit_code == 0, res.output
+    assert json.loads((run / "config.json").read_text())["episodes"] == 3  # the total
+    old_policy = (run / "policy_last.pt").read_bytes()
+    assert runner.invoke(app, [*base, "--force"]).exit_code == 0
+    assert (run / "policy_last.pt").read_bytes() != old_policy
+    assert list(pd.read_parquet(run / "learning_curve.parquet")["episode"]) == [1, 2]
+
+
+def test_resume_continues_the_random_streams_and_the_totals(tmp_path):
+    """2 episodes + resume 2 draws the same 4 episodes (trajectory, start, disturbances) as 4 in one go."""
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    assert runner.invoke(app, ["train", "--episodes", "4", "--eval-every", "2", "--out", str(whole)]).exit_code == 0
+    assert runner.invoke(app, ["train", "--episodes", "2", "--eval-every", "2", "--out", str(split)]).exit_code == 0
+    first = pd.read_parquet(split / "learning_curve.parquet")
+    assert runner.invoke(app, ["train", "--episodes", "2", "--resume", str(split)]).exit_code == 0
+    a = pd.read_parquet(whole / "learning_curve.parquet")
+    b = pd.read_parquet(split / "learning_curve.parquet")
+    assert list(b["episode"]) == [1, 2, 3, 4]
+    assert list(a["episode_seed"]) == list(b["episode_seed"])  # not a replay of episodes 1-2
+    assert len(set(b["episode_seed"])) == 4
+    assert b["wall_s"].iloc[2] > first["wall_s"].iloc[-1]  # wall time keeps counting
+    assert b["steps"].is_monotonic_increasing
+
+
+def test_kill_9_during_train_leaves_a_resumable_folder(tmp_path):
+    run = tmp_path / "r"
+    proc = subprocess.Popen([*CLI, "train", "--episodes", "100000", "--eval-every", "2", "--out", str(run)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for("checkpoint.json", run, timeout=180)
+    time.sleep(random.Random(1).uniform(0.0, 2.0))
+    proc.kill()
+    proc.wait(timeout=30)
+    done = json.loads((run / "checkpoint.json").read_text())["episodes"]
+    res = runner.invoke(app, ["train", "--episodes", "2", "--resume", str(run)])
+    assert res.exit_code == 0, res.output
+    curve = pd.read_parquet(run / "learning_curve.parquet")
+    assert list(curve["episode"]) == list(range(1, done + 3))  # rows after the checkpoint were dropped, none doubled
