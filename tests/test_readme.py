@@ -1,0 +1,46 @@
+"""The README is executable: every `asvctl` command in its code blocks runs as written in a fresh folder.
+
+The README says which budgets the suite shortens (``--episodes 600`` -> 2, ``--duration 600`` -> 60);
+nothing else is changed. ``make demo`` and ``make test`` are what CI and the fresh-clone check run.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORTER = {"--episodes 600": "--episodes 2", "--duration 600": "--duration 60"}
+
+
+def readme_commands() -> list[str]:
+    """Lines of the README's indented code blocks that start with ``asvctl``, comments stripped."""
+    text = (ROOT / "README.md").read_text()
+    cmds = []
+    for line in text.splitlines():
+        m = re.match(r"^    (asvctl .*)$", line)
+        if m:
+            cmds.append(m.group(1).split("  #")[0].strip())
+    return cmds
+
+
+def test_the_readme_names_the_five_stages_in_order():
+    cmds = readme_commands()
+    stages = [c.split()[1] for c in cmds]
+    first = {s: stages.index(s) for s in ("track", "identify", "train", "compare", "report")}
+    assert first["track"] < first["identify"] < first["train"] < first["compare"] < first["report"]
+
+
+def test_every_readme_command_runs_as_written(tmp_path):
+    exe = Path(sys.executable).parent / "asvctl"
+    assert exe.is_file(), "the console script is installed with the package"
+    for cmd in readme_commands():
+        for long, short in SHORTER.items():
+            cmd = cmd.replace(long, short)
+        proc = subprocess.run(f"{exe} {cmd[len('asvctl '):]}", shell=True, cwd=tmp_path, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+    assert (tmp_path / "out" / "cmp" / "report.html").is_file()
+    assert (tmp_path / "out" / "compare" / "report.html").is_file()
