@@ -36,7 +36,7 @@ THETA_NAMES = ("m11", "m22", "m33", "d11", "d22", "d33")
 CHANNELS = ("u", "v", "r")
 MIN_ROWS = 300  # 30 s at 10 Hz for estimation
 MAX_CONDITION = 1e4
-POOR_NRMSE = 0.3  # held-out NRMSE above which the fit is reported as poor (good fits here: below 0.1)
+POOR_NRMSE = 0.3  # held-out NRMSE above which the fit is reported as poor (good fits of noisy logs here: below 0.2)
 
 
 @dataclass

@@ -181,3 +181,13 @@ def test_kill_9_during_train_leaves_a_resumable_folder(tmp_path):
     assert res.exit_code == 0, res.output
     curve = pd.read_parquet(run / "learning_curve.parquet")
     assert list(curve["episode"]) == list(range(1, done + 3))  # rows after the checkpoint were dropped, none doubled
+
+
+def test_a_second_writer_of_a_compare_folder_is_refused(tmp_path):
+    from asvctl.fileio import folder_lock
+
+    out = tmp_path / "cmp"
+    with folder_lock(out):  # another process's compare holds the folder
+        res = subprocess.run([*CLI, *COMPARE, "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    assert "is being written by another asvctl process" in res.stderr and not out.exists()

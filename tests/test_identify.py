@@ -171,3 +171,33 @@ def test_collinear_inputs_are_ill_conditioned(tmp_path):
 def test_bad_method(tmp_path):
     p = excitation_log(tmp_path / "a.parquet", duration=60)
     assert _cli_fail(tmp_path, [p, "--method", "magic"]) == "error: unknown method 'magic'; use equation or simulation"
+
+
+def test_logs_of_different_sample_intervals_are_refused(tmp_path):
+    a = excitation_log(tmp_path / "a.parquet", duration=60)
+    d = pd.read_parquet(a)
+    d["t"] = d["t"] * 0.5  # the same samples at 20 Hz
+    d.to_parquet(tmp_path / "b.parquet", index=False)
+    res = runner.invoke(app, ["identify", str(a), str(tmp_path / "b.parquet"), "--out", str(tmp_path / "v.json")])
+    msg = " ".join(res.output.split())
+    assert res.exit_code == 2 and "different sample intervals (a.parquet 0.1 s, b.parquet 0.05 s)" in msg
+    assert not (tmp_path / "v.json").exists()
+
+
+def test_infinite_values_are_refused(tmp_path):
+    a = excitation_log(tmp_path / "a.parquet", duration=60)
+    d = pd.read_parquet(a)
+    d.loc[7, "u"] = np.inf
+    d.to_parquet(a, index=False)
+    res = runner.invoke(app, ["identify", str(a), "--out", str(tmp_path / "v.json")])
+    assert res.exit_code == 2 and "infinite values in 1 row(s) (rows 7)" in " ".join(res.output.split())
+
+
+def test_a_poor_fit_is_reported_and_a_good_one_is_not(tmp_path):
+    log = excitation_log(tmp_path / "a.parquet", noise=True, duration=300)
+    good = identify([log])
+    assert max(good.nrmse.values()) < 0.2 and not [n for n in good.notes if n.startswith("warning")]
+    # the wrong lever arms: the yaw channel cannot be explained, and the user is told so
+    bad = identify([log], a=0.1, b=2.0)
+    warnings = [n for n in bad.notes if n.startswith("warning: poor held-out fit")]
+    assert max(bad.nrmse.values()) > 0.3 and len(warnings) == 1
