@@ -306,6 +306,8 @@ class NMPCController(Controller):
         try:
             out = self._solve(w0, np.concatenate([ref.ravel(), self._d, self._fixed]))
         except RuntimeError as exc:
+            if "interrupt" in str(exc).lower():  # CasADi turns Ctrl-C inside a solve into a RuntimeError
+                raise KeyboardInterrupt from None
             self.status = f"error: {str(exc).splitlines()[0]}"[:80]
             out = None
         if out is not None:
