@@ -328,6 +328,9 @@ def run(argv: list[str] | None = None) -> int:
     except ImportError:  # pragma: no cover
         from click import ClickException as UsageProblem
 
+    from .interrupts import install
+
+    install()  # Ctrl-C reaches the command even while CasADi runs (asvctl.interrupts)
     try:
         rv = app(args=argv, prog_name="asvctl", standalone_mode=False)
     except typer.Exit as exc:

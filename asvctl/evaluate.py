@@ -136,7 +136,8 @@ class CompareResult:
     """Per-run metrics (``runs``), their mean over repeats per controller (``summary``), and the output folder.
 
     ``interrupted`` is True when Ctrl-C stopped the runs; the folder then holds the
-    ``repeats_done`` repeats that finished for every controller (None: nothing was kept).
+    ``repeats_done`` repeats that finished for every controller. (When none had finished,
+    :class:`CompareInterrupted` is raised instead and nothing is kept.)
     """
 
     runs: pd.DataFrame
@@ -233,8 +234,8 @@ def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: s
             done = len(rows) // len(built)
             if done == 0:
                 raise CompareInterrupted() from None
-            for stray in stage.glob(f"*-{trajectory}-{done}.parquet"):  # the unfinished repeat
-                stray.unlink()
+            for name in built:  # the unfinished repeat
+                (stage / log_name(name, trajectory, done)).unlink(missing_ok=True)
             rows = rows[:done * len(built)]
             settings.update(repeats=done, repeat_seeds=settings["repeat_seeds"][:done], interrupted=True,
                             repeats_asked=repeats)

@@ -52,12 +52,13 @@ def validate(df: pd.DataFrame, required: Iterable[str] = REQUIRED, source: str =
     bad = [c for c in numeric_cols if not pd.api.types.is_numeric_dtype(df[c]) or pd.api.types.is_bool_dtype(df[c])]
     if bad:
         raise LogFormatError(f"{source}: column(s) {', '.join(bad)} must be numeric")
+    values = df[numeric_cols].to_numpy(dtype=float)
     if not allow_nan:
-        nan_rows = np.flatnonzero(df[numeric_cols].isna().to_numpy().any(axis=1))
+        nan_rows = np.flatnonzero(np.isnan(values).any(axis=1))
         if nan_rows.size:
             shown = ", ".join(str(i) for i in nan_rows[:5]) + (" ..." if nan_rows.size > 5 else "")
             raise LogFormatError(f"{source}: NaN values in {nan_rows.size} row(s) (rows {shown})")
-    inf_rows = np.flatnonzero(np.isinf(df[numeric_cols].to_numpy(dtype=float)).any(axis=1))
+    inf_rows = np.flatnonzero(np.isinf(values).any(axis=1))
     if inf_rows.size:
         shown = ", ".join(str(i) for i in inf_rows[:5]) + (" ..." if inf_rows.size > 5 else "")
         raise LogFormatError(f"{source}: infinite values in {inf_rows.size} row(s) (rows {shown}); "

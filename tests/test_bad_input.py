@@ -96,7 +96,7 @@ CASES = [
     # files
     (["identify", "afile"], "afile is not a readable Parquet file"),
     (["track", "--vessel", "afile", *O], "vessel file afile is not valid JSON"),
-    (["track", "--vessel", "vessel-neg.json", *O], "m11"),
+    (["track", "--vessel", "vessel-neg.json", *O], "vessel parameter m11 must be a positive finite number, got -1.0"),
     (["track", "--scenario", "vessel-as-scenario.json", *O], "schema 'asvctl.vessel/1' is not asvctl.scenario/1"),
     (["track", "--scenario", "w0.json", *O], "waves.w0 (the modal frequency) must be > 0 rad/s"),
     (["track", "--scenario", "noise-inf.json", *O], "Infinity is not a JSON number"),

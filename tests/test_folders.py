@@ -120,10 +120,12 @@ def test_kill_9_during_compare_leaves_the_folder_absent_or_complete(tmp_path, tr
 
 def test_sigint_during_compare_keeps_the_finished_repeats_and_says_so(tmp_path):
     out = tmp_path / "cmp"
-    cmd = [*CLI, "compare", "pid", "--duration", "3", "--repeats", "1000", "--out", str(out)]
+    # nmpc included: Ctrl-C must get through while CasADi runs (asvctl.interrupts)
+    cmd = [*CLI, "compare", "pid", "nmpc", "--duration", "3", "--repeats", "1000", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    # repeat 2 is written only after the runs of repeats 0 and 1 are in the summary rows
+    # pid of repeat 2 is written only after both runs of repeats 0 and 1 are in the summary rows
     _wait_for(".cmp.partial-*/pid-sinusoid-2.parquet", tmp_path)
+    _wait_for(".cmp.partial-*/nmpc-sinusoid-5.parquet", tmp_path)  # and the NMPC is busy
     proc.send_signal(signal.SIGINT)
     text, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, text
@@ -131,8 +133,8 @@ def test_sigint_during_compare_keeps_the_finished_repeats_and_says_so(tmp_path):
     kept = settings["repeats"]
     assert settings["interrupted"] is True and 2 <= kept < 1000
     assert f"kept the {kept} of 1000 repeats" in " ".join(text.split())
-    assert sorted(logs) == [("pid", r) for r in range(kept)]
-    assert len(summary[summary["repeat"] != "aggregate"]) == kept
+    assert sorted(logs) == [(c, r) for c in ("nmpc", "pid") for r in range(kept)]
+    assert len(summary[summary["repeat"] != "aggregate"]) == 2 * kept
 
 
 def test_train_refuses_an_existing_run_folder_and_contradicting_resume_flags(tmp_path):

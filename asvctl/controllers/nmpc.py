@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fileio import read_json_file
+from ..interrupts import protected
 from ..model import casadi_params_vector, casadi_rk4_step, rk4, thrust_to_tau, wrap_angle
 from .base import ControlContext, Controller
 
@@ -266,7 +267,8 @@ class NMPCController(Controller):
         io["p"][:] = params
         io["lam_x0"][:] = self._lam_x
         io["lam_g0"][:] = self._lam_g
-        self._trigger()
+        with protected():  # CasADi would swallow a Ctrl-C raised inside the call
+            self._trigger()
         sol = self._io_out
         stats = self._buffer.stats()
         status = str(stats.get("return_status", ""))
@@ -306,8 +308,6 @@ class NMPCController(Controller):
         try:
             out = self._solve(w0, np.concatenate([ref.ravel(), self._d, self._fixed]))
         except RuntimeError as exc:
-            if "interrupt" in str(exc).lower():  # CasADi turns Ctrl-C inside a solve into a RuntimeError
-                raise KeyboardInterrupt from None
             self.status = f"error: {str(exc).splitlines()[0]}"[:80]
             out = None
         if out is not None:

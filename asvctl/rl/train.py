@@ -212,20 +212,20 @@ def _save_buffer(buffer, path: Path) -> None:
 
 
 def _load_buffer(buffer, path: Path) -> None:
+    """Inverse of :func:`_save_buffer` into a buffer of the run's own ``buffer_size``."""
     with np.load(path) as z:
-        n = None
         for k in _BUFFER_FIELDS:
             if k in z.files:
                 a = z[k]
                 getattr(buffer, k)[:len(a)] = a
-                n = len(a)
         buffer.pos, buffer.full = int(z["pos"]), bool(z["full"])
-    if n is not None and n > buffer.buffer_size:
-        raise InputError(f"replay buffer of {n} transitions does not fit buffer_size {buffer.buffer_size}")
 
 
 def _checkpoint(model, env, run_dir: Path, counters: dict[str, Any]) -> None:
-    """Everything --resume needs, each file atomic; ``checkpoint.json`` last, so it names a complete set.
+    """Everything --resume needs, each file written atomically, ``checkpoint.json`` (the counters) last.
+
+    The set is not one atomic unit: a kill between two files pairs a newer model with the
+    previous counters or streams; such a folder still resumes (from slightly mixed state).
 
     Random streams: the env's generator (trajectories, starts, disturbance seeds), NumPy's global
     generator (SB3's exploration noise and minibatch sampling) and torch's.

@@ -1,0 +1,75 @@
+"""Ctrl-C reaches the caller even while CasADi runs (asvctl.interrupts)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from asvctl import interrupts
+
+
+@pytest.fixture
+def installed():
+    previous = signal.getsignal(signal.SIGINT)
+    interrupts.install()
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_a_signal_inside_a_protected_section_is_raised_when_it_ends(installed):
+    reached_end = False
+    with pytest.raises(KeyboardInterrupt):
+        with interrupts.protected():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here; it must not raise inside the section
+            reached_end = True
+    assert reached_end
+
+
+def test_a_signal_outside_is_raised_at_once(installed):
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1.0)
+
+
+CHILD = """
+import sys, time
+from asvctl import interrupts
+interrupts.install()  # before CasADi is imported, as the CLI does
+from asvctl.controllers import ControlContext, make_controller
+from asvctl.model import VesselParams
+from asvctl.trajectories import make_trajectory
+traj = make_trajectory("sinusoid")
+ctrl = make_controller("nmpc")
+ctrl.reset(ControlContext(VesselParams(), traj))
+print("ready", flush=True)
+got, k, t0 = 0, 0, time.time()
+while time.time() - t0 < float(sys.argv[1]):
+    try:
+        q = traj(k * 0.1).copy()
+        q[3:] = 0.0
+        ctrl.act(k * 0.1, q)
+        k += 1
+    except KeyboardInterrupt:
+        got += 1
+print(got, k, flush=True)
+"""
+
+
+def test_every_ctrl_c_reaches_a_running_nmpc_loop():
+    """Without the protected solver call, most SIGINTs are swallowed inside CasADi (measured: 5 of 30)."""
+    sent = 10
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(0.25 * sent + 2.0)], stdout=subprocess.PIPE,
+                             stderr=subprocess.DEVNULL, text=True)
+    assert child.stdout.readline().strip() == "ready"
+    for _ in range(sent):
+        time.sleep(0.25)
+        child.send_signal(signal.SIGINT)
+    out, _ = child.communicate(timeout=60)
+    got, steps = map(int, out.split())
+    assert got == sent and steps > 100
