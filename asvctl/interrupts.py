@@ -1,8 +1,8 @@
 """Ctrl-C that reaches the caller even while a CasADi solver runs.
 
 With Python's default SIGINT handler, a KeyboardInterrupt raised while CasADi evaluates a
-function is swallowed inside CasADi: measured on the NMPC loop, 0 of 30 SIGINTs reached the
-caller, so a compare with ``nmpc`` could not be stopped. :func:`install` (the CLI calls it)
+function is swallowed inside CasADi: measured on the NMPC loop (benchmarks/sigint_nmpc.py), 5 of 30 SIGINTs
+reached the caller, so a compare with ``nmpc`` often could not be stopped. :func:`install` (the CLI calls it)
 puts a handler in place that raises KeyboardInterrupt as usual, except inside a
 :func:`protected` section (around each CasADi call): there it only records the signal, and
 the section raises KeyboardInterrupt when the call has returned.
