@@ -2,8 +2,8 @@
 
 Bottom layer, like :mod:`asvctl.errors`: imports nothing else of asvctl. Every
 check raises :class:`~asvctl.errors.InputError` with one line that names the
-option and says what to give instead. ``name`` is the option as the user typed
-it (the CLI's flags are the library's argument names with ``--``).
+argument and says what to give instead. ``name`` is the library's argument name
+(``repeats``); the error carries it as ``argument`` and the CLI shows the flag (``--repeats``).
 """
 
 from __future__ import annotations
@@ -21,19 +21,24 @@ SEED_MAX = 2 ** 32 - 1
 DURATION_MAX = 86_400.0
 
 
+def _err(name: str, message: str, kind: type[InputError] = InputError) -> InputError:
+    """The error, naming ``name`` as its argument when it is one (not a phrase like "NMPC setting q_pos")."""
+    return kind(message, argument=name if name.isidentifier() else None)
+
+
 def number(name: str, value, *, low: float | None = None, high: float | None = None,
            low_open: bool = False, high_open: bool = False, unit: str = "") -> float:
     """A finite real number within ``[low, high]`` (open ends where asked); ``unit`` follows the numbers."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{name} must be a number, got {value!r}")
+        raise _err(name, f"{name} must be a number, got {value!r}")
     v = float(value)
     if not math.isfinite(v):
-        raise InputError(f"{name} must be a finite number, got {value!r}")
+        raise _err(name, f"{name} must be a finite number, got {value!r}")
     u = f" {unit}" if unit else ""
     if low is not None and (v <= low if low_open else v < low):
-        raise InputError(f"{name} must be {'>' if low_open else '>='} {low:g}{u}, got {v:g}{u}")
+        raise _err(name, f"{name} must be {'>' if low_open else '>='} {low:g}{u}, got {v:g}{u}")
     if high is not None and (v >= high if high_open else v > high):
-        raise InputError(f"{name} must be {'<' if high_open else '<='} {high:g}{u}, got {v:g}{u}")
+        raise _err(name, f"{name} must be {'<' if high_open else '<='} {high:g}{u}, got {v:g}{u}")
     return v
 
 
@@ -43,28 +48,28 @@ def integer(name: str, value, *, low: int | None = None, high: int | None = None
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         else:
-            raise InputError(f"{name} must be a whole number, got {value!r}")
+            raise _err(name, f"{name} must be a whole number, got {value!r}")
     if low is not None and value < low:
-        raise InputError(f"{name} must be at least {low}, got {value}")
+        raise _err(name, f"{name} must be at least {low}, got {value}")
     if high is not None and value > high:
-        raise InputError(f"{name} must be at most {high}, got {value}")
+        raise _err(name, f"{name} must be at most {high}, got {value}")
     return int(value)
 
 
-def seed(value, name: str = "--seed") -> int:
+def seed(value, name: str = "seed") -> int:
     """A seed in ``[0, 2^32 - 1]``."""
     return integer(name, value, low=0, high=SEED_MAX)
 
 
-def duration(value, dt: float, name: str = "--duration") -> float | None:
+def duration(value, dt: float, name: str = "duration") -> float | None:
     """A run length of at least one control step and at most :data:`DURATION_MAX` (None passes)."""
     if value is None:
         return None
     v = number(name, value, low=0.0, low_open=True, unit="s")
     if v < dt - 1e-12:
-        raise InputError(f"{name} must be at least one control step ({dt:g} s), got {v:g} s")
+        raise _err(name, f"{name} must be at least one control step ({dt:g} s), got {v:g} s")
     if v > DURATION_MAX:
-        raise InputError(f"{name} must be at most {DURATION_MAX:g} s (one day), got {v:g} s")
+        raise _err(name, f"{name} must be at most {DURATION_MAX:g} s (one day), got {v:g} s")
     return v
 
 
@@ -72,11 +77,11 @@ def input_file(path, what: str, name: str, error: type[InputError] = InputError)
     """An existing regular file (a folder or a missing path is refused, each with its own message)."""
     p = Path(path)
     if p.is_dir():
-        raise error(f"{name} {p} is a folder; give the {what} file itself")
+        raise _err(name, f"{name} {p} is a folder; give the {what} file itself", error)
     if not p.is_file():
-        raise error(f"{name} {p}: {what} file does not exist")
+        raise _err(name, f"{name} {p}: {what} file does not exist", error)
     if not os.access(p, os.R_OK):
-        raise error(f"{name} {p}: {what} file is not readable")
+        raise _err(name, f"{name} {p}: {what} file is not readable", error)
     return p
 
 
@@ -88,31 +93,31 @@ def _writable_ancestor(path: Path, name: str) -> None:
             break
         parent = parent.parent
     if not parent.is_dir():
-        raise InputError(f"{name} {path}: {parent} is a file, not a folder; choose another path")
+        raise _err(name, f"{name} {path}: {parent} is a file, not a folder; choose another path")
     probe = parent / f".asvctl-write-probe-{uuid.uuid4().hex}"
     try:
         probe.touch()
         probe.unlink()
     except OSError as exc:
-        raise InputError(f"{name} {path}: cannot write into {parent} ({exc.strerror or exc}); "
+        raise _err(name, f"{name} {path}: cannot write into {parent} ({exc.strerror or exc}); "
                          "choose a writable folder") from None
 
 
-def output_file(path, name: str = "--out") -> Path:
+def output_file(path, name: str = "out") -> Path:
     """A file path that can be written: not a folder, under a writable folder (created when missing)."""
     p = Path(path)
     if p.is_dir():
-        raise InputError(f"{name} {p} is a folder; give a file name, e.g. {p / 'out.parquet'}")
+        raise _err(name, f"{name} {p} is a folder; give a file name, e.g. {p / 'out.parquet'}")
     if p.name in ("", ".", ".."):
-        raise InputError(f"{name} {p}: give a file name")
+        raise _err(name, f"{name} {p}: give a file name")
     _writable_ancestor(p, name)
     return p
 
 
-def output_folder(path, name: str = "--out") -> Path:
+def output_folder(path, name: str = "out") -> Path:
     """A folder path that can be created or replaced: not a file, under a writable folder."""
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise InputError(f"{name} {p} is a file; give a folder")
+        raise _err(name, f"{name} {p} is a file; give a folder")
     _writable_ancestor(p, name)
     return p

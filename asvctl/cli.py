@@ -13,25 +13,82 @@ from pathlib import Path
 from typing import Callable, Optional
 
 import typer
+from enum import Enum
+
+from rich import box
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from .errors import AsvctlError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(no_args_is_help=True, rich_markup_mode="rich",
                   help="Trajectory-tracking control of small autonomous surface vessels.")
 console = Console()
 err_console = Console(stderr=True)
 
+#: library argument names whose flag is not ``--`` + the name with dashes
+FLAGS = {"out_dir": "--out", "run_dir": "--out", "validation_fraction": "--validation-fraction"}
 
-@app.callback()
-def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.")) -> None:
-    """asvctl: logs -> identify -> vessel file -> train -> policy -> track / compare -> report."""
-    if version:
+
+def H(text: str) -> str:
+    """Help text with its brackets kept: units like [s] and [m] are not rich markup."""
+    return escape(text)
+
+
+class Reward(str, Enum):
+    paper = "paper"
+    simple = "simple"
+
+
+class Algo(str, Enum):
+    ddpg = "ddpg"
+    td3 = "td3"
+    sac = "sac"
+
+
+class Method(str, Enum):
+    equation = "equation"
+    simulation = "simulation"
+
+
+class Solver(str, Enum):
+    sqp_rti = "sqp-rti"
+    fatrop = "fatrop"
+    ipopt = "ipopt"
+
+
+def _complete_controllers(incomplete: str) -> list[str]:
+    from .controllers import controller_names
+
+    return [n for n in controller_names() if n.startswith(incomplete)]
+
+
+def _complete_trajectories(incomplete: str) -> list[str]:
+    from .trajectories import TRAJECTORIES
+
+    return [n for n in TRAJECTORIES.names() if n.startswith(incomplete)]
+
+
+def _complete_scenarios(incomplete: str) -> list[str]:
+    from .disturbances import SCENARIOS
+
+    return [n for n in SCENARIOS if n.startswith(incomplete)] + [str(p) for p in Path(".").glob(f"{incomplete}*.json")]
+
+
+def _version(value: bool) -> None:
+    if value:
         from . import __version__
 
-        console.print(f"asvctl {__version__}")
+        console.print(f"asvctl {__version__}", markup=False)
         raise typer.Exit(0)
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
+                                       help="Print the version and exit.")) -> None:
+    """asvctl: logs -> identify -> vessel file -> train -> policy -> track / compare -> report."""
 
 
 def _error(message: str) -> None:
@@ -44,10 +101,15 @@ def _one_line_errors(fn: Callable) -> Callable:
     """Library errors and file-system errors become one line and exit 2; anything else one line and exit 1."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from .errors import InputError
+
         try:
             return fn(*args, **kwargs)
         except (typer.Exit, typer.Abort, KeyboardInterrupt):
             raise
+        except InputError as exc:  # library argument names become flags
+            _error(exc.for_cli(FLAGS))
+            raise typer.Exit(2) from None
         except AsvctlError as exc:
             _error(str(exc))
             raise typer.Exit(2) from None
@@ -64,66 +126,87 @@ def _one_line_errors(fn: Callable) -> Callable:
     return wrapper
 
 
+def _one_torch_thread() -> None:
+    """The command line runs one small policy network per step: one torch thread is the fastest (a process setting)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _metrics_table(title: str, heads: list[tuple[str, str]], rows: list[list[str]]) -> Table:
+    """A table whose headers are name over unit (kept whole at 80 columns and when piped)."""
+    table = Table(title=Text(title), title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+    for i, (name, unit) in enumerate(heads):
+        table.add_column(Text(name + ("\n" + unit if unit else "")), justify="left" if i == 0 else "right",
+                         overflow="fold")
+    for row in rows:
+        table.add_row(*(Text(c) for c in row))
+    return table
+
+
 @app.command()
 @_one_line_errors
 def track(
-    controller: str = typer.Option("pid", "--controller", "-c", help="pid | excitation | nmpc | nmpc-offset-free | drl"),
-    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", help="sinusoid | c-curve | line | random-sinusoid"),
-    scenario: str = typer.Option("calm", "--scenario", "-s", help="calm | paper | FILE.json"),
-    seed: int = typer.Option(0, help="Seeds disturbances, noise and the controller's randomness."),
-    duration: Optional[float] = typer.Option(None, help="Seconds to simulate [default: the trajectory's own]."),
-    vessel: Optional[Path] = typer.Option(None, help="Vessel file (asvctl.vessel/1) for the simulated vessel and the controller's model."),
-    out: Path = typer.Option(Path("out/track.parquet"), "--out", "-o", help="Parquet log to write."),
-    nmpc_config: Optional[Path] = typer.Option(None, help="JSON file of NMPC settings (horizon, weights, solver, ...)."),
-    horizon: Optional[int] = typer.Option(None, help="NMPC horizon in steps of 0.1 s [default: 40]."),
-    solver: Optional[str] = typer.Option(None, help="NMPC solver: sqp-rti | fatrop | ipopt [default: sqp-rti]."),
-    policy: Optional[Path] = typer.Option(None, help="TorchScript policy for --controller drl [default: the shipped one]."),
+    controller: str = typer.Option("pid", "--controller", "-c", autocompletion=_complete_controllers,
+                                   help=H("pid | excitation | nmpc | nmpc-offset-free | drl | a plug-in | "
+                                          "package.module:Class; settings as NAME:key=value,... e.g. pid:kp=[1,1,2]")),
+    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", autocompletion=_complete_trajectories,
+                                   help=H("sinusoid | c-curve | line | random-sinusoid | package.module:Class; "
+                                          "parameters as e.g. sinusoid:amplitude=1.5,wavelength=6")),
+    scenario: str = typer.Option("calm", "--scenario", "-s", autocompletion=_complete_scenarios,
+                                 help=H("calm | paper | FILE.json")),
+    seed: int = typer.Option(0, help=H("Seeds disturbances, noise and the controller's randomness.")),
+    duration: Optional[float] = typer.Option(None, help=H("Seconds to simulate [s] (default: the trajectory's own).")),
+    plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated (true) vessel "
+                                                      "(default: the --vessel).")),
+    vessel: Optional[Path] = typer.Option(None, help=H("Vessel file (asvctl.vessel/1) of the model the controller "
+                                                       "is given (default: the Roboat).")),
+    out: Path = typer.Option(Path("out/track.parquet"), "--out", "-o", help=H("Parquet log to write.")),
+    nmpc_config: Optional[Path] = typer.Option(None, help=H("JSON file of NMPC settings (horizon, weights, "
+                                                            "solver, ...).")),
+    horizon: Optional[int] = typer.Option(None, help=H("NMPC horizon in control steps (default: 40, i.e. 4 s).")),
+    solver: Optional[Solver] = typer.Option(None, help=H("NMPC solver (default: sqp-rti).")),
+    policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for --controller drl "
+                                                       "(default: the shipped one).")),
 ) -> None:
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
-    from . import checks
-    from .controllers import make_controller
-    from .disturbances import load_scenario
-    from .evaluate import metrics, run_tracking
-    from .logs import write_log
-    from .model import load_vessel
-    from .sim import DT
-    from .trajectories import make_trajectory
+    from .evaluate import track as run_track
 
-    checks.seed(seed)
-    checks.duration(duration, DT)
-    checks.output_file(out)
-    options = _nmpc_options(controller, nmpc_config, horizon, solver)
+    solver_name = solver.value if solver is not None else None
+    options = _nmpc_options(controller, nmpc_config, horizon, solver_name)
     if policy is not None:
         if controller != "drl":
             raise _input_error(f"--policy applies to --controller drl, not '{controller}'")
-        options["policy"] = policy
-    ctrl = make_controller(controller, **options)
-    traj = make_trajectory(trajectory, seed=seed)
-    sc = load_scenario(scenario)
-    params = load_vessel(vessel)
-    log = run_tracking(ctrl, traj, params=params, scenario=sc, seed=seed, duration=duration)
-    log.meta["command"] = _command("track", controller=controller, trajectory=trajectory, scenario=scenario, seed=seed,
-                                   duration=duration, vessel=vessel, out=out, nmpc_config=nmpc_config,
-                                   horizon=horizon, solver=solver, policy=policy)
-    write_log(out, log.data, log.meta)
-    m = metrics(log.data)
-    table = Table(title=f"asvctl track: {controller} on {trajectory} ({sc.name}, seed {seed})", show_header=True)
-    for col in ("duration [s]", "mean error [m]", "RMSE [m]", "E_ave [N]", "log"):
-        table.add_column(col)
-    table.add_row(f"{log.meta['duration']:g}", f"{m.mean_error:.4f}", f"{m.rmse:.4f}", f"{m.e_ave:.3f}", str(out))
-    console.print(table)
+        options["policy"] = str(policy)
+    if controller == "drl":
+        _one_torch_thread()
+    command = _command("track", controller=controller, trajectory=trajectory, scenario=scenario, seed=seed,
+                       duration=duration, plant=plant, vessel=vessel, out=out, nmpc_config=nmpc_config,
+                       horizon=horizon, solver=solver_name, policy=policy)
+    res = run_track(controller, trajectory, scenario=scenario, seed=seed, duration=duration, plant=plant,
+                    vessel=vessel, out=out, command=command, **options)
+    m, meta = res.metrics, res.log.meta
+    title = f"asvctl track: {controller} on {trajectory} ({meta['scenario']['name']}, seed {seed})"
+    heads = [("duration", "[s]"), ("mean error", "[m]"), ("RMSE", "[m]"), ("heading RMSE", "[rad]"),
+             ("E_ave", "[N]"), ("compute p99", "[ms]")]
+    console.print(_metrics_table(title, heads, [[f"{meta['duration']:g}", f"{m.mean_error:.4f}", f"{m.rmse:.4f}",
+                                                 f"{m.heading_rmse:.4f}", f"{m.e_ave:.3f}",
+                                                 f"{m.compute_p99_s * 1e3:.3f}"]]))
+    console.print(f"log written to {out}", markup=False, highlight=False, soft_wrap=True)
 
 
 @app.command()
 @_one_line_errors
 def identify(
-    logs: list[Path] = typer.Argument(..., help="Parquet logs with t, u, v, r, f1..f4 (current_u/current_v used if present)."),
-    out: Path = typer.Option(Path("vessel.json"), "--out", "-o", help="Vessel file to write."),
-    a: float = typer.Option(0.45, help="Lever arm of the left/right thrusters [m]."),
-    b: float = typer.Option(0.90, help="Lever arm of the bow/stern thrusters [m]."),
-    f_max: float = typer.Option(6.0, "--f-max", help="Thrust limit written into the vessel file [N]."),
-    method: str = typer.Option("simulation", help="equation | simulation (equation error, then simulation error)."),
-    validation_fraction: float = typer.Option(0.2, help="Share of each file (its end) held out for validation."),
+    logs: list[Path] = typer.Argument(..., help=H("Parquet logs with t, u, v, r, f1..f4 "
+                                                  "(current_u/current_v used if present).")),
+    out: Path = typer.Option(Path("vessel.json"), "--out", "-o", help=H("Vessel file to write.")),
+    a: float = typer.Option(0.45, help=H("Lever arm of the left/right thrusters [m].")),
+    b: float = typer.Option(0.90, help=H("Lever arm of the bow/stern thrusters [m].")),
+    f_max: float = typer.Option(6.0, "--f-max", help=H("Thrust limit written into the vessel file [N].")),
+    method: Method = typer.Option(Method.simulation, help=H("equation error only, or equation error then "
+                                                            "simulation error.")),
+    validation_fraction: float = typer.Option(0.2, help=H("Share of each file (its end) held out for validation.")),
 ) -> None:
     """Least-squares fit of M and D from logs, written to a vessel file."""
     from . import checks
@@ -131,51 +214,63 @@ def identify(
     from .model import save_vessel
 
     checks.output_file(out)
-    res = run_identify(logs, a=a, b=b, f_max=f_max, method=method, validation_fraction=validation_fraction)
+    res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction)
     save_vessel(out, res.params, res.to_dict())
-    table = Table(title=f"asvctl identify ({method}): {sum(f['rows'] for f in res.files)} rows from {len(res.files)} file(s)")
-    for col in ("parameter", "estimate", "std. error", "equation error"):
-        table.add_column(col, justify="right")
-    for name, est, se, eq in zip(THETA_NAMES, res.theta, res.stderr, res.theta_equation):
-        table.add_row(name, f"{est:.4g}", f"{se:.2g}", f"{eq:.4g}")
-    console.print(table)
+    title = f"asvctl identify ({method.value}): {sum(f['rows'] for f in res.files)} rows from {len(res.files)} file(s)"
+    rows = [[name, f"{est:.4g}", f"{se:.2g}", f"{eq:.4g}"]
+            for name, est, se, eq in zip(THETA_NAMES, res.theta, res.stderr, res.theta_equation)]
+    console.print(_metrics_table(title, [("parameter", ""), ("estimate", ""), ("std. error", ""),
+                                         ("equation error", "")], rows))
     console.print("held-out NRMSE  " + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse.items())
-                  + f"   condition number {res.condition_number:.3g}")
+                  + f"   condition number {res.condition_number:.3g}", markup=False, highlight=False)
     for note in res.notes:
         if note.startswith("warning:"):
             err_console.print(note, style="yellow", markup=False, highlight=False, soft_wrap=True)
         else:
             console.print(f"note: {note}", markup=False, highlight=False)
-    console.print(f"vessel file written to {out}")
+    console.print(f"vessel file written to {out}", markup=False, highlight=False)
 
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
-RESUME_FIXED = ("reward", "scenario", "vessel", "seed", "obs_noise", "batch_size", "eval_every")
+RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every")
 
 
 @app.command()
 @_one_line_errors
 def train(
     ctx: typer.Context,
-    episodes: int = typer.Option(3000, help="Training episodes (the paper: about 3000); with --resume, further episodes."),
-    reward: str = typer.Option("paper", help="paper (five terms) | simple (position + heading, the ablation)."),
-    scenario: str = typer.Option("paper", help="Training disturbances: calm | paper | FILE.json."),
-    vessel: Optional[Path] = typer.Option(None, help="Vessel file; Roboat defaults without it."),
-    seed: int = typer.Option(0, help="Seeds the environment, exploration noise and networks."),
-    obs_noise: Optional[float] = typer.Option(None, help="Training measurement-noise std on all six state components [default: the scenario's]."),
-    batch_size: int = typer.Option(64, help="DDPG minibatch size."),
-    eval_every: int = typer.Option(100, help="Evaluate (and checkpoint) every this many episodes."),
-    threads: int = typer.Option(1, help="torch threads."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Run folder [default: runs/<reward>-seed<seed>]."),
-    resume: Optional[Path] = typer.Option(None, help="Continue the run in this folder for --episodes more episodes."),
-    force: bool = typer.Option(False, "--force", help="Replace an existing run folder (its files are deleted)."),
+    episodes: int = typer.Option(3000, help=H("Training episodes (the paper: about 3000); with --resume, "
+                                              "further episodes.")),
+    algo: Algo = typer.Option(Algo.ddpg, help=H("Algorithm (stable-baselines3); DDPG is the paper's.")),
+    reward: Reward = typer.Option(Reward.paper, help=H("paper (five terms) or simple (position + heading, "
+                                                        "the ablation).")),
+    scenario: str = typer.Option("paper", autocompletion=_complete_scenarios,
+                                 help=H("Training disturbances: calm | paper | FILE.json.")),
+    vessel: Optional[Path] = typer.Option(None, help=H("Vessel file of the model the training episodes simulate "
+                                                       "(default: the Roboat).")),
+    plant: Optional[Path] = typer.Option(None, help=H("Vessel file the held-out evaluations simulate; they pick "
+                                                      "the best policy (default: the --vessel).")),
+    seed: int = typer.Option(0, help=H("Seeds the environment, exploration noise and networks.")),
+    obs_noise: Optional[float] = typer.Option(None, help=H("Training measurement-noise std on all six state "
+                                                           "components (default: the scenario's).")),
+    batch_size: int = typer.Option(64, help=H("Minibatch size.")),
+    eval_every: int = typer.Option(100, help=H("Evaluate (and checkpoint) every this many episodes.")),
+    threads: int = typer.Option(1, help=H("torch threads of the training process.")),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("Run folder (default: runs/<reward>-seed<seed>, "
+                                                                   "runs/<algo>-<reward>-seed<seed> for td3/sac).")),
+    resume: Optional[Path] = typer.Option(None, help=H("Continue the run in this folder for --episodes more "
+                                                       "episodes.")),
+    force: bool = typer.Option(False, "--force", help=H("Replace an existing run folder (its files are deleted).")),
 ) -> None:
-    """Train a DDPG tracking policy and export it as TorchScript (run folder: config, curve, policies)."""
+    """Train a tracking policy (DDPG by default) and export it as TorchScript (run folder: config, curve, policies)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .rl.train import TrainConfig, check_run_folder, train as run_train
 
     given = {name for name in RESUME_FIXED if ctx.get_parameter_source(name).name == "COMMANDLINE"}
+    asked = {"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
+             "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
+             "eval_every": eval_every}
     if resume is not None:
         import json as _json
         from dataclasses import replace
@@ -187,8 +282,6 @@ def train(
             cfg = TrainConfig.from_dict(_json.loads((resume / "config.json").read_text()))
         except (ValueError, TypeError) as exc:
             raise _input_error(f"--resume {resume}: config.json is not a valid run config ({exc})") from None
-        asked = {"reward": reward, "scenario": scenario, "vessel": str(vessel) if vessel else None, "seed": seed,
-                 "obs_noise": obs_noise, "batch_size": batch_size, "eval_every": eval_every}
         clash = [n for n in sorted(given) if asked[n] != getattr(cfg, n)]
         if clash:
             n = clash[0]
@@ -197,20 +290,20 @@ def train(
         cfg = replace(cfg, episodes=episodes, threads=threads)
         run_dir = resume
     else:
-        cfg = TrainConfig(episodes=episodes, reward=reward, scenario=scenario,
-                          vessel=str(vessel) if vessel else None, seed=seed, obs_noise=obs_noise,
-                          batch_size=batch_size, eval_every=eval_every, threads=threads)
-        run_dir = out or Path("runs") / f"{reward}-seed{seed}"
+        cfg = TrainConfig(episodes=episodes, threads=threads, **asked)
+        name = f"{reward.value}-seed{seed}" if algo is Algo.ddpg else f"{algo.value}-{reward.value}-seed{seed}"
+        run_dir = out or Path("runs") / name
         check_run_folder(run_dir, resume=False, force=force)
     from .disturbances import load_scenario
     from .model import load_vessel
 
-    load_scenario(cfg.scenario), load_vessel(cfg.vessel)  # fail fast on bad names/files
-    command = _command("train", episodes=episodes, reward=cfg.reward, scenario=cfg.scenario, vessel=cfg.vessel,
-                       seed=cfg.seed, obs_noise=cfg.obs_noise, batch_size=cfg.batch_size, eval_every=cfg.eval_every,
-                       threads=cfg.threads, out=None if resume else run_dir, resume=resume)
+    load_scenario(cfg.scenario), load_vessel(cfg.vessel), load_vessel(cfg.plant)  # fail fast on bad names/files
+    command = _command("train", episodes=episodes, algo=cfg.algo, reward=cfg.reward, scenario=cfg.scenario,
+                       vessel=cfg.vessel, plant=cfg.plant, seed=cfg.seed, obs_noise=cfg.obs_noise,
+                       batch_size=cfg.batch_size, eval_every=cfg.eval_every, threads=cfg.threads,
+                       out=None if resume else run_dir, resume=resume)
     with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),
-                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console) as bar:
+                  TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task("train", total=cfg.episodes, info="")
         window: list[float] = []
         last_eval = [float("nan")]
@@ -234,46 +327,73 @@ def train(
 @app.command()
 @_one_line_errors
 def compare(
-    controllers: list[str] = typer.Argument(..., help="Controllers to compare: drl, nmpc, nmpc-offset-free, pid."),
-    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", help="sinusoid | c-curve | line"),
-    scenario: str = typer.Option("paper", "--scenario", "-s", help="calm | paper | FILE.json"),
-    repeats: int = typer.Option(3, help="Repeats; each repeat draws one disturbance/noise realisation for all controllers."),
-    seed: int = typer.Option(0, help="Base seed of the repeats."),
-    policy: Optional[Path] = typer.Option(None, help="TorchScript policy for drl [default: the shipped one]."),
-    vessel: Optional[Path] = typer.Option(None, help="Vessel file (simulated vessel and controllers' model)."),
-    duration: Optional[float] = typer.Option(None, help="Seconds per run [default: the trajectory's own]."),
-    out: Path = typer.Option(Path("out/compare"), "--out", "-o", help="Folder for logs, summary and settings."),
-    force: bool = typer.Option(False, "--force", help="Replace an existing compare folder once the new one is complete."),
+    controllers: list[str] = typer.Argument(..., autocompletion=_complete_controllers,
+                                            help=H("Controllers to compare: drl, nmpc, nmpc-offset-free, pid, a "
+                                                   "plug-in or package.module:Class (settings as NAME:key=value).")),
+    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", autocompletion=_complete_trajectories,
+                                   help=H("sinusoid | c-curve | line | random-sinusoid | package.module:Class; "
+                                          "parameters as e.g. sinusoid:amplitude=1.5")),
+    scenario: str = typer.Option("paper", "--scenario", "-s", autocompletion=_complete_scenarios,
+                                 help=H("calm | paper | FILE.json")),
+    repeats: int = typer.Option(3, help=H("Repeats; each repeat draws one disturbance/noise realisation for all "
+                                          "controllers.")),
+    seed: int = typer.Option(0, help=H("Base seed of the repeats.")),
+    policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for drl (default: the shipped one).")),
+    plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated (true) vessel "
+                                                      "(default: the --vessel).")),
+    vessel: Optional[Path] = typer.Option(None, help=H("Vessel file of the model the controllers are given "
+                                                       "(default: the Roboat).")),
+    duration: Optional[float] = typer.Option(None, help=H("Seconds per run [s] (default: the trajectory's own).")),
+    out: Path = typer.Option(Path("out/compare"), "--out", "-o", help=H("Folder for logs, summary and settings.")),
+    force: bool = typer.Option(False, "--force", help=H("Replace an existing compare folder once the new one is "
+                                                        "complete.")),
 ) -> None:
     """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     from .evaluate import CompareInterrupted, compare as run_compare
 
+    if "drl" in controllers:
+        _one_torch_thread()
+    command = _command("compare " + " ".join(controllers), trajectory=trajectory, scenario=scenario, repeats=repeats,
+                       seed=seed, policy=policy, plant=plant, vessel=vessel, duration=duration, out=out,
+                       force=force or None)
+    live = console.is_terminal
     try:
-        with console.status("running") as status:
+        with Progress(TextColumn("compare"), BarColumn(), MofNCompleteColumn(), TextColumn("runs"),
+                      TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console,
+                      disable=not live) as bar:
+            task = bar.add_task("compare", total=None, info="")
+
+            def progress(row: dict) -> None:
+                info = f"{row['controller']} repeat {row['repeat']}: mean error {row['mean_error']:.4f} m"
+                bar.update(task, completed=row["done"], total=row["total"], info=info)
+                if not live:  # piped: one line per finished run, on stderr
+                    err_console.print(f"[{row['done']}/{row['total']}] {info}", markup=False, highlight=False,
+                                      soft_wrap=True)
+
             res = run_compare(controllers, trajectory, scenario=scenario, repeats=repeats, seed=seed, policy=policy,
-                              vessel=vessel, out_dir=out, duration=duration, force=force,
-                              progress=lambda row: status.update(f"{row['controller']} repeat {row['repeat']} done"))
+                              plant=plant, vessel=vessel, out_dir=out, duration=duration, force=force,
+                              progress=progress, command=command)
     except CompareInterrupted:
         err_console.print(f"interrupted before the first repeat finished: nothing kept, {out} left as it was",
                           markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
     first = res.summary.iloc[0]
-    table = Table(title=f"asvctl compare on {trajectory} ({scenario}, {res.repeats_done} repeats; "
-                        f"ratio to {first['controller']})")
-    cols = [("mean error [m]", "mean_error", "{:.4f}"), ("RMSE [m]", "rmse", "{:.4f}"),
-            ("heading RMSE [rad]", "heading_rmse", "{:.4f}"), ("E_ave [N]", "e_ave", "{:.3f}"),
-            ("compute median [ms]", "compute_median_s", "{:.3f}"), ("compute p99 [ms]", "compute_p99_s", "{:.3f}")]
-    table.add_column("controller")
-    for title, _, _ in cols:
-        table.add_column(title.replace("[", "\\["), justify="right")
+    cols = [("mean error", "[m]", "mean_error", "{:.4f}", 1.0), ("RMSE", "[m]", "rmse", "{:.4f}", 1.0),
+            ("heading RMSE", "[rad]", "heading_rmse", "{:.4f}", 1.0), ("E_ave", "[N]", "e_ave", "{:.3f}", 1.0),
+            ("compute median", "[ms]", "compute_median_s", "{:.3f}", 1e3),
+            ("compute p99", "[ms]", "compute_p99_s", "{:.3f}", 1e3)]
+    rows = []
     for _, row in res.summary.iterrows():
-        cells = []
-        for _, key, fmt in cols:
-            scale = 1e3 if key.startswith("compute") else 1.0
+        cells = [row["controller"]]
+        for _, _, key, fmt, scale in cols:
             ratio = row[key] / first[key] if first[key] else float("nan")
-            cells.append(f"{fmt.format(row[key] * scale)} ({ratio:.2f}x)")
-        table.add_row(row["controller"], *cells)
-    console.print(table)
+            cells.append(f"{fmt.format(row[key] * scale)}\n{ratio:.2f}x")
+        rows.append(cells)
+    title = (f"asvctl compare on {trajectory} ({res.settings['scenario']['name']}, {res.repeats_done} repeats); "
+             f"second line: ratio to {first['controller']}")
+    console.print(_metrics_table(title, [("controller", "")] + [(n, u) for n, u, *_ in cols], rows))
     if res.interrupted:
         console.print(f"interrupted: kept the {res.repeats_done} of {repeats} repeats that finished for every "
                       f"controller in {out} (summary over those)", markup=False)
@@ -283,7 +403,8 @@ def compare(
 
 @app.command()
 @_one_line_errors
-def report(folder: Path = typer.Argument(..., help="A folder written by `asvctl compare`, or a folder holding such folders.")) -> None:
+def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvctl compare`, or a folder holding "
+                                                     "such folders."))) -> None:
     """Figures (PNG), report.html (images embedded) and report.md from a compare folder (or each one under FOLDER)."""
     from .report import compare_folders, report as run_report
 

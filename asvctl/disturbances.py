@@ -23,16 +23,22 @@ import numpy as np
 
 from .errors import ScenarioError
 from .fileio import read_json_file
-from .model import wrap_angle
+from .model import to_body, wrap_angle
 
 SCENARIO_SCHEMA = "asvctl.scenario/1"
 KNOT = 0.514444  # m/s
 G = 9.81
 
 # Wind model constants (Roboat, SPEC §4)
-RHO_AIR = 1.225
-A_FW, A_LW, L_OA = 0.045, 0.09, 0.9
-CD_T, DELTA = 0.9, 0.6
+RHO_AIR = 1.225  # air density [kg/m^3]
+A_FW = 0.045  # frontal projected area above water [m^2]
+A_LW = 0.09  # lateral projected area above water [m^2]
+L_OA = 0.9  # length overall [m]
+CD_T = 0.9  # transverse drag coefficient (beam wind)
+DELTA = 0.6  # cross-force parameter of the Blendermann denominator
+CD_L_HEAD = 0.55  # longitudinal drag coefficient C_DlAF, wind from ahead (|gamma| <= pi/2)
+CD_L_STERN = 0.60  # the same, wind from astern
+CN_SLOPE = 0.18  # yaw-moment coefficient: C_N = -CN_SLOPE (|gamma| - pi/2) C_Y
 
 
 def wind_force(u, v, psi, speed, direction):
@@ -55,13 +61,13 @@ def wind_force(u, v, psi, speed, direction):
     v_rw = v - speed * np.sin(rel)
     v2 = u_rw * u_rw + v_rw * v_rw
     gamma = -np.arctan2(v_rw, u_rw)
-    cdl_af = np.where(np.abs(gamma) <= 0.5 * np.pi, 0.55, 0.60)
+    cdl_af = np.where(np.abs(gamma) <= 0.5 * np.pi, CD_L_HEAD, CD_L_STERN)
     cdl = cdl_af * A_FW / A_LW
     den = 1.0 - 0.5 * DELTA * (1.0 - cdl / CD_T) * np.sin(2.0 * gamma) ** 2
     cx = -cdl_af * np.cos(gamma) / den
     cy = CD_T * np.sin(gamma) / den
     # |gamma| (not signed gamma as in the authors' code) keeps C_N antisymmetric in gamma
-    cn = -0.18 * (np.abs(gamma) - 0.5 * np.pi) * cy
+    cn = -CN_SLOPE * (np.abs(gamma) - 0.5 * np.pi) * cy
     q = 0.5 * RHO_AIR * v2
     return q * cx * A_FW, q * cy * A_LW, q * cn * A_LW * L_OA
 
@@ -216,94 +222,163 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
 
 
 def _direction(value: float | None, rng: np.random.Generator, n: int) -> np.ndarray:
-    # always draw, so fixing one direction does not shift the other streams
+    # always draw, so fixing one direction does not shift the other draws of the stream
     drawn = rng.uniform(-np.pi, np.pi, n)
     return drawn if value is None else np.full(n, float(value))
 
 
-class Environment:
-    """Random disturbance processes of ``n`` vessels (one scenario, one seed).
+class WindProcess:
+    """Constant wind of one speed; the direction of each vessel's wind drawn at reset.
 
-    Use :meth:`forces` at the start of a control step (forces held over the
-    step), :meth:`advance` after it, and :meth:`measure` for the noisy state a
-    controller sees. States ``q`` are passed as ``(6, n)`` arrays.
+    ``force(q)`` is the Blendermann force on vessels in states ``q (6, n)``: ``(3, n)``.
+    """
+
+    def __init__(self, spec: Wind):
+        self.spec = spec
+        self.enabled = spec.speed > 0
+
+    def reset(self, rng: np.random.Generator, n: int) -> None:
+        self.direction = _direction(self.spec.direction, rng, n)
+
+    def force(self, q: np.ndarray) -> np.ndarray:
+        return np.array(wind_force(q[3], q[4], q[2], self.spec.speed, self.direction))
+
+    def step(self, dt: float, q: np.ndarray) -> None:  # the wind is steady
+        pass
+
+
+class WaveProcess:
+    """Force F and moment N of the second-order wave model plus drift (:class:`Waves`), per vessel.
+
+    The state is ``(x1, x2, d)`` for the force and the same for the moment; it starts in the
+    oscillators' stationary distribution at ``w0`` and with the drift uniform in half its band.
+    """
+
+    def __init__(self, spec: Waves):
+        self.spec = spec
+        self.enabled = spec.enabled
+
+    def reset(self, rng: np.random.Generator, n: int) -> None:
+        w = self.spec
+        self._rng, self.n = rng, n
+        self.direction = _direction(w.direction, rng, n)
+        z = rng.standard_normal((4, n))
+        u = rng.uniform(-0.5, 0.5, (2, n))
+        self.force_state = np.stack([z[0] * w.force_std / w.w0, z[1] * w.force_std, u[0] * w.drift_max])
+        self.moment_state = np.stack([z[2] * w.moment_std / w.w0, z[3] * w.moment_std, u[1] * w.moment_drift_max])
+
+    def magnitude(self) -> tuple[np.ndarray, np.ndarray]:
+        """Wave force F [N] and moment N [N m] now, shape (n,) each."""
+        return self.force_state[1] + self.force_state[2], self.moment_state[1] + self.moment_state[2]
+
+    def force(self, q: np.ndarray) -> np.ndarray:
+        F, N = self.magnitude()
+        bx, by = to_body(q[2], F * np.cos(self.direction), F * np.sin(self.direction), np)
+        return np.stack([bx, by, N])
+
+    def step(self, dt: float, q: np.ndarray) -> None:
+        """Advance by ``dt``; the encounter frequency depends on the vessel's speed and heading ``q (6, n)``."""
+        w = self.spec
+        xi = self._rng.standard_normal((4, self.n))
+        speed = np.hypot(q[3], q[4])
+        we = np.abs(w.w0 - (w.w0 ** 2 / G) * speed * np.cos(self.direction - q[2]))
+        gain = np.sqrt(4 * w.damping * w.w0)
+        sq = math.sqrt(dt)
+        for s, std, k in ((self.force_state, w.force_std, 0), (self.moment_state, w.moment_std, 1)):
+            # semi-implicit Euler: velocity first, then position with the new velocity (stable oscillator)
+            s[1] += dt * (-we ** 2 * s[0] - 2 * w.damping * we * s[1]) + std * gain * sq * xi[k]
+            s[0] += dt * s[1]
+        self.force_state[2] = np.clip(self.force_state[2] + math.sqrt(w.drift_intensity * dt) * xi[2],
+                                      -w.drift_max, w.drift_max)
+        self.moment_state[2] = np.clip(self.moment_state[2] + math.sqrt(w.moment_drift_intensity * dt) * xi[3],
+                                       -w.moment_drift_max, w.moment_drift_max)
+
+
+class CurrentProcess:
+    """Gauss–Markov current speed (:class:`Current`) in a direction drawn at reset; ``velocity()`` is inertial (2, n)."""
+
+    def __init__(self, spec: Current):
+        self.spec = spec
+        self.enabled = spec.enabled
+
+    def reset(self, rng: np.random.Generator, n: int) -> None:
+        c = self.spec
+        self._rng, self.n = rng, n
+        self.direction = _direction(c.direction, rng, n)
+        v0 = rng.uniform(0.0, c.v_max, n)
+        self.speed = v0 if c.speed is None else np.full(n, min(float(c.speed), c.v_max))
+
+    def velocity(self) -> np.ndarray:
+        return np.stack([self.speed * np.cos(self.direction), self.speed * np.sin(self.direction)])
+
+    def step(self, dt: float, q: np.ndarray) -> None:
+        c = self.spec
+        xi = self._rng.standard_normal(self.n)
+        self.speed = np.clip(self.speed - dt * c.mu * self.speed + math.sqrt(c.intensity * dt) * xi, 0.0, c.v_max)
+
+
+class MeasurementNoise:
+    """White Gaussian noise of std ``noise_std`` on the six state components; the heading stays wrapped."""
+
+    def __init__(self, std):
+        self.std = np.asarray(std, float)[:, None]
+        self.enabled = bool(np.any(self.std))
+
+    def reset(self, rng: np.random.Generator, n: int) -> None:
+        self._rng = rng
+
+    def measure(self, q: np.ndarray) -> np.ndarray:
+        """Noisy copy of ``q (6, n)``."""
+        if not self.enabled:
+            return q.copy()
+        out = q + self.std * self._rng.standard_normal(q.shape)
+        out[2] = wrap_angle(out[2])
+        return out
+
+
+class Environment:
+    """The random processes of ``n`` vessels under one scenario and one seed.
+
+    Four independent processes (wind, waves, current, measurement noise), each with its own
+    generator spawned from the seed and a ``reset(rng, n)``. Use :meth:`forces` at the start of a
+    control step (forces held over the step), :meth:`advance` after it, and :meth:`measure` for
+    the noisy state a controller sees. States ``q`` are ``(6, n)`` arrays.
     """
 
     def __init__(self, scenario: Scenario, n: int = 1, seed: int | np.random.SeedSequence | None = 0):
         self.scenario = scenario
         self.n = n
+        self.wind = WindProcess(scenario.wind)
+        self.waves = WaveProcess(scenario.waves)
+        self.current = CurrentProcess(scenario.current)
+        self.noise = MeasurementNoise(scenario.noise_std)
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        self._rng_wind, self._rng_waves, self._rng_current, self._rng_noise = (
-            np.random.default_rng(s) for s in ss.spawn(4))
-        sc = scenario
-        self.wind_direction = _direction(sc.wind.direction, self._rng_wind, n)
-        self.wave_direction = _direction(sc.waves.direction, self._rng_waves, n)
-        self.current_direction = _direction(sc.current.direction, self._rng_current, n)
-        cur = sc.current
-        v0 = self._rng_current.uniform(0.0, cur.v_max, n)
-        self.current_speed = v0 if cur.speed is None else np.full(n, min(float(cur.speed), cur.v_max))
-        w = sc.waves
-        # start the oscillators in their stationary distribution at w0, the drift uniformly in its band
-        z = self._rng_waves.standard_normal((4, n))
-        self.wave_state = np.zeros((6, n))
-        self.wave_state[0] = z[0] * w.force_std / w.w0
-        self.wave_state[1] = z[1] * w.force_std
-        self.wave_state[3] = z[2] * w.moment_std / w.w0
-        self.wave_state[4] = z[3] * w.moment_std
-        u = self._rng_waves.uniform(-0.5, 0.5, (2, n))
-        self.wave_state[2] = u[0] * w.drift_max
-        self.wave_state[5] = u[1] * w.moment_drift_max
-        self._noise_std = np.asarray(sc.noise_std, float)[:, None]
+        for process, child in zip((self.wind, self.waves, self.current, self.noise), ss.spawn(4)):
+            process.reset(np.random.default_rng(child), n)
+
+    @property
+    def current_speed(self) -> np.ndarray:
+        return self.current.speed
 
     def wave_force(self) -> tuple[np.ndarray, np.ndarray]:
         """Wave force magnitude F [N] and moment N [N m] now, shape (n,) each."""
-        s = self.wave_state
-        return s[1] + s[2], s[4] + s[5]
+        return self.waves.magnitude()
 
     def forces(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Wind + wave body force ``(3, n)`` and inertial current velocity ``(2, n)`` for states ``q (6, n)``."""
-        sc = self.scenario
-        psi, u, v = q[2], q[3], q[4]
         tau = np.zeros((3, self.n))
-        if sc.wind.speed > 0:
-            tau += np.array(wind_force(u, v, psi, sc.wind.speed, self.wind_direction))
-        if sc.waves.enabled:
-            F, N = self.wave_force()
-            rel = self.wave_direction - psi
-            tau[0] += F * np.cos(rel)
-            tau[1] += F * np.sin(rel)
-            tau[2] += N
-        cur = np.stack([self.current_speed * np.cos(self.current_direction),
-                        self.current_speed * np.sin(self.current_direction)])
-        return tau, cur
+        if self.wind.enabled:
+            tau += self.wind.force(q)
+        if self.waves.enabled:
+            tau += self.waves.force(q)
+        return tau, self.current.velocity()
 
     def advance(self, dt: float, q: np.ndarray) -> None:
         """Step the wave and current processes by ``dt`` given the vessel states ``q (6, n)``."""
-        sc = self.scenario
-        w = sc.waves
-        if w.enabled:
-            xi = self._rng_waves.standard_normal((4, self.n))
-            speed = np.hypot(q[3], q[4])
-            we = np.abs(w.w0 - (w.w0 ** 2 / G) * speed * np.cos(self.wave_direction - q[2]))
-            gain = np.sqrt(4 * w.damping * w.w0)
-            s = self.wave_state
-            sq = math.sqrt(dt)
-            for i0, std, k in ((0, w.force_std, 0), (3, w.moment_std, 1)):
-                # semi-implicit Euler: velocity first, then position with the new velocity (stable oscillator)
-                s[i0 + 1] += dt * (-we ** 2 * s[i0] - 2 * w.damping * we * s[i0 + 1]) + std * gain * sq * xi[k]
-                s[i0] += dt * s[i0 + 1]
-            s[2] = np.clip(s[2] + math.sqrt(w.drift_intensity * dt) * xi[2], -w.drift_max, w.drift_max)
-            s[5] = np.clip(s[5] + math.sqrt(w.moment_drift_intensity * dt) * xi[3], -w.moment_drift_max, w.moment_drift_max)
-        c = sc.current
-        if c.enabled:
-            xi = self._rng_current.standard_normal(self.n)
-            v = self.current_speed
-            self.current_speed = np.clip(v - dt * c.mu * v + math.sqrt(c.intensity * dt) * xi, 0.0, c.v_max)
+        for process in (self.wind, self.waves, self.current):
+            if process.enabled:
+                process.step(dt, q)
 
     def measure(self, q: np.ndarray) -> np.ndarray:
         """Noisy copy of ``q (6, n)`` as a controller sees it (heading wrapped)."""
-        if not np.any(self._noise_std):
-            return q.copy()
-        out = q + self._noise_std * self._rng_noise.standard_normal(q.shape)
-        out[2] = wrap_angle(out[2])
-        return out
+        return self.noise.measure(q)

@@ -12,7 +12,28 @@ class AsvctlError(Exception):
 
 
 class InputError(AsvctlError, ValueError):
-    """Bad user input: an option value, a name, a file's content."""
+    """Bad user input: an option value, a name, a file's content.
+
+    The message names library arguments (``repeats must be at least 1``). ``argument`` is
+    the argument the message starts with, so the CLI can say ``--repeats`` instead;
+    ``cli_message`` is the whole message in the CLI's terms where flags also appear in the hint.
+    """
+
+    def __init__(self, message: str = "", *, argument: str | None = None, cli_message: str | None = None):
+        super().__init__(message)
+        self.argument = argument
+        self.cli_message = cli_message
+
+    def for_cli(self, flags: dict[str, str] | None = None) -> str:
+        """The message with the argument named as its command-line flag (``flags`` maps the exceptions)."""
+        if self.cli_message is not None:
+            return self.cli_message
+        text = str(self)
+        arg = self.argument
+        if arg and text.startswith(arg):
+            flag = (flags or {}).get(arg, "--" + arg.replace("_", "-"))
+            text = flag + text[len(arg):]
+        return text
 
 
 class LogFormatError(InputError):

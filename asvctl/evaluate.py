@@ -12,7 +12,8 @@ import pandas as pd
 from .controllers import ControlContext, Controller
 from .disturbances import Scenario, load_scenario
 from .logs import ENV, MEAS, REF, STATE, THRUST, Log, make_meta
-from .model import VesselParams, wrap_angle
+from .errors import InputError
+from .model import VesselParams, saturate, wrap_angle
 from .sim import DT, Simulator
 from .trajectories import Trajectory
 
@@ -50,34 +51,56 @@ def metrics(df: pd.DataFrame, t_start: float = 0.0) -> Metrics:
                    float(np.sqrt(np.abs(f).sum(1).mean())), float(np.median(ct)), float(np.percentile(ct, 99)))
 
 
-def run_tracking(controller: Controller, trajectory: Trajectory, *, params: VesselParams | None = None,
-                 scenario: Scenario | str = "calm", seed: int = 0, duration: float | None = None,
-                 controller_params: VesselParams | None = None, dt: float = DT) -> Log:
+def resolve_vessels(plant=None, vessel=None) -> tuple[VesselParams, VesselParams]:
+    """``(plant, model)`` from paths, :class:`VesselParams` or None.
+
+    ``vessel`` is the model the controllers (and training) are given; ``plant`` the vessel
+    that is simulated. Without ``plant`` the plant is the vessel; without either, the Roboat.
+    """
+    from .model import load_vessel
+
+    model = vessel if isinstance(vessel, VesselParams) else load_vessel(vessel)
+    if plant is None:
+        return model, model
+    return (plant if isinstance(plant, VesselParams) else load_vessel(plant)), model
+
+
+def _vessel_file(v) -> str | None:
+    return None if v is None or isinstance(v, VesselParams) else str(v)
+
+
+def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: VesselParams | None = None,
+                 model: VesselParams | None = None, scenario: Scenario | str = "calm", seed: int = 0,
+                 duration: float | None = None, dt: float = DT) -> Log:
     """Simulate ``controller`` tracking ``trajectory`` and return the log.
 
     Parameters
     ----------
     controller : Controller
     trajectory : Trajectory
-    params : VesselParams
+    plant : VesselParams
         The simulated ("true") vessel; Roboat defaults when None.
+    model : VesselParams
+        The model the controller is given; the plant when None.
     scenario : Scenario or name
     seed : int
         Seeds the disturbances and noise (and the controller's own randomness).
     duration : float
         Seconds to simulate; the trajectory's default when None.
-    controller_params : VesselParams
-        The model the controller is given; ``params`` when None.
+    dt : float
+        Control period [s].
 
     Notes
     -----
     The run starts on the reference at rest with the reference heading. Row k
     holds the state at ``t_k``, the thrust applied over ``[t_k, t_k + dt)``
-    (after saturation) and the wind/wave force and current of that step.
+    (after saturation at the plant's f_max) and the wind/wave force and current
+    of that step. The metadata records the plant and the model.
     """
     from . import checks
 
-    params = params or VesselParams()
+    plant = plant or VesselParams()
+    model = model or plant
     scenario = load_scenario(scenario)
     checks.seed(seed)
     duration = trajectory.default_duration if duration is None else checks.duration(duration, dt)
@@ -85,16 +108,15 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, params: Vess
     t = np.arange(steps) * dt
     ref = trajectory(t)
     q0 = np.array([ref[0, 0], ref[0, 1], ref[0, 2], 0.0, 0.0, 0.0])
-    sim = Simulator(params, scenario, n=1, dt=dt)
+    sim = Simulator(plant, scenario, n=1, dt=dt)
     sim.reset(q0, seed)
-    controller.reset(ControlContext(controller_params or params, trajectory, dt, seed))
+    controller.reset(ControlContext(model, trajectory, dt, seed))
     states = np.empty((steps, 6))
     meas = np.empty((steps, 6))
     thrust = np.empty((steps, 4))
     env = np.empty((steps, 5))
     ctime = np.empty(steps)
     status: list[str] = []
-    fm = params.f_max
     for k in range(steps):
         states[k] = sim.state[0]
         meas[k] = sim.measure()[0]
@@ -102,7 +124,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, params: Vess
         f = controller.act(float(t[k]), meas[k])
         ctime[k] = time.perf_counter() - tic
         status.append(controller.status)
-        thrust[k] = np.clip(f, -fm, fm)
+        thrust[k] = saturate(f, plant.f_max)
         sim.step(thrust[k])
         env[k, :3] = sim.tau_env[0]
         env[k, 3:] = sim.current_body[0]
@@ -118,16 +140,62 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, params: Vess
         cols["solver_status"] = status
     meta = make_meta(controller={"name": controller.name, "settings": controller.settings()},
                      trajectory=trajectory.to_dict(), scenario=scenario.to_dict(), seed=int(seed),
-                     vessel=params.to_dict(), duration=duration, dt=dt)
+                     plant=plant.to_dict(), vessel=model.to_dict(), duration=duration, dt=dt)
     return Log(pd.DataFrame(cols), meta)
+
+
+@dataclass
+class TrackResult:
+    """One ``track`` run: the log (data and metadata), its metrics and where it was written (or None)."""
+
+    log: Log
+    metrics: Metrics
+    out: Any
+
+
+def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "sinusoid", *,
+          scenario: str | Scenario = "calm", seed: int = 0, duration: float | None = None, plant=None, vessel=None,
+          out=None, command: str | None = None, **controller_options) -> TrackResult:
+    """Run one controller on one reference trajectory (``asvctl track``); write the log to ``out`` if given.
+
+    ``controller`` and ``trajectory`` are names, specs (``"sinusoid:amplitude=1.5"``,
+    ``"pkg.mod:Class"``) or objects; ``controller_options`` go to :func:`make_controller`.
+    ``vessel`` (a vessel file or :class:`VesselParams`) is the model the controller is given,
+    ``plant`` the simulated vessel (the vessel when None). ``command`` is recorded in the log.
+    """
+    from . import checks
+    from .controllers import make_controller
+    from .logs import write_log
+    from .trajectories import make_trajectory
+
+    checks.seed(seed)
+    checks.duration(duration, DT)
+    if out is not None:
+        checks.output_file(out, "out")
+    if isinstance(controller, Controller):
+        if controller_options:
+            raise InputError("controller options apply to a controller given by name, not to a Controller object")
+        ctrl = controller
+    else:
+        ctrl = make_controller(controller, **controller_options)
+    traj = make_trajectory(trajectory, seed=seed)
+    sc = load_scenario(scenario)
+    plant_p, model_p = resolve_vessels(plant, vessel)
+    log = run_tracking(ctrl, traj, plant=plant_p, model=model_p, scenario=sc, seed=seed, duration=duration)
+    log.meta.update(plant_file=_vessel_file(plant if plant is not None else vessel), vessel_file=_vessel_file(vessel))
+    if command:
+        log.meta["command"] = command
+    if out is not None:
+        write_log(out, log.data, log.meta)
+    return TrackResult(log, metrics(log.data), out)
 
 
 # ---------------------------------------------------------------------------
 # compare
 # ---------------------------------------------------------------------------
 
+#: the controllers ``compare`` suggests (any registered name, spec or Controller object is accepted)
 COMPARE_CONTROLLERS = ("drl", "nmpc", "nmpc-offset-free", "pid")
-COMPARE_TRAJECTORIES = ("sinusoid", "c-curve", "line")
 SUMMARY_METRICS = ("mean_error", "rmse", "heading_rmse", "e_ave", "compute_median_s", "compute_p99_s")
 
 
@@ -157,15 +225,35 @@ def repeat_seed(seed: int, repeat: int) -> int:
     return int(np.random.SeedSequence([seed, repeat]).generate_state(1)[0])
 
 
+def _file_part(text: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.+-]+", "_", text).strip("_") or "x"
+
+
 def log_name(controller: str, trajectory: str, repeat: int) -> str:
-    """File name of one run's log in a compare folder."""
-    return f"{controller}-{trajectory}-{repeat}.parquet"
+    """File name of one run's log in a compare folder (labels and specs made file-name safe)."""
+    return f"{_file_part(controller)}-{_file_part(trajectory)}-{repeat}.parquet"
 
 
-def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: str = "paper", repeats: int = 3,
-            seed: int = 0, policy=None, vessel=None, out_dir="out/compare", duration: float | None = None,
-            force: bool = False, progress=None) -> CompareResult:
-    """Run ``controllers`` side by side on ``trajectory`` under common random numbers.
+def _label(item, ctrl: Controller) -> str:
+    """What a compare table and folder call a controller: the spec as given, or the object's name."""
+    if isinstance(item, str):
+        return item
+    name = getattr(ctrl, "name", "") or ""
+    return name if name and name != Controller.name else type(ctrl).__name__
+
+
+def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, scenario: str | Scenario = "paper",
+            repeats: int = 3, seed: int = 0, policy=None, vessel=None, plant=None, out_dir="out/compare",
+            duration: float | None = None, force: bool = False, progress=None, command: str | None = None
+            ) -> CompareResult:
+    """Run ``controllers`` side by side on ``trajectory`` under common random numbers (``asvctl compare``).
+
+    ``controllers`` are names, specs (``"pid:kp=[1,1,2]"``, ``"pkg.mod:Class"``) or
+    :class:`Controller` objects; ``trajectory`` a name, spec or :class:`Trajectory`.
+    ``vessel`` is the model every controller is given, ``plant`` the simulated vessel (the
+    vessel when None); ``policy`` the drl controller's policy file.
 
     Writes ``<controller>-<trajectory>-<repeat>.parquet`` for every run, ``summary.parquet`` and
     ``summary.csv`` (one row per run, then one ``aggregate`` row per controller: the mean over
@@ -173,69 +261,80 @@ def compare(controllers: list[str], trajectory: str = "sinusoid", *, scenario: s
     moved to ``out_dir`` when complete; an existing non-empty ``out_dir`` is refused unless
     ``force`` (then replaced at the end), and a second writer of the same folder is refused.
     Ctrl-C keeps the repeats that finished for every controller (see :class:`CompareResult`).
+    ``progress(row)`` is called after each run with its metrics and ``done``/``total`` counts.
     """
     import json
     from pathlib import Path
 
     from . import checks
     from .controllers import make_controller
-    from .errors import InputError
     from .fileio import atomic_output, staged_folder
     from .logs import write_log
-    from .model import load_vessel
     from .trajectories import make_trajectory
 
+    if isinstance(controllers, (str, Controller)):
+        controllers = [controllers]
     if not controllers:
         raise InputError("name at least one controller; use any of " + ", ".join(COMPARE_CONTROLLERS))
-    bad = [c for c in controllers if c not in COMPARE_CONTROLLERS]
-    if bad:
-        raise InputError(f"unknown controller '{bad[0]}'; use any of {', '.join(COMPARE_CONTROLLERS)}")
-    if len(set(controllers)) != len(controllers):
-        raise InputError("each controller may be named once")
-    if trajectory not in COMPARE_TRAJECTORIES:
-        raise InputError(f"unknown trajectory '{trajectory}'; use one of {', '.join(COMPARE_TRAJECTORIES)}")
-    checks.integer("--repeats", repeats, low=1, high=1000)
+    checks.integer("repeats", repeats, low=1, high=1000)
     checks.seed(seed)
     checks.duration(duration, DT)
-    if policy is not None and "drl" not in controllers:
-        raise InputError("--policy applies to the drl controller; add drl to the controllers or drop --policy")
-    out = checks.output_folder(out_dir)
+    names = [c if isinstance(c, str) else None for c in controllers]
+    if policy is not None and "drl" not in names:
+        raise InputError("policy applies to the drl controller; add drl to the controllers or drop policy",
+                         cli_message="--policy applies to the drl controller; add drl to the controllers "
+                                     "or drop --policy")
+    out = checks.output_folder(out_dir, "out_dir")
     sc = load_scenario(scenario)
-    params = load_vessel(vessel)
+    plant_p, model_p = resolve_vessels(plant, vessel)
     traj = make_trajectory(trajectory)
+    traj_name = trajectory if isinstance(trajectory, str) else traj.family or type(traj).__name__
 
-    def build(name):
-        return make_controller(name, policy=policy) if name == "drl" else make_controller(name)
-
-    built = {name: build(name) for name in controllers}  # fail on a bad policy before any run
+    built: dict[str, Controller] = {}
+    for item in controllers:  # fail on a bad name or policy before any run
+        if isinstance(item, Controller):
+            ctrl = item
+        elif isinstance(item, str):
+            ctrl = make_controller(item, policy=None if policy is None else str(policy)) if item == "drl" \
+                else make_controller(item)
+        else:
+            raise InputError(f"controllers must be names or Controller objects, got {type(item).__name__}")
+        label = _label(item, ctrl)
+        if label in built or any(log_name(label, "t", 0) == log_name(b, "t", 0) for b in built):
+            raise InputError(f"each controller may be named once ('{label}' twice)")
+        built[label] = ctrl
     for ctrl in built.values():  # and on a policy/vessel mismatch
-        ctrl.reset(ControlContext(params, traj, DT, seed))
-    settings = {"schema": "asvctl.compare/1", "controllers": list(controllers), "trajectory": traj.to_dict(),
-                "trajectory_name": trajectory, "scenario": sc.to_dict(), "repeats": repeats, "seed": seed,
-                "repeat_seeds": [repeat_seed(seed, r) for r in range(repeats)], "vessel": params.to_dict(),
-                "vessel_file": None if vessel is None else str(vessel),
+        ctrl.reset(ControlContext(model_p, traj, DT, seed))
+    settings = {"schema": "asvctl.compare/1", "controllers": list(built), "trajectory": traj.to_dict(),
+                "trajectory_name": traj_name, "scenario": sc.to_dict(), "repeats": repeats, "seed": seed,
+                "repeat_seeds": [repeat_seed(seed, r) for r in range(repeats)],
+                "plant": plant_p.to_dict(), "vessel": model_p.to_dict(),
+                "plant_file": _vessel_file(plant if plant is not None else vessel), "vessel_file": _vessel_file(vessel),
                 "policy": str(getattr(built.get("drl"), "path", "")) or None,
-                "controller_settings": {n: c.settings() for n, c in built.items()}}
+                "controller_settings": {n: c.settings() for n, c in built.items()}, "command": command}
     rows: list[dict] = []
     interrupted = False
+    total = repeats * len(built)
     with staged_folder(out, replace=force) as stage:
         try:
             for r in range(repeats):
                 s = repeat_seed(seed, r)
                 for name, ctrl in built.items():
-                    log = run_tracking(ctrl, traj, params=params, scenario=sc, seed=s, duration=duration)
-                    log.meta["repeat"] = r
-                    write_log(stage / log_name(name, trajectory, r), log.data, log.meta)
+                    log = run_tracking(ctrl, traj, plant=plant_p, model=model_p, scenario=sc, seed=s,
+                                       duration=duration)
+                    log.meta.update(repeat=r, controller_label=name, plant_file=settings["plant_file"],
+                                    vessel_file=settings["vessel_file"])
+                    write_log(stage / log_name(name, traj_name, r), log.data, log.meta)
                     rows.append({"controller": name, "repeat": r, "seed": s, **metrics(log.data).as_dict()})
                     if progress:
-                        progress(rows[-1])
+                        progress({**rows[-1], "done": len(rows), "total": total})
         except KeyboardInterrupt:
             interrupted = True
             done = len(rows) // len(built)
             if done == 0:
                 raise CompareInterrupted() from None
             for name in built:  # the unfinished repeat
-                (stage / log_name(name, trajectory, done)).unlink(missing_ok=True)
+                (stage / log_name(name, traj_name, done)).unlink(missing_ok=True)
             rows = rows[:done * len(built)]
             settings.update(repeats=done, repeat_seeds=settings["repeat_seeds"][:done], interrupted=True,
                             repeats_asked=repeats)

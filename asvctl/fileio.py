@@ -78,7 +78,7 @@ def folder_lock(path: str | os.PathLike) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise FolderBusyError(f"{path} is being written by another asvctl process; wait for it to finish "
-                                  "or choose another --out") from None
+                                  "or choose another folder") from None
         try:
             yield
         finally:
@@ -113,7 +113,9 @@ def staged_folder(path: str | os.PathLike, *, replace: bool = False) -> Iterator
             else:
                 shutil.rmtree(old, ignore_errors=True)
         if path.is_dir() and any(path.iterdir()) and not replace:
-            raise InputError(f"{path} already holds files; pass --force to replace it, or choose another --out")
+            raise InputError(f"{path} already holds files; pass replace=True to replace it, or choose another folder",
+                             cli_message=f"{path} already holds files; pass --force to replace it, "
+                                         "or choose another --out")
         stage = path.parent / f".{path.name}.partial-{os.getpid()}"
         stage.mkdir()
         try:

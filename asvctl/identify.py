@@ -243,11 +243,12 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
 
     if method not in ("equation", "simulation"):
         raise InputError(f"unknown method '{method}'; use equation or simulation")
-    checks.number("--a", a, low=0.0, low_open=True, high=100.0)
-    checks.number("--b", b, low=0.0, low_open=True, high=100.0)
-    checks.number("--f-max", f_max, low=0.0, low_open=True, high=1e6)
+    checks.number("a", a, low=0.0, low_open=True, high=100.0)
+    checks.number("b", b, low=0.0, low_open=True, high=100.0)
+    checks.number("f_max", f_max, low=0.0, low_open=True, high=1e6)
     if not 0 <= validation_fraction < 0.9:
-        raise InputError(f"--validation-fraction must be in [0, 0.9), got {validation_fraction:g}")
+        raise InputError(f"validation_fraction must be in [0, 0.9), got {validation_fraction:g}",
+                         argument="validation_fraction")
     if not paths:
         raise InputError("no log files given; pass one or more Parquet logs")
     base = VesselParams(a=a, b=b, f_max=f_max)
@@ -293,7 +294,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     worst = max(nrmse, key=lambda c: -1.0 if math.isnan(nrmse[c]) else nrmse[c])
     if nrmse[worst] > POOR_NRMSE:
         notes.append(f"warning: poor held-out fit ({worst} NRMSE {nrmse[worst]:.2f} > {POOR_NRMSE:g}); the model "
-                     "does not explain the data: check --a/--b, the thruster order f1..f4, and unmodelled "
+                     "does not explain the data: check the lever arms a and b, the thruster order f1..f4, and unmodelled "
                      "disturbances (wind, waves, current) in the logs")
     return IdentificationResult(params, theta, stderr, theta_eq, nrmse, cond, method, files, notes)
 

@@ -154,8 +154,7 @@ def rhs(q, tau, current, p: VesselParams, ops=math):
     """
     psi, u, v, r = q[2], q[3], q[4], q[5]
     c, s = ops.cos(psi), ops.sin(psi)
-    # inertial current rotated into the body frame: R(psi)^T [c_x, c_y]
-    cb = None if current is None else (c * current[0] + s * current[1], -s * current[0] + c * current[1])
+    cb = None if current is None else to_body(psi, current[0], current[1], ops)
     acc = body_rhs((u, v, r), tau, cb, p, ops)
     return (c * u - s * v, s * u + c * v, r, *acc)
 
@@ -260,12 +259,23 @@ def kinetic_energy(q: np.ndarray, p: VesselParams) -> np.ndarray:
 
 
 def wrap_angle(a):
-    """Wrap angles to [-pi, pi)."""
+    """Wrap angles to [-pi, pi): a float stays a float (the hot loops), anything else becomes an array."""
+    if isinstance(a, float):
+        return (a + math.pi) % (2 * math.pi) - math.pi
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def saturate(f: np.ndarray, f_max: float) -> np.ndarray:
-    """Clip every thrust to ``[-f_max, f_max]``."""
+def to_body(psi, x, y, ops=math):
+    """Rotate the inertial vector ``(x, y)`` into the body frame of heading ``psi``: ``R(psi)^T [x, y]``.
+
+    ``ops`` is the math namespace (``math``, ``numpy`` or ``casadi``), as in :func:`rhs`.
+    """
+    c, s = ops.cos(psi), ops.sin(psi)
+    return c * x + s * y, -s * x + c * y
+
+
+def saturate(f, f_max: float) -> np.ndarray:
+    """Clip every thrust to ``[-f_max, f_max]`` (the actuator limit the simulator applies)."""
     return np.clip(f, -f_max, f_max)
 
 

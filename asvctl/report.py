@@ -130,17 +130,12 @@ def load_compare(folder: str | Path):
 
 
 def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     ctrls = settings["controllers"]
     colors = {c: f"C{i}" for i, c in enumerate(ctrls)}
     paths = {}
     first = logs[(ctrls[0], 0)].data
 
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig, ax = _subplots(figsize=(8, 5))
     ax.plot(first.x_ref, first.y_ref, "k--", lw=1.5, label="reference")
     for c in ctrls:
         d = logs[(c, 0)].data
@@ -150,7 +145,7 @@ def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     ax.legend()
     paths["trajectories"] = _save(fig, out / "trajectories.png")
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = _subplots(figsize=(8, 4))
     for c in ctrls:
         errs = [np.hypot(logs[(c, r)].data.x - logs[(c, r)].data.x_ref, logs[(c, r)].data.y - logs[(c, r)].data.y_ref)
                 for r in range(settings["repeats"])]
@@ -161,7 +156,7 @@ def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     ax.legend()
     paths["error"] = _save(fig, out / "error.png")
 
-    fig, axes = plt.subplots(len(ctrls), 1, figsize=(8, 2.4 * len(ctrls)), sharex=True, squeeze=False)
+    fig, axes = _subplots(len(ctrls), 1, figsize=(8, 2.4 * len(ctrls)), sharex=True, squeeze=False)
     for ax, c in zip(axes[:, 0], ctrls):
         d = logs[(c, 0)].data
         for i, f in enumerate(("f1", "f2", "f3", "f4")):
@@ -172,7 +167,7 @@ def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     paths["thrust"] = _save(fig, out / "thrust.png")
 
     runs = summary[summary["repeat"] != "aggregate"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    fig, axes = _subplots(1, 2, figsize=(9, 3.6))
     for ax, (key, label) in zip(axes, (("mean_error", "mean error [m]"), ("e_ave", "E_ave [N]"))):
         means = [runs[runs.controller == c][key].mean() for c in ctrls]
         stds = [runs[runs.controller == c][key].std(ddof=0) for c in ctrls]
@@ -182,13 +177,18 @@ def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     return paths
 
 
-def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
+def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, **kwargs):
+    """A figure and its axes without pyplot: no global backend or figure registry is touched."""
+    from matplotlib.figure import Figure
 
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
+def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
     return path
 
 
@@ -222,8 +222,9 @@ def report(folder: str | Path) -> dict[str, Path]:
     sc = settings["scenario"].get("name")
     title = f"asvctl report: {', '.join(settings['controllers'])} on {traj} ({sc}, {settings['repeats']} repeats)"
     vessel_note = settings.get("vessel_file") or "Roboat defaults"
+    plant_note = settings.get("plant_file") or vessel_note
     policy_note = settings.get("policy") or "–"
-    notes = [f"Vessel: {vessel_note}. Policy: {policy_note}. Base seed {settings['seed']}; every controller of a "
+    notes = [f"Plant (simulated vessel): {plant_note}. Model given to the controllers: {vessel_note}. Policy: {policy_note}. Base seed {settings['seed']}; every controller of a "
              "repeat faced the same wind, wave, current and noise draws.",
              "Mean error = mean of |p - p_d| over the run; E_ave = sqrt(mean_t sum_i |f_i|); compute = controller "
              "wall time per step on this machine."]

@@ -125,26 +125,76 @@ def random_sinusoid(rng: np.random.Generator, x0: float = 0.0, y0: float = 0.0) 
                     speed=float(rng.uniform(0.15, 0.3)))
 
 
+@dataclass(frozen=True)
+class RandomSinusoid:
+    """Settings of ``random-sinusoid``: the seed of the draw (the run's seed unless given)."""
+
+    seed: int = 0
+
+
+def _draw_sinusoid(settings: RandomSinusoid) -> Sinusoid:
+    from . import checks
+
+    checks.seed(settings.seed)
+    return random_sinusoid(np.random.default_rng(np.random.SeedSequence([settings.seed, 0x7A])))
+
+
+def _entry_from_object(name: str, obj: Any) -> "Entry":
+    from .registry import Entry
+
+    if not (isinstance(obj, type) and issubclass(obj, Trajectory)):
+        raise InputError(f"trajectory '{name}' is {obj!r}, not a subclass of asvctl.trajectories.Trajectory")
+    return Entry(name, lambda settings: settings, obj)  # a Trajectory dataclass is its own settings
+
+
+def _registry():
+    from .registry import Registry
+
+    reg = Registry("trajectory", "asvctl.trajectories", _entry_from_object)
+    for cls in (Sinusoid, CCurve, Line):
+        reg.register(cls.family, lambda settings: settings, cls, cls.__doc__.splitlines()[0])
+    reg.register("random-sinusoid", _draw_sinusoid, RandomSinusoid, "a sinusoid with parameters drawn from the seed")
+    return reg
+
+
+TRAJECTORIES = _registry()
 FAMILIES: dict[str, type[Trajectory]] = {"sinusoid": Sinusoid, "c-curve": CCurve, "line": Line}
-TRAJECTORY_NAMES = (*FAMILIES, "random-sinusoid")
+TRAJECTORY_NAMES = tuple(TRAJECTORIES.names())
 
 
-def make_trajectory(name: str, seed: int = 0, **params: float) -> Trajectory:
-    """A trajectory by family name; ``random-sinusoid`` draws its parameters from ``seed``."""
-    if name == "random-sinusoid":
-        return random_sinusoid(np.random.default_rng(np.random.SeedSequence([seed, 0x7A])))
-    if name not in FAMILIES:
-        raise InputError(f"unknown trajectory '{name}'; use one of {', '.join(TRAJECTORY_NAMES)}")
-    try:
-        return FAMILIES[name](**params)
-    except TypeError as exc:
-        raise InputError(f"bad parameters for trajectory '{name}': {exc}") from None
+def make_trajectory(spec: str | Trajectory, seed: int = 0, **params: float) -> Trajectory:
+    """A trajectory by name or spec (``"sinusoid"``, ``"sinusoid:amplitude=1.5,wavelength=6"``, ``"pkg.mod:Class"``).
+
+    ``params`` are the family's fields (they override the spec's); ``random-sinusoid`` draws its
+    parameters from ``seed``. A :class:`Trajectory` is returned as it is.
+    """
+    if isinstance(spec, Trajectory):
+        return spec
+    from .registry import parse_spec
+
+    name, parsed = parse_spec(spec)
+    if name == "random-sinusoid" and "seed" not in parsed:
+        params = {"seed": seed, **params}
+    traj = TRAJECTORIES.make(spec, **params)
+    if not isinstance(traj, Trajectory):
+        raise InputError(f"trajectory '{spec}' built a {type(traj).__name__}, not an asvctl Trajectory")
+    _check_numbers(traj, name)
+    return traj
+
+
+def _check_numbers(traj: Trajectory, name: str) -> None:
+    for key, value in asdict(traj).items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"trajectory '{name}': {key} must be a finite number, got {value!r}")
+    for key in ("speed", "wavelength", "radius"):
+        if hasattr(traj, key) and not getattr(traj, key) > 0:
+            raise InputError(f"trajectory '{name}': {key} must be > 0, got {getattr(traj, key)!r}")
 
 
 def trajectory_from_dict(d: dict[str, Any]) -> Trajectory:
-    """Inverse of :meth:`Trajectory.to_dict`."""
+    """Inverse of :meth:`Trajectory.to_dict` (built-in families and registered ones)."""
     d = dict(d)
     family = d.pop("family", None)
-    if family not in FAMILIES:
+    if not isinstance(family, str) or family == "random-sinusoid":
         raise InputError(f"unknown trajectory family {family!r}; use one of {', '.join(FAMILIES)}")
-    return FAMILIES[family](**d)
+    return TRAJECTORIES.make(family, **d)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from _results import emit, median_time
 
+from asvctl.sim import DT
 from asvctl.controllers import ControlContext, make_controller
 from asvctl.controllers.policy import default_policy_path
 from asvctl.model import VesselParams
@@ -30,7 +31,7 @@ from asvctl.trajectories import make_trajectory
 def policy_step_us(policy: Path, reps: int = 7, inner: int = 2000) -> float:
     ctrl = make_controller("drl", policy=policy)
     traj = make_trajectory("sinusoid")
-    ctrl.reset(ControlContext(VesselParams(), traj))
+    ctrl.reset(ControlContext(VesselParams(), traj, DT))
     q = np.array([*traj(0.0)[:3], 0.0, 0.0, 0.0])
     step = iter(range(10 ** 9))
     return median_time(lambda: ctrl.act(0.1 * next(step), q), reps, inner, warmup=200) * 1e6
@@ -40,7 +41,7 @@ def forward_us(policy: Path, reps: int = 7, inner: int = 3000) -> dict[str, floa
     """The network alone: TorchScript call vs the same weights as NumPy mat-vecs (one thread)."""
     import torch
 
-    from asvctl.rl.export import load_policy
+    from asvctl.policyfile import load_policy
 
     module, _ = load_policy(policy)
     torch.set_num_threads(1)

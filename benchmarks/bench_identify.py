@@ -27,7 +27,7 @@ from asvctl.trajectories import make_trajectory
 def excitation_log(path: Path, true: VesselParams, noise: bool, seed: int, duration: float = 600) -> Path:
     """A real-vessel-like log (t, u, v, r, f1..f4) from the excitation controller; noisy u, v, r on request."""
     sc = Scenario(name="noise", noise_std=(0, 0, 0, 0.02, 0.02, 0.01) if noise else (0.0,) * 6)
-    d = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), params=true, scenario=sc,
+    d = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), plant=true, scenario=sc,
                      seed=seed, duration=duration).data
     if noise:
         for c in "uvr":

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from asvctl.evaluate import compare
-from asvctl.rl.export import load_policy
+from asvctl.policyfile import load_policy
 
 DATA = Path(__file__).resolve().parents[1] / "asvctl" / "data"
 

@@ -124,7 +124,7 @@ def test_a_policy_with_the_wrong_output_size_is_refused(work, capsys):
     import torch
 
     from asvctl.controllers.policy import default_policy_path
-    from asvctl.rl.export import load_policy
+    from asvctl.policyfile import load_policy
 
     _, meta = load_policy(default_policy_path())
 

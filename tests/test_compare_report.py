@@ -97,7 +97,7 @@ def test_report_html_loads_all_images_in_headless_chromium(folder, tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["compare", "pid", "lqr"], "error: unknown controller 'lqr'; use any of drl, nmpc, nmpc-offset-free, pid"),
+    (["compare", "pid", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl or package.module:Class"),
     (["compare", "pid", "--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line"),
     (["compare", "drl", "--policy", "missing.pt"], "error: policy file missing.pt does not exist; pass --policy with a file written by `asvctl train`"),
 ])
@@ -124,5 +124,5 @@ def test_compare_refuses_a_policy_trained_for_another_vessel(tmp_path):
     res = runner.invoke(app, ["compare", "drl", "nmpc", "--vessel", str(tmp_path / "v.json"), "--duration", "2",
                               "--out", str(tmp_path / "o")])
     msg = " ".join(res.output.split())
-    assert res.exit_code == 2 and "trained for f_max = 6 N but the vessel has f_max = 4 N" in msg
+    assert res.exit_code == 2 and "trained for f_max = 6 N but the vessel model has f_max = 4 N" in msg
     assert not list((tmp_path / "o").glob("*.parquet"))

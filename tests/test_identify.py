@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from asvctl.cli import app
 from asvctl.controllers import make_controller
 from asvctl.disturbances import Current, Scenario
-from asvctl.errors import IdentificationError
+from asvctl.errors import InputError, IdentificationError
 from asvctl.evaluate import run_tracking
 from asvctl.identify import identify
 from asvctl.model import VesselParams, read_vessel_file
@@ -24,7 +24,7 @@ runner = CliRunner()
 def excitation_log(path, true=ROBOAT, noise=False, seed=0, duration=600, scenario=None, keep=None):
     """A real-vessel-like log: t, u, v, r, f1..f4 (the noisy estimate in u, v, r when noise is on)."""
     sc = scenario or Scenario(name="noise" if noise else "calm", noise_std=NOISE if noise else (0.0,) * 6)
-    d = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), params=true, scenario=sc,
+    d = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), plant=true, scenario=sc,
                      seed=seed, duration=duration).data
     if noise:
         for c in "uvr":
@@ -168,9 +168,15 @@ def test_collinear_inputs_are_ill_conditioned(tmp_path):
         identify([p])
 
 
-def test_bad_method(tmp_path):
+def test_bad_method(tmp_path, capsys):
+    from asvctl.cli import run
+
     p = excitation_log(tmp_path / "a.parquet", duration=60)
-    assert _cli_fail(tmp_path, [p, "--method", "magic"]) == "error: unknown method 'magic'; use equation or simulation"
+    assert run(["identify", str(p), "--method", "magic", "--out", str(tmp_path / "v.json")]) == 2
+    assert capsys.readouterr().err.strip() == ("error: Invalid value for '--method': Value error, 'magic' is not one "
+                                               "of 'equation', 'simulation'. (see asvctl identify --help)")
+    with pytest.raises(InputError, match=r"^unknown method 'magic'; use equation or simulation$"):
+        identify([p], method="magic")
 
 
 def test_logs_of_different_sample_intervals_are_refused(tmp_path):

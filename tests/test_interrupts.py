@@ -46,7 +46,7 @@ from asvctl.model import VesselParams
 from asvctl.trajectories import make_trajectory
 traj = make_trajectory("sinusoid")
 ctrl = make_controller("nmpc")
-ctrl.reset(ControlContext(VesselParams(), traj))
+ctrl.reset(ControlContext(VesselParams(), traj, 0.1))
 print("ready", flush=True)
 got, k, t0 = 0, 0, time.time()
 while time.time() - t0 < float(sys.argv[1]):

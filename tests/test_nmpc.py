@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from asvctl.sim import DT
 from asvctl.cli import app
 from asvctl.controllers import ControlContext, make_controller
 from asvctl.controllers.nmpc import NMPCSettings
@@ -54,7 +55,7 @@ class FailingNMPC(type(make_controller("nmpc"))):
 
 def test_a_failed_solve_applies_the_shifted_plan_and_is_logged():
     ctrl = FailingNMPC(NMPCSettings())
-    ctrl.reset(ControlContext(VesselParams(), SIN))
+    ctrl.reset(ControlContext(VesselParams(), SIN, DT))
     q = np.array([*SIN(0.0)[:3], 0, 0, 0])
     ctrl.act(0.0, q)
     plan = ctrl._plan.copy()

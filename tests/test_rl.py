@@ -8,6 +8,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from asvctl.sim import DT
 from asvctl.cli import app
 from asvctl.controllers import ControlContext, make_controller
 from asvctl.errors import PolicyError
@@ -16,7 +17,8 @@ from asvctl.logs import read_log
 from asvctl.model import VesselParams
 from asvctl.rl import ENV_ID, register
 from asvctl.rl.env import TrackingEnv
-from asvctl.rl.export import export_policy, load_policy
+from asvctl.policyfile import load_policy
+from asvctl.rl.export import export_policy
 from asvctl.trajectories import make_trajectory
 
 runner = CliRunner()
@@ -129,15 +131,15 @@ def test_drl_controller_runs_and_refuses_mismatches(tiny_run, tmp_path):
     assert res.exit_code == 0, res.output
     assert read_log(out).meta["controller"]["name"] == "drl"
     ctrl = make_controller("drl", policy=tiny_run / "policy.pt")
-    with pytest.raises(PolicyError, match=r"trained for f_max = 6 N but the vessel has f_max = 4 N"):
-        ctrl.reset(ControlContext(VesselParams(f_max=4.0), make_trajectory("sinusoid")))
+    with pytest.raises(PolicyError, match=r"trained for f_max = 6 N but the vessel model has f_max = 4 N"):
+        ctrl.reset(ControlContext(VesselParams(f_max=4.0), make_trajectory("sinusoid"), DT))
     # a policy whose observation layout differs is refused
     module, meta = load_policy(tiny_run / "policy.pt")
     meta["observation"]["layout"] = meta["observation"]["layout"][:-1]
     torch.jit.save(module, str(tmp_path / "bad.pt"), _extra_files={"asvctl.json": json.dumps(meta)})
     with pytest.raises(PolicyError, match="observation layout"):
         make_controller("drl", policy=tmp_path / "bad.pt").reset(
-            ControlContext(VesselParams(), make_trajectory("sinusoid")))
+            ControlContext(VesselParams(), make_trajectory("sinusoid"), DT))
     res = runner.invoke(app, ["track", "--controller", "drl", "--policy", str(tmp_path / "none.pt")])
     assert res.exit_code == 2 and "does not exist" in res.output
     (tmp_path / "junk.pt").write_text("junk")

@@ -7,7 +7,7 @@ import pytest
 from asvctl.controllers import make_controller
 from asvctl.controllers.policy import default_policy_path
 from asvctl.evaluate import compare
-from asvctl.rl.export import load_policy
+from asvctl.policyfile import load_policy
 
 DATA = default_policy_path().parent
 

@@ -1,36 +1,99 @@
-"""Controllers behind one interface (:class:`Controller`), built by name with :func:`make_controller`."""
+"""Controllers behind one interface (:class:`Controller`), built by name with :func:`make_controller`.
+
+The names live in :data:`CONTROLLERS` (an :class:`asvctl.registry.Registry`): the built-ins
+below, any installed package's ``asvctl.controllers`` entry points, and ``package.module:Class``.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
 from ..errors import InputError
+from ..registry import Entry, Registry
 from .base import ControlContext, Controller
 
-CONTROLLER_NAMES = ("pid", "excitation", "nmpc", "nmpc-offset-free", "drl")
+
+def _entry_from_object(name: str, obj: Any) -> Entry:
+    """A plug-in controller: a :class:`Controller` subclass (its ``Settings`` dataclass, if any, holds the options)."""
+    if not (isinstance(obj, type) and issubclass(obj, Controller)):
+        raise InputError(f"controller '{name}' is {obj!r}, not a subclass of asvctl.controllers.Controller")
+    settings = getattr(obj, "Settings", None)
+    if settings is not None and dataclasses.is_dataclass(settings):
+        return Entry(name, obj, settings)
+    return Entry(name, obj)
 
 
-def make_controller(name: str, **options) -> Controller:
-    """A controller by name; ``options`` go to its constructor."""
-    if name == "pid":
-        from .pid import PIDController
-
-        return PIDController(**options)
-    if name == "excitation":
-        from .excitation import ExcitationController, ExcitationSettings
-
-        return ExcitationController(ExcitationSettings(**options) if options else None)
-    if name == "drl":
-        from .policy import PolicyController
-
-        return PolicyController(**options)
-    if name in ("nmpc", "nmpc-offset-free"):
-        from dataclasses import replace
-
-        from .nmpc import NMPCController, NMPCSettings
-
-        settings = options.pop("settings", None) or NMPCSettings()
-        settings = replace(settings, offset_free=name == "nmpc-offset-free", **options)  # validated in __post_init__
-        return NMPCController(settings)
-    raise InputError(f"unknown controller '{name}'; use one of {', '.join(CONTROLLER_NAMES)}")
+CONTROLLERS = Registry("controller", "asvctl.controllers", _entry_from_object)
 
 
-__all__ = ["CONTROLLER_NAMES", "ControlContext", "Controller", "make_controller"]
+def make_controller(spec: str, **options) -> Controller:
+    """A controller by name or spec (``"pid"``, ``"pid:kp=[1,1,2]"``, ``"pkg.mod:Class"``).
+
+    ``options`` are the fields of its settings dataclass, e.g. ``make_controller("pid", kp=(1, 1, 2))``
+    or ``make_controller("nmpc", horizon=20)``; ``settings=`` passes a whole settings object.
+    The spec is recorded as the controller's ``spec`` (``compare`` labels runs with it).
+    """
+    ctrl = CONTROLLERS.make(spec, **options)
+    if not isinstance(ctrl, Controller):
+        raise InputError(f"controller '{spec}' built a {type(ctrl).__name__}, not an asvctl Controller")
+    return ctrl
+
+
+def controller_names() -> list[str]:
+    return CONTROLLERS.names()
+
+
+# -- the built-ins: lazy imports, so naming one does not import the others (CasADi, torch) --
+
+def _pid(settings):
+    from .pid import PIDController
+
+    return PIDController(settings)
+
+
+def _excitation(settings):
+    from .excitation import ExcitationController
+
+    return ExcitationController(settings)
+
+
+def _nmpc(offset_free: bool):
+    def factory(settings):
+        from .nmpc import NMPCController
+
+        return NMPCController(dataclasses.replace(settings, offset_free=offset_free))
+    return factory
+
+
+@dataclass(frozen=True)
+class PolicySettings:
+    """Settings of the ``drl`` controller: the TorchScript policy file (None: the shipped default)."""
+
+    policy: str | None = None
+
+
+def _drl(settings: PolicySettings):
+    from .policy import PolicyController
+
+    return PolicyController(settings.policy)
+
+
+def _register_builtins() -> None:
+    from .excitation import ExcitationSettings
+    from .nmpc import NMPCSettings
+    from .pid import PIDGains
+
+    CONTROLLERS.register("pid", _pid, PIDGains, "model-based PI position/velocity controller (the simple baseline)")
+    CONTROLLERS.register("excitation", _excitation, ExcitationSettings, "multisine/PRBS thrusts for identification")
+    CONTROLLERS.register("nmpc", _nmpc(False), NMPCSettings, "nonlinear MPC (CasADi, RTI)")
+    CONTROLLERS.register("nmpc-offset-free", _nmpc(True), NMPCSettings, "NMPC with a disturbance estimate")
+    CONTROLLERS.register("drl", _drl, PolicySettings, "a TorchScript policy written by asvctl train")
+
+
+_register_builtins()
+CONTROLLER_NAMES = tuple(CONTROLLERS.names())
+
+__all__ = ["CONTROLLERS", "CONTROLLER_NAMES", "ControlContext", "Controller", "PolicySettings", "controller_names",
+           "make_controller"]

@@ -23,14 +23,14 @@ class ControlContext:
     trajectory : Trajectory
         The reference; ``trajectory(t)`` gives q_d(t), shape (6,).
     dt : float
-        Control period [s].
+        Control period [s] (the simulator's; there is no default, so no controller assumes 0.1 s).
     seed : int
         Seed for any randomness the controller itself uses.
     """
 
     params: VesselParams
     trajectory: Trajectory
-    dt: float = 0.1
+    dt: float
     seed: int = 0
 
 

@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import InputError
 from ..fileio import read_json_file
 from ..interrupts import protected
-from ..model import casadi_params_vector, casadi_rk4_step, rk4, thrust_to_tau, wrap_angle
+from ..model import casadi_params_vector, casadi_rk4_step, rk4, saturate, thrust_to_tau, wrap_angle
 from .base import ControlContext, Controller
 
 SOLVERS = ("fatrop", "sqp-rti", "ipopt")
@@ -113,7 +113,7 @@ def _shift(v: np.ndarray, block: int) -> np.ndarray:
     return np.concatenate([v[block:], v[-block:]])
 
 
-FORMULATION_VERSION = "1"  # bump when _nlp changes, so cached compiled libraries are rebuilt
+FORMULATION_VERSION = "2"  # bump when _nlp changes, so cached compiled libraries are rebuilt
 
 
 def _nlp(N: int, dt: float) -> dict:
@@ -146,17 +146,17 @@ def _nlp(N: int, dt: float) -> dict:
 
 def _compiled_library(solver, tag: str, required: bool) -> Path | None:
     """The solver's NLP functions as C, compiled once and cached (see :mod:`asvctl.compiled`)."""
-    import os
-
     from ..compiled import build_library
 
     def write(folder: Path) -> list[Path]:
-        cwd = os.getcwd()
-        try:
-            os.chdir(folder)  # generate_dependencies writes into the working directory
-            solver.generate_dependencies("nmpc_deps.c")
-        finally:
-            os.chdir(cwd)
+        import casadi as ca
+
+        # what solver.generate_dependencies() writes, but into ``folder`` (it writes into the working directory)
+        cg = ca.CodeGenerator("nmpc_deps.c")
+        cg.add(solver.oracle())
+        for name in solver.get_function():
+            cg.add(solver.get_function(name))
+        cg.generate(str(folder) + "/")
         return [folder / "nmpc_deps.c"]
 
     return build_library(f"nmpc-{tag}", f"{FORMULATION_VERSION}|{tag}", write, required=required)
@@ -322,7 +322,7 @@ class NMPCController(Controller):
             self._plan = _shift(self._plan, 1)
             if self._w is not None:
                 self._w = _shift(self._w, NS)
-        f = np.clip(self._plan[0], -self.ctx.params.f_max, self.ctx.params.f_max)
+        f = saturate(self._plan[0], self.ctx.params.f_max)
         self._u_prev = f
         self._last = (q.copy(), f)
         return f

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..model import wrap_angle
+from ..model import to_body, wrap_angle
 from .base import ControlContext, Controller
 
 
@@ -48,9 +48,7 @@ class PIDController(Controller):
         p, dt = self.ctx.params, self.ctx.dt
         qd = self.ctx.trajectory(t)
         psi, nu = q[2], q[3:6]
-        c, s = np.cos(psi), np.sin(psi)
-        ex, ey = qd[0] - q[0], qd[1] - q[1]
-        err = np.array([c * ex + s * ey, -s * ex + c * ey, wrap_angle(qd[2] - psi)])
+        err = np.array([*to_body(psi, qd[0] - q[0], qd[1] - q[1]), wrap_angle(qd[2] - psi)])
         dpsi = qd[2] - psi
         nu_ref = np.array([qd[3] * np.cos(dpsi), qd[3] * np.sin(dpsi), qd[5]])
         nu_star = nu_ref + self._kp * err + self._ki * self._integral

@@ -1,8 +1,12 @@
 """The ``drl`` controller: a TorchScript policy written by ``asvctl train``.
 
-The observation is built by the same :class:`asvctl.rl.observation.ObservationBuilder`
-the training environment uses; the policy's metadata (observation layout, f_max)
-is checked against it before the run, and a mismatch is refused.
+The observation is built by the same :class:`asvctl.observation.ObservationBuilder`
+the training environment uses; the policy's metadata (observation layout, f_max, dt)
+is checked by :func:`asvctl.policyfile.check_meta` before the run, and a mismatch is refused.
+
+torch's thread count is a process-wide setting, so this controller leaves it alone:
+the ``asvctl`` command sets one thread (the fastest for this small network);
+a library user sets ``torch.set_num_threads`` as their program needs.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PolicyError
+from ..model import saturate
 from .base import ControlContext, Controller
 
 DEFAULT_POLICY = "default-policy.pt"
@@ -32,7 +37,7 @@ class ObservationController(Controller):
     """
 
     def _start(self, ctx: ControlContext, cfg, f_max: float) -> None:
-        from ..rl.observation import ObservationBuilder
+        from ..observation import ObservationBuilder
 
         self._obs = ObservationBuilder(cfg, ctx.dt)
         self._first = True
@@ -64,44 +69,29 @@ class ObservationController(Controller):
         else:
             obs = self._obs(q, qd, self._a_prev)
         f = self._forward(obs)
-        self._a_prev = np.clip(f / self._f_max, -1.0, 1.0)
+        self._a_prev = saturate(f, self._f_max) / self._f_max
         return f
 
 
 class PolicyController(ObservationController):
     name = "drl"
 
-    def __init__(self, policy: str | Path | None = None, threads: int = 1):
-        from ..rl.export import load_policy
+    def __init__(self, policy: str | Path | None = None):
+        from ..policyfile import load_policy
 
         self.path = Path(policy) if policy is not None else default_policy_path()
         if policy is None and not self.path.is_file():
-            raise PolicyError(f"no default policy is shipped at {self.path}; pass --policy FILE")
+            raise PolicyError(f"no default policy is shipped at {self.path}; pass policy=FILE")
         self.module, self.meta = load_policy(self.path)
-        self.threads = threads
 
     def reset(self, ctx: ControlContext) -> None:
         import torch
 
-        from ..rl.observation import ObsConfig
+        from ..policyfile import check_meta
 
         super().reset(ctx)
-        obs = self.meta.get("observation", {})
-        try:
-            cfg = ObsConfig(history=int(obs["history"]), integral=bool(obs["integral"]),
-                            integral_tau=float(obs["integral_tau"]))
-        except (KeyError, TypeError, ValueError):
-            raise PolicyError(f"{self.path}: metadata lacks the observation settings (history, integral)") from None
-        if obs.get("layout") != cfg.layout():
-            raise PolicyError(f"{self.path}: observation layout {obs.get('layout')} does not match this asvctl's "
-                              f"{cfg.layout()}; retrain the policy with this version")
-        f_max = float(self.meta.get("f_max", float("nan")))
-        if abs(f_max - ctx.params.f_max) > 1e-9:
-            raise PolicyError(f"{self.path}: trained for f_max = {f_max:g} N but the vessel has "
-                              f"f_max = {ctx.params.f_max:g} N; use a policy trained for this vessel")
-        if abs(float(self.meta.get("dt", ctx.dt)) - ctx.dt) > 1e-12:
-            raise PolicyError(f"{self.path}: trained at dt = {self.meta['dt']} s, run uses {ctx.dt} s")
-        torch.set_num_threads(self.threads)
+        cfg = check_meta(self.meta, self.path, f_max=ctx.params.f_max, dt=ctx.dt)
+        f_max = ctx.params.f_max
         self._torch = torch
         self._start(ctx, cfg, f_max)
         try:  # one forward pass on a zero observation: the network must take this layout and give 4 thrusts
@@ -118,5 +108,5 @@ class PolicyController(ObservationController):
             return self.module(self._torch.from_numpy(obs)).numpy().astype(float)
 
     def settings(self) -> dict:
-        return {"policy": str(self.path), "trained": {k: self.meta.get(k) for k in ("seed", "reward", "scenario",
+        return {"policy": str(self.path), "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario",
                                                                                      "episodes", "obs_noise")}}

@@ -12,7 +12,7 @@ from ..disturbances import Scenario, load_scenario
 from ..model import VesselParams, load_vessel
 from ..sim import DT, Simulator
 from ..trajectories import Trajectory, make_trajectory, random_sinusoid
-from .observation import ObsConfig, ObservationBuilder
+from ..observation import ObsConfig, ObservationBuilder
 from .reward import RewardConfig, reward
 
 
@@ -38,7 +38,7 @@ class TrackingEnv(gym.Env):
     ## Observation Space
 
     ``Box(-inf, inf, (14 H + 2,), float32)`` (``+ 2`` with the error integral), built by
-    :class:`asvctl.rl.observation.ObservationBuilder` from the *measured* state; frames newest first.
+    :class:`asvctl.observation.ObservationBuilder` from the *measured* state; frames newest first.
 
     | Num (frame k) | Observation | Unit |
     |-----|-------------|------|
@@ -68,25 +68,34 @@ class TrackingEnv(gym.Env):
     ## Arguments
 
     ``gymnasium.make("asvctl/Tracking-v0", vessel=None, scenario="paper", trajectory="random-sinusoid",
-    reward="paper", history=2, integral=True, lookahead=0.5, episode_s=30.0, obs_noise=None)``
+    reward="paper", history=2, integral=True, lookahead=0.5, episode_s=30.0, obs_noise=None,
+    render_mode=None)``
 
     * ``vessel``: vessel file path or :class:`VesselParams` (Roboat defaults when None)
     * ``scenario``: ``calm``, ``paper``, a JSON file or a :class:`Scenario`
     * ``trajectory``: ``random-sinusoid`` or a fixed family name / :class:`Trajectory`
     * ``obs_noise``: measurement noise std on all six state components (overrides the scenario's)
+    * ``render_mode``: ``None`` or ``"rgb_array"`` (a 480x480 frame: the reference, the path so far,
+      the vessel and its heading), so ``gymnasium.wrappers.RecordVideo`` works
 
     ## Version History
 
     * v0: initial version.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / DT))}
 
     def __init__(self, vessel: str | VesselParams | None = None, scenario: str | Scenario = "paper",
                  trajectory: str | Trajectory = "random-sinusoid", reward: str = "paper", history: int = 2,
                  integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
-                 obs_noise: float | None = None):
+                 obs_noise: float | None = None, render_mode: str | None = None):
         super().__init__()
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            from ..errors import InputError
+
+            raise InputError(f"unknown render_mode {render_mode!r}; use None or 'rgb_array'", argument="render_mode")
+        self.render_mode = render_mode
+        self._path: list[tuple[float, float]] = []
         self.params = vessel if isinstance(vessel, VesselParams) else load_vessel(vessel)
         sc = load_scenario(scenario)
         self.scenario = sc if obs_noise is None else sc.with_noise(obs_noise)
@@ -126,6 +135,7 @@ class TrackingEnv(gym.Env):
         self._sim.reset(q0, seed=self.episode_seed)
         self._k = 0
         self._f_prev = np.zeros(4)
+        self._path = [(q0[0], q0[1])]
         return self._obs.reset(self._sim.measure()[0], qd), {}
 
     def step(self, action):
@@ -135,8 +145,43 @@ class TrackingEnv(gym.Env):
         self._k += 1
         qd = self.traj(self._k * DT)
         q = self._sim.state[0]
+        self._path.append((q[0], q[1]))
         r, out, terms = reward(q, qd, f, self._f_prev, self.reward_cfg)
         self._f_prev = f
         obs = self._obs(self._sim.measure()[0], qd, a)
         truncated = self._k >= self.episode_steps and not out
         return obs, float(r), bool(out), bool(truncated), terms
+
+    def render(self):
+        """An RGB frame ``(480, 480, 3) uint8`` in ``rgb_array`` mode (None otherwise)."""
+        if self.render_mode != "rgb_array":
+            return None
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        q = self._sim.state[0]
+        t = np.arange(self.episode_steps + 1) * DT
+        ref = self.traj(t)
+        fig = Figure(figsize=(4.8, 4.8), dpi=100)
+        canvas = FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.1, 0.1, 0.85, 0.85))
+        ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference")
+        path = np.array(self._path)
+        ax.plot(path[:, 0], path[:, 1], color="C0", lw=1.5, label="path")
+        qd = self.traj(self._k * DT)
+        ax.plot(qd[0], qd[1], "o", color="C3", ms=5, label="reference now")
+        L, B = self.params.length, self.params.beam  # the hull as a pointed outline, heading psi
+        hull = np.array([[0.5 * L, 0.0], [0.2 * L, 0.5 * B], [-0.5 * L, 0.5 * B], [-0.5 * L, -0.5 * B],
+                         [0.2 * L, -0.5 * B], [0.5 * L, 0.0]])
+        c, s = math.cos(q[2]), math.sin(q[2])
+        ax.fill(q[0] + c * hull[:, 0] - s * hull[:, 1], q[1] + s * hull[:, 0] + c * hull[:, 1], color="C1",
+                alpha=0.8, label="vessel")
+        ax.annotate("", xy=(q[0] + 0.8 * L * c, q[1] + 0.8 * L * s), xytext=(q[0], q[1]),
+                    arrowprops={"arrowstyle": "->", "color": "k"})
+        span = max(np.ptp(ref[:, 0]), np.ptp(ref[:, 1]), 2.0) / 2 + 1.0
+        cx, cy = (ref[:, 0].max() + ref[:, 0].min()) / 2, (ref[:, 1].max() + ref[:, 1].min()) / 2
+        ax.set(xlim=(cx - span, cx + span), ylim=(cy + span, cy - span), aspect="equal",  # y to starboard
+               xlabel="x [m]", ylabel="y [m]", title=f"t = {self._k * DT:.1f} s")
+        ax.legend(loc="upper right", fontsize=7)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()

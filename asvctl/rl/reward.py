@@ -21,6 +21,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..model import wrap_angle
+
 
 @dataclass(frozen=True)
 class RewardConfig:
@@ -44,10 +46,6 @@ class RewardConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def sight_heading(q: np.ndarray, qd: np.ndarray, lookahead: float) -> float:
@@ -95,7 +93,7 @@ def reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: 
         return c.out_of_bound, True, {"e_p": e_p}
     e_v = math.hypot(q[3] - qd[3], q[4] - qd[4])
     terms = {"r_p": r_position(e_p, e_v, c),
-             "r_psi": r_heading(wrap(q[2] - sight_heading(q, qd, c.lookahead)), c)}
+             "r_psi": r_heading(wrap_angle(float(q[2] - sight_heading(q, qd, c.lookahead))), c)}
     total = c.l1 * terms["r_p"] + c.l2 * terms["r_psi"]
     if c.kind == "paper":
         terms["r_w"] = r_yaw_rate(q[5], qd[5], c)

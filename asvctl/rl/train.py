@@ -1,11 +1,15 @@
-"""DDPG training with stable-baselines3 (SPEC §9), run folders, evaluation, export.
+"""DDPG (or TD3, SAC) training with stable-baselines3 (SPEC §9), run folders, evaluation, export.
 
 A run folder holds::
 
     config.json            the resolved TrainConfig
-    command.txt            the command line
-    versions.json          python, asvctl, torch, stable-baselines3, gymnasium, numpy
+    command.txt            the command line (one line per start or resume)
+    versions.json          every package that shapes the result, and the git commit of a checkout
     learning_curve.parquet one row per episode (steps, return, length, eval error where evaluated)
+    learning_curve.png     return and evaluation error over the episodes
+    monitor.csv            SB3's Monitor: reward, length and time of every episode
+    logs/part<K>/          SB3's logger for the K-th start (progress.csv; TensorBoard events
+                           when tensorboard is installed: ``tensorboard --logdir runs/``)
     policy.pt              best policy by evaluation error (TorchScript, thrust in N)
     policy_last.pt         the last policy
     model_last.zip, replay.npz, rng_state.pkl, checkpoint.json
@@ -35,9 +39,12 @@ class TrainConfig:
     """Everything that defines a training run.
 
     episodes : number of training episodes (the paper: about 3000)
+    algo : ``ddpg`` (the paper's), ``td3`` or ``sac``
     reward : ``paper`` (five terms) or ``simple`` (position + heading)
     scenario : disturbances of the training episodes (``paper``, ``calm`` or a JSON file)
-    vessel : vessel file (Roboat defaults when None)
+    vessel : vessel file: the model the training episodes simulate (Roboat defaults when None)
+    plant : vessel file the held-out evaluations simulate, which pick the best policy (the vessel
+        when None): the boat the policy is meant for, when it differs from the model trained on
     obs_noise : measurement noise std on all six state components during training
         (None: the scenario's own level); evaluation always uses the scenario's level
     seed : seeds the environment, the exploration noise and the networks
@@ -52,9 +59,11 @@ class TrainConfig:
     """
 
     episodes: int = 3000
+    algo: str = "ddpg"
     reward: str = "paper"
     scenario: str = "paper"
     vessel: str | None = None
+    plant: str | None = None
     obs_noise: float | None = None
     seed: int = 0
     history: int = 2
@@ -77,6 +86,10 @@ class TrainConfig:
     def __post_init__(self):
         from .. import checks
 
+        from .export import ALGORITHMS
+
+        if self.algo not in ALGORITHMS:
+            raise InputError(f"unknown algo '{self.algo}'; use one of {', '.join(ALGORITHMS)}", argument="algo")
         if self.reward not in ("paper", "simple"):
             raise InputError(f"unknown reward '{self.reward}'; use paper or simple")
         if not isinstance(self.scenario, str):
@@ -85,21 +98,21 @@ class TrainConfig:
         for name, low, high in (("episodes", 1, 10 ** 7), ("history", 1, 100), ("batch_size", 1, 1 << 16),
                                 ("buffer_size", 1, 10 ** 8), ("learning_starts", 0, None), ("eval_every", 1, None),
                                 ("threads", 1, 1024)):
-            checks.integer(f"--{name.replace('_', '-')}", getattr(self, name), low=low, high=high)
+            checks.integer(name, getattr(self, name), low=low, high=high)
         if self.max_steps is not None:
-            checks.integer("--max-steps", self.max_steps, low=1)
+            checks.integer("max_steps", self.max_steps, low=1)
         if self.obs_noise is not None:
-            checks.number("--obs-noise", self.obs_noise, low=0.0)
-        checks.number("--learning-rate", self.learning_rate, low=0.0, low_open=True, high=1.0)
-        checks.number("--gamma", self.gamma, low=0.0, low_open=True, high=1.0)
-        checks.number("--tau", self.tau, low=0.0, low_open=True, high=1.0)
-        checks.number("--ou-theta", self.ou_theta, low=0.0)
-        checks.number("--ou-sigma", self.ou_sigma, low=0.0)
-        checks.number("--lookahead", self.lookahead, low=0.0)
-        checks.number("--eval-duration", self.eval_duration, low=0.1, high=checks.DURATION_MAX)
+            checks.number("obs_noise", self.obs_noise, low=0.0)
+        checks.number("learning_rate", self.learning_rate, low=0.0, low_open=True, high=1.0)
+        checks.number("gamma", self.gamma, low=0.0, low_open=True, high=1.0)
+        checks.number("tau", self.tau, low=0.0, low_open=True, high=1.0)
+        checks.number("ou_theta", self.ou_theta, low=0.0)
+        checks.number("ou_sigma", self.ou_sigma, low=0.0)
+        checks.number("lookahead", self.lookahead, low=0.0)
+        checks.number("eval_duration", self.eval_duration, low=0.1, high=checks.DURATION_MAX)
         if not self.net or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096
                                    for n in self.net):
-            raise InputError(f"--net must be one or more layer widths in [1, 4096], got {list(self.net)}")
+            raise InputError(f"net must be one or more layer widths in [1, 4096], got {list(self.net)}", argument="net")
         if not isinstance(self.integral, bool):
             raise InputError(f"integral must be true or false, got {self.integral!r}")
 
@@ -131,23 +144,51 @@ def eval_trajectories():
     return [Sinusoid()] + [random_sinusoid(np.random.default_rng(s)) for s in EVAL_SEEDS[1:]]
 
 
-def versions() -> dict[str, str]:
-    import gymnasium
-    import stable_baselines3
-    import torch
+#: the packages whose versions shape a training result (recorded in versions.json)
+VERSIONED = ("numpy", "scipy", "pandas", "pyarrow", "torch", "stable-baselines3", "gymnasium", "casadi", "matplotlib")
+
+
+def git_commit() -> dict[str, Any] | None:
+    """The commit (and whether the tree had changes) of the checkout asvctl runs from; None when installed."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        return None
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if head.returncode != 0:
+        return None
+    return {"commit": head.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+
+
+def versions() -> dict[str, Any]:
+    from importlib.metadata import PackageNotFoundError, version
 
     from .. import __version__
 
-    return {"python": platform.python_version(), "asvctl": __version__, "torch": torch.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
-            "numpy": np.__version__}
+    out: dict[str, Any] = {"python": platform.python_version(), "asvctl": __version__}
+    for name in VERSIONED:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    git = git_commit()
+    if git is not None:
+        out["git"] = git
+    return out
 
 
 def policy_meta(cfg: TrainConfig, env, extra: dict[str, Any]) -> dict[str, Any]:
     from ..sim import DT
 
-    return {"observation": env.obs_cfg.to_dict(), "f_max": env.params.f_max, "dt": DT,
-            "vessel": env.params.to_dict(), "scenario": env.scenario.to_dict(), "reward": env.reward_cfg.to_dict(),
+    return {"algo": cfg.algo, "observation": env.obs_cfg.to_dict(), "f_max": env.params.f_max, "dt": DT,
+            "vessel": env.params.to_dict(), "plant": cfg.plant, "scenario": env.scenario.to_dict(), "reward": env.reward_cfg.to_dict(),
             "seed": cfg.seed, "obs_noise": cfg.obs_noise, "train_config": cfg.to_dict(), **extra}
 
 
@@ -168,17 +209,19 @@ def _sb3_controller(model, obs_cfg):
     return SB3Controller()
 
 
-def evaluate_model(model, env, cfg: TrainConfig) -> dict[str, float]:
-    """Mean tracking error and E_ave of the deterministic policy over the held-out set."""
-    from ..evaluate import metrics, run_tracking
+def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]:
+    """Mean tracking error and E_ave of the deterministic policy over the held-out set.
 
+    The runs simulate ``plant`` (the training model when None) and give the policy the model.
+    """
     from ..disturbances import load_scenario
+    from ..evaluate import metrics, run_tracking
 
     base = load_scenario(cfg.scenario)  # the scenario's own (evaluation) noise level, whatever obs_noise was
     errs, energies = [], []
     for traj, seed in zip(eval_trajectories(), EVAL_SEEDS):
-        log = run_tracking(_sb3_controller(model, env.obs_cfg), traj, params=env.params, scenario=base, seed=seed,
-                           duration=cfg.eval_duration)
+        log = run_tracking(_sb3_controller(model, env.obs_cfg), traj, plant=plant or env.params, model=env.params,
+                           scenario=base, seed=seed, duration=cfg.eval_duration)
         m = metrics(log.data)
         errs.append(m.mean_error)
         energies.append(m.e_ave)
@@ -266,6 +309,46 @@ def _restore(model, env, run_dir: Path) -> dict[str, Any]:
     return json.loads((run_dir / "checkpoint.json").read_text())
 
 
+def _sb3_logger(run_dir: Path):
+    """SB3's logger into ``logs/part<K>`` (K-th start of this run): CSV always, TensorBoard when installed."""
+    from importlib.util import find_spec
+
+    from stable_baselines3.common.logger import configure
+
+    logs = run_dir / "logs"
+    k = 1
+    while (logs / f"part{k}").exists():
+        k += 1
+    formats = ["csv"] + (["tensorboard"] if find_spec("tensorboard") is not None else [])
+    return configure(str(logs / f"part{k}"), formats)
+
+
+def _plot_curve(run_dir: Path, curve: list[dict[str, Any]]) -> None:
+    """``learning_curve.png``: episode return (and its 20-episode mean) and the evaluation error."""
+    from matplotlib.figure import Figure
+
+    from ..fileio import atomic_output
+
+    if not curve:
+        return
+    ep = np.array([r["episode"] for r in curve])
+    ret = np.array([r["return"] for r in curve])
+    fig = Figure(figsize=(8, 5))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(ep, ret, lw=0.5, alpha=0.4, color="C0", label="episode return")
+    w = min(20, len(ret))
+    ax1.plot(ep[w - 1:], np.convolve(ret, np.ones(w) / w, mode="valid"), color="C0", label=f"mean of {w}")
+    ax1.set(ylabel="return", title=f"learning curve ({run_dir.name})")
+    ax1.legend(fontsize=8)
+    ev = [(r["episode"], r["eval_mean_error"]) for r in curve if r["eval_mean_error"] == r["eval_mean_error"]]
+    if ev:
+        ax2.plot(*zip(*ev), "o-", color="C1")
+    ax2.set(xlabel="episode", ylabel="eval mean error [m]")
+    fig.tight_layout()
+    with atomic_output(run_dir / "learning_curve.png") as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+
+
 @dataclass
 class TrainResult:
     run_dir: Path
@@ -284,11 +367,14 @@ def check_run_folder(run_dir: str | Path, *, resume: bool, force: bool) -> Path:
     if resume:
         missing = [n for n in CHECKPOINT_FILES if not (run_dir / n).is_file()]
         if missing:
-            raise InputError(f"--resume {run_dir}: not a resumable run folder (missing {', '.join(missing)}); "
-                             "start a new run with --out")
+            why = f"{run_dir}: not a resumable run folder (missing {', '.join(missing)})"
+            raise InputError(f"{why}; start a new run in another folder",
+                             cli_message=f"--resume {why}; start a new run with --out")
     elif run_dir.is_dir() and any(run_dir.iterdir()) and not force:
-        raise InputError(f"run folder {run_dir} already holds a run; pass --resume {run_dir} to continue it, "
-                         "--force to replace it, or choose another --out")
+        raise InputError(f"run folder {run_dir} already holds a run; pass resume=True to continue it, "
+                         "force=True to replace it, or choose another folder",
+                         cli_message=f"run folder {run_dir} already holds a run; pass --resume {run_dir} to continue "
+                                     "it, --force to replace it, or choose another --out")
     return run_dir
 
 
@@ -322,20 +408,25 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
 
     import pandas as pd
     import torch
-    from stable_baselines3 import DDPG
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
     from ..fileio import atomic_write_text
-    from .export import export_policy
+    from ..model import load_vessel
+    from .export import algorithm_class, export_policy
 
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(cfg.threads)  # the training process's own setting (train() is its entry point)
     env = make_env(cfg)
+    plant = load_vessel(cfg.plant) if cfg.plant is not None else None
+    # SB3 sees the Monitor wrapper (episode stats to monitor.csv); asvctl keeps the TrackingEnv for its streams
+    monitored = Monitor(env, str(run_dir / "monitor.csv"), override_existing=not resume)
+    algo = algorithm_class(cfg.algo)
     curve: list[dict[str, Any]] = []
     done_episodes, prior_wall = 0, 0.0
     best = math.inf
     if resume:
-        model = DDPG.load(run_dir / "model_last.zip", env=env, device="cpu")
+        model = algo.load(run_dir / "model_last.zip", env=monitored, device="cpu")
         counters = _restore(model, env, run_dir)
         done_episodes, prior_wall = int(counters["episodes"]), float(counters["wall_s"])
         if (run_dir / "learning_curve.parquet").is_file():  # rows past the checkpoint were lost with the kill
@@ -345,13 +436,16 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         best = min(evals) if evals else math.inf
         cfg = dataclasses.replace(cfg, episodes=done_episodes + cfg.episodes)
     else:
-        noise = OrnsteinUhlenbeckActionNoise(mean=np.zeros(4), sigma=cfg.ou_sigma * np.ones(4), theta=cfg.ou_theta,
-                                             dt=1.0)
-        model = DDPG("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
+        kwargs: dict[str, Any] = {}
+        if cfg.algo in ("ddpg", "td3"):  # SAC explores through its own stochastic policy
+            kwargs["action_noise"] = OrnsteinUhlenbeckActionNoise(mean=np.zeros(4), sigma=cfg.ou_sigma * np.ones(4),
+                                                                  theta=cfg.ou_theta, dt=1.0)
+        model = algo("MlpPolicy", monitored, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
                      learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
-                     train_freq=(1, "step"), gradient_steps=1, action_noise=noise,
-                     policy_kwargs={"net_arch": list(cfg.net)}, seed=cfg.seed, device="cpu", verbose=0)
+                     train_freq=(1, "step"), gradient_steps=1, policy_kwargs={"net_arch": list(cfg.net)},
+                     seed=cfg.seed, device="cpu", verbose=0, **kwargs)
         env.reset(seed=cfg.seed)
+    model.set_logger(_sb3_logger(run_dir))
     atomic_write_text(run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
     with open(run_dir / "command.txt", "a") as fh:
         fh.write((command or "asvctl.rl.train.train(...)") + "\n")
@@ -368,6 +462,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
 
     def checkpoint() -> None:
         _write_curve(run_dir, curve)
+        _plot_curve(run_dir, curve)
         _checkpoint(model, env, run_dir, {"episodes": state["episodes"], "steps": int(model.num_timesteps),
                                           "wall_s": wall()})
 
@@ -386,8 +481,10 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                        "eval_mean_error": math.nan, "eval_e_ave": math.nan}
                 evaluated = state["episodes"] % cfg.eval_every == 0 or state["episodes"] == target
                 if evaluated:
-                    ev = evaluate_model(model, env, cfg)
+                    ev = evaluate_model(model, env, cfg, plant)
                     row.update(ev)
+                    self.logger.record("eval/mean_error_m", ev["eval_mean_error"])
+                    self.logger.record("eval/e_ave_N", ev["eval_e_ave"])
                     if ev["eval_mean_error"] < best:
                         best = ev["eval_mean_error"]
                         save("", {"episodes": state["episodes"], "steps": int(self.num_timesteps), **ev})

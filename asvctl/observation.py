@@ -1,5 +1,7 @@
 """The policy's observation, shared by the training environment and the ``drl`` controller.
 
+It sits below both ``asvctl.controllers`` and ``asvctl.rl`` (neither imports the other for it).
+
 One frame (14 numbers) at time t, from the *measured* state and the reference::
 
     e_xb, e_yb      position error p_d - p rotated into the body frame [m]
@@ -20,6 +22,8 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from .model import to_body
 
 FRAME = ("e_xb", "e_yb", "sin_epsi", "cos_epsi", "u", "v", "r", "u_d", "v_d", "r_d", "a1", "a2", "a3", "a4")
 
@@ -45,7 +49,7 @@ class ObsConfig:
 class ObservationBuilder:
     """Builds observations step by step; ``reset`` at the start of a run."""
 
-    def __init__(self, cfg: ObsConfig, dt: float = 0.1):
+    def __init__(self, cfg: ObsConfig, dt: float):
         self.cfg = cfg
         self.dt = dt
         n = len(FRAME)
@@ -55,10 +59,9 @@ class ObservationBuilder:
         self._leak = math.exp(-dt / cfg.integral_tau)
 
     def _write_frame(self, q, qd, a_prev) -> None:
-        c, s = math.cos(q[2]), math.sin(q[2])
-        ex, ey = qd[0] - q[0], qd[1] - q[1]
+        exb, eyb = to_body(q[2], qd[0] - q[0], qd[1] - q[1])
         de = qd[2] - q[2]
-        self._out[:self._n] = (c * ex + s * ey, -s * ex + c * ey, math.sin(de), math.cos(de),
+        self._out[:self._n] = (exb, eyb, math.sin(de), math.cos(de),
                                q[3], q[4], q[5], qd[3], qd[4], qd[5], a_prev[0], a_prev[1], a_prev[2], a_prev[3])
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -83,7 +86,5 @@ class ObservationBuilder:
 
     def _output(self, q) -> np.ndarray:
         if self.cfg.integral:
-            c, s = math.cos(q[2]), math.sin(q[2])
-            self._out[-2] = c * self._ix + s * self._iy
-            self._out[-1] = -s * self._ix + c * self._iy
+            self._out[-2], self._out[-1] = to_body(q[2], self._ix, self._iy)
         return self._out.copy()

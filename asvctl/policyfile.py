@@ -1,0 +1,82 @@
+"""The policy file (SPEC §9): a self-contained TorchScript module plus its metadata.
+
+``torch.jit.load(path)(obs)`` returns the four thrusts in newtons. The metadata travels
+in the archive as ``asvctl.json`` (``torch.jit.load(path, _extra_files={"asvctl.json": ""})``):
+the observation layout, ``f_max``, ``dt``, the training algorithm, vessel and scenario.
+
+This module sits below both ``asvctl.controllers`` (which runs policies) and
+``asvctl.rl`` (which writes them); it knows nothing of stable-baselines3.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from .errors import PolicyError
+from .fileio import atomic_output
+from .observation import ObsConfig
+
+POLICY_SCHEMA = "asvctl.policy/1"
+META_NAME = "asvctl.json"
+
+
+def save_policy(module, path: str | os.PathLike, meta: dict[str, Any]) -> Path:
+    """Write a scripted ``module`` (observation -> thrust [N]) with ``meta`` to ``path`` (atomic)."""
+    import torch
+
+    path = Path(path)
+    meta = {"schema": POLICY_SCHEMA, **meta}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path) as tmp:
+        torch.jit.save(module, str(tmp), _extra_files={META_NAME: json.dumps(meta)})
+    return path
+
+
+def load_policy(path: str | os.PathLike):
+    """Load a TorchScript policy and its metadata; raises :class:`PolicyError` with the fix."""
+    import torch
+
+    path = Path(path)
+    if path.is_dir():
+        raise PolicyError(f"policy file {path} is a folder; pass the policy.pt inside it (e.g. {path}/policy.pt)")
+    if not path.is_file():
+        raise PolicyError(f"policy file {path} does not exist; pass a file written by `asvctl train`",
+                          cli_message=f"policy file {path} does not exist; pass --policy with a file written by "
+                                      "`asvctl train`")
+    extra = {META_NAME: ""}
+    try:
+        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    except Exception as exc:  # torch raises RuntimeError/ValueError variants for non-archives
+        raise PolicyError(f"{path} is not a TorchScript policy ({type(exc).__name__}); "
+                          "pass a .pt file written by `asvctl train`") from None
+    try:
+        meta = json.loads(extra[META_NAME] or "{}")
+    except ValueError:  # not JSON, or not UTF-8 (a damaged archive)
+        meta = {}
+    if not isinstance(meta, dict) or meta.get("schema") != POLICY_SCHEMA:
+        raise PolicyError(f"{path} has no asvctl metadata (schema {POLICY_SCHEMA}); export it with `asvctl train`")
+    module.eval()
+    return module, meta
+
+
+def check_meta(meta: dict[str, Any], path, *, f_max: float, dt: float) -> ObsConfig:
+    """The observation settings of a policy, after checking its metadata against the run (vessel f_max, dt)."""
+    obs = meta.get("observation", {})
+    try:
+        cfg = ObsConfig(history=int(obs["history"]), integral=bool(obs["integral"]),
+                        integral_tau=float(obs["integral_tau"]))
+    except (KeyError, TypeError, ValueError):
+        raise PolicyError(f"{path}: metadata lacks the observation settings (history, integral)") from None
+    if obs.get("layout") != cfg.layout():
+        raise PolicyError(f"{path}: observation layout {obs.get('layout')} does not match this asvctl's "
+                          f"{cfg.layout()}; retrain the policy with this version")
+    trained = float(meta.get("f_max", float("nan")))
+    if not abs(trained - f_max) <= 1e-9:
+        raise PolicyError(f"{path}: trained for f_max = {trained:g} N but the vessel model has "
+                          f"f_max = {f_max:g} N; use a policy trained for this vessel")
+    if abs(float(meta.get("dt", dt)) - dt) > 1e-12:
+        raise PolicyError(f"{path}: trained at dt = {meta['dt']} s, the run uses {dt} s")
+    return cfg

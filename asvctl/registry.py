@@ -1,0 +1,210 @@
+"""Name -> (settings dataclass, factory) registries, open to other packages.
+
+Controllers and trajectory families are looked up here instead of in if-chains. A name
+resolves, in order, to
+
+1. a built-in entry (``pid``, ``sinusoid``, ...),
+2. an entry point of the registry's group (``asvctl.controllers``, ``asvctl.trajectories``)
+   declared by an installed package, e.g. in its ``pyproject.toml``::
+
+       [project.entry-points."asvctl.controllers"]
+       my-mpc = "my_package.control:MyMPC"
+
+3. ``package.module:Class`` (or ``path/to/file.py:Class``) imported on the spot.
+
+A *spec* is a name with optional settings, ``NAME[:key=value,key=value]``, e.g.
+``sinusoid:amplitude=1.5,wavelength=6`` or ``pid:kp=[1,1,2]``; values are JSON
+(numbers, ``true``/``false``, ``[lists]``) or else plain strings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import importlib.util
+import json
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One registered name.
+
+    ``settings`` is a dataclass whose fields are the options the name takes (None: the
+    factory's keyword arguments, unchecked); ``factory(settings_instance)`` (or
+    ``factory(**options)`` without a settings class) builds the object.
+    """
+
+    name: str
+    factory: Callable[..., Any]
+    settings: type | None = None
+    help: str = ""
+
+
+def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """``"sinusoid:amplitude=1.5,wavelength=6"`` -> ``("sinusoid", {"amplitude": 1.5, "wavelength": 6})``.
+
+    The name part may itself be ``module:Class``; settings follow the last ``:`` that is
+    followed by ``key=value`` pairs.
+    """
+    spec = str(spec).strip()
+    name, params = spec, ""
+    if ":" in spec:
+        head, tail = spec.rsplit(":", 1)
+        if "=" in tail:
+            name, params = head, tail
+    if not name:
+        raise InputError(f"'{spec}' names nothing; write NAME or NAME:key=value,...")
+    options: dict[str, Any] = {}
+    for item in _split_top_level(params):
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", key):
+            raise InputError(f"'{item}' in '{spec}' is not key=value (e.g. {name}:speed=0.3)")
+        if key in options:
+            raise InputError(f"'{key}' is given twice in '{spec}'")
+        options[key] = _value(text.strip())
+    return name, options
+
+
+def _split_top_level(text: str) -> list[str]:
+    """Split at commas outside brackets: ``"a=1,b=[1,2]"`` -> ``["a=1", "b=[1,2]"]``."""
+    parts, depth, cur = [], 0, ""
+    for ch in text:
+        depth += ch in "[("
+        depth -= ch in "])"
+        if ch == "," and depth == 0:
+            parts.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    if cur.strip():
+        parts.append(cur)
+    return [p for p in parts if p.strip()]
+
+
+def _value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def build_settings(cls: type, options: dict[str, Any], what: str, base=None):
+    """An instance of the dataclass ``cls`` from ``options`` (over ``base`` when given, else the defaults).
+
+    Unknown keys and bad values are refused in one line; JSON lists become tuples and
+    integers floats where the field's default is one.
+    """
+    names = [f.name for f in dataclasses.fields(cls) if f.init]
+    unknown = sorted(set(options) - set(names))
+    if unknown:
+        raise InputError(f"{what} has no setting '{unknown[0]}'; it takes {', '.join(names) or 'none'}")
+    start = base if base is not None else cls()
+    values = {}
+    for key, value in options.items():
+        default = getattr(start, key)
+        if isinstance(default, tuple) and isinstance(value, list):
+            value = tuple(value)
+        elif isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        values[key] = value
+    try:
+        return dataclasses.replace(start, **values)
+    except InputError as exc:
+        raise InputError(f"{what}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what}: bad settings {options} ({exc})") from None
+
+
+def import_object(target: str, what: str):
+    """``package.module:Name`` or ``path/to/file.py:Name`` -> the object."""
+    module_name, _, attr = target.partition(":")
+    if not attr:
+        raise InputError(f"'{target}' is not module:Name")
+    try:
+        if module_name.endswith(".py"):
+            path = Path(module_name)
+            if not path.is_file():
+                raise InputError(f"{what} file {path} does not exist")
+            key = f"asvctl_user_{re.sub(r'[^A-Za-z0-9_]', '_', str(path.resolve()))}"
+            module = sys.modules.get(key)
+            if module is None:
+                spec = importlib.util.spec_from_file_location(key, path)
+                module = importlib.util.module_from_spec(spec)
+                sys.modules[key] = module
+                spec.loader.exec_module(module)
+        else:
+            module = importlib.import_module(module_name)
+    except InputError:
+        raise
+    except ImportError as exc:
+        raise InputError(f"cannot import {module_name} for {what} '{target}' ({exc}); "
+                         "install the package or add its folder to PYTHONPATH") from None
+    try:
+        return getattr(module, attr)
+    except AttributeError:
+        raise InputError(f"{module_name} has no '{attr}' (for {what} '{target}')") from None
+
+
+class Registry:
+    """Names of one kind of object (``kind``: "controller", "trajectory") with entry-point group ``group``."""
+
+    def __init__(self, kind: str, group: str, entry_from_object: Callable[[str, Any], Entry]):
+        self.kind = kind
+        self.group = group
+        self._builtin: dict[str, Entry] = {}
+        self._plugins: dict[str, Any] | None = None
+        self._from_object = entry_from_object
+
+    def register(self, name: str, factory: Callable[..., Any], settings: type | None = None, help: str = "") -> None:
+        """Add (or replace) ``name``; a library user's own registration takes effect at once."""
+        self._builtin[name] = Entry(name, factory, settings, help)
+
+    def _entry_points(self) -> dict[str, Any]:
+        if self._plugins is None:
+            from importlib.metadata import entry_points
+
+            self._plugins = {ep.name: ep for ep in entry_points(group=self.group)}
+        return self._plugins
+
+    def names(self) -> list[str]:
+        """Built-in names, then those of installed plug-ins."""
+        return list(self._builtin) + [n for n in self._entry_points() if n not in self._builtin]
+
+    def entry(self, name: str) -> Entry:
+        if name in self._builtin:
+            return self._builtin[name]
+        plugins = self._entry_points()
+        if name in plugins:
+            try:
+                obj = plugins[name].load()
+            except Exception as exc:  # a broken plug-in must not look like an asvctl crash
+                raise InputError(f"{self.kind} '{name}' (entry point {plugins[name].value}) failed to load: "
+                                 f"{type(exc).__name__}: {exc}") from None
+            return self._from_object(name, obj)
+        if ":" in name:
+            return self._from_object(name, import_object(name, self.kind))
+        raise InputError(f"unknown {self.kind} '{name}'; use one of {', '.join(self.names())} "
+                         "or package.module:Class")
+
+    def make(self, spec: str, **options):
+        """Build the object ``spec`` names; ``options`` add to (and override) the spec's settings."""
+        name, parsed = parse_spec(spec)
+        entry = self.entry(name)
+        parsed.update(options)
+        if entry.settings is None:
+            try:
+                return entry.factory(**parsed)
+            except TypeError as exc:
+                raise InputError(f"{self.kind} '{name}': bad settings {parsed} ({exc})") from None
+        base = parsed.pop("settings", None)
+        if base is not None and not isinstance(base, entry.settings):
+            raise InputError(f"{self.kind} '{name}': settings must be a {entry.settings.__name__}")
+        return entry.factory(build_settings(entry.settings, parsed, f"{self.kind} '{name}'", base))
