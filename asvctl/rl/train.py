@@ -485,6 +485,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                     row.update(ev)
                     self.logger.record("eval/mean_error_m", ev["eval_mean_error"])
                     self.logger.record("eval/e_ave_N", ev["eval_e_ave"])
+                    self.logger.record("eval/episodes", state["episodes"])
+                    self.logger.dump(self.num_timesteps)  # SB3 dumps every 4 episodes itself; evaluations always
                     if ev["eval_mean_error"] < best:
                         best = ev["eval_mean_error"]
                         save("", {"episodes": state["episodes"], "steps": int(self.num_timesteps), **ev})
