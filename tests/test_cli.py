@@ -1,7 +1,13 @@
 """The CLI through typer's CliRunner."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from asvctl.cli import app
@@ -11,8 +17,10 @@ runner = CliRunner()
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--controller", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl"),
-    (["--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line, random-sinusoid"),
+    (["--controller", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl "
+                              "or package.module:Class"),
+    (["--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line, random-sinusoid "
+                                 "or package.module:Class"),
     (["--scenario", "storm"], "error: unknown scenario 'storm'; use one of calm, paper or a .json file"),
     (["--duration", "-1"], "error: --duration must be > 0 s, got -1 s"),
     (["--vessel", "nope.json"], "error: vessel file nope.json does not exist"),
@@ -24,10 +32,65 @@ def test_bad_names_are_rejected(tmp_path, args, message):
     assert not (tmp_path / "a.parquet").exists()
 
 
-def test_help_on_every_command():
-    for cmd in [[], ["track"]]:
-        res = runner.invoke(app, [*cmd, "--help"])
-        assert res.exit_code == 0 and "Usage" in res.output
+COMMANDS = ("track", "identify", "train", "compare", "report")
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_help_on_every_command_names_its_options_and_keeps_units(cmd):
+    res = subprocess.run([sys.executable, "-m", "asvctl", cmd, "--help"], capture_output=True, text=True,
+                         env={**os.environ, "COLUMNS": "200"})
+    assert res.returncode == 0 and f"Usage: asvctl {cmd}" in res.stdout
+    command = typer.main.get_command(app).commands[cmd]
+    for param in command.params:  # every option of the command is in its help
+        for opt in param.opts:
+            if opt.startswith("--"):
+                assert opt in res.stdout, opt
+    expected_units = {"track": ["[s]", "[default: out/track.parquet]", "[default: pid]"],
+                      "identify": ["[m]", "[N]", "[default: 0.45]"], "train": ["[default: 3000]", "[default: ddpg]"],
+                      "compare": ["[s]", "[default: 3]"], "report": ["FOLDER"]}[cmd]
+    for unit in expected_units:
+        assert unit in res.stdout, unit
+
+
+def test_version_alone_and_python_dash_m():
+    from asvctl import __version__
+
+    for argv in (["asvctl", "--version"], [sys.executable, "-m", "asvctl", "--version"]):
+        exe = argv if argv[0] != "asvctl" else [str(Path(sys.executable).with_name("asvctl")), "--version"]
+        res = subprocess.run(exe, capture_output=True, text=True)
+        assert res.returncode == 0 and res.stdout.strip() == f"asvctl {__version__}", res.stderr
+
+
+def test_shell_completion_offers_names_and_choices():
+    exe = str(Path(sys.executable).with_name("asvctl"))
+    res = subprocess.run([exe], capture_output=True, text=True,
+                         env={**os.environ, "_ASVCTL_COMPLETE": "complete_bash",
+                              "COMP_WORDS": "asvctl track --controller nm", "COMP_CWORD": "3"})
+    assert res.stdout.split() == ["nmpc", "nmpc-offset-free"]
+    res = subprocess.run([exe], capture_output=True, text=True,
+                         env={**os.environ, "_ASVCTL_COMPLETE": "complete_bash",
+                              "COMP_WORDS": "asvctl train --algo ", "COMP_CWORD": "3"})
+    assert res.stdout.split() == ["ddpg", "td3", "sac"]  # an Enum: the choices complete
+    res = subprocess.run([exe, "--show-completion", "bash"], capture_output=True, text=True,
+                         env={**os.environ, "SHELL": "/bin/bash"})
+    assert res.returncode == 0 and "_asvctl_completion" in res.stdout
+
+
+def test_tables_keep_headers_and_units_at_80_columns_when_piped(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "asvctl", "compare", "pid", "nmpc", "--repeats", "2", "--duration", "3",
+                          "--out", str(tmp_path / "c")], capture_output=True, text=True,
+                         env={**os.environ, "COLUMNS": "80"})
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    assert "…" not in res.stdout
+    for word in ("mean error", "RMSE", "heading", "E_ave", "compute", "median", "p99", "[m]", "[rad]", "[N]", "[ms]"):
+        assert word in res.stdout, word
+    # k/N progress, one line per run on stderr when piped
+    assert [line.split("]")[0] + "]" for line in res.stderr.splitlines()] == ["[1/4]", "[2/4]", "[3/4]", "[4/4]"]
+    res = subprocess.run([sys.executable, "-m", "asvctl", "track", "--duration", "3", "--out", str(tmp_path / "t.parquet")],
+                         capture_output=True, text=True, env={**os.environ, "COLUMNS": "80"})
+    assert "…" not in res.stdout and "[s]" in res.stdout and "[m]" in res.stdout and "[rad]" in res.stdout
 
 
 def _track(tmp_path, name, seed):

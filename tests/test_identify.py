@@ -155,17 +155,24 @@ def test_no_sway_excitation_names_the_parameters(tmp_path):
     assert msg.endswith("log a run that excites surge, sway and yaw (e.g. asvctl track --controller excitation)")
 
 
-def test_collinear_inputs_are_ill_conditioned(tmp_path):
-    """Surge and yaw driven by the same signal: d11 and d33-type columns become collinear."""
+def test_collinear_regressors_are_refused_by_the_condition_number(tmp_path):
+    """Yaw rate a pure exponential, r = r0 exp(-t/T): r_dot = -r/T, so only d33 - m33/T is identifiable.
+
+    Every channel keeps its input (the RMS check passes); the condition number must catch it,
+    and name exactly the two yaw parameters.
+    """
+    from asvctl.identify import MAX_CONDITION
+
     p = excitation_log(tmp_path / "a.parquet", duration=300)
     d = pd.read_parquet(p)
-    d["f2"] = d["f1"]  # no differential thrust: no yaw input
-    d[["f3", "f4"]] = np.column_stack([d["f1"], d["f1"]])  # sway input is a copy of surge input
-    d["r"] = 0.0
-    d["v"] = d["u"] * (24 / 12) * 0  # no sway response either
+    d["r"] = 0.1 * np.exp(-d["t"] / 40.0)
     d.to_parquet(p, index=False)
-    with pytest.raises(IdentificationError, match=r"too little excitation"):
-        identify([p])
+    with pytest.raises(IdentificationError) as exc:
+        identify([p], method="equation")
+    msg = str(exc.value)
+    assert msg.startswith("too little excitation: m33, d33 cannot be identified (condition number ")
+    cond = float(msg.split("condition number ")[1].split(")")[0])
+    assert cond > MAX_CONDITION
 
 
 def test_bad_method(tmp_path, capsys):

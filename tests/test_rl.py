@@ -171,12 +171,12 @@ def test_ctrl_c_leaves_a_usable_checkpoint(tmp_path):
     import time
 
     run = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "asvctl.cli", "train", "--episodes", "100000", "--out", str(run)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "asvctl", "train", "--episodes", "100000", "--eval-every", "2",
+                             "--out", str(run)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 120
-    while not (run / "config.json").exists() and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(4.0)  # a few episodes in
+    while not (run / "checkpoint.json").exists() and time.time() < deadline:  # the first checkpoint: 2 episodes in
+        time.sleep(0.1)
+    assert (run / "checkpoint.json").exists(), "no checkpoint within 120 s"
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, out
@@ -185,5 +185,10 @@ def test_ctrl_c_leaves_a_usable_checkpoint(tmp_path):
         assert (run / name).is_file(), name
     module, meta = load_policy(run / "policy_last.pt")
     assert meta["interrupted"] is True
+    counters = json.loads((run / "checkpoint.json").read_text())
+    import pandas as pd
+
+    curve = pd.read_parquet(run / "learning_curve.parquet")
+    assert counters["episodes"] >= 2 and len(curve) == counters["episodes"] == meta["episodes"]
     obs = torch.zeros(1, TrackingEnv().observation_space.shape[0])
     assert module(obs).shape == (1, 4)

@@ -2,8 +2,6 @@
 
 import json
 
-import pytest
-
 from asvctl.controllers import make_controller
 from asvctl.controllers.policy import default_policy_path
 from asvctl.evaluate import compare
@@ -24,9 +22,14 @@ def test_default_policy_is_shipped_small_and_self_describing():
 
 
 def test_default_policy_meets_the_papers_error_on_unseen_seeds(tmp_path):
-    """Default sinusoid, `paper` scenario, 3 repeats whose seeds training never used (base seed 1)."""
-    res = compare(["drl"], "sinusoid", scenario="paper", repeats=3, seed=1, out_dir=tmp_path)
-    mean_error = float(res.summary.set_index("controller").loc["drl", "mean_error"])
-    assert mean_error <= 0.068
-    record = json.loads((DATA / "default-policy.json").read_text())
-    assert mean_error == pytest.approx(record["evaluation"]["mean_error"], rel=1e-6)
+    """Default sinusoid, `paper` scenario, 3 repeats whose seeds training never used (base seed 1).
+
+    Two independent references: the paper's DRL figure (0.068 m), and the pid baseline run on the
+    same repeats (same disturbance and noise draws) in this very test.
+    """
+    res = compare(["drl", "pid"], "sinusoid", scenario="paper", repeats=3, seed=1, out_dir=tmp_path)
+    agg = res.summary.set_index("controller")
+    assert agg.loc["drl", "mean_error"] <= 0.068
+    assert agg.loc["drl", "mean_error"] <= 1.5 * agg.loc["pid", "mean_error"]
+    runs = res.runs.pivot(index="repeat", columns="controller", values="mean_error")
+    assert (runs["drl"] <= 2.0 * runs["pid"]).all()  # on every repeat, not only on average

@@ -33,11 +33,21 @@ def test_pid_tracks_in_calm_water(name):
     assert metrics(log.data).mean_error < 0.10
 
 
-def test_pid_tracks_under_paper_disturbances_with_more_effort():
+def test_paper_disturbances_cost_about_a_quarter_more_effort():
+    """SPEC §4: the paper's disturbances need about 25 % more control effort than calm water.
+
+    pid on the default sinusoid, five disturbance seeds; measured 1.28-1.39x (mean 1.32x).
+    """
     calm = metrics(run_tracking(make_controller("pid"), make_trajectory("sinusoid"), scenario="calm").data)
-    paper = metrics(run_tracking(make_controller("pid"), make_trajectory("sinusoid"), scenario="paper", seed=1).data)
-    assert paper.mean_error < 0.10
-    assert paper.e_ave > calm.e_ave
+    ratios, errors = [], []
+    for seed in range(5):
+        paper = metrics(run_tracking(make_controller("pid"), make_trajectory("sinusoid"), scenario="paper",
+                                     seed=seed).data)
+        ratios.append(paper.e_ave / calm.e_ave)
+        errors.append(paper.mean_error)
+    assert 1.15 <= np.mean(ratios) <= 1.45, ratios
+    assert all(1.1 <= r <= 1.6 for r in ratios), ratios
+    assert max(errors) < 0.10
 
 
 def test_paper_scenario_runs_are_seeded():

@@ -479,6 +479,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                 row = {"episode": state["episodes"], "steps": int(self.num_timesteps), "return": state["return"],
                        "length": state["length"], "wall_s": wall(), "episode_seed": state["episode_seed"],
                        "eval_mean_error": math.nan, "eval_e_ave": math.nan}
+                # in the curve before the evaluation: Ctrl-C during it keeps the counter and the curve agreeing
+                curve.append(row)
                 evaluated = state["episodes"] % cfg.eval_every == 0 or state["episodes"] == target
                 if evaluated:
                     ev = evaluate_model(model, env, cfg, plant)
@@ -490,7 +492,6 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                     if ev["eval_mean_error"] < best:
                         best = ev["eval_mean_error"]
                         save("", {"episodes": state["episodes"], "steps": int(self.num_timesteps), **ev})
-                curve.append(row)
                 state["return"], state["length"] = 0.0, 0
                 state["episode_seed"] = env.episode_seed  # the VecEnv has already reset for the next episode
                 if evaluated and state["episodes"] < target:
