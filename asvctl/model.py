@@ -274,8 +274,13 @@ def to_body(psi, x, y, ops=math):
     return c * x + s * y, -s * x + c * y
 
 
-def saturate(f, f_max: float) -> np.ndarray:
-    """Clip every thrust to ``[-f_max, f_max]`` (the actuator limit the simulator applies)."""
+def saturate(f, f_max: float):
+    """Clip every thrust to ``[-f_max, f_max]`` (the actuator limit the simulator applies).
+
+    A float stays a float (the single-vessel hot loop); anything else becomes an array.
+    """
+    if isinstance(f, float):
+        return f_max if f > f_max else -f_max if f < -f_max else f
     return np.clip(f, -f_max, f_max)
 
 
@@ -303,7 +308,7 @@ def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, A
     """Read and validate a vessel file; returns the parameters and the optional identification block."""
     path = Path(path)
     doc = read_json_file(path, "vessel file", VesselFileError,
-                         "; pass a file written by `asvctl identify` or omit --vessel")
+                         "; pass a file written by `asvctl identify`, or none for the Roboat defaults")
     if not isinstance(doc, dict) or doc.get("schema") != VESSEL_SCHEMA:
         raise VesselFileError(f"vessel file {path} lacks \"schema\": \"{VESSEL_SCHEMA}\"; is it a vessel file?")
     missing = [k for k in _REQUIRED_KEYS if k not in doc]

@@ -200,7 +200,8 @@ class Simulator:
 
     def _step_float(self, f) -> None:
         p = self.params
-        f1, f2, f3, f4 = saturate(np.ravel(f), p.f_max).tolist()
+        fm = p.f_max
+        f1, f2, f3, f4 = [saturate(x, fm) for x in np.ravel(f).tolist()]
         tau = thrust_to_tau(f1, f2, f3, f4, p)
         q, h = self._qs, self.dt / self.substeps
         for _ in range(self.substeps):

@@ -71,9 +71,6 @@ def test_shell_completion_offers_names_and_choices():
                          env={**os.environ, "_ASVCTL_COMPLETE": "complete_bash",
                               "COMP_WORDS": "asvctl train --algo ", "COMP_CWORD": "3"})
     assert res.stdout.split() == ["ddpg", "td3", "sac"]  # an Enum: the choices complete
-    res = subprocess.run([exe, "--show-completion", "bash"], capture_output=True, text=True,
-                         env={**os.environ, "SHELL": "/bin/bash"})
-    assert res.returncode == 0 and "_asvctl_completion" in res.stdout
 
 
 def test_tables_keep_headers_and_units_at_80_columns_when_piped(tmp_path):

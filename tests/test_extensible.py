@@ -308,3 +308,31 @@ def test_dt_is_a_parameter_of_the_controllers():
     assert metrics(log.data).mean_error < 0.05
     with pytest.raises(TypeError):
         ControlContext(VesselParams(), Sinusoid())  # no dt, no run
+
+
+def test_a_user_trajectory_family_runs_with_its_parameters_from_the_cli(tmp_path):
+    """A Trajectory subclass in the user's own file, its fields set on the command line."""
+    (tmp_path / "shapes.py").write_text('''
+from dataclasses import dataclass
+from typing import ClassVar
+import numpy as np
+from asvctl.trajectories import Trajectory
+
+@dataclass(frozen=True)
+class Circle(Trajectory):
+    family: ClassVar[str] = "circle"
+    radius: float = 2.0
+    speed: float = 0.2
+
+    def local_path(self, t):
+        w = self.speed / self.radius
+        R = self.radius
+        return (R * np.sin(w * t), R * (1 - np.cos(w * t)), R * w * np.cos(w * t), R * w * np.sin(w * t),
+                -R * w * w * np.sin(w * t), R * w * w * np.cos(w * t))
+''')
+    res = _cli(["track", "-t", "shapes.py:Circle:radius=1.5", "--duration", "20", "-o", "c.parquet"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    log = read_log(tmp_path / "c.parquet")
+    assert log.meta["trajectory"] == {"family": "circle", "x0": 0.0, "y0": 0.0, "direction": 0.0, "radius": 1.5,
+                                      "speed": 0.2}
+    assert log.data["y_ref"].max() <= 3.0 + 1e-9 and metrics(log.data).mean_error < 0.1

@@ -15,12 +15,17 @@ ROOT = Path(__file__).resolve().parents[1]
 SHORTER = {"--episodes 600": "--episodes 2", "--duration 600": "--duration 60"}
 
 
-def readme_commands() -> list[str]:
-    """Lines of the README's indented code blocks that start with ``asvctl``, comments stripped."""
+def readme_commands(with_env: bool = False) -> list[str]:
+    """Lines of the README's indented code blocks that start with ``asvctl``, comments stripped.
+
+    ``with_env``: also those that set environment variables first (``PYTHONPATH=examples asvctl ...``)
+    and ``python -c`` lines.
+    """
     text = (ROOT / "README.md").read_text()
+    pattern = r"^    ((?:[A-Z_]+=\S+ )*asvctl .*|python -c .*)$" if with_env else r"^    (asvctl .*)$"
     cmds = []
     for line in text.splitlines():
-        m = re.match(r"^    (asvctl .*)$", line)
+        m = re.match(pattern, line)
         if m:
             cmds.append(m.group(1).split("  #")[0].strip())
     return cmds
@@ -34,13 +39,18 @@ def test_the_readme_names_the_five_stages_in_order():
 
 
 def test_every_readme_command_runs_as_written(tmp_path):
+    import os
+
     exe = Path(sys.executable).parent / "asvctl"
     assert exe.is_file(), "the console script is installed with the package"
-    for cmd in readme_commands():
+    (tmp_path / "examples").symlink_to(ROOT / "examples")  # a fresh clone's examples/, beside the outputs
+    env = {**os.environ, "PATH": f"{exe.parent}{os.pathsep}{os.environ.get('PATH', '')}"}  # the venv's asvctl/python
+    cmds = readme_commands(with_env=True)
+    assert any(c.startswith("PYTHONPATH=examples asvctl compare") for c in cmds)
+    for cmd in cmds:
         for long, short in SHORTER.items():
             cmd = cmd.replace(long, short)
-        proc = subprocess.run(f"{exe} {cmd[len('asvctl '):]}", shell=True, cwd=tmp_path, capture_output=True,
-                              text=True, timeout=600)
+        proc = subprocess.run(cmd, shell=True, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
         assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
     assert (tmp_path / "out" / "cmp" / "report.html").is_file()
     assert (tmp_path / "out" / "compare" / "report.html").is_file()
