@@ -154,7 +154,7 @@ def track(
                                    help=H("sinusoid | c-curve | line | random-sinusoid | package.module:Class; "
                                           "parameters as e.g. sinusoid:amplitude=1.5,wavelength=6")),
     scenario: str = typer.Option("calm", "--scenario", "-s", autocompletion=_complete_scenarios,
-                                 help=H("calm | paper | FILE.json")),
+                                 help=H("calm | paper | river | FILE.json")),
     seed: int = typer.Option(0, help=H("Seeds disturbances, noise and the controller's randomness.")),
     duration: Optional[float] = typer.Option(None, help=H("Seconds to simulate [s] (default: the trajectory's own).")),
     plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated (true) vessel "
@@ -232,7 +232,8 @@ def identify(
 
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
-RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every")
+RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
+                "randomize")
 
 
 @app.command()
@@ -245,7 +246,7 @@ def train(
     reward: Reward = typer.Option(Reward.paper, help=H("paper (five terms) or simple (position + heading, "
                                                         "the ablation).")),
     scenario: str = typer.Option("paper", autocompletion=_complete_scenarios,
-                                 help=H("Training disturbances: calm | paper | FILE.json.")),
+                                 help=H("Training disturbances: calm | paper | river | FILE.json.")),
     vessel: Optional[Path] = typer.Option(None, help=H("Vessel file of the model the training episodes simulate "
                                                        "(default: the Roboat).")),
     plant: Optional[Path] = typer.Option(None, help=H("Vessel file the held-out evaluations simulate; they pick "
@@ -256,6 +257,13 @@ def train(
     batch_size: int = typer.Option(64, help=H("Minibatch size.")),
     eval_every: int = typer.Option(100, help=H("Evaluate (and checkpoint) every this many episodes.")),
     threads: int = typer.Option(1, help=H("torch threads of the training process.")),
+    randomize: Optional[str] = typer.Option(None, help=H("Domain randomisation: a spec file (JSON: scale and set "
+                                                         "ranges per parameter) or identified:K (K standard errors "
+                                                         "of the --vessel file's identification).")),
+    time_budget: Optional[float] = typer.Option(None, help=H("Stop cleanly after this many minutes [min] "
+                                                             "(evaluate, checkpoint, export).")),
+    max_steps: Optional[int] = typer.Option(None, help=H("Stop after this many environment steps in all "
+                                                         "(a step budget, e.g. to match another run).")),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("Run folder (default: runs/<reward>-seed<seed>, "
                                                                    "runs/<algo>-<reward>-seed<seed> for td3/sac).")),
     resume: Optional[Path] = typer.Option(None, help=H("Continue the run in this folder for --episodes more "
@@ -267,8 +275,11 @@ def train(
 
     from .rl.train import TrainConfig, check_run_folder, train as run_train
 
+    from .randomize import load_randomization
+
     given = {name for name in RESUME_FIXED if ctx.get_parameter_source(name).name == "COMMANDLINE"}
-    asked = {"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
+    spec = load_randomization(randomize, vessel)
+    asked = {"randomize": spec.to_dict() if spec is not None else None,"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
              "eval_every": eval_every}
     if resume is not None:
@@ -285,12 +296,14 @@ def train(
         clash = [n for n in sorted(given) if asked[n] != getattr(cfg, n)]
         if clash:
             n = clash[0]
-            raise _input_error(f"--{n.replace('_', '-')} {asked[n]} contradicts the run being resumed "
+            shown = randomize if n == "randomize" else asked[n]
+            raise _input_error(f"--{n.replace('_', '-')} {shown} contradicts the run being resumed "
                                f"({n} = {getattr(cfg, n)}); drop it, or start a new run with --out")
-        cfg = replace(cfg, episodes=episodes, threads=threads)
+        cfg = replace(cfg, episodes=episodes, threads=threads, time_budget=time_budget,
+                      max_steps=max_steps if max_steps is not None else cfg.max_steps)
         run_dir = resume
     else:
-        cfg = TrainConfig(episodes=episodes, threads=threads, **asked)
+        cfg = TrainConfig(episodes=episodes, threads=threads, time_budget=time_budget, max_steps=max_steps, **asked)
         name = f"{reward.value}-seed{seed}" if algo is Algo.ddpg else f"{algo.value}-{reward.value}-seed{seed}"
         run_dir = out or Path("runs") / name
         check_run_folder(run_dir, resume=False, force=force)
@@ -301,6 +314,7 @@ def train(
     command = _command("train", episodes=episodes, algo=cfg.algo, reward=cfg.reward, scenario=cfg.scenario,
                        vessel=cfg.vessel, plant=cfg.plant, seed=cfg.seed, obs_noise=cfg.obs_noise,
                        batch_size=cfg.batch_size, eval_every=cfg.eval_every, threads=cfg.threads,
+                       randomize=randomize, time_budget=time_budget, max_steps=max_steps,
                        out=None if resume else run_dir, resume=resume)
     with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),
                   TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console) as bar:
@@ -317,7 +331,8 @@ def train(
                                               f"eval error {last_eval[0]:.3f} m")
 
         res = run_train(cfg, run_dir, resume=resume is not None, force=force, command=command, progress=progress)
-    state = "interrupted, checkpoint saved" if res.interrupted else "done"
+    state = ("interrupted, checkpoint saved" if res.interrupted
+             else f"time budget of {time_budget:g} min reached" if res.time_budget_hit else "done")
     console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; "
                   f"best eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}", markup=False)
     if res.interrupted:
@@ -334,7 +349,7 @@ def compare(
                                    help=H("sinusoid | c-curve | line | random-sinusoid | package.module:Class; "
                                           "parameters as e.g. sinusoid:amplitude=1.5")),
     scenario: str = typer.Option("paper", "--scenario", "-s", autocompletion=_complete_scenarios,
-                                 help=H("calm | paper | FILE.json")),
+                                 help=H("calm | paper | river | FILE.json")),
     repeats: int = typer.Option(3, help=H("Repeats; each repeat draws one disturbance/noise realisation for all "
                                           "controllers.")),
     seed: int = typer.Option(0, help=H("Base seed of the repeats.")),
@@ -394,6 +409,12 @@ def compare(
     title = (f"asvctl compare on {trajectory} ({res.settings['scenario']['name']}, {res.repeats_done} repeats); "
              f"second line: ratio to {first['controller']}")
     console.print(_metrics_table(title, [("controller", "")] + [(n, u) for n, u, *_ in cols], rows))
+    runs = res.runs.groupby("controller", sort=False)
+    failures = [[name, f"{g['max_error'].max():.3f}", f"{100 * g['frac_beyond_half_m'].mean():.1f}",
+                 f"{int(g['left_corridor'].sum())}/{len(g)}"] for name, g in runs]
+    console.print(_metrics_table("failures", [("controller", ""), ("max error", "[m]"),
+                                              ("time beyond 0.5 m", "[%]"), ("left the 1 m corridor", "[runs]")],
+                                 failures))
     if res.interrupted:
         console.print(f"interrupted: kept the {res.repeats_done} of {repeats} repeats that finished for every "
                       f"controller in {out} (summary over those)", markup=False)

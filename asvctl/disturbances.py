@@ -111,8 +111,9 @@ class Current:
     """Gauss–Markov current speed ``V' + mu V = w``, saturated to [0, v_max].
 
     ``speed`` is the initial speed [m/s] (None: drawn uniform in [0, v_max]);
-    ``intensity`` the white-noise intensity [m^2/s^3]. ``mu = 0`` and ``intensity = 0``
-    with a fixed ``speed`` and ``direction`` give a steady current.
+    ``intensity`` the white-noise intensity [m^2/s^3]. ``steady`` [m/s] is the one-key steady
+    current: that speed for the whole run (``v_max``, ``mu``, ``intensity`` ignored), in
+    ``direction`` (drawn per run when None).
     """
 
     v_max: float = 0.0
@@ -120,10 +121,11 @@ class Current:
     mu: float = 0.01
     intensity: float = 0.0
     direction: float | None = None
+    steady: float | None = None
 
     @property
     def enabled(self) -> bool:
-        return self.v_max > 0
+        return self.v_max > 0 or bool(self.steady)
 
 
 @dataclass(frozen=True)
@@ -203,6 +205,16 @@ SCENARIOS: dict[str, Scenario] = {
         waves=Waves(force_std=0.3, moment_std=0.03, drift_max=0.3, moment_drift_max=0.03,
                     drift_intensity=1e-3, moment_drift_intensity=1e-5),
         current=Current(v_max=0.2, mu=0.01, intensity=2e-5),
+        noise_std=PAPER_NOISE,
+    ),
+    # The paper's field day on the Charles River (Sec. V): wind "around 18 kph", waves "less than one
+    # foot"; a river current up to about 0.3 m/s. Reasoning and numbers: docs/simulator.md.
+    "river": Scenario(
+        name="river",
+        wind=Wind(speed=18 / 3.6),
+        waves=Waves(force_std=0.6, moment_std=0.06, drift_max=0.5, moment_drift_max=0.05,
+                    drift_intensity=2e-3, moment_drift_intensity=2e-5, w0=1.2),
+        current=Current(v_max=0.3, speed=0.2, mu=0.005, intensity=4e-5),
         noise_std=PAPER_NOISE,
     ),
 }
@@ -306,14 +318,19 @@ class CurrentProcess:
         self._rng, self.n = rng, n
         self.direction = _direction(c.direction, rng, n)
         v0 = rng.uniform(0.0, c.v_max, n)
-        self.speed = v0 if c.speed is None else np.full(n, min(float(c.speed), c.v_max))
+        if c.steady is not None:
+            self.speed = np.full(n, float(c.steady))
+        else:
+            self.speed = v0 if c.speed is None else np.full(n, min(float(c.speed), c.v_max))
 
     def velocity(self) -> np.ndarray:
         return np.stack([self.speed * np.cos(self.direction), self.speed * np.sin(self.direction)])
 
     def step(self, dt: float, q: np.ndarray) -> None:
         c = self.spec
-        xi = self._rng.standard_normal(self.n)
+        xi = self._rng.standard_normal(self.n)  # drawn even when steady: the other streams do not shift
+        if c.steady is not None:
+            return
         self.speed = np.clip(self.speed - dt * c.mu * self.speed + math.sqrt(c.intensity * dt) * xi, 0.0, c.v_max)
 
 

@@ -18,6 +18,10 @@ from .sim import DT, Simulator
 from .trajectories import Trajectory
 
 
+#: the corridor a run must stay in (the training episodes end beyond it too)
+CORRIDOR_M = 1.0
+
+
 @dataclass(frozen=True)
 class Metrics:
     """Tracking figures of one run.
@@ -27,6 +31,10 @@ class Metrics:
     heading_rmse : sqrt(mean wrap(psi - psi_d)^2) [rad]
     e_ave : sqrt(mean_t sum_i |f_i|) [N] (the paper's energy figure)
     compute_median_s, compute_p99_s : controller time per step [s]
+    max_error : max of e_p(t) [m]
+    frac_beyond_half_m : fraction of the time with e_p > 0.5 m
+    left_corridor : 1.0 when the run left the 1 m corridor (e_p > 1 m at some time), else 0.0
+        (a float, so the mean over runs is the failure rate)
     """
 
     mean_error: float
@@ -35,6 +43,9 @@ class Metrics:
     e_ave: float
     compute_median_s: float
     compute_p99_s: float
+    max_error: float = 0.0
+    frac_beyond_half_m: float = 0.0
+    left_corridor: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return dict(self.__dict__)
@@ -48,7 +59,8 @@ def metrics(df: pd.DataFrame, t_start: float = 0.0) -> Metrics:
     f = d[THRUST].to_numpy()
     ct = d["compute_time_s"].to_numpy() if "compute_time_s" in d else np.zeros(len(d))
     return Metrics(float(ep.mean()), float(np.sqrt((ep ** 2).mean())), float(np.sqrt((eh ** 2).mean())),
-                   float(np.sqrt(np.abs(f).sum(1).mean())), float(np.median(ct)), float(np.percentile(ct, 99)))
+                   float(np.sqrt(np.abs(f).sum(1).mean())), float(np.median(ct)), float(np.percentile(ct, 99)),
+                   float(ep.max()), float((ep > 0.5).mean()), float(ep.max() > CORRIDOR_M))
 
 
 def resolve_vessels(plant=None, vessel=None) -> tuple[VesselParams, VesselParams]:
@@ -132,7 +144,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     cols.update(zip(STATE, states.T))
     cols.update(zip(THRUST, thrust.T))
     cols.update(zip(REF, ref.T))
-    if any(scenario.noise_std):
+    if any(scenario.noise_std) or plant.measurement_delay:
         cols.update(zip(MEAS, meas.T))
     cols.update(zip(ENV, env.T))
     cols["compute_time_s"] = ctime
@@ -196,7 +208,8 @@ def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "
 
 #: the controllers ``compare`` suggests (any registered name, spec or Controller object is accepted)
 COMPARE_CONTROLLERS = ("drl", "nmpc", "nmpc-offset-free", "pid")
-SUMMARY_METRICS = ("mean_error", "rmse", "heading_rmse", "e_ave", "compute_median_s", "compute_p99_s")
+SUMMARY_METRICS = ("mean_error", "rmse", "heading_rmse", "e_ave", "compute_median_s", "compute_p99_s", "max_error",
+                   "frac_beyond_half_m", "left_corridor")
 
 
 @dataclass

@@ -52,6 +52,14 @@ class VesselParams:
         Per-thruster saturation |f_i| <= f_max [N].
     thrust_lag : float
         Time constant of a first-order thruster lag [s]; 0 means ideal thrusters.
+    dq11, dq22, dq33 : float
+        Quadratic drag ``-dq |nu_r| nu_r`` per axis [kg/m, kg/m, kg m^2] (plant only; 0: linear drag).
+    reverse_efficiency : float
+        Thrust delivered when a thruster runs in reverse, as a fraction of the command (plant only; 1: symmetric).
+    dead_band : float
+        Commands with ``|f| < dead_band`` [N] produce no thrust (plant only).
+    actuation_delay, measurement_delay : int
+        Control steps between a command and its thrust, and between a state and its measurement (plant only).
     length, beam, mass : float
         Hull length [m], beam [m] and dry mass [kg] (documentation; the wind model uses its own areas).
     """
@@ -69,14 +77,52 @@ class VesselParams:
     length: float = 0.90
     beam: float = 0.45
     mass: float = 15.0
+    dq11: float = 0.0
+    dq22: float = 0.0
+    dq33: float = 0.0
+    reverse_efficiency: float = 1.0
+    dead_band: float = 0.0
+    actuation_delay: int = 0
+    measurement_delay: int = 0
 
     def __post_init__(self) -> None:
         for name in ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "f_max", "length", "beam", "mass"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise VesselFileError(f"vessel parameter {name} must be a positive finite number, got {value!r}")
-        if not (math.isfinite(self.thrust_lag) and self.thrust_lag >= 0):
-            raise VesselFileError(f"vessel parameter thrust_lag must be >= 0 s, got {self.thrust_lag!r}")
+        for name, low, high, unit in (("thrust_lag", 0.0, 10.0, " s"), ("dq11", 0.0, 1e3, ""), ("dq22", 0.0, 1e3, ""),
+                                      ("dq33", 0.0, 1e3, ""), ("dead_band", 0.0, self.f_max, " N")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (low <= value <= high):
+                raise VesselFileError(f"vessel parameter {name} must be in [{low:g}, {high:g}]{unit}, got {value!r}")
+        r = self.reverse_efficiency
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r <= 1:
+            raise VesselFileError(f"vessel parameter reverse_efficiency must be in (0, 1], got {r!r}")
+        for name in ("actuation_delay", "measurement_delay"):
+            value = getattr(self, name)
+            if isinstance(value, float) and value.is_integer():
+                object.__setattr__(self, name, int(value))
+                value = int(value)
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 50:
+                raise VesselFileError(f"vessel parameter {name} must be a whole number of control steps in "
+                                      f"[0, 50], got {value!r}")
+
+    #: the plant effects beyond the linear model of SPEC §3 (and their neutral values)
+    EFFECTS = {"thrust_lag": 0.0, "dq11": 0.0, "dq22": 0.0, "dq33": 0.0, "reverse_efficiency": 1.0, "dead_band": 0.0,
+               "actuation_delay": 0, "measurement_delay": 0}
+
+    @property
+    def is_linear(self) -> bool:
+        """True when the vessel is exactly the linear model (no lag, quadratic drag, asymmetry, dead band or delay)."""
+        return all(getattr(self, k) == v for k, v in self.EFFECTS.items())
+
+    @property
+    def has_quadratic_drag(self) -> bool:
+        return bool(self.dq11 or self.dq22 or self.dq33)
+
+    def linear(self) -> "VesselParams":
+        """The linear model of this vessel: the same M, D, B and f_max without the plant-only effects."""
+        return replace(self, **self.EFFECTS)
 
     @property
     def theta(self) -> np.ndarray:
@@ -127,9 +173,13 @@ def body_rhs(nu, tau, current_body, p: VesselParams, ops=math):
     else:
         ur, vr = u - current_body[0], v - current_body[1]
     X, Y, N = tau[0], tau[1], tau[2]
-    return ((X + p.m22 * v * r - p.d11 * ur) / p.m11,
-            (Y - p.m11 * u * r - p.d22 * vr) / p.m22,
-            (N - (p.m22 * v * ur - p.m11 * u * vr) - p.d33 * r) / p.m33)
+    dx, dy, dn = p.d11 * ur, p.d22 * vr, p.d33 * r
+    if getattr(p, "dq11", 0.0) or getattr(p, "dq22", 0.0) or getattr(p, "dq33", 0.0):  # plant-only quadratic drag
+        absf = ops.fabs if hasattr(ops, "fabs") else abs
+        dx, dy, dn = dx + p.dq11 * absf(ur) * ur, dy + p.dq22 * absf(vr) * vr, dn + p.dq33 * absf(r) * r
+    return ((X + p.m22 * v * r - dx) / p.m11,
+            (Y - p.m11 * u * r - dy) / p.m22,
+            (N - (p.m22 * v * ur - p.m11 * u * vr) - dn) / p.m33)
 
 
 def rhs(q, tau, current, p: VesselParams, ops=math):
@@ -272,6 +322,16 @@ def to_body(psi, x, y, ops=math):
     """
     c, s = ops.cos(psi), ops.sin(psi)
     return c * x + s * y, -s * x + c * y
+
+
+def actuate(f, p: VesselParams):
+    """Thrust a plant's thrusters deliver for saturated commands ``f``: dead band, then reverse efficiency."""
+    f = np.asarray(f, dtype=float)
+    if p.dead_band > 0:
+        f = np.where(np.abs(f) < p.dead_band, 0.0, f)
+    if p.reverse_efficiency != 1.0:
+        f = np.where(f < 0, p.reverse_efficiency * f, f)
+    return f
 
 
 def saturate(f, f_max: float):

@@ -25,7 +25,9 @@ PAPER = {
 }
 COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}"), ("rmse", "RMSE [m]", 1.0, "{:.4f}"),
            ("heading_rmse", "heading RMSE [rad]", 1.0, "{:.4f}"), ("e_ave", "E_ave [N]", 1.0, "{:.3f}"),
-           ("compute_median_s", "compute median [ms]", 1e3, "{:.3f}"), ("compute_p99_s", "compute p99 [ms]", 1e3, "{:.3f}")]
+           ("compute_median_s", "compute median [ms]", 1e3, "{:.3f}"), ("compute_p99_s", "compute p99 [ms]", 1e3, "{:.3f}"),
+           ("max_error", "max error [m]", 1.0, "{:.3f}"), ("frac_beyond_half_m", "time beyond 0.5 m [%]", 100.0, "{:.1f}"),
+           ("left_corridor", "runs leaving the 1 m corridor [%]", 100.0, "{:.0f}")]
 
 
 COMPARE_SCHEMA = "asvctl.compare/1"

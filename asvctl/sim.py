@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from .disturbances import SCENARIOS, Environment, Scenario
-from .model import VesselParams, casadi_params_vector, rk4, saturate, thrust_to_tau, to_body
+from .model import VesselParams, actuate, casadi_params_vector, rk4, saturate, thrust_to_tau, to_body
 
 DT = 0.1
 DEFAULT_SUBSTEPS = 1
@@ -137,12 +137,13 @@ class Simulator:
         self.env: Environment | None = None
         if backend not in BACKENDS:
             raise InputError(f"unknown simulator backend '{backend}'; use one of {', '.join(BACKENDS)}")
-        ideal = self.params.thrust_lag == 0
-        float_ok = self.n == 1 and self.scenario.is_calm and ideal
+        p = self.params
+        ideal = p.thrust_lag == 0 and not p.has_quadratic_drag  # what the compiled (linear-model) kernel covers
+        float_ok = self.n == 1 and self.scenario.is_calm and p.is_linear
         if backend == "float" and not float_ok:
-            raise InputError("backend 'float' simulates one vessel in calm water with ideal thrusters; use numpy")
+            raise InputError("backend 'float' simulates one linear-model vessel in calm water; use numpy")
         if backend == "compiled" and not ideal:
-            raise InputError("backend 'compiled' needs ideal thrusters (thrust_lag = 0); use numpy")
+            raise InputError("backend 'compiled' needs thrusters without lag and linear drag; use numpy")
         self._kernel = None
         if backend == "compiled" or (backend == "auto" and ideal and not float_ok):
             self._kernel = _BatchKernel.get(self.dt, self.substeps)
@@ -160,6 +161,9 @@ class Simulator:
         self._f_act = np.zeros((4, self.n))
         self.tau_env = np.zeros((self.n, 3))
         self.current_body = np.zeros((self.n, 2))
+        self._actuator = p.dead_band > 0 or p.reverse_efficiency != 1.0
+        self._commands: list[np.ndarray] = []  # actuation delay line
+        self._past: list[np.ndarray] = []  # measurement delay line (true states)
 
     # -- state -------------------------------------------------------------
     @property
@@ -178,16 +182,34 @@ class Simulator:
         self.env = self.scenario.make(self.n, seed)
         self.tau_env = np.zeros((self.n, 3))
         self.current_body = np.zeros((self.n, 2))
+        self._commands = [np.zeros((self.n, 4))] * self.params.actuation_delay
+        self._past = [self.state] * self.params.measurement_delay
 
     def measure(self) -> np.ndarray:
-        """The state the controllers see (true state plus the scenario's measurement noise), (n, 6)."""
+        """The state the controllers see, (n, 6): the state ``measurement_delay`` steps ago plus the scenario's noise."""
+        q = self._past[0] if self._past else self.state
         if not self.env.noise.enabled:
-            return self.state
-        return self.env.measure(self.state.T).T
+            return q.copy()
+        return self.env.measure(q.T).T
 
     # -- stepping ----------------------------------------------------------
     def step(self, f: np.ndarray) -> None:
-        """Apply thrusts ``f`` ((4,) or (n, 4), saturated at ±f_max) for one control period."""
+        """Command thrusts ``f`` ((4,) or (n, 4), saturated at ±f_max) for one control period.
+
+        The plant's effects act in order: actuation delay (the command of ``actuation_delay`` steps
+        ago is applied), dead band and reverse efficiency, thrust lag, then the dynamics.
+        """
+        p = self.params
+        if self._commands or self._actuator:
+            f = saturate(np.broadcast_to(np.asarray(f, dtype=float), (self.n, 4)), p.f_max)
+            if self._commands:
+                self._commands.append(f)
+                f = self._commands.pop(0)
+            if self._actuator:
+                f = actuate(f, p)
+        if self._past:
+            self._past.append(self.state)
+            self._past.pop(0)
         self._step(f)
         self.t += self.dt
 

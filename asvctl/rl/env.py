@@ -75,6 +75,8 @@ class TrackingEnv(gym.Env):
     * ``scenario``: ``calm``, ``paper``, a JSON file or a :class:`Scenario`
     * ``trajectory``: ``random-sinusoid`` or a fixed family name / :class:`Trajectory`
     * ``obs_noise``: measurement noise std on all six state components (overrides the scenario's)
+    * ``randomize``: a :class:`asvctl.randomize.Randomization` (or spec file / dict): each episode
+      simulates a plant drawn around ``vessel`` (the model); None simulates the vessel itself
     * ``render_mode``: ``None`` or ``"rgb_array"`` (a 480x480 frame: the reference, the path so far,
       the vessel and its heading), so ``gymnasium.wrappers.RecordVideo`` works
 
@@ -88,8 +90,11 @@ class TrackingEnv(gym.Env):
     def __init__(self, vessel: str | VesselParams | None = None, scenario: str | Scenario = "paper",
                  trajectory: str | Trajectory = "random-sinusoid", reward: str = "paper", history: int = 2,
                  integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
-                 obs_noise: float | None = None, render_mode: str | None = None):
+                 obs_noise: float | None = None, render_mode: str | None = None, randomize=None):
         super().__init__()
+        from ..randomize import load_randomization
+
+        self.randomize = load_randomization(randomize)
         if render_mode not in (None, *self.metadata["render_modes"]):
             from ..errors import InputError
 
@@ -110,6 +115,7 @@ class TrackingEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_cfg.size,), np.float32)
         self._sim = Simulator(self.params, self.scenario)
+        self.plant = self.params
         self._obs = ObservationBuilder(self.obs_cfg, DT)
 
     def _pick_trajectory(self) -> Trajectory:
@@ -132,6 +138,9 @@ class TrackingEnv(gym.Env):
         q0 = np.array([qd[0] + r0 * math.cos(a0), qd[1] + r0 * math.sin(a0),
                        qd[2] + rng.uniform(-math.pi / 4, math.pi / 4), 0.0, 0.0, 0.0])
         self.episode_seed = int(rng.integers(2 ** 63))  # seeds this episode's disturbances and noise
+        if self.randomize is not None:  # drawn last, so a spec does not shift the draws above
+            self.plant = self.randomize.draw(rng, self.params)
+            self._sim = Simulator(self.plant, self.scenario)
         self._sim.reset(q0, seed=self.episode_seed)
         self._k = 0
         self._f_prev = np.zeros(4)

@@ -52,6 +52,9 @@ class TrainConfig:
     learning_rate, gamma, batch_size, buffer_size, learning_starts, tau : DDPG hyper-parameters
     ou_theta, ou_sigma : Ornstein–Uhlenbeck exploration noise (the paper: 0.2, 0.15)
     net : hidden layers of actor and critic (the paper: 300-300)
+    randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
+        simulates a plant drawn around the vessel; the evaluation then also runs two fixed perturbed plants
+    time_budget : stop cleanly (evaluate, checkpoint, export) after this many minutes of training
     eval_every : evaluate every this many episodes
     eval_duration : seconds of each evaluation run
     threads : torch threads
@@ -82,6 +85,8 @@ class TrainConfig:
     eval_duration: float = 30.0
     threads: int = 1
     max_steps: int | None = None
+    randomize: dict | None = None
+    time_budget: float | None = None
 
     def __post_init__(self):
         from .. import checks
@@ -113,6 +118,12 @@ class TrainConfig:
         if not self.net or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096
                                    for n in self.net):
             raise InputError(f"net must be one or more layer widths in [1, 4096], got {list(self.net)}", argument="net")
+        if self.randomize is not None:
+            from ..randomize import Randomization
+
+            Randomization.from_dict(self.randomize)
+        if self.time_budget is not None:
+            checks.number("time_budget", self.time_budget, low=0.0, low_open=True, high=10 ** 6, unit="min")
         if not isinstance(self.integral, bool):
             raise InputError(f"integral must be true or false, got {self.integral!r}")
 
@@ -134,7 +145,8 @@ def make_env(cfg: TrainConfig):
     from .env import TrackingEnv
 
     return TrackingEnv(vessel=cfg.vessel, scenario=cfg.scenario, reward=cfg.reward, history=cfg.history,
-                       integral=cfg.integral, lookahead=cfg.lookahead, obs_noise=cfg.obs_noise)
+                       integral=cfg.integral, lookahead=cfg.lookahead, obs_noise=cfg.obs_noise,
+                       randomize=cfg.randomize)
 
 
 def eval_trajectories():
@@ -188,7 +200,7 @@ def policy_meta(cfg: TrainConfig, env, extra: dict[str, Any]) -> dict[str, Any]:
     from ..sim import DT
 
     return {"algo": cfg.algo, "observation": env.obs_cfg.to_dict(), "f_max": env.params.f_max, "dt": DT,
-            "vessel": env.params.to_dict(), "plant": cfg.plant, "scenario": env.scenario.to_dict(), "reward": env.reward_cfg.to_dict(),
+            "vessel": env.params.to_dict(), "plant": cfg.plant, "randomize": cfg.randomize, "scenario": env.scenario.to_dict(), "reward": env.reward_cfg.to_dict(),
             "seed": cfg.seed, "obs_noise": cfg.obs_noise, "train_config": cfg.to_dict(), **extra}
 
 
@@ -212,19 +224,24 @@ def _sb3_controller(model, obs_cfg):
 def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]:
     """Mean tracking error and E_ave of the deterministic policy over the held-out set.
 
-    The runs simulate ``plant`` (the training model when None) and give the policy the model.
+    The runs simulate ``plant`` (the training model when None) and give the policy the model;
+    with randomisation, also two fixed plants drawn from the spec around it.
     """
     from ..disturbances import load_scenario
     from ..evaluate import metrics, run_tracking
 
     base = load_scenario(cfg.scenario)  # the scenario's own (evaluation) noise level, whatever obs_noise was
+    plants = [plant or env.params]
+    if env.randomize is not None:
+        plants = env.randomize.evaluation_plants(plants[0])
     errs, energies = [], []
-    for traj, seed in zip(eval_trajectories(), EVAL_SEEDS):
-        log = run_tracking(_sb3_controller(model, env.obs_cfg), traj, plant=plant or env.params, model=env.params,
-                           scenario=base, seed=seed, duration=cfg.eval_duration)
-        m = metrics(log.data)
-        errs.append(m.mean_error)
-        energies.append(m.e_ave)
+    for p in plants:
+        for traj, seed in zip(eval_trajectories(), EVAL_SEEDS):
+            log = run_tracking(_sb3_controller(model, env.obs_cfg), traj, plant=p, model=env.params,
+                               scenario=base, seed=seed, duration=cfg.eval_duration)
+            m = metrics(log.data)
+            errs.append(m.mean_error)
+            energies.append(m.e_ave)
     return {"eval_mean_error": float(np.mean(errs)), "eval_e_ave": float(np.mean(energies))}
 
 
@@ -357,6 +374,7 @@ class TrainResult:
     wall_s: float
     best_eval_error: float
     interrupted: bool
+    time_budget_hit: bool = False
 
 
 def check_run_folder(run_dir: str | Path, *, resume: bool, force: bool) -> Path:
@@ -452,7 +470,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     atomic_write_text(run_dir / "versions.json", json.dumps(versions(), indent=2) + "\n")
     target = cfg.episodes
     t0 = time.time()
-    state = {"episodes": done_episodes, "return": 0.0, "length": 0, "episode_seed": None}
+    state = {"episodes": done_episodes, "return": 0.0, "length": 0, "episode_seed": None, "budget_hit": False}
 
     def wall() -> float:
         return prior_wall + time.time() - t0
@@ -481,7 +499,10 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                        "eval_mean_error": math.nan, "eval_e_ave": math.nan}
                 # in the curve before the evaluation: Ctrl-C during it keeps the counter and the curve agreeing
                 curve.append(row)
-                evaluated = state["episodes"] % cfg.eval_every == 0 or state["episodes"] == target
+                if cfg.time_budget is not None and time.time() - t0 >= 60.0 * cfg.time_budget:
+                    state["budget_hit"] = True
+                evaluated = (state["episodes"] % cfg.eval_every == 0 or state["episodes"] == target
+                             or state["budget_hit"])
                 if evaluated:
                     ev = evaluate_model(model, env, cfg, plant)
                     row.update(ev)
@@ -498,7 +519,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                     checkpoint()  # a killed run resumes from here
                 if progress:
                     progress(row)
-                if state["episodes"] >= target:
+                if state["episodes"] >= target or state["budget_hit"]:
                     return False
             return cfg.max_steps is None or self.num_timesteps < cfg.max_steps
 
@@ -507,10 +528,18 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         model.learn(total_timesteps=10 ** 9, callback=Callback(), reset_num_timesteps=not resume)
     except KeyboardInterrupt:
         interrupted = True
+    if not interrupted and curve and curve[-1]["eval_mean_error"] != curve[-1]["eval_mean_error"]:
+        # stopped by max_steps between evaluations: the final policy is evaluated too
+        ev = evaluate_model(model, env, cfg, plant)
+        curve[-1].update(ev)
+        if ev["eval_mean_error"] < best:
+            best = ev["eval_mean_error"]
+            save("", {"episodes": state["episodes"], "steps": int(model.num_timesteps), **ev})
     checkpoint()
     last = curve[-1] if curve else {}
     save("_last", {"episodes": state["episodes"], "steps": int(model.num_timesteps),
                    "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
     if not (run_dir / "policy.pt").exists():  # no evaluation happened yet: the last policy is the best we have
         save("", {"episodes": state["episodes"], "steps": int(model.num_timesteps)})
-    return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall(), best, interrupted)
+    return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall(), best, interrupted,
+                       state["budget_hit"])

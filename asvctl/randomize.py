@@ -1,0 +1,149 @@
+"""Domain randomisation: which plant each training episode simulates (SPEC §13).
+
+A spec (JSON, ``"schema": "asvctl.randomize/1"``)::
+
+    {"scale": {"m11": [0.7, 1.3], "d11": [0.7, 1.3], ...},      # the model's value times U[lo, hi]
+     "set":   {"thrust_lag": [0.0, 0.4], "actuation_delay": [0, 1], ...}}   # U[lo, hi] (delays: whole steps)
+
+``scale`` takes the identifiable parameters m11..d33 and the quadratic drags dq11..dq33
+(scaling a zero leaves it zero); ``set`` takes any plant effect (thrust_lag, dq11..dq33,
+reverse_efficiency, dead_band, actuation_delay, measurement_delay). ``nominal_fraction``
+(default 0) is the share of episodes that simulate the model itself. ``identified:K`` draws
+m11..d33 uniformly within K standard errors of a vessel file's identification.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError, VesselFileError
+from .model import VesselParams
+
+RANDOMIZE_SCHEMA = "asvctl.randomize/1"
+SCALABLE = ("m11", "m22", "m33", "d11", "d22", "d33", "dq11", "dq22", "dq33")
+SETTABLE = ("thrust_lag", "dq11", "dq22", "dq33", "reverse_efficiency", "dead_band", "actuation_delay",
+            "measurement_delay")
+INTEGER = ("actuation_delay", "measurement_delay")
+#: seed of the fixed perturbed plants of the in-training evaluation
+EVAL_PLANT_SEED = 0xE7A1
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Ranges per parameter: ``scale`` multiplies the model's value, ``set`` replaces it."""
+
+    scale: dict[str, tuple[float, float]] = field(default_factory=dict)
+    set: dict[str, tuple[float, float]] = field(default_factory=dict)
+    source: str = ""
+    nominal_fraction: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"schema": RANDOMIZE_SCHEMA, "scale": {k: list(v) for k, v in self.scale.items()},
+                "set": {k: list(v) for k, v in self.set.items()}, "nominal_fraction": self.nominal_fraction,
+                "source": self.source}
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str = "randomisation spec") -> "Randomization":
+        if not isinstance(d, dict):
+            raise InputError(f"{source}: a randomisation spec must be a JSON object")
+        if d.get("schema", RANDOMIZE_SCHEMA) != RANDOMIZE_SCHEMA:
+            raise InputError(f"{source}: schema {d['schema']!r} is not {RANDOMIZE_SCHEMA}")
+        unknown = sorted(set(d) - {"schema", "scale", "set", "source", "nominal_fraction"})
+        if unknown:
+            raise InputError(f"{source}: unknown key '{unknown[0]}'; a spec has scale, set and nominal_fraction")
+        nominal = d.get("nominal_fraction", 0.0)
+        if isinstance(nominal, bool) or not isinstance(nominal, (int, float)) or not 0 <= nominal < 1:
+            raise InputError(f"{source}: nominal_fraction must be in [0, 1), got {nominal!r}")
+        out = {}
+        for part, allowed in (("scale", SCALABLE), ("set", SETTABLE)):
+            ranges = d.get(part, {})
+            if not isinstance(ranges, dict):
+                raise InputError(f"{source}: {part} must be an object of name: [low, high]")
+            bad = sorted(set(ranges) - set(allowed))
+            if bad:
+                raise InputError(f"{source}: {part} has unknown parameter '{bad[0]}'; it takes {', '.join(allowed)}")
+            checked = {}
+            for name, rng in ranges.items():
+                if not (isinstance(rng, (list, tuple)) and len(rng) == 2
+                        and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                                for x in rng)):
+                    raise InputError(f"{source}: {part}.{name} must be [low, high], got {rng!r}")
+                lo, hi = float(rng[0]), float(rng[1])
+                if lo > hi:
+                    raise InputError(f"{source}: {part}.{name} is inverted ([{lo:g}, {hi:g}]); write [low, high]")
+                if part == "scale" and lo <= 0:
+                    raise InputError(f"{source}: scale.{name} must be > 0, got [{lo:g}, {hi:g}]")
+                if part == "set" and name in INTEGER and not (lo.is_integer() and hi.is_integer()):
+                    raise InputError(f"{source}: set.{name} is a whole number of steps, got [{lo:g}, {hi:g}]")
+                checked[name] = (lo, hi)
+            out[part] = checked
+        spec = cls(out["scale"], out["set"], str(d.get("source", source)), float(nominal))
+        for corner in (0, 1):  # a range that reaches outside what a plant can be is refused here, not mid-training
+            try:
+                spec._apply(VesselParams(), {k: v[corner] for k, v in spec.scale.items()},
+                            {k: v[corner] for k, v in spec.set.items()})
+            except VesselFileError as exc:
+                raise InputError(f"{source}: {exc}") from None
+        return spec
+
+    def _apply(self, base: VesselParams, scales: dict[str, float], values: dict[str, float]) -> VesselParams:
+        changes = {k: getattr(base, k) * s for k, s in scales.items()}
+        changes.update({k: int(round(v)) if k in INTEGER else v for k, v in values.items()})
+        return replace(base, **changes)
+
+    def draw(self, rng: np.random.Generator, base: VesselParams) -> VesselParams:
+        """One plant around ``base``; always the same number of draws, in a fixed order."""
+        nominal = rng.uniform() < self.nominal_fraction
+        scales = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in self.scale.items()}
+        values = {}
+        for k, (lo, hi) in self.set.items():
+            values[k] = float(rng.integers(int(lo), int(hi) + 1)) if k in INTEGER else float(rng.uniform(lo, hi))
+        return base if nominal else self._apply(base, scales, values)
+
+    def evaluation_plants(self, base: VesselParams, k: int = 2) -> list[VesselParams]:
+        """The fixed plants of the in-training evaluation: ``base`` and ``k`` perturbed draws from a fixed seed."""
+        rng = np.random.default_rng(EVAL_PLANT_SEED)
+        perturbed = replace(self, nominal_fraction=0.0)
+        return [base] + [perturbed.draw(rng, base) for _ in range(k)]
+
+
+def load_randomization(spec: str | Path | dict | Randomization | None, vessel=None) -> Randomization | None:
+    """A spec from a JSON file, a dict, or ``identified:K`` (K standard errors of ``vessel``'s identification)."""
+    from .fileio import read_json_file
+
+    if spec is None or isinstance(spec, Randomization):
+        return spec
+    if isinstance(spec, dict):
+        return Randomization.from_dict(spec)
+    text = str(spec)
+    if text.startswith("identified:"):
+        try:
+            k = float(text.split(":", 1)[1])
+        except ValueError:
+            k = float("nan")
+        if not (math.isfinite(k) and k > 0):
+            raise InputError(f"randomize '{text}': K must be a positive number of standard errors, "
+                             "e.g. identified:2", argument="randomize")
+        if vessel is None:
+            raise InputError("randomize identified:K needs a vessel file with an identification block "
+                             "(written by `asvctl identify`)", argument="randomize",
+                             cli_message="--randomize identified:K needs --vessel FILE written by `asvctl identify`")
+        from .model import read_vessel_file
+
+        params, ident = read_vessel_file(vessel)
+        se = (ident or {}).get("standard_errors")
+        if not isinstance(se, dict) or not all(isinstance(se.get(n), (int, float)) for n in SCALABLE[:6]):
+            raise InputError(f"{vessel} has no identification standard errors; write it with `asvctl identify`")
+        scale = {}
+        for n in SCALABLE[:6]:
+            rel = k * float(se[n]) / getattr(params, n)
+            scale[n] = (max(1.0 - rel, 0.05), 1.0 + rel)
+        return Randomization(scale, {}, f"identified:{k:g} ({vessel})")
+    data = read_json_file(Path(text), "randomisation spec", InputError)
+    return Randomization.from_dict(data, source=text)
