@@ -53,6 +53,18 @@ class Method(str, Enum):
     simulation = "simulation"
 
 
+class IdModel(str, Enum):
+    linear = "linear"
+    quadratic = "quadratic"
+    auto = "auto"
+
+
+class Measured(str, Enum):
+    auto = "auto"
+    yes = "yes"
+    no = "no"
+
+
 class Solver(str, Enum):
     sqp_rti = "sqp-rti"
     fatrop = "fatrop"
@@ -166,8 +178,10 @@ def track(
                                                             "solver, ...).")),
     horizon: Optional[int] = typer.Option(None, help=H("NMPC horizon in control steps (default: 40, i.e. 4 s).")),
     solver: Optional[Solver] = typer.Option(None, help=H("NMPC solver (default: sqp-rti).")),
-    policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for --controller drl "
-                                                       "(default: the shipped one).")),
+    policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for --controller drl, or a shipped one "
+                                                       "by name: default, simple, robust (default: default).")),
+    field_log: bool = typer.Option(False, "--field-log", help=H("Write the log as a boat would: measured states "
+                                                                "only, no disturbance columns.")),
 ) -> None:
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .evaluate import track as run_track
@@ -182,9 +196,9 @@ def track(
         _one_torch_thread()
     command = _command("track", controller=controller, trajectory=trajectory, scenario=scenario, seed=seed,
                        duration=duration, plant=plant, vessel=vessel, out=out, nmpc_config=nmpc_config,
-                       horizon=horizon, solver=solver_name, policy=policy)
+                       horizon=horizon, solver=solver_name, policy=policy, field_log=field_log or None)
     res = run_track(controller, trajectory, scenario=scenario, seed=seed, duration=duration, plant=plant,
-                    vessel=vessel, out=out, command=command, **options)
+                    vessel=vessel, out=out, command=command, field_log=field_log, **options)
     m, meta = res.metrics, res.log.meta
     title = f"asvctl track: {controller} on {trajectory} ({meta['scenario']['name']}, seed {seed})"
     heads = [("duration", "[s]"), ("mean error", "[m]"), ("RMSE", "[m]"), ("heading RMSE", "[rad]"),
@@ -207,18 +221,28 @@ def identify(
     method: Method = typer.Option(Method.simulation, help=H("equation error only, or equation error then "
                                                             "simulation error.")),
     validation_fraction: float = typer.Option(0.2, help=H("Share of each file (its end) held out for validation.")),
+    model: IdModel = typer.Option(IdModel.auto, help=H("Drag model: linear, quadratic (adds dq11..dq33), or auto "
+                                                       "(quadratic when significant and better on held-out data).")),
+    bias: bool = typer.Option(True, "--bias/--no-bias", help=H("Estimate a body-frame bias force per segment "
+                                                               "(wind, waves, an unlogged current).")),
+    max_delay: int = typer.Option(4, help=H("Largest input delay tried, in control steps.")),
+    measured: Measured = typer.Option(Measured.auto, help=H("Use u_meas, v_meas, r_meas where a log has them "
+                                                            "(auto), require them (yes), or ignore them (no).")),
 ) -> None:
-    """Least-squares fit of M and D from logs, written to a vessel file."""
+    """Least-squares fit of M and D (and what else the logs support) from logs, written to a vessel file."""
     from . import checks
     from .identify import THETA_NAMES, identify as run_identify
     from .model import save_vessel
 
     checks.output_file(out)
-    res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction)
+    res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction,
+                       model=model.value, bias=bias, max_delay=max_delay, measured=measured.value)
     save_vessel(out, res.params, res.to_dict())
-    title = f"asvctl identify ({method.value}): {sum(f['rows'] for f in res.files)} rows from {len(res.files)} file(s)"
+    title = (f"asvctl identify ({method.value}, {res.model} drag, delay {res.delay_steps} steps): "
+             f"{sum(f['rows'] for f in res.files)} rows from {len(res.files)} file(s)")
     rows = [[name, f"{est:.4g}", f"{se:.2g}", f"{eq:.4g}"]
             for name, est, se, eq in zip(THETA_NAMES, res.theta, res.stderr, res.theta_equation)]
+    rows += [[name, f"{est:.4g}", f"{se:.2g}", ""] for name, (est, se) in res.extra.items()]
     console.print(_metrics_table(title, [("parameter", ""), ("estimate", ""), ("std. error", ""),
                                          ("equation error", "")], rows))
     console.print("held-out NRMSE  " + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse.items())
@@ -353,7 +377,8 @@ def compare(
     repeats: int = typer.Option(3, help=H("Repeats; each repeat draws one disturbance/noise realisation for all "
                                           "controllers.")),
     seed: int = typer.Option(0, help=H("Base seed of the repeats.")),
-    policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for drl (default: the shipped one).")),
+    policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for drl, or a shipped one by name: "
+                                                       "default, simple, robust (default: default).")),
     plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated (true) vessel "
                                                       "(default: the --vessel).")),
     vessel: Optional[Path] = typer.Option(None, help=H("Vessel file of the model the controllers are given "
@@ -439,7 +464,9 @@ def _command(name: str, **options) -> str:
     """The resolved command line (every option that is set), recorded in run folders and logs."""
     parts = ["asvctl", name]
     for key, value in options.items():
-        if value is not None:
+        if value is True:  # a flag
+            parts.append(f"--{key.replace('_', '-')}")
+        elif value is not None and value is not False:
             parts += [f"--{key.replace('_', '-')}", str(value)]
     return " ".join(parts)
 

@@ -208,13 +208,14 @@ SCENARIOS: dict[str, Scenario] = {
         noise_std=PAPER_NOISE,
     ),
     # The paper's field day on the Charles River (Sec. V): wind "around 18 kph", waves "less than one
-    # foot"; a river current up to about 0.3 m/s. Reasoning and numbers: docs/simulator.md.
+    # foot"; a river current up to about 0.3 m/s (here a steady 0.25 m/s, direction drawn per run).
+    # Reasoning and numbers: docs/simulator.md.
     "river": Scenario(
         name="river",
         wind=Wind(speed=18 / 3.6),
         waves=Waves(force_std=0.6, moment_std=0.06, drift_max=0.5, moment_drift_max=0.05,
                     drift_intensity=2e-3, moment_drift_intensity=2e-5, w0=1.2),
-        current=Current(v_max=0.3, speed=0.2, mu=0.005, intensity=4e-5),
+        current=Current(steady=0.25),
         noise_std=PAPER_NOISE,
     ),
 }

@@ -167,13 +167,15 @@ class TrackResult:
 
 def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "sinusoid", *,
           scenario: str | Scenario = "calm", seed: int = 0, duration: float | None = None, plant=None, vessel=None,
-          out=None, command: str | None = None, **controller_options) -> TrackResult:
+          out=None, command: str | None = None, field_log: bool = False, **controller_options) -> TrackResult:
     """Run one controller on one reference trajectory (``asvctl track``); write the log to ``out`` if given.
 
     ``controller`` and ``trajectory`` are names, specs (``"sinusoid:amplitude=1.5"``,
     ``"pkg.mod:Class"``) or objects; ``controller_options`` go to :func:`make_controller`.
     ``vessel`` (a vessel file or :class:`VesselParams`) is the model the controller is given,
     ``plant`` the simulated vessel (the vessel when None). ``command`` is recorded in the log.
+    ``field_log`` writes the log as a boat would (:func:`asvctl.logs.to_field_log`): measured
+    states only, no disturbance columns; the returned log and metrics keep the true state.
     """
     from . import checks
     from .controllers import make_controller
@@ -198,7 +200,10 @@ def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "
     if command:
         log.meta["command"] = command
     if out is not None:
-        write_log(out, log.data, log.meta)
+        from .logs import to_field_log
+
+        written = to_field_log(log) if field_log else log
+        write_log(out, written.data, written.meta)
     return TrackResult(log, metrics(log.data), out)
 
 

@@ -1,28 +1,36 @@
-"""Least-squares identification of M and D from Parquet logs (SPEC §7).
+"""Least-squares identification of M and D from Parquet logs (SPEC §7, §13).
 
-Unknowns ``theta = (m11, m22, m33, d11, d22, d33)``; ``a``, ``b`` (hence B) are
-known. Two stages:
+Unknowns ``theta = (m11, m22, m33, d11, d22, d33)``, with ``model="quadratic"`` also the
+quadratic drags ``(dq11, dq22, dq33)``, and, when the logs reverse the thrusters enough, the
+reverse-thrust efficiency ``e``; ``a``, ``b`` (hence B) are known. Two stages:
 
-1. **Equation error.** Velocities are differentiated with a Savitzky–Golay
-   filter, and every other signal (velocities, their products, the thrust
-   force) is passed through the *same* smoothing filter, so the linear model
-   ``M nu_dot + C(nu) nu_r + D nu_r = B f`` stays consistent after filtering.
-   The model is linear in theta: one linear least-squares solve.
-2. **Simulation error** (``method="simulation"``, default). The body-velocity
-   model is simulated (RK4, thrust held per step) over short segments, each
-   started from the smoothed logged velocity (multiple shooting), and
-   ``scipy.optimize.least_squares(method="trf")`` minimises the velocity error
-   with bounds theta > 0, starting from stage 1.
+1. **Equation error.** Velocities are differentiated with a Savitzky–Golay filter, and every
+   other signal is passed through the *same* smoothing filter, so the model
+   ``M nu_dot + C(nu) nu_r + D nu_r (+ Dq |nu_r| nu_r) = B (f+ + e f-) + b_s`` stays consistent
+   after filtering. It is linear in the unknowns: one least-squares solve. ``b_s`` is a
+   constant body-frame **bias force per segment** (``bias=True``): what wind, waves and an
+   unlogged current add slowly; it is projected out (every regressor demeaned within its segment).
+2. **Simulation error** (``method="simulation"``, default). The body-velocity model is simulated
+   (RK4, thrust held per step) over the segments, each from its own estimated initial velocity and
+   with its own bias force (multiple shooting), and ``scipy.optimize.least_squares`` minimises the
+   velocity error, starting from stage 1.
 
-Each file is its own set of segments: nothing is differentiated or simulated
-across a file boundary or a gap in ``t``. The last ``validation_fraction`` of
-each file is held out for the normalised RMSE per channel.
+The input delay (actuation plus measurement delay, whole steps 0..``max_delay``) is chosen by the
+stage-1 residual. Standard errors are **cluster-robust** (sandwich with the segments as clusters),
+so residuals correlated in time within a segment (waves, a slowly changing wind) do not make them
+too small. A vessel log from ``asvctl track`` uses its measured columns ``u_meas, v_meas,
+r_meas`` when present (``measured="auto"``), as a boat's log would.
+
+Each file is its own set of segments: nothing is differentiated or simulated across a file
+boundary or a gap in ``t``. The last ``validation_fraction`` of each file is held out for the
+normalised RMSE per channel; ``model="auto"`` keeps quadratic drag only when it is significant
+and lowers that.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -33,10 +41,15 @@ from .logs import IDENTIFY_REQUIRED, read_log
 from .model import VesselParams, body_rhs, rk4
 
 THETA_NAMES = ("m11", "m22", "m33", "d11", "d22", "d33")
+QUAD_NAMES = ("dq11", "dq22", "dq33")
 CHANNELS = ("u", "v", "r")
 MIN_ROWS = 300  # 30 s at 10 Hz for estimation
 MAX_CONDITION = 1e4
 POOR_NRMSE = 0.3  # held-out NRMSE above which the fit is reported as poor (good fits of noisy logs here: below 0.2)
+MODELS = ("linear", "quadratic", "auto")
+REVERSE_MIN_SHARE = 0.1  # reverse efficiency is estimated when reverse thrust carries this share of |f|
+EXACT_RESIDUAL = 1e-6  # relative stage-1 residual below which the data are noise-free and stage 2 is skipped
+QUAD_GAIN = 0.01  # model="auto": quadratic drag kept when significant and it lowers the worst held-out NRMSE by 1 %
 
 
 @dataclass
@@ -56,15 +69,18 @@ class IdentificationResult:
     Attributes
     ----------
     params : VesselParams
-        The identified vessel (a, b, f_max as given).
+        The identified vessel (a, b, f_max as given; quadratic drag, reverse efficiency and the
+        input delay, as ``actuation_delay``, where estimated).
     theta, stderr : ndarray (6,)
-        Estimates and their standard errors, in ``THETA_NAMES`` order.
+        M and D estimates and their (cluster-robust) standard errors, in ``THETA_NAMES`` order.
     theta_equation : ndarray (6,)
         The equation-error (stage 1) estimate.
+    extra : dict
+        The other estimates with their standard errors: ``dq11..dq33``, ``reverse_efficiency``.
     nrmse : dict
         Held-out normalised RMSE (RMSE / std of the channel) of the simulated u, v, r.
     condition_number : float
-        Of the column-scaled equation-error regressor.
+        Of the column-scaled equation-error regressor (bias projected out).
     """
 
     params: VesselParams
@@ -76,12 +92,24 @@ class IdentificationResult:
     method: str
     files: list[dict[str, Any]]
     notes: list[str] = field(default_factory=list)
+    extra: dict[str, tuple[float, float]] = field(default_factory=dict)
+    model: str = "linear"
+    delay_steps: int = 0
+    bias: bool = True
+    measured: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "method": self.method,
+            "model": self.model,
+            "bias_per_segment": self.bias,
+            "measured_columns": self.measured,
+            "delay_steps": self.delay_steps,
             "estimates": dict(zip(THETA_NAMES, map(float, self.theta))),
             "standard_errors": dict(zip(THETA_NAMES, map(float, self.stderr))),
+            "standard_errors_kind": "cluster-robust (segments as clusters)",
+            "extra_estimates": {k: {"estimate": float(v), "standard_error": float(se)}
+                                for k, (v, se) in self.extra.items()},
             "equation_error_estimates": dict(zip(THETA_NAMES, map(float, self.theta_equation))),
             "validation_nrmse": self.nrmse,
             "condition_number": self.condition_number,
@@ -100,9 +128,14 @@ def _split(t: np.ndarray) -> list[slice]:
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
-def load_pieces(paths: Sequence[str | Path], validation_fraction: float):
-    """Read logs and split them into estimation and validation pieces (all logs at one sample interval)."""
+def load_pieces(paths: Sequence[str | Path], validation_fraction: float, measured: str = "auto"):
+    """Read logs and split them into estimation and validation pieces (all logs at one sample interval).
+
+    ``measured``: ``auto`` takes ``u_meas, v_meas, r_meas`` in place of ``u, v, r`` where a log has
+    them (a simulated log's measurement, what a boat logs), ``yes`` requires them, ``no`` ignores them.
+    """
     est, val, files, notes = [], [], [], []
+    used_meas = False
     have_current = []
     intervals: dict[str, float] = {}
     for path in paths:
@@ -118,7 +151,15 @@ def load_pieces(paths: Sequence[str | Path], validation_fraction: float):
         cur_cols = "current_u" in df and "current_v" in df
         have_current.append(cur_cols)
         t = df["t"].to_numpy(float)
-        nu = df[["u", "v", "r"]].to_numpy(float)
+        has_meas = all(c in df for c in ("u_meas", "v_meas", "r_meas"))
+        if measured == "yes" and not has_meas:
+            raise InputError(f"{path}: no measured columns u_meas, v_meas, r_meas; identify with measured='no' "
+                             "(its u, v, r are then taken as measured)",
+                             cli_message=f"{path}: no measured columns u_meas, v_meas, r_meas; drop --measured "
+                                         "(its u, v, r are then taken as measured)")
+        use = has_meas and measured != "no"
+        used_meas = used_meas or use
+        nu = df[["u_meas", "v_meas", "r_meas"] if use else ["u", "v", "r"]].to_numpy(float)
         f = df[["f1", "f2", "f3", "f4"]].to_numpy(float)
         cur = df[["current_u", "current_v"]].to_numpy(float) if cur_cols else None
         files.append({"path": str(path), "rows": int(len(df))})
@@ -137,65 +178,212 @@ def load_pieces(paths: Sequence[str | Path], validation_fraction: float):
         notes.append("no current_u/current_v columns: still water assumed (nu_r = nu)")
     elif not all(have_current):
         notes.append("current columns in some files only: still water assumed for the others")
-    return est, val, files, notes
+    if used_meas:
+        notes.append("measured velocities (u_meas, v_meas, r_meas) used, as a boat logs them")
+    return est, val, files, notes, used_meas
 
 
-def _regressors(pc: Piece, p: VesselParams, window: int):
-    """Filtered equation-error rows: returns (A (3n, 6), y (3n,)) for theta in THETA_NAMES order."""
+
+def _smooth_fn(n: int, window: int):
     from scipy.signal import savgol_filter
 
-    n = len(pc.t)
     w = min(window, n if n % 2 else n - 1)
     order = min(3, w - 1)
-    h = float(np.median(np.diff(pc.t)))
-    sm = lambda x: savgol_filter(x, w, order, axis=0)  # noqa: E731
-    acc = savgol_filter(pc.nu, w, order, deriv=1, delta=h, axis=0)
-    u, v, r = pc.nu.T
-    cu, cv = (pc.cur.T if pc.cur is not None else (0.0, 0.0))
-    ur, vr = u - cu, v - cv
-    # thrust is held over [t_k, t_k+1): the force at sample k is the mean of the two sides
-    f = pc.f.copy()
-    f[1:] = 0.5 * (pc.f[1:] + pc.f[:-1])
-    X = f[:, 0] + f[:, 1]
-    Y = f[:, 2] + f[:, 3]
-    N = 0.5 * p.a * (f[:, 0] - f[:, 1]) + 0.5 * p.b * (f[:, 2] - f[:, 3])
-    z = np.zeros(n)
-    # X: m11 u' - m22 v r + d11 ur = X ;  Y: m22 v' + m11 u r + d22 vr = Y
-    # N: m33 r' + m22 v ur - m11 u vr + d33 r = N
-    ax = np.column_stack([acc[:, 0], -sm(v * r), z, sm(ur), z, z])
-    ay = np.column_stack([sm(u * r), acc[:, 1], z, z, sm(vr), z])
-    an = np.column_stack([-sm(u * vr), sm(v * ur), acc[:, 2], z, z, sm(r)])
-    # trim the filter's edge transients
-    k = w // 2
-    keep = slice(k, n - k) if n > 2 * k + 2 else slice(0, n)
-    return [a[keep] for a in (ax, ay, an)], [sm(x)[keep] for x in (X, Y, N)]
+    return w, order, (lambda x: savgol_filter(x, w, order, axis=0))
 
 
-def _simulate(theta: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams) -> np.ndarray:
-    """Simulate all segments at once: returns velocities (L, S, 3) for L steps of S segments."""
-    q = p.with_theta(theta)
-    nu0, tau, cur, h = segs["nu0"], segs["tau"], segs["cur"], segs["h"]
+def _shift(pc: Piece, delay: int) -> Piece:
+    """The piece with the thrust ``delay`` steps earlier than the velocities it drives."""
+    if delay == 0:
+        return pc
+    return Piece(pc.t[delay:], pc.nu[delay:], pc.f[:-delay], None if pc.cur is None else pc.cur[delay:])
+
+
+def _forces(f: np.ndarray, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """Body force of the forward and of the reverse parts of the thrusts: (n, 3) each."""
+    def tau(g):
+        return np.column_stack([g[:, 0] + g[:, 1], g[:, 2] + g[:, 3],
+                                0.5 * a * (g[:, 0] - g[:, 1]) + 0.5 * b * (g[:, 2] - g[:, 3])])
+    return tau(np.clip(f, 0, None)), tau(np.clip(f, None, 0))
+
+
+@dataclass
+class _Design:
+    """Stage-1 rows of all pieces: per channel, regressors (n, P) and target (n,), and the segment of each row."""
+
+    A: list[np.ndarray]
+    y: list[np.ndarray]
+    seg: list[np.ndarray]
+    names: list[str]
+
+
+def _design(pieces: list[Piece], p: VesselParams, window: int, seg_len: int, quadratic: bool,
+            reverse: bool) -> _Design:
+    """Filtered equation-error rows for the unknowns in ``names`` order (theta, dq, e)."""
+    from scipy.signal import savgol_filter
+
+    names = list(THETA_NAMES) + (list(QUAD_NAMES) if quadratic else []) + (["reverse_efficiency"] if reverse else [])
+    A = [[], [], []]
+    Y = [[], [], []]
+    S = [[], [], []]
+    seg0 = 0
+    for pc in pieces:
+        n = len(pc.t)
+        w, order, sm = _smooth_fn(n, window)
+        h = float(np.median(np.diff(pc.t)))
+        acc = savgol_filter(pc.nu, w, order, deriv=1, delta=h, axis=0)
+        u, v, r = pc.nu.T
+        cu, cv = (pc.cur.T if pc.cur is not None else (0.0, 0.0))
+        ur, vr = u - cu, v - cv
+        f = pc.f.copy()  # thrust held over [t_k, t_k+1): the force at sample k is the mean of the two sides
+        f[1:] = 0.5 * (pc.f[1:] + pc.f[:-1])
+        pos, neg = _forces(f, p.a, p.b)
+        z = np.zeros(n)
+        # X: m11 u' - m22 v r + d11 ur + dq11 |ur| ur - e X- = X+ ;  Y and N alike (C(nu) as in model.body_rhs)
+        cols = [[acc[:, 0], -sm(v * r), z, sm(ur), z, z], [sm(u * r), acc[:, 1], z, z, sm(vr), z],
+                [-sm(u * vr), sm(v * ur), acc[:, 2], z, z, sm(r)]]
+        if quadratic:
+            q = [sm(np.abs(ur) * ur), sm(np.abs(vr) * vr), sm(np.abs(r) * r)]
+            for i in range(3):
+                cols[i] += [q[i] if j == i else z for j in range(3)]
+        if reverse:
+            for i in range(3):
+                cols[i].append(-sm(neg[:, i]))
+        k = w // 2
+        keep = slice(k, n - k) if n > 2 * k + 2 else slice(0, n)
+        idx = np.arange(n)[keep]
+        seg = seg0 + idx // seg_len
+        seg0 = int(seg.max()) + 1 if idx.size else seg0
+        for i in range(3):
+            A[i].append(np.column_stack(cols[i])[keep])
+            Y[i].append(sm(pos[:, i])[keep] if reverse else sm(pos[:, i] + neg[:, i])[keep])
+            S[i].append(seg)
+    return _Design([np.concatenate(a) for a in A], [np.concatenate(y) for y in Y],
+                   [np.concatenate(s) for s in S], names)
+
+
+def _input_delay(pieces: list[Piece], p: VesselParams, window: int, max_delay: int) -> int:
+    """The input delay [steps] at which the body force best correlates with the acceleration it causes.
+
+    ``M nu_dot = B f - ...``: the acceleration answers the thrust at once, so the lag of the largest
+    cross-correlation between the (smoothed) thrust force and the differentiated velocity is the
+    delay between a logged thrust and its effect (actuation plus measurement delay, plus most of a
+    thrust lag). Robust to measurement noise, unlike the equation-error residual.
+    """
+    from scipy.signal import savgol_filter
+
+    score = np.zeros(max_delay + 1)
+    for pc in pieces:
+        n = len(pc.t)
+        if n < 4 * (max_delay + 1) + 15:
+            continue
+        w, order, sm = _smooth_fn(n, window)
+        acc = savgol_filter(pc.nu, w, order, deriv=1, delta=float(np.median(np.diff(pc.t))), axis=0)
+        pos, neg = _forces(pc.f, p.a, p.b)
+        tau = sm(pos + neg)
+        for d in range(max_delay + 1):
+            for i in range(3):
+                a, t_ = acc[d:, i], tau[:n - d, i]
+                if a.std() > 0 and t_.std() > 0:
+                    score[d] += len(a) * float(np.corrcoef(a, t_)[0, 1])
+    return int(np.argmax(score))
+
+
+def _delay_by_simulation(pieces, candidates, p: VesselParams, window: int, seg_len: int, quadratic: bool,
+                         reverse: bool, n_segments: int = 16) -> int:
+    """The candidate delay with the smallest simulation error on the first ``n_segments`` segments.
+
+    A thrust lag smears the cross-correlation peak, and the best whole-step delay for a plant with
+    lag lies beyond it; the simulation error (stage 2 without bias, on a subset) tells them apart.
+    """
+    best, best_cost = candidates[0], math.inf
+    for d in candidates:
+        pcs = [_shift(pc, d) for pc in pieces if len(pc.t) - d >= 15]
+        design = _design(pcs, p, window, seg_len, quadratic=quadratic, reverse=reverse)
+        x0 = _equation_error(design, False)[0]
+        if not np.all(x0[:6] > 0):
+            continue
+        x0 = np.array([max(v, 0.0) if n in QUAD_NAMES else v for n, v in zip(design.names, x0)])
+        segs = _segments(pcs, seg_len, window, p.a, p.b)
+        if segs is None:
+            continue
+        keep = min(n_segments, segs["nu0"].shape[0])
+        sub = {k: (v[:keep] if k in ("nu0", "bias") else v[:, :, :keep] if k in ("tau_pos", "tau_neg")
+                   else v[:, :keep] if k in ("meas", "h") else v[:, :, :keep] if (k == "cur" and v is not None)
+                   else v) for k, v in segs.items()}
+        x, _, cost = _simulation_error(x0, design.names, sub, p, bias=False, with_cost=True)
+        if cost < best_cost:
+            best, best_cost = d, cost
+    return best
+
+
+def _demean(x: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """``x`` minus its mean within each segment (projects out one constant per segment)."""
+    count = np.bincount(seg)
+    count = np.where(count > 0, count, 1)
+    if x.ndim == 1:
+        return x - (np.bincount(seg, x) / count)[seg]
+    means = np.stack([np.bincount(seg, x[:, j]) for j in range(x.shape[1])], axis=1) / count[:, None]
+    return x - means[seg]
+
+
+def _equation_error(d: _Design, bias: bool):
+    """Stage 1: weighted least squares over the three channels; returns (x, se, cond, residual RMS, scale)."""
+    wts = [1.0 / max(np.sqrt(np.mean(yi ** 2)), 1e-12) for yi in d.y]
+    A = [(_demean(a, s) if bias else a) * w for a, s, w in zip(d.A, d.seg, wts)]
+    y = [(_demean(yi, s) if bias else yi) * w for yi, s, w in zip(d.y, d.seg, wts)]
+    Aw, yw = np.concatenate(A), np.concatenate(y)
+    scale = np.linalg.norm(Aw, axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    As = Aw / scale
+    sv = np.linalg.svd(As[:, :6], compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 1e-300 else math.inf
+    coef = np.linalg.lstsq(As, yw, rcond=None)[0]
+    res = yw - As @ coef
+    clusters = np.concatenate(d.seg)
+    se = _cluster_se(As, res, clusters) / scale
+    return coef / scale, se, cond, float(np.sqrt(np.mean(res ** 2))), As
+
+
+def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray, bread: np.ndarray | None = None) -> np.ndarray:
+    """Cluster-robust (sandwich) standard errors of a least-squares fit with Jacobian ``J`` and residuals ``res``."""
+    if bread is None:
+        bread = np.linalg.pinv(J.T @ J)
+    g = J * res[:, None]
+    meat_rows = np.zeros((int(clusters.max()) + 1, J.shape[1]))
+    np.add.at(meat_rows, clusters, g)
+    G = len(np.unique(clusters))
+    meat = meat_rows.T @ meat_rows * (G / max(G - 1, 1))  # small-sample factor
+    cov = bread @ meat @ bread
+    return np.sqrt(np.clip(np.diag(cov), 0, None))
+
+
+def _simulate(x: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams, names: list[str]) -> np.ndarray:
+    """Simulate all segments at once: velocities (L, S, 3) for L steps of S segments."""
+    vals = dict(zip(names, x))
+    q = replace(p.with_theta([vals[n] for n in THETA_NAMES]), **{n: vals[n] for n in QUAD_NAMES if n in vals})
+    e = vals.get("reverse_efficiency", 1.0)
+    tau = segs["tau_pos"] + e * segs["tau_neg"] + segs["bias"][None, :, :].transpose(0, 2, 1)
+    nu0, cur, h = segs["nu0"], segs["cur"], segs["h"]
     L = tau.shape[0]
-    x = [nu0[:, 0], nu0[:, 1], nu0[:, 2]]
+    y = [nu0[:, 0], nu0[:, 1], nu0[:, 2]]
     out = np.empty((L, nu0.shape[0], 3))
     for k in range(L):
-        out[k, :, 0], out[k, :, 1], out[k, :, 2] = x
+        out[k, :, 0], out[k, :, 1], out[k, :, 2] = y
         tk = tau[k]
         c = None if cur is None else cur[k]
-        x = rk4(x, h[k], tk, tk, tk, c, q, np, deriv=body_rhs)
+        y = rk4(y, h[k], tk, tk, tk, c, q, np, deriv=body_rhs)
     return out
 
 
 def _segments(pieces: list[Piece], length: int, window: int, a: float, b: float) -> dict[str, np.ndarray] | None:
     """Cut pieces into equal segments of ``length`` steps for the batched simulation."""
-    from scipy.signal import savgol_filter
-
     nu0, f, cur, meas, h = [], [], [], [], []
     any_cur = any(pc.cur is not None for pc in pieces)
     for pc in pieces:
         n = len(pc.t)
-        w = min(window, n if n % 2 else n - 1)
-        smooth = savgol_filter(pc.nu, w, min(3, w - 1), axis=0)
+        _, _, sm = _smooth_fn(n, window)
+        smooth = sm(pc.nu)
         dt = np.diff(pc.t)
         # the body-frame current turns with the vessel within a step: use the step's mean
         cur_mid = None if pc.cur is None else np.concatenate([0.5 * (pc.cur[1:] + pc.cur[:-1]), pc.cur[-1:]])
@@ -203,26 +391,93 @@ def _segments(pieces: list[Piece], length: int, window: int, a: float, b: float)
             sl = slice(s, s + length)
             nu0.append(smooth[s])
             f.append(pc.f[sl])
-            c = cur_mid[sl] if cur_mid is not None else np.zeros((length, 2))
-            cur.append(c)
+            cur.append(cur_mid[sl] if cur_mid is not None else np.zeros((length, 2)))
             meas.append(pc.nu[sl])
             h.append(dt[sl])
     if not nu0:
         return None
-    hh = np.stack(h, axis=1)  # (L, S)
-    ff = np.stack(f, axis=0).transpose(1, 0, 2)  # (L, S, 4)
-    # thrust force per step, (L, 3, S): a and b are known, so this is fixed for the whole fit
-    tau = np.stack([ff[..., 0] + ff[..., 1], ff[..., 2] + ff[..., 3],
-                    0.5 * a * (ff[..., 0] - ff[..., 1]) + 0.5 * b * (ff[..., 2] - ff[..., 3])], axis=1)
-    return {"nu0": np.array(nu0), "tau": tau,
+    ff = np.stack(f, axis=0)  # (S, L, 4)
+    S, L = ff.shape[:2]
+    pos, neg = _forces(ff.reshape(-1, 4), a, b)
+    to_lcs = lambda x: x.reshape(S, L, 3).transpose(1, 2, 0)  # noqa: E731  (L, 3, S)
+    return {"nu0": np.array(nu0), "tau_pos": to_lcs(pos), "tau_neg": to_lcs(neg), "bias": np.zeros((S, 3)),
             "cur": np.stack(cur, axis=0).transpose(1, 2, 0) if any_cur else None,
-            "meas": np.stack(meas, axis=0).transpose(1, 0, 2), "h": hh}
+            "meas": np.stack(meas, axis=0).transpose(1, 0, 2), "h": np.stack(h, axis=1)}
+
+
+def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarray], base: VesselParams, bias: bool,
+                      with_cost: bool = False):
+    """Stage 2: fit the unknowns, every segment's initial velocity (and bias force) to the logged velocities.
+
+    Estimating the initial states (true multiple shooting) and the biases keeps the residuals close
+    to white; the standard errors are cluster-robust over segments all the same.
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import coo_matrix
+
+    meas = segs["meas"]
+    L, S, _ = meas.shape
+    P = len(names)
+    nb = 3 if bias else 0
+    sd = meas.reshape(-1, 3).std(0)
+    sd = np.where(sd > 0, sd, 1.0)
+
+    def unpack(x):
+        segs["nu0"] = x[P:P + 3 * S].reshape(S, 3)
+        segs["bias"] = x[P + 3 * S:].reshape(S, 3) if bias else np.zeros((S, 3))
+
+    def resid(x):
+        unpack(x)
+        return ((_simulate(x[:P], segs, base, names) - meas) / sd).ravel()
+
+    # residual (k, s, c) depends on the unknowns and on segment s's initial states (and bias)
+    k, s_, c, j = np.meshgrid(np.arange(L), np.arange(S), np.arange(3), np.arange(3), indexing="ij")
+    rows = ((k * S + s_) * 3 + c).ravel()
+    m = L * S * 3
+    r_all = [rows, np.repeat(np.arange(m), P)]
+    c_all = [(P + s_ * 3 + j).ravel(), np.tile(np.arange(P), m)]
+    if bias:
+        r_all.append(rows)
+        c_all.append((P + 3 * S + s_ * 3 + j).ravel())
+    rr, cc = np.concatenate(r_all), np.concatenate(c_all)
+    n_x = P + 3 * S + nb * S
+    sparsity = coo_matrix((np.ones(rr.size), (rr, cc)), shape=(m, n_x)).tocsr()
+    x_init = np.concatenate([x0, segs["nu0"].ravel(), np.zeros(nb * S)])
+    lower = np.concatenate([np.where(np.array(names) == "reverse_efficiency", 0.05, 0.0) + 1e-9 * np.abs(x0),
+                            np.full(3 * S + nb * S, -np.inf)])
+    upper = np.concatenate([np.where(np.array(names) == "reverse_efficiency", 1.0, np.inf),
+                            np.full(3 * S + nb * S, np.inf)])
+    x_init[:P] = np.clip(x_init[:P], lower[:P] + 1e-9, upper[:P])
+    sol = least_squares(resid, x_init, method="trf", bounds=(lower, upper), jac_sparsity=sparsity,
+                        x_scale="jac", tr_solver="lsmr")
+    unpack(sol.x)
+    J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else sol.jac
+    clusters = np.broadcast_to(np.arange(S)[None, :, None], (L, S, 3)).ravel()
+    se = _cluster_se(J, sol.fun, clusters)
+    if with_cost:
+        return sol.x[:P], se[:P], float(np.mean(sol.fun ** 2))
+    return sol.x[:P], se[:P]
+
+
+def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: int) -> dict[str, float]:
+    """Held-out NRMSE of the identified vessel, simulated from each segment's start (no bias, no fitting)."""
+    segs = _segments(pieces, seg_len, window, params.a, params.b)
+    if segs is None:
+        segs = _segments(pieces, min(len(pc.t) for pc in pieces) - 1, window, params.a, params.b)
+    names = list(THETA_NAMES) + list(QUAD_NAMES) + ["reverse_efficiency"]
+    x = np.array([*params.theta, params.dq11, params.dq22, params.dq33, params.reverse_efficiency])
+    sim = _simulate(x, segs, params, names)
+    err = (sim - segs["meas"]).reshape(-1, 3)
+    sd = segs["meas"].reshape(-1, 3).std(0)
+    return {c: float(np.sqrt(np.mean(err[:, i] ** 2)) / sd[i]) if sd[i] > 0 else math.nan
+            for i, c in enumerate(CHANNELS)}
 
 
 def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f_max: float = 6.0,
              method: str = "simulation", validation_fraction: float = 0.2, segment_s: float = 10.0,
-             window: int = 15) -> IdentificationResult:
-    """Identify ``(m11, m22, m33, d11, d22, d33)`` from Parquet logs.
+             window: int = 15, model: str = "auto", bias: bool = True, max_delay: int = 4,
+             measured: str = "auto") -> IdentificationResult:
+    """Identify M and D (and what else the data supports) from Parquet logs.
 
     Parameters
     ----------
@@ -231,8 +486,13 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     f_max : thrust limit written into the vessel [N]
     method : ``"equation"`` (stage 1 only) or ``"simulation"`` (stage 1 then 2)
     validation_fraction : share of each file (its end) held out for validation
-    segment_s : length of the simulation-error segments [s]
+    segment_s : length of the segments [s] (simulation error, bias force, error clusters)
     window : Savitzky–Golay window [samples], odd
+    model : ``"linear"``, ``"quadratic"`` (adds dq11..dq33) or ``"auto"`` (quadratic when a dq is
+        over twice its standard error and the stage-1 fit lowers the held-out NRMSE by 1 %)
+    bias : estimate a body-frame bias force per segment
+    max_delay : largest input delay [steps] tried
+    measured : ``"auto"`` (``u_meas, v_meas, r_meas`` when a log has them), ``"yes"`` or ``"no"``
 
     Raises
     ------
@@ -242,113 +502,95 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     from . import checks
 
     if method not in ("equation", "simulation"):
-        raise InputError(f"unknown method '{method}'; use equation or simulation")
+        raise InputError(f"unknown method '{method}'; use equation or simulation", argument="method")
+    if model not in MODELS:
+        raise InputError(f"unknown model '{model}'; use one of {', '.join(MODELS)}", argument="model")
+    if measured not in ("auto", "yes", "no"):
+        raise InputError(f"measured must be auto, yes or no, got {measured!r}", argument="measured")
     checks.number("a", a, low=0.0, low_open=True, high=100.0)
     checks.number("b", b, low=0.0, low_open=True, high=100.0)
     checks.number("f_max", f_max, low=0.0, low_open=True, high=1e6)
+    checks.integer("max_delay", max_delay, low=0, high=20)
+    checks.number("segment_s", segment_s, low=1.0, high=3600.0, unit="s")
     if not 0 <= validation_fraction < 0.9:
         raise InputError(f"validation_fraction must be in [0, 0.9), got {validation_fraction:g}",
                          argument="validation_fraction")
     if not paths:
         raise InputError("no log files given; pass one or more Parquet logs")
     base = VesselParams(a=a, b=b, f_max=f_max)
-    est, val, files, notes = load_pieces(paths, validation_fraction)
+    est, val, files, notes, used_meas = load_pieces(paths, validation_fraction, measured)
     rows = sum(len(pc.t) for pc in est)
     if rows < MIN_ROWS:
         raise IdentificationError(f"too little data: {rows} usable rows for estimation, need at least {MIN_ROWS} "
                                   f"({MIN_ROWS / 10:.0f} s at 10 Hz); log a longer run")
-    # ---- stage 1: equation error ------------------------------------------------
-    blocks = [_regressors(pc, base, window) for pc in est]
-    A = [np.concatenate([bl[0][i] for bl in blocks]) for i in range(3)]
-    y = [np.concatenate([bl[1][i] for bl in blocks]) for i in range(3)]
-    # weight each channel by the size of its input, so the three equations count alike
-    wts = [1.0 / max(np.sqrt(np.mean(yi ** 2)), 1e-12) for yi in y]
-    Aw = np.concatenate([Ai * wi for Ai, wi in zip(A, wts)])
-    yw = np.concatenate([yi * wi for yi, wi in zip(y, wts)])
-    scale = np.linalg.norm(Aw, axis=0)
-    scale = np.where(scale > 0, scale, 1.0)
-    As = Aw / scale
-    sv = np.linalg.svd(As, compute_uv=False)
-    cond = float(sv[0] / sv[-1]) if sv[-1] > 1e-300 else math.inf
-    _check_excitation(y, f_max, cond)
+    h = float(np.median(np.diff(est[0].t)))
+    seg_len = max(10, int(round(segment_s / h)))
+    f_all = np.concatenate([pc.f for pc in est])
+    reverse = bool(np.abs(np.clip(f_all, None, 0)).sum() >= REVERSE_MIN_SHARE * np.abs(f_all).sum())
+    # ---- stage 1: equation error, for each input delay; the smallest residual wins --------------
+    quadratic = model != "linear"
+    delay = _input_delay(est, base, window, max_delay)
+    if 0 < delay < max_delay:  # a delay (and maybe a lag) is in the data: the simulation error decides how much
+        delay = _delay_by_simulation(est, range(delay, max_delay + 1), base, window, seg_len, quadratic, reverse)
+    design = _design([_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15], base, window, seg_len,
+                     quadratic=quadratic, reverse=reverse)
+    fits = {delay: (design, _equation_error(design, bias))}
+    design, (x_eq, se_eq, cond, res_rms, As) = fits[delay]
+    _check_excitation(design.y, f_max, cond)
     if cond > MAX_CONDITION:
-        _, _, vt = np.linalg.svd(As)
+        _, _, vt = np.linalg.svd(As[:, :6])
         weak = [THETA_NAMES[i] for i in np.flatnonzero(np.abs(vt[-1]) > 0.3)]
         raise IdentificationError(f"too little excitation: {', '.join(weak)} cannot be identified "
                                   f"(condition number {cond:.3g}); log a run that excites surge, sway and yaw "
                                   "(e.g. asvctl track --controller excitation)")
-    theta_eq = np.linalg.lstsq(As, yw, rcond=None)[0] / scale
-    if np.any(theta_eq <= 0):
-        bad = [THETA_NAMES[i] for i in np.flatnonzero(theta_eq <= 0)]
+    if np.any(x_eq[:6] <= 0):
+        bad = [THETA_NAMES[i] for i in np.flatnonzero(x_eq[:6] <= 0)]
         raise IdentificationError(f"equation-error fit gave non-positive {', '.join(bad)}; "
                                   "the data do not fit the model (check units, thruster order f1..f4 and a, b)")
-    theta, stderr = theta_eq, _ls_stderr(As, yw, scale)
-    seg_len = max(10, int(round(segment_s / float(np.median(np.diff(est[0].t))))))
-    segs = _segments(est, seg_len, window, base.a, base.b)
-    if method == "simulation" and segs is not None:
-        theta, stderr = _simulation_error(theta_eq, segs, base)
+    names = design.names
+    x_eq = np.array([max(v, 0.0) if n in QUAD_NAMES else v for n, v in zip(names, x_eq)])
+    if delay:
+        notes.append(f"input delay: {delay} step(s) ({delay * h:g} s) between a logged thrust and the velocity "
+                     "it drives (actuation plus measurement delay)")
+    est_d = [_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15]
+    val_d = [_shift(pc, delay) for pc in val if len(pc.t) - delay >= 15] or est_d
+
+    def vessel(xv, nm):
+        vals = dict(zip(nm, xv))
+        extra = {n: float(vals[n]) for n in QUAD_NAMES if n in vals}
+        if "reverse_efficiency" in vals:
+            extra["reverse_efficiency"] = float(min(max(vals["reverse_efficiency"], 0.05), 1.0))
+        return replace(base.with_theta(xv[:6]), actuation_delay=delay, **extra)
+
+    chosen = "quadratic" if quadratic else "linear"
+    if model == "auto":  # quadratic drag only when it is significant and the held-out data ask for it
+        significant = any(x_eq[names.index(n)] > 2 * se_eq[names.index(n)] for n in QUAD_NAMES)
+        design_l = _design(est_d, base, window, seg_len, quadratic=False, reverse=reverse)
+        xl, sel, *_ = _equation_error(design_l, bias)
+        better = max(_validate(vessel(x_eq, names), val_d, seg_len, window).values()) < \
+            (1 - QUAD_GAIN) * max(_validate(vessel(xl, design_l.names), val_d, seg_len, window).values())
+        if not (significant and better):
+            chosen, names, x_eq, se_eq = "linear", design_l.names, xl, sel
+    # ---- stage 2: simulation error ----------------------------------------------------------------
+    x, se = x_eq, se_eq
+    segs = _segments(est_d, seg_len, window, a, b)
+    if method == "simulation" and segs is not None and res_rms < EXACT_RESIDUAL:
+        notes.append("noise-free data: the equation-error fit is exact (relative residual "
+                     f"{res_rms:.1e}); the simulation-error stage is skipped")
+    elif method == "simulation" and segs is not None:
+        x, se = _simulation_error(x_eq, names, segs, base, bias)
     elif method == "simulation":
         notes.append(f"no piece is longer than one {segment_s:g} s segment: equation-error estimate only")
-    params = base.with_theta(theta)
-    nrmse = _validate(params, val or est, seg_len, window)
+    params = vessel(x, names)
+    nrmse = _validate(params, val_d, seg_len, window)
+    extra = {n: (float(v), float(e)) for n, v, e in zip(names, x, se) if n not in THETA_NAMES}
     worst = max(nrmse, key=lambda c: -1.0 if math.isnan(nrmse[c]) else nrmse[c])
     if nrmse[worst] > POOR_NRMSE:
         notes.append(f"warning: poor held-out fit ({worst} NRMSE {nrmse[worst]:.2f} > {POOR_NRMSE:g}); the model "
-                     "does not explain the data: check the lever arms a and b, the thruster order f1..f4, and unmodelled "
-                     "disturbances (wind, waves, current) in the logs")
-    return IdentificationResult(params, theta, stderr, theta_eq, nrmse, cond, method, files, notes)
-
-
-def _simulation_error(theta0: np.ndarray, segs: dict[str, np.ndarray], base: VesselParams):
-    """Stage 2: fit theta and every segment's initial velocity to the logged velocities.
-
-    Estimating the initial states too (true multiple shooting) keeps the
-    residuals white under measurement noise, so the Jacobian's standard errors
-    mean what they say; the sparsity of the Jacobian keeps it cheap.
-    """
-    from scipy.optimize import least_squares
-    from scipy.sparse import coo_matrix
-
-    meas = segs["meas"]
-    L, S, _ = meas.shape
-    sd = meas.reshape(-1, 3).std(0)
-    sd = np.where(sd > 0, sd, 1.0)
-
-    def resid(x):
-        segs["nu0"] = x[6:].reshape(S, 3)
-        return ((_simulate(x[:6], segs, base) - meas) / sd).ravel()
-
-    # residual (k, s, c) depends on theta and on segment s's three initial states
-    k, s_, c, j = np.meshgrid(np.arange(L), np.arange(S), np.arange(3), np.arange(3), indexing="ij")
-    rows = ((k * S + s_) * 3 + c).ravel()
-    cols = (6 + s_ * 3 + j).ravel()
-    m = L * S * 3
-    sparsity = coo_matrix((np.ones(rows.size + 6 * m), (np.concatenate([rows, np.repeat(np.arange(m), 6)]),
-                                                        np.concatenate([cols, np.tile(np.arange(6), m)]))),
-                          shape=(m, 6 + 3 * S)).tocsr()
-    x0 = np.concatenate([theta0, segs["nu0"].ravel()])
-    lower = np.concatenate([1e-6 * theta0, np.full(3 * S, -np.inf)])
-    sol = least_squares(resid, x0, method="trf", bounds=(lower, np.inf), jac_sparsity=sparsity,
-                        x_scale="jac", tr_solver="lsmr")
-    J = sol.jac
-    JtJ = J.T @ J
-    JtJ = JtJ.toarray() if hasattr(JtJ, "toarray") else JtJ
-    dof = max(m - J.shape[1], 1)
-    s2 = 2 * sol.cost / dof
-    try:
-        cov = s2 * np.linalg.inv(JtJ)
-        stderr = np.sqrt(np.clip(np.diag(cov)[:6], 0, None))
-    except np.linalg.LinAlgError:
-        stderr = np.full(6, np.nan)
-    return sol.x[:6], stderr
-
-
-def _ls_stderr(As: np.ndarray, yw: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    coef, *_ = np.linalg.lstsq(As, yw, rcond=None)
-    res = yw - As @ coef
-    s2 = res @ res / max(len(yw) - As.shape[1], 1)
-    cov = s2 * np.linalg.inv(As.T @ As)
-    return np.sqrt(np.diag(cov)) / scale
+                     "does not explain the data: check the lever arms a and b, the thruster order f1..f4, and "
+                     "effects the model lacks (thrust lag, dead band, a current that is not logged)")
+    return IdentificationResult(params, np.asarray(x[:6]), np.asarray(se[:6]), np.asarray(x_eq[:6]), nrmse, cond,
+                                method, files, notes, extra, chosen, delay, bias, used_meas)
 
 
 def _check_excitation(y: list[np.ndarray], f_max: float, cond: float) -> None:
@@ -363,12 +605,3 @@ def _check_excitation(y: list[np.ndarray], f_max: float, cond: float) -> None:
                 "(e.g. asvctl track --controller excitation)")
 
 
-def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: int) -> dict[str, float]:
-    segs = _segments(pieces, seg_len, window, params.a, params.b)
-    if segs is None:
-        segs = _segments(pieces, min(len(pc.t) for pc in pieces) - 1, window, params.a, params.b)
-    sim = _simulate(params.theta, segs, params)
-    err = (sim - segs["meas"]).reshape(-1, 3)
-    sd = segs["meas"].reshape(-1, 3).std(0)
-    return {c: float(np.sqrt(np.mean(err[:, i] ** 2)) / sd[i]) if sd[i] > 0 else math.nan
-            for i, c in enumerate(CHANNELS)}

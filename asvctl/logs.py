@@ -41,6 +41,19 @@ class Log:
     path: Path | None = None
 
 
+def to_field_log(log: Log) -> Log:
+    """The log as a boat would have written it: the measured states in ``x..r``, no true state,
+    no disturbance columns (wind/wave force, current). ``meta["field_log"]`` says so."""
+    d = log.data.copy()
+    if all(c in d for c in MEAS):
+        for s, m in zip(STATE, MEAS):
+            d[s] = d[m]
+    d = d.drop(columns=[c for c in (*MEAS, *ENV) if c in d])
+    meta = {**log.meta, "field_log": True}
+    meta.pop("plant", None)  # what a boat does not know
+    return Log(d, meta, log.path)
+
+
 def validate(df: pd.DataFrame, required: Iterable[str] = REQUIRED, source: str = "log",
              allow_nan: bool = False) -> None:
     """Raise :class:`LogFormatError` naming every missing/non-numeric column, bad time stamp or NaN row."""

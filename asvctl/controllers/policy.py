@@ -21,11 +21,18 @@ from ..model import saturate
 from .base import ControlContext, Controller
 
 DEFAULT_POLICY = "default-policy.pt"
+#: shipped policies by name (``--policy robust``): asvctl/data/<name>-policy.pt
+SHIPPED = ("default", "simple", "robust")
 
 
 def default_policy_path() -> Path:
     """The policy shipped in ``asvctl/data``."""
     return Path(str(resources.files("asvctl") / "data" / DEFAULT_POLICY))
+
+
+def shipped_policy_path(name: str) -> Path:
+    """``asvctl/data/<name>-policy.pt`` for a name in :data:`SHIPPED`."""
+    return Path(str(resources.files("asvctl") / "data" / f"{name}-policy.pt"))
 
 
 class ObservationController(Controller):
@@ -79,6 +86,8 @@ class PolicyController(ObservationController):
     def __init__(self, policy: str | Path | None = None):
         from ..policyfile import load_policy
 
+        if policy is not None and str(policy) in SHIPPED and not Path(policy).exists():
+            policy = shipped_policy_path(str(policy))  # --policy robust: the shipped one of that name
         self.path = Path(policy) if policy is not None else default_policy_path()
         if policy is None and not self.path.is_file():
             raise PolicyError(f"no default policy is shipped at {self.path}; pass policy=FILE")
