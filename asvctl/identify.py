@@ -48,7 +48,7 @@ MAX_CONDITION = 1e4
 POOR_NRMSE = 0.3  # held-out NRMSE above which the fit is reported as poor (good fits of noisy logs here: below 0.2)
 MODELS = ("linear", "quadratic", "auto")
 REVERSE_MIN_SHARE = 0.1  # reverse efficiency is estimated when reverse thrust carries this share of |f|
-EXACT_RESIDUAL = 1e-6  # relative stage-1 residual below which the data are noise-free and stage 2 is skipped
+CLEAN_RESIDUAL = 0.05  # relative stage-1 residual of noise-free, undisturbed logs (0.02-0.045 here; noisy: > 0.2)
 QUAD_GAIN = 0.01  # model="auto": quadratic drag kept when significant and it lowers the worst held-out NRMSE by 1 %
 
 
@@ -574,11 +574,14 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     # ---- stage 2: simulation error ----------------------------------------------------------------
     x, se = x_eq, se_eq
     segs = _segments(est_d, seg_len, window, a, b)
-    if method == "simulation" and segs is not None and res_rms < EXACT_RESIDUAL:
-        notes.append("noise-free data: the equation-error fit is exact (relative residual "
-                     f"{res_rms:.1e}); the simulation-error stage is skipped")
-    elif method == "simulation" and segs is not None:
-        x, se = _simulation_error(x_eq, names, segs, base, bias)
+    if method == "simulation" and segs is not None:
+        # a stage-1 residual this small means noise-free, undisturbed data: no bias to estimate in stage 2
+        # (it only slows the fit down there: the bias and the initial state of a segment are then near-collinear)
+        clean = res_rms < CLEAN_RESIDUAL
+        if clean and bias:
+            notes.append(f"clean data (equation-error residual {res_rms:.3f} < {CLEAN_RESIDUAL:g}): no bias force "
+                         "in the simulation-error stage")
+        x, se = _simulation_error(x_eq, names, segs, base, bias and not clean)
     elif method == "simulation":
         notes.append(f"no piece is longer than one {segment_s:g} s segment: equation-error estimate only")
     params = vessel(x, names)

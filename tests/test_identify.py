@@ -61,14 +61,28 @@ def test_recovery(tmp_path, true, noise, tol):
         assert np.abs(res.theta / true.theta - 1).max() < np.abs(res.theta_equation / true.theta - 1).max()
 
 
-def test_standard_errors_match_the_spread_over_repeats(tmp_path):
-    est, se = [], []
-    for seed in range(20):
-        r = identify([excitation_log(tmp_path / f"{seed}.parquet", noise=True, seed=seed)])
-        est.append(r.theta)
-        se.append(r.stderr)
-    ratio = np.std(est, axis=0, ddof=1) / np.mean(se, axis=0)
-    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+def test_intervals_cover_the_truth_under_the_paper_disturbances(tmp_path):
+    """Field logs (measured states, no disturbance columns) of the Roboat under wind, waves and current.
+
+    The unmodelled environmental forces bias a plain least-squares fit and make its standard
+    errors far too small; with the bias force per segment and cluster-robust errors the 95 %
+    intervals must hold the truth at least 90 % of the time. 8 datasets x 6 parameters here;
+    benchmarks/identify_coverage.py measures more.
+    """
+    from asvctl.logs import to_field_log, write_log
+
+    covered, covered_plain = [], []
+    for seed in range(8):
+        log = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), scenario="paper",
+                           seed=300 + seed, duration=400)
+        field = to_field_log(log)
+        path = write_log(tmp_path / f"{seed}.parquet", field.data, field.meta)
+        r = identify([path])
+        plain = identify([path], bias=False, model="linear", max_delay=0)
+        covered.append(np.abs(r.theta - ROBOAT.theta) <= 1.96 * r.stderr)
+        covered_plain.append(np.abs(plain.theta - ROBOAT.theta) <= 1.96 * plain.stderr)
+    assert np.mean(covered) >= 0.9, np.mean(covered, axis=0)
+    assert np.mean(covered_plain) < np.mean(covered)
 
 
 def test_several_files_and_gaps_are_separate_segments(tmp_path):

@@ -1,0 +1,67 @@
+"""The shipped robust policy's targets (issue: sim-to-real), measured beside the default policy and the NMPC.
+
+    python benchmarks/robust_policy.py [POLICY ...]
+
+Sinusoid, `paper` disturbances, three repeats (base seed 1: seeds training never saw), mean error:
+on the nominal plant, with 0.4 s thrust lag, and on the `river` plant; the NMPC on the river plant
+is given the model identified from a 600 s field log of that plant (as in benchmarks/sim_to_real.py).
+Writes benchmarks/results/robust_policy.json.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from asvctl.controllers import make_controller
+from asvctl.evaluate import metrics, repeat_seed, run_tracking
+from asvctl.model import VesselParams, read_vessel_file
+from asvctl.trajectories import make_trajectory
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def mean_error(spec, plant, model, **opts):
+    errs, energies = [], []
+    for r in range(3):
+        log = run_tracking(make_controller(spec, **opts), make_trajectory("sinusoid"), plant=plant, model=model,
+                           scenario="paper", seed=repeat_seed(1, r))
+        m = metrics(log.data)
+        errs.append(m.mean_error)
+        energies.append(m.e_ave)
+    return float(np.mean(errs)), float(np.mean(energies))
+
+
+def main() -> None:
+    import torch
+
+    from sim_to_real import identified_model
+
+    torch.set_num_threads(1)
+    nominal = VesselParams()
+    river = read_vessel_file(ROOT / "examples" / "plants" / "river.json")[0]
+    plants = {"nominal": nominal, "lag 0.4 s": replace(nominal, thrust_lag=0.4), "river": river}
+    policies = sys.argv[1:] or ["default", str(ROOT / "asvctl" / "data" / "robust-policy.pt")]
+    out = {}
+    for pol in policies:
+        out[pol] = {name: mean_error("drl", p, nominal, policy=pol) for name, p in plants.items()}
+        print(pol, {k: f"{1000 * v[0]:.1f} mm / {v[1]:.2f} N" for k, v in out[pol].items()}, flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        river_model, info = identified_model(river, "paper", Path(tmp))
+    out["nmpc (identified model)"] = {"river": mean_error("nmpc", river, river_model),
+                                      "nominal": mean_error("nmpc", nominal, nominal),
+                                      "lag 0.4 s": mean_error("nmpc", plants["lag 0.4 s"], nominal)}
+    print("nmpc", {k: f"{1000 * v[0]:.1f} mm / {v[1]:.2f} N" for k, v in out["nmpc (identified model)"].items()})
+    path = ROOT / "benchmarks" / "results" / "robust_policy.json"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
