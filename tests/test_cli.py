@@ -21,7 +21,7 @@ runner = CliRunner()
                               "or package.module:Class"),
     (["--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line, random-sinusoid "
                                  "or package.module:Class"),
-    (["--scenario", "storm"], "error: unknown scenario 'storm'; use one of calm, paper or a .json file"),
+    (["--scenario", "storm"], "error: unknown scenario 'storm'; use one of calm, paper, river or a .json file"),
     (["--duration", "-1"], "error: --duration must be > 0 s, got -1 s"),
     (["--vessel", "nope.json"], "error: vessel file nope.json does not exist"),
 ])

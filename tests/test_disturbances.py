@@ -95,5 +95,5 @@ def test_scenario_file_round_trip_and_errors(tmp_path):
         load_scenario(str(path))
     with pytest.raises(ScenarioError, match="does not exist"):
         load_scenario(str(tmp_path / "none.json"))
-    with pytest.raises(ScenarioError, match="unknown scenario 'stormy'; use one of calm, paper or a .json file"):
+    with pytest.raises(ScenarioError, match="unknown scenario 'stormy'; use one of calm, paper, river or a .json file"):
         load_scenario("stormy")
