@@ -33,3 +33,30 @@ def test_default_policy_meets_the_papers_error_on_unseen_seeds(tmp_path):
     assert agg.loc["drl", "mean_error"] <= 1.5 * agg.loc["pid", "mean_error"]
     runs = res.runs.pivot(index="repeat", columns="controller", values="mean_error")
     assert (runs["drl"] <= 2.0 * runs["pid"]).all()  # on every repeat, not only on average
+
+
+def test_the_robust_policy_is_shipped_by_name_and_holds_up_under_lag(tmp_path):
+    """The issue's targets, against the default policy measured here on the same repeats."""
+    from dataclasses import replace
+
+    from asvctl.evaluate import metrics, repeat_seed, run_tracking
+    from asvctl.model import VesselParams
+    from asvctl.trajectories import make_trajectory
+
+    robust = make_controller("drl", policy="robust")
+    assert robust.path == DATA / "robust-policy.pt" and robust.path.stat().st_size < 1_000_000
+    assert robust.meta["randomize"]["set"]["thrust_lag"] == [0.0, 0.45]
+    record = json.loads((DATA / "robust-policy.json").read_text())
+    assert "--randomize examples/randomize.json" in record["command"]
+    default = json.loads((DATA / "default-policy.json").read_text())
+    assert f"--max-steps {default['steps_trained']}" in record["command"]  # the default policy's step budget
+
+    def error(policy, plant):
+        return sum(metrics(run_tracking(make_controller("drl", policy=policy), make_trajectory("sinusoid"),
+                                        plant=plant, model=VesselParams(), scenario="paper",
+                                        seed=repeat_seed(1, r)).data).mean_error for r in range(3)) / 3
+
+    lag = replace(VesselParams(), thrust_lag=0.4)
+    assert error("robust", lag) <= 0.025
+    assert error("robust", lag) <= 0.7 * error("default", lag)
+    assert error("robust", VesselParams()) <= 1.2 * error("default", VesselParams())
