@@ -262,7 +262,7 @@ def test_the_simulator_chooses_its_backend_once(monkeypatch):
     assert Simulator(VesselParams(thrust_lag=0.2), SCENARIOS["paper"], n=3).backend == "numpy"
     monkeypatch.undo()
     assert Simulator(VesselParams(), SCENARIOS["paper"], n=3, backend="numpy").backend == "numpy"
-    with pytest.raises(InputError, match="backend 'float' simulates one vessel in calm water"):
+    with pytest.raises(InputError, match="backend 'float' simulates one linear-model vessel in calm water"):
         Simulator(VesselParams(), SCENARIOS["paper"], backend="float")
 
 

@@ -70,6 +70,8 @@ def test_record_video_writes_a_video(tmp_path):
 @pytest.fixture(scope="module", params=["td3", "sac"])
 def algo_run(request, tmp_path_factory):
     run = tmp_path_factory.mktemp(request.param) / "r"
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    (run.parent / "head.txt").write_text(head)  # the commit the run starts from
     res = runner.invoke(app, ["train", "--algo", request.param, "--episodes", "3", "--eval-every", "3",
                               "--out", str(run), "--seed", "2"])
     assert res.exit_code == 0, res.output
@@ -106,8 +108,7 @@ def test_run_folder_has_sb3_logs_monitor_curve_and_versions(algo_run):
     for pkg in ("casadi", "scipy", "pandas", "pyarrow", "torch", "stable-baselines3", "gymnasium", "numpy"):
         assert versions[pkg] == version(pkg), pkg
     if (ROOT / ".git").exists():
-        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout
-        assert versions["git"]["commit"] == head.strip()
+        assert versions["git"]["commit"] == (run.parent / "head.txt").read_text()
 
 
 def test_resume_refuses_another_algorithm_and_keeps_its_own(algo_run):
