@@ -102,7 +102,7 @@ def load_compare(folder: str | Path):
         summary = pd.read_parquet(spath)
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise InputError(f"{folder}: summary.parquet is damaged ({type(exc).__name__}){hint}") from None
-    need = {"controller", "repeat", *SUMMARY_METRICS}
+    need = {"controller", "repeat", *SUMMARY_METRICS[:6]}  # the failure columns are newer: shown when present
     if not need <= set(summary.columns):
         raise InputError(f"{folder}: summary.parquet lacks columns {', '.join(sorted(need - set(summary.columns)))}{hint}")
     name, ctrls, repeats = settings["trajectory_name"], settings["controllers"], settings["repeats"]
@@ -203,7 +203,8 @@ def _tables(settings, summary):
     agg = summary[summary["repeat"] == "aggregate"].set_index("controller")
     rows = []
     for c in settings["controllers"]:
-        rows.append((c, [fmt.format(agg.loc[c, key] * scale) for key, _, scale, fmt in COLUMNS]))
+        rows.append((c, [fmt.format(agg.loc[c, key] * scale) if key in agg.columns else "–"
+                         for key, _, scale, fmt in COLUMNS]))
     paper_rows = []
     if _paper_matches(settings):
         for c in settings["controllers"]:

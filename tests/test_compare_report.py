@@ -126,3 +126,18 @@ def test_compare_refuses_a_policy_trained_for_another_vessel(tmp_path):
     msg = " ".join(res.output.split())
     assert res.exit_code == 2 and "trained for f_max = 6 N but the vessel model has f_max = 4 N" in msg
     assert not list((tmp_path / "o").glob("*.parquet"))
+
+
+def test_report_reads_a_folder_written_before_the_failure_metrics(tmp_path):
+    import pandas as pd
+
+    from asvctl.evaluate import compare
+    from asvctl.report import report
+
+    compare(["pid"], "line", scenario="calm", repeats=1, duration=3, out_dir=tmp_path / "c")
+    s = pd.read_parquet(tmp_path / "c" / "summary.parquet")
+    s.drop(columns=["max_error", "frac_beyond_half_m", "left_corridor"]).to_parquet(tmp_path / "c" / "summary.parquet",
+                                                                                     index=False)
+    files = report(tmp_path / "c")
+    md = files["md"].read_text()
+    assert "max error [m]" in md and "| pid |" in md and "–" in md.split("| pid |")[1].splitlines()[0]
