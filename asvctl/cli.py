@@ -434,6 +434,8 @@ def compare(
     title = (f"asvctl compare on {trajectory} ({res.settings['scenario']['name']}, {res.repeats_done} repeats); "
              f"second line: ratio to {first['controller']}")
     console.print(_metrics_table(title, [("controller", "")] + [(n, u) for n, u, *_ in cols], rows))
+    if res.repeats_done >= 2:
+        console.print(_interval_lines(res), markup=False, highlight=False)
     runs = res.runs.groupby("controller", sort=False)
     failures = [[name, f"{g['max_error'].max():.3f}", f"{100 * g['frac_beyond_half_m'].mean():.1f}",
                  f"{int(g['left_corridor'].sum())}/{len(g)}"] for name, g in runs]
@@ -458,6 +460,23 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
         files = run_report(sub)
         console.print(f"report written to {files['html']} (and {files['md'].name}, "
                       f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
+
+
+def _interval_lines(res) -> str:
+    """Mean error and E_ave with 95 % bootstrap intervals, and each controller minus the first."""
+    n = res.repeats_done
+    lines = [f"95 % bootstrap intervals over {n} repeats (asvctl.stats):"]
+    for _, row in res.summary.iterrows():
+        lines.append(f"  {row['controller']}: mean error {row['mean_error']:.4f} [{row['mean_error_ci_low']:.4f}, "
+                     f"{row['mean_error_ci_high']:.4f}] m, E_ave {row['e_ave']:.3f} [{row['e_ave_ci_low']:.3f}, "
+                     f"{row['e_ave_ci_high']:.3f}] N")
+    for _, d in res.differences.iterrows():
+        unit = "m" if d["metric"] == "mean_error" else "N"
+        verdict = "excludes 0" if d["excludes_zero"] else "includes 0"
+        name = {"mean_error": "mean error", "e_ave": "E_ave"}[d["metric"]]
+        lines.append(f"  {d['controller']} - {d['minus']}, {name}: {d['mean_difference']:+.4f} "
+                     f"[{d['ci_low']:+.4f}, {d['ci_high']:+.4f}] {unit} ({verdict})")
+    return "\n".join(lines)
 
 
 def _command(name: str, **options) -> str:

@@ -232,6 +232,7 @@ class CompareResult:
     settings: dict
     interrupted: bool = False
     repeats_done: int = 0
+    differences: pd.DataFrame | None = None
 
 
 class CompareInterrupted(KeyboardInterrupt):
@@ -275,7 +276,9 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
 
     Writes ``<controller>-<trajectory>-<repeat>.parquet`` for every run, ``summary.parquet`` and
     ``summary.csv`` (one row per run, then one ``aggregate`` row per controller: the mean over
-    repeats) and ``settings.json``. The folder is a unit: it is built under a temporary name and
+    repeats, with 95 % bootstrap intervals of the mean error and E_ave), ``differences.csv``
+    (each controller minus the first, paired by repeat, with 95 % bootstrap intervals; see
+    :mod:`asvctl.stats`) and ``settings.json``. The folder is a unit: it is built under a temporary name and
     moved to ``out_dir`` when complete; an existing non-empty ``out_dir`` is refused unless
     ``force`` (then replaced at the end), and a second writer of the same folder is refused.
     Ctrl-C keeps the repeats that finished for every controller (see :class:`CompareResult`).
@@ -360,10 +363,39 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
         agg = runs.groupby("controller", sort=False)[list(SUMMARY_METRICS)].mean().reset_index()
         agg.insert(1, "repeat", "aggregate")
         agg.insert(2, "seed", -1)
+        agg, diffs = _intervals(runs, agg, seed)
         table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
         for name, writer in (("summary.parquet", lambda p: table.to_parquet(p, index=False)),
                              ("summary.csv", lambda p: table.to_csv(p, index=False)),
+                             ("differences.csv", lambda p: diffs.to_csv(p, index=False)),
                              ("settings.json", lambda p: p.write_text(json.dumps(settings, indent=2, default=str)))):
             with atomic_output(stage / name) as tmp:
                 writer(tmp)
-    return CompareResult(runs, agg, Path(out), settings, interrupted, settings["repeats"])
+    return CompareResult(runs, agg, Path(out), settings, interrupted, settings["repeats"], diffs)
+
+
+#: the metrics whose means carry an interval in compare summaries
+INTERVAL_METRICS = ("mean_error", "e_ave")
+
+
+def _intervals(runs: pd.DataFrame, agg: pd.DataFrame, seed: int):
+    """Bootstrap intervals of the per-controller means, and of each controller's paired difference to the first."""
+    from .stats import mean_interval, paired_difference
+
+    agg = agg.copy()
+    for key in INTERVAL_METRICS:
+        cis = [mean_interval(runs.loc[runs.controller == c, key], seed) for c in agg.controller]
+        agg[f"{key}_ci_low"] = [ci.low for ci in cis]
+        agg[f"{key}_ci_high"] = [ci.high for ci in cis]
+    first = agg.controller.iloc[0]
+    base = runs[runs.controller == first].set_index("repeat")
+    rows = []
+    for c in agg.controller.iloc[1:]:
+        other = runs[runs.controller == c].set_index("repeat").loc[base.index]
+        for key in INTERVAL_METRICS:
+            d = paired_difference(other[key], base[key], seed)
+            rows.append({"controller": c, "minus": first, "metric": key, "mean_difference": d.mean,
+                         "ci_low": d.low, "ci_high": d.high, "excludes_zero": d.excludes_zero,
+                         "repeats": len(base)})
+    cols = ["controller", "minus", "metric", "mean_difference", "ci_low", "ci_high", "excludes_zero", "repeats"]
+    return agg, pd.DataFrame(rows, columns=cols)

@@ -194,6 +194,25 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _interval_notes(folder: Path, summary) -> list[str]:
+    """The 95 % bootstrap intervals of the summary and differences.csv, as report notes (when present)."""
+    agg = summary[summary["repeat"] == "aggregate"]
+    if "mean_error_ci_low" not in agg or agg["mean_error_ci_low"].isna().all():
+        return []
+    parts = [f"{r.controller} {r.mean_error:.4f} [{r.mean_error_ci_low:.4f}, {r.mean_error_ci_high:.4f}] m"
+             for r in agg.itertuples()]
+    notes = ["Mean error with its 95 % bootstrap interval over the repeats (scipy.stats.bootstrap): "
+             + "; ".join(parts) + "."]
+    dpath = folder / "differences.csv"
+    if dpath.is_file():
+        d = pd.read_csv(dpath)
+        for r in d[d.metric == "mean_error"].itertuples():
+            verdict = "excludes zero" if r.excludes_zero else "includes zero: no difference shown at 95 %"
+            notes.append(f"{r.controller} minus {r.minus}, mean error: {r.mean_difference:+.4f} "
+                         f"[{r.ci_low:+.4f}, {r.ci_high:+.4f}] m, paired by repeat ({verdict}).")
+    return notes
+
+
 def _paper_matches(settings) -> bool:
     return settings["trajectory_name"] == "sinusoid" and settings["scenario"].get("name") == "paper"
 
@@ -231,6 +250,7 @@ def report(folder: str | Path) -> dict[str, Path]:
              "repeat faced the same wind, wave, current and noise draws.",
              "Mean error = mean of |p - p_d| over the run; E_ave = sqrt(mean_t sum_i |f_i|); compute = controller "
              "wall time per step on this machine."]
+    notes += _interval_notes(folder, summary)
     if paper_rows:
         notes.append("Rows marked 'paper:' are the published simulation figures (Wang et al.: sinusoid with wind, "
                      "waves and current; compute times measured on the vessel's computer), shown because the "
