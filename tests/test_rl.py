@@ -192,3 +192,20 @@ def test_ctrl_c_leaves_a_usable_checkpoint(tmp_path):
     assert counters["episodes"] >= 2 and len(curve) == counters["episodes"] == meta["episodes"]
     obs = torch.zeros(1, TrackingEnv().observation_space.shape[0])
     assert module(obs).shape == (1, 4)
+
+
+def test_the_numpy_forward_equals_torchscript_in_closed_loop():
+    """The drl controller runs its network as float32 NumPy; a TorchScript-only run gives the same thrusts."""
+    from asvctl.controllers.policy import PolicyController
+
+    class TorchScriptOnly(PolicyController):
+        def _forward(self, obs):
+            return self._torch_forward(obs)
+
+    fast = PolicyController()
+    log = run_tracking(fast, make_trajectory("sinusoid"), scenario="paper", seed=2, duration=30)
+    ref = run_tracking(TorchScriptOnly(), make_trajectory("sinusoid"), scenario="paper", seed=2, duration=30)
+    assert fast._mlp is not None  # the fast path was taken
+    f = ["f1", "f2", "f3", "f4"]
+    np.testing.assert_allclose(log.data[f].to_numpy(), ref.data[f].to_numpy(), atol=1e-4)
+    np.testing.assert_allclose(log.data[["x", "y"]].to_numpy(), ref.data[["x", "y"]].to_numpy(), atol=1e-5)

@@ -103,6 +103,7 @@ class PolicyController(ObservationController):
         f_max = ctx.params.f_max
         self._torch = torch
         self._start(ctx, cfg, f_max)
+        self._mlp = None
         try:  # one forward pass on a zero observation: the network must take this layout and give 4 thrusts
             out = self._forward(np.zeros(cfg.size, dtype=np.float32))
         except Exception as exc:  # TorchScript raises RuntimeError variants on a shape mismatch
@@ -112,10 +113,60 @@ class PolicyController(ObservationController):
             raise PolicyError(f"{self.path}: the network outputs shape {tuple(np.shape(out))}, not the 4 thrusts "
                               "f1..f4; re-export it with `asvctl train`")
 
+        self._mlp = _numpy_mlp(self.module, cfg.size, torch)  # None: TorchScript for every step
+
     def _forward(self, obs: np.ndarray) -> np.ndarray:
+        if self._mlp is not None:
+            return self._mlp(obs)
+        return self._torch_forward(obs)
+
+    def _torch_forward(self, obs: np.ndarray) -> np.ndarray:
         with self._torch.inference_mode():
             return self.module(self._torch.from_numpy(obs)).numpy().astype(float)
 
     def settings(self) -> dict:
         return {"policy": str(self.path), "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario",
                                                                                      "episodes", "obs_noise")}}
+
+
+def _numpy_mlp(module, n_obs: int, torch):
+    """The policy network as float32 NumPy mat-vecs (about 10x cheaper per step than a TorchScript call).
+
+    asvctl's policies are ``f_max * tanh(W_k relu(... relu(W_1 obs + b_1) ...) + b_k)`` (DDPG, TD3 and
+    SAC actors as exported by :mod:`asvctl.rl.export`): the Linear layers are read from the archive's
+    state dict in order. The result is checked against the TorchScript module on random observations
+    (within 1e-5 f_max: float32 rounding of 300-term sums); any other architecture keeps the
+    TorchScript call (None is returned).
+    """
+    sd = module.state_dict()
+    weights = [k for k, v in sd.items() if k.endswith("weight") and v.dim() == 2]
+    try:
+        layers = [(sd[k].numpy().astype(np.float32), sd[k[:-len("weight")] + "bias"].numpy().astype(np.float32))
+                  for k in weights]
+        f_max = float(module.f_max)
+    except (KeyError, AttributeError, RuntimeError):
+        return None
+    if not layers or layers[0][0].shape[1] != n_obs or layers[-1][0].shape[0] != 4:
+        return None
+    hidden, (w_out, b_out) = layers[:-1], layers[-1]
+    bufs = [np.empty(W.shape[0], np.float32) for W, _ in hidden]
+    res = np.empty(4, np.float32)
+
+    def forward(obs: np.ndarray) -> np.ndarray:
+        h = obs
+        for (W, b), buf in zip(hidden, bufs):  # preallocated: no temporaries per step
+            np.dot(W, h, out=buf)
+            buf += b
+            np.maximum(buf, 0.0, out=buf)
+            h = buf
+        np.dot(w_out, h, out=res)
+        np.add(res, b_out, out=res)
+        np.tanh(res, out=res)
+        return res.astype(float) * f_max
+
+    probe = np.random.default_rng(0).normal(size=(8, n_obs)).astype(np.float32)
+    with torch.inference_mode():
+        reference = module(torch.from_numpy(probe)).numpy()
+    if not np.allclose(np.stack([forward(o) for o in probe]), reference, atol=1e-5 * f_max, rtol=0):
+        return None
+    return forward
