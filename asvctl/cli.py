@@ -451,6 +451,33 @@ def compare(
 
 @app.command()
 @_one_line_errors
+def export(
+    policy: Path = typer.Argument(..., help=H("A TorchScript policy written by `asvctl train` (or a shipped name: "
+                                              "default, simple, robust).")),
+    onnx: bool = typer.Option(False, "--onnx", help=H("Write an ONNX model (needs the onnx extra).")),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("File to write (default: the policy's name "
+                                                                   "with .onnx).")),
+) -> None:
+    """Export a policy to another format (ONNX), with its metadata, checked against the original."""
+    from .controllers.policy import SHIPPED, shipped_policy_path
+    from .policyfile import export_onnx
+
+    if not onnx:
+        raise _input_error("say which format to write: --onnx")
+    src = shipped_policy_path(str(policy)) if str(policy) in SHIPPED and not policy.exists() else policy
+    from .errors import PolicyError
+
+    dst = out or Path(src.name).with_suffix(".onnx")
+    try:
+        export_onnx(src, dst)
+    except PolicyError as exc:  # its message, not the --policy wording of track/compare
+        raise PolicyError(str(exc)) from None
+    console.print(f"ONNX model written to {dst} (checked against {src} with onnxruntime)", markup=False,
+                  highlight=False, soft_wrap=True)
+
+
+@app.command()
+@_one_line_errors
 def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvctl compare`, or a folder holding "
                                                      "such folders."))) -> None:
     """Figures (PNG), report.html (images embedded) and report.md from a compare folder (or each one under FOLDER)."""

@@ -80,3 +80,52 @@ def check_meta(meta: dict[str, Any], path, *, f_max: float, dt: float) -> ObsCon
     if abs(float(meta.get("dt", dt)) - dt) > 1e-12:
         raise PolicyError(f"{path}: trained at dt = {meta['dt']} s, the run uses {dt} s")
     return cfg
+
+
+def export_onnx(policy: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Write the policy at ``policy`` as an ONNX model (input ``obs`` (batch, n), output ``thrust`` [N]).
+
+    The asvctl metadata travels as the model's ``metadata_props["asvctl.json"]``. The file is
+    checked against the TorchScript module with onnxruntime on random observations (within
+    1e-5 f_max) before it is moved into place. Needs the ``onnx`` extra (onnx, onnxruntime).
+    """
+    import tempfile
+    import warnings
+
+    import numpy as np
+    import torch
+
+    from . import checks
+
+    try:
+        import onnx
+        import onnxruntime as ort
+    except ImportError:
+        raise PolicyError("ONNX export needs onnx and onnxruntime: pip install 'asvctl[onnx]'") from None
+    out = checks.output_file(out, "out")
+    module, meta = load_policy(policy)
+    n_obs = len(meta.get("observation", {}).get("layout", [])) or None
+    if n_obs is None:
+        raise PolicyError(f"{policy}: metadata lacks the observation layout; re-export it with `asvctl train`")
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = Path(tmp) / "raw.onnx"
+        with warnings.catch_warnings():  # TorchScript's own deprecation notes
+            warnings.simplefilter("ignore")
+            torch.onnx.export(module, (torch.zeros(1, n_obs),), str(raw), input_names=["obs"],
+                              output_names=["thrust"], dynamic_axes={"obs": {0: "batch"}, "thrust": {0: "batch"}},
+                              dynamo=False)
+        model = onnx.load(str(raw))
+        entry = model.metadata_props.add()
+        entry.key, entry.value = META_NAME, json.dumps(meta)
+        probe = np.random.default_rng(0).normal(size=(16, n_obs)).astype(np.float32)
+        session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+        got = session.run(None, {"obs": probe})[0]
+        with torch.no_grad():
+            want = module(torch.from_numpy(probe)).numpy()
+        f_max = float(meta.get("f_max", 1.0))
+        if not np.allclose(got, want, atol=1e-5 * f_max, rtol=0):
+            raise PolicyError(f"{policy}: the ONNX model differs from the TorchScript policy by "
+                              f"{float(np.abs(got - want).max()):.3g} N; not written")
+        with atomic_output(out) as tmp_out:
+            tmp_out.write_bytes(model.SerializeToString())
+    return out
