@@ -47,7 +47,7 @@ def test_help_on_every_command_names_its_options_and_keeps_units(cmd):
                 assert opt in res.stdout, opt
     expected_units = {"track": ["[s]", "[default: out/track.parquet]", "[default: pid]"],
                       "identify": ["[m]", "[N]", "[default: 0.45]"], "train": ["[default: 3000]", "[default: ddpg]"],
-                      "compare": ["[s]", "[default: 3]"], "report": ["FOLDER"], "export": ["ONNX", "onnxruntime"]}[cmd]
+                      "compare": ["[s]", "[default: 3]"], "report": ["FOLDER"], "export": ["ONNX", "shipped name"]}[cmd]
     for unit in expected_units:
         assert unit in res.stdout, unit
 
