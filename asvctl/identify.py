@@ -459,6 +459,22 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
     return sol.x[:P], se[:P]
 
 
+def _noise_std(pieces: list[Piece]) -> np.ndarray:
+    """Per-channel std of the measurement noise, from what a short smoother removes from u, v, r.
+
+    White noise of std s leaves ``s^2 * (1 - 2 c0 + sum c^2)`` in ``x - smooth(x)`` (c the smoother's
+    coefficients); the vessel's own motion is slow at 10 Hz and passes the smoother almost untouched.
+    """
+    from scipy.signal import savgol_coeffs, savgol_filter
+
+    c = savgol_coeffs(7, 2)
+    gain = 1.0 - 2.0 * c[len(c) // 2] + float(np.sum(c ** 2))
+    resid = [pc.nu - savgol_filter(pc.nu, 7, 2, axis=0) for pc in pieces if len(pc.t) >= 7]
+    if not resid:
+        return np.zeros(3)
+    return np.sqrt(np.concatenate(resid).var(0) / gain)
+
+
 def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: int) -> dict[str, float]:
     """Held-out NRMSE of the identified vessel, simulated from each segment's start (no bias, no fitting)."""
     segs = _segments(pieces, seg_len, window, params.a, params.b)
@@ -587,11 +603,23 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     params = vessel(x, names)
     nrmse = _validate(params, val_d, seg_len, window)
     extra = {n: (float(v), float(e)) for n, v, e in zip(names, x, se) if n not in THETA_NAMES}
-    worst = max(nrmse, key=lambda c: -1.0 if math.isnan(nrmse[c]) else nrmse[c])
-    if nrmse[worst] > POOR_NRMSE:
-        notes.append(f"warning: poor held-out fit ({worst} NRMSE {nrmse[worst]:.2f} > {POOR_NRMSE:g}); the model "
+    if "reverse_efficiency" in extra:  # written into the vessel file only when the data show an asymmetry
+        e, e_se = extra["reverse_efficiency"]
+        if abs(1.0 - e) <= 2 * e_se:
+            params = replace(params, reverse_efficiency=1.0)
+            notes.append(f"reverse efficiency {e:.3f} ± {e_se:.3f} is not distinguishable from 1: 1 written")
+    # the poor-fit test discounts the measurement noise, which no model can explain
+    sd = np.concatenate([pc.nu for pc in val_d]).std(0)
+    noise = _noise_std(val_d)
+    model_nrmse = {c: float(np.sqrt(max(nrmse[c] ** 2 - (noise[i] / sd[i]) ** 2, 0.0))) if sd[i] > 0 else math.nan
+                   for i, c in enumerate(CHANNELS)}
+    worst = max(model_nrmse, key=lambda c: -1.0 if math.isnan(model_nrmse[c]) else model_nrmse[c])
+    if model_nrmse[worst] > POOR_NRMSE:
+        notes.append(f"warning: poor held-out fit ({worst} NRMSE {model_nrmse[worst]:.2f} > {POOR_NRMSE:g} after "
+                     "the measurement noise); the model "
                      "does not explain the data: check the lever arms a and b, the thruster order f1..f4, and "
-                     "effects the model lacks (thrust lag, dead band, a current that is not logged)")
+                     "effects the model lacks (thrust lag, dead band, a current that is not logged); wind and "
+                     "waves alone raise it to about 0.3 for a right model (docs/identification.md)")
     return IdentificationResult(params, np.asarray(x[:6]), np.asarray(se[:6]), np.asarray(x_eq[:6]), nrmse, cond,
                                 method, files, notes, extra, chosen, delay, bias, used_meas)
 
