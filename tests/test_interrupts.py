@@ -49,8 +49,10 @@ ctrl = make_controller("nmpc")
 ctrl.reset(ControlContext(VesselParams(), traj, 0.1))
 print("ready", flush=True)
 got, k, t0 = 0, 0, time.time()
-while time.time() - t0 < float(sys.argv[1]):
-    try:
+while True:
+    try:  # the whole iteration, the time check too: a Ctrl-C may land anywhere in it
+        if time.time() - t0 >= float(sys.argv[1]):
+            break
         q = traj(k * 0.1).copy()
         q[3:] = 0.0
         ctrl.act(k * 0.1, q)
