@@ -300,8 +300,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     checks.integer("repeats", repeats, low=1, high=1000)
     checks.seed(seed)
     checks.duration(duration, DT)
-    names = [c if isinstance(c, str) else None for c in controllers]
-    if policy is not None and "drl" not in names:
+    if policy is not None and "drl" not in controllers:
         raise InputError("policy applies to the drl controller; add drl to the controllers or drop policy",
                          cli_message="--policy applies to the drl controller; add drl to the controllers "
                                      "or drop --policy")
@@ -321,7 +320,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
         else:
             raise InputError(f"controllers must be names or Controller objects, got {type(item).__name__}")
         label = _label(item, ctrl)
-        if label in built or any(log_name(label, "t", 0) == log_name(b, "t", 0) for b in built):
+        if any(log_name(label, "t", 0) == log_name(b, "t", 0) for b in built):  # same label, or same file name
             raise InputError(f"each controller may be named once ('{label}' twice)")
         built[label] = ctrl
     for ctrl in built.values():  # and on a policy/vessel mismatch

@@ -303,18 +303,29 @@ def _delay_by_simulation(pieces, candidates, p: VesselParams, window: int, seg_l
         x0 = _equation_error(design, False)[0]
         if not np.all(x0[:6] > 0):
             continue
-        x0 = np.array([max(v, 0.0) if n in QUAD_NAMES else v for n, v in zip(design.names, x0)])
         segs = _segments(pcs, seg_len, window, p.a, p.b)
         if segs is None:
             continue
-        keep = min(n_segments, segs["nu0"].shape[0])
-        sub = {k: (v[:keep] if k in ("nu0", "bias") else v[:, :, :keep] if k in ("tau_pos", "tau_neg")
-                   else v[:, :keep] if k in ("meas", "h") else v[:, :, :keep] if (k == "cur" and v is not None)
-                   else v) for k, v in segs.items()}
-        x, _, cost = _simulation_error(x0, design.names, sub, p, bias=False, with_cost=True)
+        *_, cost = _simulation_error(_nonnegative_drag(x0, design.names), design.names,
+                                     _first_segments(segs, n_segments), p, bias=False)
         if cost < best_cost:
             best, best_cost = d, cost
     return best
+
+
+def _nonnegative_drag(x: np.ndarray, names: list[str]) -> np.ndarray:
+    """Stage-1 estimates with negative quadratic drags set to zero (a plant has none)."""
+    return np.array([max(v, 0.0) if n in QUAD_NAMES else v for n, v in zip(names, x)])
+
+
+#: the axis along which each entry of :func:`_segments`' output runs over segments
+SEGMENT_AXIS = {"nu0": 0, "bias": 0, "tau_pos": 2, "tau_neg": 2, "cur": 2, "meas": 1, "h": 1}
+
+
+def _first_segments(segs: dict, keep: int) -> dict:
+    """The first ``keep`` segments of :func:`_segments`' output."""
+    return {k: v if v is None else np.take(v, np.arange(min(keep, segs["nu0"].shape[0])), axis=SEGMENT_AXIS[k])
+            for k, v in segs.items()}
 
 
 def _demean(x: np.ndarray, seg: np.ndarray) -> np.ndarray:
@@ -345,10 +356,9 @@ def _equation_error(d: _Design, bias: bool):
     return coef / scale, se, cond, float(np.sqrt(np.mean(res ** 2))), As
 
 
-def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray, bread: np.ndarray | None = None) -> np.ndarray:
+def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray) -> np.ndarray:
     """Cluster-robust (sandwich) standard errors of a least-squares fit with Jacobian ``J`` and residuals ``res``."""
-    if bread is None:
-        bread = np.linalg.pinv(J.T @ J)
+    bread = np.linalg.pinv(J.T @ J)
     g = J * res[:, None]
     meat_rows = np.zeros((int(clusters.max()) + 1, J.shape[1]))
     np.add.at(meat_rows, clusters, g)
@@ -405,9 +415,10 @@ def _segments(pieces: list[Piece], length: int, window: int, a: float, b: float)
             "meas": np.stack(meas, axis=0).transpose(1, 0, 2), "h": np.stack(h, axis=1)}
 
 
-def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarray], base: VesselParams, bias: bool,
-                      with_cost: bool = False):
+def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarray], base: VesselParams, bias: bool):
     """Stage 2: fit the unknowns, every segment's initial velocity (and bias force) to the logged velocities.
+
+    Returns the estimates, their standard errors and the mean squared (scaled) residual.
 
     Estimating the initial states (true multiple shooting) and the biases keeps the residuals close
     to white; the standard errors are cluster-robust over segments all the same.
@@ -454,9 +465,7 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else sol.jac
     clusters = np.broadcast_to(np.arange(S)[None, :, None], (L, S, 3)).ravel()
     se = _cluster_se(J, sol.fun, clusters)
-    if with_cost:
-        return sol.x[:P], se[:P], float(np.mean(sol.fun ** 2))
-    return sol.x[:P], se[:P]
+    return sol.x[:P], se[:P], float(np.mean(sol.fun ** 2))
 
 
 def _noise_std(pieces: list[Piece]) -> np.ndarray:
@@ -543,15 +552,16 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     seg_len = max(10, int(round(segment_s / h)))
     f_all = np.concatenate([pc.f for pc in est])
     reverse = bool(np.abs(np.clip(f_all, None, 0)).sum() >= REVERSE_MIN_SHARE * np.abs(f_all).sum())
-    # ---- stage 1: equation error, for each input delay; the smallest residual wins --------------
+    # ---- the input delay: cross-correlation, refined by the simulation error when one is found ----
     quadratic = model != "linear"
     delay = _input_delay(est, base, window, max_delay)
     if 0 < delay < max_delay:  # a delay (and maybe a lag) is in the data: the simulation error decides how much
         delay = _delay_by_simulation(est, range(delay, max_delay + 1), base, window, seg_len, quadratic, reverse)
-    design = _design([_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15], base, window, seg_len,
-                     quadratic=quadratic, reverse=reverse)
-    fits = {delay: (design, _equation_error(design, bias))}
-    design, (x_eq, se_eq, cond, res_rms, As) = fits[delay]
+    est_d = [_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15]
+    val_d = [_shift(pc, delay) for pc in val if len(pc.t) - delay >= 15] or est_d
+    # ---- stage 1: equation error ----------------------------------------------------------------------
+    design = _design(est_d, base, window, seg_len, quadratic=quadratic, reverse=reverse)
+    x_eq, se_eq, cond, res_rms, As = _equation_error(design, bias)
     _check_excitation(design.y, f_max, cond)
     if cond > MAX_CONDITION:
         _, _, vt = np.linalg.svd(As[:, :6])
@@ -564,12 +574,10 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         raise IdentificationError(f"equation-error fit gave non-positive {', '.join(bad)}; "
                                   "the data do not fit the model (check units, thruster order f1..f4 and a, b)")
     names = design.names
-    x_eq = np.array([max(v, 0.0) if n in QUAD_NAMES else v for n, v in zip(names, x_eq)])
+    x_eq = _nonnegative_drag(x_eq, names)
     if delay:
         notes.append(f"input delay: {delay} step(s) ({delay * h:g} s) between a logged thrust and the velocity "
                      "it drives (actuation plus measurement delay)")
-    est_d = [_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15]
-    val_d = [_shift(pc, delay) for pc in val if len(pc.t) - delay >= 15] or est_d
 
     def vessel(xv, nm):
         vals = dict(zip(nm, xv))
@@ -597,7 +605,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         if clean and bias:
             notes.append(f"clean data (equation-error residual {res_rms:.3f} < {CLEAN_RESIDUAL:g}): no bias force "
                          "in the simulation-error stage")
-        x, se = _simulation_error(x_eq, names, segs, base, bias and not clean)
+        x, se, _ = _simulation_error(x_eq, names, segs, base, bias and not clean)
     elif method == "simulation":
         notes.append(f"no piece is longer than one {segment_s:g} s segment: equation-error estimate only")
     params = vessel(x, names)

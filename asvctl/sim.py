@@ -156,6 +156,7 @@ class Simulator:
         self._calm = self.scenario.is_calm
         self._theta = casadi_params_vector(self.params)
         self._zeros3, self._zeros2 = np.zeros((self.n, 3)), np.zeros((self.n, 2))
+        self._theta_ptr, self._zeros3_ptr, self._zeros2_ptr = _ptr(self._theta), _ptr(self._zeros3), _ptr(self._zeros2)
         self._q = np.zeros((self.n, 6))  # (n, 6) C-contiguous; the float backend keeps a list in _qs
         self._qs: list[float] = [0.0] * 6
         self._f_act = np.zeros((4, self.n))
@@ -187,10 +188,10 @@ class Simulator:
 
     def measure(self) -> np.ndarray:
         """The state the controllers see, (n, 6): the state ``measurement_delay`` steps ago plus the scenario's noise."""
-        q = self._past[0] if self._past else self.state
+        q = self._past[0] if self._past else None
         if not self.env.noise.enabled:
-            return q.copy()
-        return self.env.measure(q.T).T
+            return self.state if q is None else q.copy()  # state is a copy already
+        return self.env.measure((self.state if q is None else q).T).T
 
     # -- stepping ----------------------------------------------------------
     def step(self, f: np.ndarray) -> None:
@@ -233,14 +234,15 @@ class Simulator:
     def _step_compiled(self, f) -> None:
         fn = np.ascontiguousarray(saturate(np.broadcast_to(np.asarray(f, dtype=float), (self.n, 4)), self.params.f_max))
         q = self._q
-        te, cur_rows = self._zeros3, self._zeros2
+        te, cu, cur_rows = self._zeros3_ptr, self._zeros2_ptr, None
         if not self._calm:
             _, cur = self._disturbances(q.T)
-            te = self.tau_env
+            te = _ptr(self.tau_env)
             if self.env.current.enabled:
-                cur_rows = np.ascontiguousarray(cur.T)
+                cur_rows = np.ascontiguousarray(cur.T)  # kept alive over the call
+                cu = _ptr(cur_rows)
         out = np.empty((self.n, 6))
-        self._kernel(self.n, _ptr(q), _ptr(fn), _ptr(te), _ptr(cur_rows), _ptr(self._theta), _ptr(out))
+        self._kernel(self.n, _ptr(q), _ptr(fn), te, cu, self._theta_ptr, _ptr(out))
         if not self._calm:
             self.env.advance(self.dt, q.T)
         self._q = out

@@ -206,9 +206,13 @@ def test_the_env_simulates_a_new_plant_each_episode():
         seen.add(env.plant)
         assert env._sim.params is env.plant
     assert len(seen) == 5 and all(p.m22 == 24.0 for p in seen)
+    # the plant is drawn after the episode's other draws: the same seed gives the same trajectory,
+    # start and disturbance seed with and without randomisation
     plain = TrackingEnv(scenario="calm")
-    a = plain.reset(seed=3)[0]
-    assert np.array_equal(a, TrackingEnv(scenario="calm").reset(seed=3)[0])
+    obs_plain = plain.reset(seed=3)[0]
+    obs_rand = env.reset(seed=3)[0]
+    assert env.traj == plain.traj and env.episode_seed == plain.episode_seed
+    assert np.array_equal(obs_plain, obs_rand) and env.plant != plain.params
 
 
 def test_time_budget_stops_training_cleanly(tmp_path):

@@ -33,7 +33,7 @@ def make_controller(spec: str, **options) -> Controller:
 
     ``options`` are the fields of its settings dataclass, e.g. ``make_controller("pid", kp=(1, 1, 2))``
     or ``make_controller("nmpc", horizon=20)``; ``settings=`` passes a whole settings object.
-    The spec is recorded as the controller's ``spec`` (``compare`` labels runs with it).
+    (``compare`` labels a controller given by name with the spec as written.)
     """
     ctrl = CONTROLLERS.make(spec, **options)
     if not isinstance(ctrl, Controller):

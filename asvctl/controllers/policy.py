@@ -130,7 +130,7 @@ class PolicyController(ObservationController):
 
 
 def _numpy_mlp(module, n_obs: int, torch):
-    """The policy network as float32 NumPy mat-vecs (about 10x cheaper per step than a TorchScript call).
+    """The policy network as float32 NumPy mat-vecs (about half the time of a TorchScript call here).
 
     asvctl's policies are ``f_max * tanh(W_k relu(... relu(W_1 obs + b_1) ...) + b_k)`` (DDPG, TD3 and
     SAC actors as exported by :mod:`asvctl.rl.export`): the Linear layers are read from the archive's
