@@ -71,6 +71,37 @@ class Solver(str, Enum):
     ipopt = "ipopt"
 
 
+from typer.core import TyperCommand
+
+
+class ListOptionsCommand(TyperCommand):
+    """A command whose several-value options read every value up to the next option.
+
+    ``--trajectory sinusoid c-curve line`` is read as ``--trajectory sinusoid --trajectory c-curve
+    --trajectory line`` (the repeated form works too). Positional arguments go before such options.
+    """
+
+    def parse_args(self, ctx, args):
+        multi = {o for p in self.params if getattr(p, "multiple", False) for o in getattr(p, "opts", ())}
+        out: list[str] = []
+        current, filled = None, False
+        for k, a in enumerate(args):
+            if a == "--":
+                out += args[k:]
+                break
+            if a.startswith("-") and len(a) > 1 and not a[1:].replace(".", "", 1).isdigit():
+                current, filled = (a if a in multi else None), False
+                out.append(a)
+            elif current is not None:
+                if filled:
+                    out.append(current)
+                out.append(a)
+                filled = True
+            else:
+                out.append(a)
+        return super().parse_args(ctx, out)
+
+
 def _complete_controllers(incomplete: str) -> list[str]:
     from .controllers import controller_names
 
@@ -363,22 +394,25 @@ def train(
         console.print(f"continue with: asvctl train --resume {res.run_dir} --episodes N", markup=False)
 
 
-@app.command()
+@app.command(cls=ListOptionsCommand)
 @_one_line_errors
 def compare(
     controllers: list[str] = typer.Argument(..., autocompletion=_complete_controllers,
                                             help=H("Controllers to compare: drl, nmpc, nmpc-offset-free, pid, a "
                                                    "plug-in or package.module:Class (settings as NAME:key=value).")),
-    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", autocompletion=_complete_trajectories,
-                                   help=H("sinusoid | c-curve | line | random-sinusoid | package.module:Class; "
-                                          "parameters as e.g. sinusoid:amplitude=1.5")),
+    trajectory: list[str] = typer.Option(["sinusoid"], "--trajectory", "-t", autocompletion=_complete_trajectories,
+                                         help=H("One or more of sinusoid | c-curve | line | random-sinusoid | "
+                                                "package.module:Class; parameters as e.g. sinusoid:amplitude=1.5. "
+                                                "Several: one compare folder each under --out.")),
     scenario: str = typer.Option("paper", "--scenario", "-s", autocompletion=_complete_scenarios,
                                  help=H("calm | paper | river | FILE.json")),
     repeats: int = typer.Option(3, help=H("Repeats; each repeat draws one disturbance/noise realisation for all "
                                           "controllers.")),
     seed: int = typer.Option(0, help=H("Base seed of the repeats.")),
-    policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for drl, or a shipped one by name: "
-                                                       "default, simple, robust (default: default).")),
+    policy: Optional[list[Path]] = typer.Option(None, help=H("TorchScript policy for drl, or a shipped one by "
+                                                             "name: default, simple, robust (default: default). "
+                                                             "Several, run folders or a sweep folder: one drl "
+                                                             "controller each, pooled as training seeds.")),
     plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated (true) vessel "
                                                       "(default: the --vessel).")),
     vessel: Optional[Path] = typer.Option(None, help=H("Vessel file of the model the controllers are given "
@@ -391,14 +425,16 @@ def compare(
     """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .evaluate import CompareInterrupted, compare as run_compare
+    from .evaluate import CompareInterrupted, compare as run_compare, compare_many
 
     if "drl" in controllers:
         _one_torch_thread()
-    command = _command("compare " + " ".join(controllers), trajectory=trajectory, scenario=scenario, repeats=repeats,
-                       seed=seed, policy=policy, plant=plant, vessel=vessel, duration=duration, out=out,
-                       force=force or None)
+    policies = None if not policy else [str(p) for p in policy]
+    command = _command("compare " + " ".join(controllers), trajectory=" ".join(trajectory), scenario=scenario,
+                       repeats=repeats, seed=seed, policy=" ".join(policies) if policies else None, plant=plant,
+                       vessel=vessel, duration=duration, out=out, force=force or None)
     live = console.is_terminal
+    several = len(trajectory) > 1
     try:
         with Progress(TextColumn("compare"), BarColumn(), MofNCompleteColumn(), TextColumn("runs"),
                       TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console,
@@ -407,18 +443,33 @@ def compare(
 
             def progress(row: dict) -> None:
                 info = f"{row['controller']} repeat {row['repeat']}: mean error {row['mean_error']:.4f} m"
-                bar.update(task, completed=row["done"], total=row["total"], info=info)
+                done, total = row["done"], row["total"]
+                if "trajectory" in row:  # several trajectories: count over all of them
+                    info = f"{row['trajectory']}: {info}"
+                    done, total = row["trajectory_index"] * total + done, row["trajectories"] * total
+                bar.update(task, completed=done, total=total, info=info)
                 if not live:  # piped: one line per finished run, on stderr
-                    err_console.print(f"[{row['done']}/{row['total']}] {info}", markup=False, highlight=False,
-                                      soft_wrap=True)
+                    err_console.print(f"[{done}/{total}] {info}", markup=False, highlight=False, soft_wrap=True)
 
-            res = run_compare(controllers, trajectory, scenario=scenario, repeats=repeats, seed=seed, policy=policy,
-                              plant=plant, vessel=vessel, out_dir=out, duration=duration, force=force,
-                              progress=progress, command=command)
+            options = dict(scenario=scenario, repeats=repeats, seed=seed, policy=policies, plant=plant, vessel=vessel,
+                           duration=duration, force=force, progress=progress, command=command)
+            if several:
+                many = compare_many(controllers, trajectory, out_dir=out, **options)
+                results = list(many.results.items())
+            else:
+                results = [(trajectory[0], run_compare(controllers, trajectory[0], out_dir=out, **options))]
     except CompareInterrupted:
         err_console.print(f"interrupted before the first repeat finished: nothing kept, {out} left as it was",
                           markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
+    for name, res in results:
+        _print_compare(res, name, repeats, res.out_dir)
+    if several:
+        console.print(f"one compare folder per trajectory under {out} (summary.csv: all of them)", markup=False)
+
+
+def _print_compare(res, trajectory: str, repeats: int, out) -> None:
+    """The metrics table, the intervals and the failures of one compare."""
     first = res.summary.iloc[0]
     cols = [("mean error", "[m]", "mean_error", "{:.4f}", 1.0), ("RMSE", "[m]", "rmse", "{:.4f}", 1.0),
             ("heading RMSE", "[rad]", "heading_rmse", "{:.4f}", 1.0), ("E_ave", "[N]", "e_ave", "{:.3f}", 1.0),
@@ -447,6 +498,150 @@ def compare(
                       f"controller in {out} (summary over those)", markup=False)
     else:
         console.print(f"logs, summary.parquet/csv and settings.json in {out}", markup=False)
+
+
+sweep_app = typer.Typer(no_args_is_help=True, rich_markup_mode="rich",
+                        help="Grids of runs on Ray (local by default, a cluster with --address).")
+app.add_typer(sweep_app, name="sweep")
+
+
+@sweep_app.command("train", cls=ListOptionsCommand)
+@_one_line_errors
+def sweep_train(
+    config: Optional[Path] = typer.Option(None, "--config", help=H("Sweep file (TOML, YAML or JSON: [train], [grid], "
+                                                                  "[evaluate]); the options below add to it.")),
+    seeds: Optional[list[str]] = typer.Option(None, help=H("Training seeds: 0-4, 0,2,7 or several values.")),
+    reward: Optional[list[Reward]] = typer.Option(None, help=H("Rewards to sweep: paper simple.")),
+    scenario: Optional[list[str]] = typer.Option(None, autocompletion=_complete_scenarios,
+                                                 help=H("Training scenarios to sweep: calm paper river FILE.json.")),
+    randomize: Optional[list[str]] = typer.Option(None, help=H("Randomisation specs to sweep (files, identified:K, "
+                                                               "or none).")),
+    algo: Optional[list[Algo]] = typer.Option(None, help=H("Algorithms to sweep: ddpg td3 sac.")),
+    set_: Optional[list[str]] = typer.Option(None, "--set", help=H("Any TrainConfig field: FIELD=V (fixed) or "
+                                                                   "FIELD=V1,V2 (an axis); values as JSON.")),
+    episodes: Optional[int] = typer.Option(None, help=H("Training episodes of every run.")),
+    eval_every: Optional[int] = typer.Option(None, help=H("Evaluate (and checkpoint) every this many episodes.")),
+    trajectory: Optional[list[str]] = typer.Option(None, "--trajectory", "-t", autocompletion=_complete_trajectories,
+                                                   help=H("Trajectories every policy is compared on "
+                                                          "(default: sinusoid).")),
+    eval_plant: Optional[list[Path]] = typer.Option(None, help=H("Vessel files the comparisons simulate "
+                                                                 "(default: the Roboat).")),
+    eval_scenario: Optional[str] = typer.Option(None, help=H("Disturbances of the comparisons (default: paper).")),
+    baseline: Optional[list[str]] = typer.Option(None, help=H("Controllers compared beside the policies "
+                                                              "(default: nmpc; none for none).")),
+    repeats: Optional[int] = typer.Option(None, help=H("Repeats of each comparison (default: 3).")),
+    eval_seed: Optional[int] = typer.Option(None, help=H("Base seed of the comparisons' repeats (default: 1).")),
+    duration: Optional[float] = typer.Option(None, help=H("Seconds per comparison run [s] (default: the "
+                                                          "trajectory's own).")),
+    out: Path = typer.Option(..., "--out", "-o", help=H("Sweep folder (rerun the same command to continue it).")),
+    address: Optional[str] = typer.Option(None, help=H("Ray cluster to join (HOST:PORT, ray://HOST:PORT or auto); "
+                                                       "default: a local Ray on this machine.")),
+    cpus: Optional[int] = typer.Option(None, help=H("CPUs of the local Ray (default: all cores): runs in "
+                                                    "parallel.")),
+    force: bool = typer.Option(False, "--force", help=H("Delete the sweep folder and start over.")),
+) -> None:
+    """Train a grid of runs (seeds x rewards x scenarios x any setting) on Ray, then compare every policy."""
+    import json as _json
+
+    from rich.progress import Progress, TextColumn, TimeElapsedColumn
+
+    from .sweep import SweepSpec, parse_seeds, sweep
+
+    spec = SweepSpec.from_file(config) if config is not None else SweepSpec()
+    base, grid, ev = dict(spec.base), dict(spec.grid), dict(spec.evaluation.__dict__)
+    if seeds is not None:
+        grid["seed"] = parse_seeds(seeds)
+    for name, values in (("reward", reward), ("scenario", scenario), ("algo", algo)):
+        if values:
+            grid[name] = [v.value if isinstance(v, Enum) else v for v in values]
+    if randomize:
+        grid["randomize"] = list(randomize)
+    for item in set_ or []:
+        key, eq, text = item.partition("=")
+        if not eq or not key:
+            raise _input_error(f"--set {item}: write FIELD=VALUE or FIELD=V1,V2")
+        values = [_json_value(v) for v in _split_top(text)]
+        if len(values) == 1:
+            base[key] = values[0]
+        else:
+            grid[key] = values
+    for key, value in (("episodes", episodes), ("eval_every", eval_every)):
+        if value is not None:
+            base[key] = value
+    for key, value in (("trajectories", tuple(trajectory) if trajectory else None),
+                       ("plants", tuple(str(p) for p in eval_plant) if eval_plant else None),
+                       ("scenario", eval_scenario), ("repeats", repeats), ("seed", eval_seed),
+                       ("duration", duration),
+                       ("baselines", tuple(b for b in baseline if b != "none") if baseline else None)):
+        if value is not None:
+            ev[key] = value
+    from .sweep import Evaluation
+
+    spec = SweepSpec(base, grid, Evaluation(**ev))
+    command = "asvctl sweep train " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["sweep"] else [])
+    command = command.strip() if len(command.split()) > 3 else "asvctl sweep train --config " + _json.dumps(spec.to_dict())
+    live = console.is_terminal
+    last = [""]
+    with Progress(TextColumn("[bold]sweep[/]"), TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(),
+                  console=console, disable=not live) as bar:
+        task = bar.add_task("sweep", info="starting Ray")
+
+        def progress(p: dict) -> None:
+            eta = f"ETA {p['eta_s'] / 60:.0f} min" if p.get("eta_s") else "ETA -"
+            info = (f"{p['phase']}: {p['done']}/{p['total']} runs done, {p['running']} running, {p['queued']} queued, "
+                    f"{p['failed']} failed; {eta}")
+            bar.update(task, info=info)
+            if not live and info != last[0]:
+                err_console.print(info, markup=False, highlight=False, soft_wrap=True)
+            last[0] = info
+
+        res = sweep(spec, out, address=address, cpus=cpus, force=force, progress=progress, command=command)
+    runs = res.runs
+    console.print(f"{int((runs.state == 'done').sum())}/{len(runs)} runs done, {len(res.failed)} failed "
+                  f"({res.timing['wall_s']:.0f} s); sweep folder {out}", markup=False)
+    for _, r in runs[runs.state == "failed"].iterrows():
+        err_console.print(f"failed: {r['run_id']}: {r['error']}", markup=False, highlight=False, soft_wrap=True)
+    if res.interrupted:
+        console.print(f"interrupted: rerun the same command to continue {out}", markup=False)
+        raise typer.Exit(130)
+    if not res.summary.empty:
+        rows = []
+        for _, r in res.summary.iterrows():
+            if r["repeat"] == "aggregate" and int(r.get("members", 1)) == 1 and str(r["controller"]).startswith("drl["):
+                continue  # single seeds: in the folder's summary.csv; the table shows the pooled groups
+            rows.append([f"{r['evaluation']}: {r['controller']}", f"{r['mean_error']:.4f}",
+                         f"[{r['mean_error_ci_low']:.4f}, {r['mean_error_ci_high']:.4f}]", f"{r['e_ave']:.3f}",
+                         f"[{r['e_ave_ci_low']:.3f}, {r['e_ave_ci_high']:.3f}]"])
+        console.print(_metrics_table("sweep: mean and 95 % interval across seeds x repeats",
+                                     [("evaluation: group", ""), ("mean error", "[m]"), ("95 % CI", "[m]"),
+                                      ("E_ave", "[N]"), ("95 % CI", "[N]")], rows))
+    if res.failed:
+        raise typer.Exit(1)
+
+
+def _split_top(text: str) -> list[str]:
+    """``a,b,[1,2]`` -> ``['a', 'b', '[1,2]']``: commas inside brackets stay."""
+    parts, depth, cur = [], 0, ""
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        if ch == "," and depth == 0:
+            parts.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    return parts + [cur]
+
+
+def _json_value(text: str):
+    import json as _json
+
+    try:
+        return _json.loads(text)
+    except ValueError:
+        return text
 
 
 @app.command()
@@ -490,11 +685,14 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
 
 
 def _interval_lines(res) -> str:
-    """Mean error and E_ave with 95 % bootstrap intervals, and each controller minus the first."""
+    """Mean error and E_ave with 95 % bootstrap intervals, and each group minus the first."""
     n = res.repeats_done
-    lines = [f"95 % bootstrap intervals over {n} repeats (asvctl.stats):"]
+    pooled = (res.summary["repeat"] == "pooled").any()
+    lines = [f"95 % bootstrap intervals over {n} repeats"
+             + (" (pooled rows: over the seeds' means)" if pooled else "") + " (asvctl.stats):"]
     for _, row in res.summary.iterrows():
-        lines.append(f"  {row['controller']}: mean error {row['mean_error']:.4f} [{row['mean_error_ci_low']:.4f}, "
+        tag = f" ({int(row['members'])} seeds x {n} repeats)" if row.get("repeat") == "pooled" else ""
+        lines.append(f"  {row['controller']}{tag}: mean error {row['mean_error']:.4f} [{row['mean_error_ci_low']:.4f}, "
                      f"{row['mean_error_ci_high']:.4f}] m, E_ave {row['e_ave']:.3f} [{row['e_ave_ci_low']:.3f}, "
                      f"{row['e_ave_ci_high']:.3f}] N")
     for _, d in res.differences.iterrows():

@@ -263,6 +263,58 @@ def _label(item, ctrl: Controller) -> str:
     return name if name and name != Controller.name else type(ctrl).__name__
 
 
+@dataclass(frozen=True)
+class PolicyEntry:
+    """One policy of a compare: its label, file, and the group whose seeds it pools with."""
+
+    label: str
+    path: str
+    group: str
+
+
+def resolve_policies(policy) -> list[PolicyEntry]:
+    """The policies that ``policy`` names: a file, a shipped name, a run folder, a sweep folder, or a list of those.
+
+    A run folder stands for its ``policy.pt`` (label: the folder's name); a sweep folder
+    (``asvctl sweep``) for the policy of every finished run, grouped by the run's grid point
+    without the seed (``drl[reward-paper]``). Plain files and run folders form one group, ``drl``:
+    several of them are read as several training seeds of one policy.
+    """
+    from pathlib import Path
+
+    from .controllers.policy import SHIPPED
+
+    items = [] if policy is None else list(policy) if isinstance(policy, (list, tuple)) else [policy]
+    out: list[PolicyEntry] = []
+    for item in items:
+        text, path = str(item), Path(item)
+        if text in SHIPPED and not path.exists():
+            out.append(PolicyEntry(text, text, "drl"))
+        elif (path / "sweep.json").is_file():
+            from .sweep import finished_policies
+
+            found = finished_policies(path)
+            if not found:
+                raise InputError(f"sweep folder {path} holds no finished run yet; run its sweep to the end first")
+            out += [PolicyEntry(run_id, str(p), f"drl[{group}]" if group else "drl") for run_id, p, group in found]
+        elif path.is_dir():
+            if not (path / "policy.pt").is_file():
+                raise InputError(f"{path} is a folder without policy.pt; give a policy file, a run folder or a "
+                                 "sweep folder", cli_message=f"--policy {path} is a folder without policy.pt; give "
+                                                             "a policy file, a run folder or a sweep folder")
+            out.append(PolicyEntry(path.resolve().name, str(path / "policy.pt"), "drl"))
+        else:
+            label = path.parent.resolve().name if path.name == "policy.pt" else path.stem
+            out.append(PolicyEntry(label, text, "drl"))
+    seen: dict[str, int] = {}
+    unique = []
+    for e in out:  # the same label twice (two runs' policy.pt in same-named folders): number them
+        n = seen.get(e.label, 0)
+        seen[e.label] = n + 1
+        unique.append(e if n == 0 else PolicyEntry(f"{e.label}.{n}", e.path, e.group))
+    return unique
+
+
 def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, scenario: str | Scenario = "paper",
             repeats: int = 3, seed: int = 0, policy=None, vessel=None, plant=None, out_dir="out/compare",
             duration: float | None = None, force: bool = False, progress=None, command: str | None = None
@@ -310,19 +362,25 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     traj = make_trajectory(trajectory)
     traj_name = trajectory if isinstance(trajectory, str) else traj.family or type(traj).__name__
 
+    entries = resolve_policies(policy)
     built: dict[str, Controller] = {}
+    groups: dict[str, str] = {}  # controller label -> the group whose seeds it pools with
     for item in controllers:  # fail on a bad name or policy before any run
         if isinstance(item, Controller):
-            ctrl = item
+            made = [(_label(item, item), item, None)]
+        elif item == "drl" and len(entries) > 1:  # several policies: one controller each
+            made = [(f"drl[{e.label}]", make_controller("drl", policy=e.path), e.group) for e in entries]
         elif isinstance(item, str):
-            ctrl = make_controller(item, policy=None if policy is None else str(policy)) if item == "drl" \
+            ctrl = make_controller(item, policy=entries[0].path if entries else None) if item == "drl" \
                 else make_controller(item)
+            made = [(_label(item, ctrl), ctrl, None)]
         else:
             raise InputError(f"controllers must be names or Controller objects, got {type(item).__name__}")
-        label = _label(item, ctrl)
-        if any(log_name(label, "t", 0) == log_name(b, "t", 0) for b in built):  # same label, or same file name
-            raise InputError(f"each controller may be named once ('{label}' twice)")
-        built[label] = ctrl
+        for label, ctrl, group in made:
+            if any(log_name(label, "t", 0) == log_name(b, "t", 0) for b in built):  # same label, or same file name
+                raise InputError(f"each controller may be named once ('{label}' twice)")
+            built[label] = ctrl
+            groups[label] = group or label
     for ctrl in built.values():  # and on a policy/vessel mismatch
         ctrl.reset(ControlContext(model_p, traj, DT, seed))
     settings = {"schema": "asvctl.compare/1", "controllers": list(built), "trajectory": traj.to_dict(),
@@ -331,6 +389,8 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
                 "plant": plant_p.to_dict(), "vessel": model_p.to_dict(),
                 "plant_file": _vessel_file(plant if plant is not None else vessel), "vessel_file": _vessel_file(vessel),
                 "policy": str(getattr(built.get("drl"), "path", "")) or None,
+                "policies": {n: str(getattr(c, "path", "")) for n, c in built.items() if n.startswith("drl[")} or None,
+                "groups": groups,
                 "controller_settings": {n: c.settings() for n, c in built.items()}, "command": command}
     rows: list[dict] = []
     interrupted = False
@@ -345,7 +405,8 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
                     log.meta.update(repeat=r, controller_label=name, plant_file=settings["plant_file"],
                                     vessel_file=settings["vessel_file"])
                     write_log(stage / log_name(name, traj_name, r), log.data, log.meta)
-                    rows.append({"controller": name, "repeat": r, "seed": s, **metrics(log.data).as_dict()})
+                    rows.append({"controller": name, "group": groups[name], "repeat": r, "seed": s,
+                                 **metrics(log.data).as_dict()})
                     if progress:
                         progress({**rows[-1], "done": len(rows), "total": total})
         except KeyboardInterrupt:
@@ -359,10 +420,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
             settings.update(repeats=done, repeat_seeds=settings["repeat_seeds"][:done], interrupted=True,
                             repeats_asked=repeats)
         runs = pd.DataFrame(rows)
-        agg = runs.groupby("controller", sort=False)[list(SUMMARY_METRICS)].mean().reset_index()
-        agg.insert(1, "repeat", "aggregate")
-        agg.insert(2, "seed", -1)
-        agg, diffs = _intervals(runs, agg, seed)
+        agg, diffs = summarize(runs, seed)
         table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
         for name, writer in (("summary.parquet", lambda p: table.to_parquet(p, index=False)),
                              ("summary.csv", lambda p: table.to_csv(p, index=False)),
@@ -373,28 +431,122 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     return CompareResult(runs, agg, Path(out), settings, interrupted, settings["repeats"], diffs)
 
 
+@dataclass
+class CompareManyResult:
+    """One :class:`CompareResult` per trajectory, in ``out_dir/<trajectory>/``, and their aggregate rows."""
+
+    results: dict[str, CompareResult]
+    summary: pd.DataFrame
+    out_dir: Any
+    interrupted: bool = False
+
+
+def compare_many(controllers: list, trajectories: list, *, out_dir="out/compare", force: bool = False,
+                 progress=None, **kwargs) -> CompareManyResult:
+    """:func:`compare` on each of several trajectories, one compare folder each under ``out_dir``.
+
+    ``out_dir`` is a unit like a compare folder: built under a temporary name, moved into place
+    when every trajectory is done (or when Ctrl-C stopped it: the finished trajectories and the
+    repeats of the current one that finished are kept). ``out_dir/summary.csv`` holds the aggregate
+    rows of all trajectories with a ``trajectory`` column; ``asvctl report out_dir`` reports each.
+    """
+    from . import checks
+    from .fileio import atomic_output, staged_folder
+
+    if isinstance(trajectories, (str, Trajectory)):
+        trajectories = [trajectories]
+    if not trajectories:
+        raise InputError("name at least one trajectory", argument="trajectory")
+    names = [t if isinstance(t, str) else type(t).__name__ for t in trajectories]
+    folders = [_file_part(n) for n in names]
+    if len(set(folders)) != len(folders):
+        raise InputError(f"each trajectory may be named once ({', '.join(names)})", argument="trajectory")
+    out = checks.output_folder(out_dir, "out_dir")
+    results: dict[str, CompareResult] = {}
+    interrupted = False
+    with staged_folder(out, replace=force) as stage:
+        for k, (traj, name, folder) in enumerate(zip(trajectories, names, folders)):
+            def tagged(row, name=name, k=k):
+                if progress:
+                    progress({**row, "trajectory": name, "trajectory_index": k, "trajectories": len(names)})
+            try:
+                res = compare(controllers, traj, out_dir=stage / folder, progress=tagged, **kwargs)
+            except CompareInterrupted:
+                interrupted = True
+                break
+            results[name] = res
+            if res.interrupted:
+                interrupted = True
+                break
+        if not results:
+            raise CompareInterrupted()
+        rows = [r.summary.assign(trajectory=n) for n, r in results.items()]
+        summary = pd.concat(rows, ignore_index=True)
+        summary.insert(0, "trajectory", summary.pop("trajectory"))
+        with atomic_output(stage / "summary.csv") as tmp:
+            summary.to_csv(tmp, index=False)
+    for (name, res), folder in zip(results.items(), folders):
+        res.out_dir = out / folder
+    return CompareManyResult(results, summary, out, interrupted)
+
+
 #: the metrics whose means carry an interval in compare summaries
 INTERVAL_METRICS = ("mean_error", "e_ave")
 
 
-def _intervals(runs: pd.DataFrame, agg: pd.DataFrame, seed: int):
-    """Bootstrap intervals of the per-controller means, and of each controller's paired difference to the first."""
-    from .stats import mean_interval, paired_difference
+def group_samples(runs: pd.DataFrame, group: str, key: str) -> np.ndarray:
+    """``key`` of every run of ``group``: one row per member controller (training seed), one column per repeat."""
+    members = runs[runs.group == group]
+    table = members.pivot_table(index="controller", columns="repeat", values=key, sort=False)
+    return table.to_numpy(dtype=float)
 
-    agg = agg.copy()
+
+def summarize(runs: pd.DataFrame, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Aggregate rows and the differences table of a compare's per-run rows (see :func:`compare`).
+
+    One ``aggregate`` row per controller (mean over repeats, interval over repeats); one ``pooled``
+    row per group of several controllers (the policies of several training seeds: mean over
+    seeds x repeats, interval over the seeds' means, see :func:`asvctl.stats.pooled_interval`).
+    Differences: every group minus the first, paired by repeat (:func:`asvctl.stats.group_difference`).
+    """
+    from .stats import group_difference, pooled_interval
+
+    if "group" not in runs:
+        runs = runs.assign(group=runs.controller)
+    metrics_ = list(SUMMARY_METRICS)
+    agg = runs.groupby("controller", sort=False)[metrics_].mean().reset_index()
+    agg.insert(1, "group", [runs.loc[runs.controller == c, "group"].iloc[0] for c in agg.controller])
+    agg.insert(2, "repeat", "aggregate")
+    agg.insert(3, "seed", -1)
+    agg.insert(4, "members", 1)
     for key in INTERVAL_METRICS:
-        cis = [mean_interval(runs.loc[runs.controller == c, key], seed) for c in agg.controller]
+        cis = [pooled_interval(group_samples(runs[runs.controller == c], g, key), seed)
+               for c, g in zip(agg.controller, agg.group)]
         agg[f"{key}_ci_low"] = [ci.low for ci in cis]
         agg[f"{key}_ci_high"] = [ci.high for ci in cis]
-    first = agg.controller.iloc[0]
-    base = runs[runs.controller == first].set_index("repeat")
-    rows = []
-    for c in agg.controller.iloc[1:]:
-        other = runs[runs.controller == c].set_index("repeat").loc[base.index]
+    order = list(dict.fromkeys(runs.group))
+    pooled = []
+    for g in order:
+        members = runs.loc[runs.group == g, "controller"].unique()
+        if len(members) < 2:
+            continue
+        row = {"controller": g, "group": g, "repeat": "pooled", "seed": -1, "members": len(members),
+               **runs.loc[runs.group == g, metrics_].mean().to_dict()}
         for key in INTERVAL_METRICS:
-            d = paired_difference(other[key], base[key], seed)
-            rows.append({"controller": c, "minus": first, "metric": key, "mean_difference": d.mean,
+            ci = pooled_interval(group_samples(runs, g, key), seed)
+            row[f"{key}_ci_low"], row[f"{key}_ci_high"] = ci.low, ci.high
+        pooled.append(row)
+    if pooled:
+        agg = pd.concat([agg, pd.DataFrame(pooled)], ignore_index=True)
+    rows = []
+    first = order[0]
+    for g in order[1:]:
+        for key in INTERVAL_METRICS:
+            a, b = group_samples(runs, g, key), group_samples(runs, first, key)
+            d = group_difference(a, b, seed)
+            rows.append({"controller": g, "minus": first, "metric": key, "mean_difference": d.mean,
                          "ci_low": d.low, "ci_high": d.high, "excludes_zero": d.excludes_zero,
-                         "repeats": len(base)})
-    cols = ["controller", "minus", "metric", "mean_difference", "ci_low", "ci_high", "excludes_zero", "repeats"]
+                         "repeats": a.shape[1], "seeds": max(a.shape[0], b.shape[0])})
+    cols = ["controller", "minus", "metric", "mean_difference", "ci_low", "ci_high", "excludes_zero", "repeats",
+            "seeds"]
     return agg, pd.DataFrame(rows, columns=cols)

@@ -33,6 +33,11 @@ COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}"), ("rmse", "RMSE [m]",
 COMPARE_SCHEMA = "asvctl.compare/1"
 
 
+def run_rows(summary: pd.DataFrame) -> pd.DataFrame:
+    """The per-run rows of a compare summary (not its ``aggregate`` and ``pooled`` rows)."""
+    return summary[~summary["repeat"].astype(str).isin(("aggregate", "pooled"))]
+
+
 def _is_compare_folder(folder: Path) -> bool:
     try:
         return json.loads((folder / "settings.json").read_text()).get("schema") == COMPARE_SCHEMA
@@ -111,7 +116,7 @@ def load_compare(folder: str | Path):
     if extra:
         raise InputError(f"{folder}: log {extra[0]} is not part of this compare (settings name "
                          f"{len(expected)} logs); the folder is mixed{hint}")
-    runs = summary[summary["repeat"].astype(str) != "aggregate"]
+    runs = run_rows(summary)
     logs = {}
     for fname, (c, r) in expected.items():
         path = folder / fname
@@ -168,7 +173,7 @@ def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     axes[-1, 0].set_xlabel("t [s]")
     paths["thrust"] = _save(fig, out / "thrust.png")
 
-    runs = summary[summary["repeat"] != "aggregate"]
+    runs = run_rows(summary)
     fig, axes = _subplots(1, 2, figsize=(9, 3.6))
     for ax, (key, label) in zip(axes, (("mean_error", "mean error [m]"), ("e_ave", "E_ave [N]"))):
         means = [runs[runs.controller == c][key].mean() for c in ctrls]

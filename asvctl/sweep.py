@@ -1,0 +1,627 @@
+"""``asvctl sweep``: a grid of training runs on Ray, then every policy evaluated with ``compare``.
+
+The engine is Ray *core* (one remote task per training run, ``num_cpus`` = the run's torch
+threads), not Ray Tune: a run here is a complete ``asvctl train`` with its own run folder,
+checkpoints and ``--resume``, so the scheduling, the folder layout and the resumption are ours,
+and Tune's trial folders, experiment state and searchers would be a second copy of each. With no
+address a local Ray starts on this machine (one run per core); ``address`` joins an existing
+cluster unchanged (every node must have asvctl installed and see the sweep folder at the same path).
+
+Sweep folder (a unit that a rerun of the same sweep completes)::
+
+    SWEEP/sweep.json              schema asvctl.sweep/1: the spec and the run ids (a rerun must match)
+    SWEEP/command.txt             every command that ran on the folder
+    SWEEP/versions.json           package versions of the driver
+    SWEEP/runs/<run-id>/          an ``asvctl train`` run folder, e.g. runs/reward-paper_seed-0
+    SWEEP/runs/<run-id>/sweep-run.json   written when the run ends: done or failed (with the error)
+    SWEEP/eval/<trajectory>[@<plant>]/   a compare folder: every finished policy and the baselines
+    SWEEP/runs.csv                one row per run: state, episodes, steps, wall time, error
+    SWEEP/summary.csv             per evaluation and group: mean and 95 % interval across seeds x repeats
+    SWEEP/differences.csv         per evaluation: each group minus the first, with its interval
+    SWEEP/timing.json             wall time of this driver and the runs' own wall times
+
+A rerun skips finished runs, resumes interrupted ones from their checkpoint (``train --resume``)
+and retries failed ones; a killed driver loses at most the episodes since the last checkpoint of
+the runs in flight.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import InputError
+
+SCHEMA = "asvctl.sweep/1"
+#: the grid axes that name a file: a run id shows the file's stem
+FILE_AXES = ("scenario", "vessel", "plant", "randomize")
+RUN_MARKER = "sweep-run.json"
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """How every policy of a sweep is evaluated: ``compare`` on each trajectory x plant."""
+
+    trajectories: tuple[str, ...] = ("sinusoid",)
+    plants: tuple[str | None, ...] = (None,)
+    scenario: str = "paper"
+    repeats: int = 3
+    seed: int = 1
+    baselines: tuple[str, ...] = ("nmpc",)
+    duration: float | None = None
+
+    def items(self) -> list[tuple[str, str | None, str]]:
+        """(trajectory, plant, folder name) of every evaluation."""
+        from .evaluate import _file_part
+
+        out = []
+        for p in self.plants:
+            for t in self.trajectories:
+                out.append((t, p, _file_part(t) + ("" if p is None else "@" + _file_part(Path(p).stem))))
+        return out
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A grid of training runs: ``base`` TrainConfig fields, ``grid`` axes (field -> values), and the evaluation."""
+
+    base: dict = field(default_factory=dict)
+    grid: dict = field(default_factory=dict)
+    evaluation: Evaluation = Evaluation()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"train": dict(self.base), "grid": {k: list(v) for k, v in self.grid.items()},
+                "evaluate": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.evaluation).items()}}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "the sweep") -> "SweepSpec":
+        if not isinstance(d, dict):
+            raise InputError(f"{where} must be a table with [train], [grid] and [evaluate]")
+        unknown = sorted(set(d) - {"train", "grid", "evaluate", "schema"})
+        if unknown:
+            raise InputError(f"{where}: unknown section '{unknown[0]}'; use train, grid and evaluate")
+        ev = d.get("evaluate") or {}
+        names = {f.name for f in fields(Evaluation)}
+        ev = {("trajectories" if k == "trajectory" else k): v for k, v in ev.items()}
+        bad = sorted(set(ev) - names)
+        if bad:
+            raise InputError(f"{where}: unknown evaluate setting '{bad[0]}'; use {', '.join(sorted(names))}")
+        ev = {k: tuple(v) if isinstance(v, list) else v for k, v in ev.items()}
+        return cls(dict(d.get("train") or {}), dict(d.get("grid") or {}), Evaluation(**ev))
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "SweepSpec":
+        """A sweep from a TOML (``.toml``), YAML (``.yaml``/``.yml``) or JSON file."""
+        from . import checks
+
+        path = checks.input_file(path, "config")
+        suffix = path.suffix.lower()
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            raise InputError(f"{path} is not a text file; give a TOML, YAML or JSON sweep file") from None
+        try:
+            if suffix == ".toml":
+                import tomllib
+
+                data = tomllib.loads(text)
+            elif suffix in (".yaml", ".yml"):
+                try:
+                    import yaml
+                except ImportError:
+                    raise InputError("YAML sweep files need PyYAML (pip install pyyaml); or write the sweep "
+                                     "as TOML") from None
+                data = yaml.safe_load(text)
+            elif suffix == ".json":
+                data = json.loads(text)
+            else:
+                raise InputError(f"{path}: unknown sweep file type '{suffix}'; use .toml, .yaml or .json")
+        except InputError:
+            raise
+        except Exception as exc:  # tomllib, yaml and json each raise their own error type
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputError(f"{path} is not valid {suffix[1:].upper()} ({first}); fix the file") from None
+        return cls.from_dict(data, str(path))
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training run of a sweep."""
+
+    run_id: str
+    group: str  # the run id without the seed: the runs that pool as seeds of one setting
+    config: dict  # TrainConfig.to_dict()
+
+
+def parse_seeds(values) -> list[int]:
+    """Seeds from ``0-4``, ``0,2,7`` or several such values."""
+    out: list[int] = []
+    for v in values:
+        for part in str(v).split(","):
+            part = part.strip()
+            if not part:
+                continue
+            try:
+                if "-" in part[1:]:
+                    a, b = part.split("-", 1) if not part.startswith("-") else ("-" + part[1:].split("-", 1)[0],
+                                                                                 part[1:].split("-", 1)[1])
+                    lo, hi = int(a), int(b)
+                    if hi < lo:
+                        raise ValueError
+                    out += list(range(lo, hi + 1))
+                else:
+                    out.append(int(part))
+            except ValueError:
+                raise InputError(f"seeds '{v}' is not a seed list; write e.g. 0-4 or 0,2,7", argument="seeds") from None
+    return out
+
+
+def _value_id(axis: str, value) -> str:
+    from .evaluate import _file_part
+
+    if value is None:
+        return "none"
+    if axis in FILE_AXES and isinstance(value, str) and value.endswith(".json"):
+        return _file_part(Path(value).stem)
+    if isinstance(value, (list, tuple)):
+        return "x".join(_file_part(str(v)) for v in value)
+    return _file_part(str(value))
+
+
+def expand(spec: SweepSpec) -> list[Run]:
+    """Every run of the grid (the product of the axes, seed varying fastest), each config validated."""
+    import itertools
+
+    from .rl.train import TrainConfig
+
+    names = [f.name for f in fields(TrainConfig)]
+    for where, keys in (("train", spec.base), ("grid", spec.grid)):
+        bad = [k for k in keys if k not in names]
+        if bad:
+            raise InputError(f"unknown TrainConfig field '{bad[0]}' in the sweep's {where}; fields: "
+                             + ", ".join(names), argument="set")
+    if not spec.grid:
+        raise InputError("the grid is empty: give at least one axis (seeds, rewards, scenarios or FIELD=V1,V2)",
+                         argument="grid", cli_message="the grid is empty: give --seeds, --reward, --scenario, "
+                                                      "--randomize or --set FIELD=V1,V2")
+    for axis, values in spec.grid.items():
+        if not isinstance(values, (list, tuple)) or not values:
+            raise InputError(f"the grid is empty: axis '{axis}' has no values", argument="grid")
+        ids = [_value_id(axis, v) for v in values]
+        if len(set(ids)) != len(ids):
+            raise InputError(f"axis '{axis}' names a value twice ({', '.join(ids)}); give each value once",
+                             argument="grid")
+    both = sorted(set(spec.base) & set(spec.grid))
+    if both:
+        raise InputError(f"'{both[0]}' is both a fixed setting and a grid axis; give it once", argument="grid")
+    axes = [a for a in spec.grid if a != "seed"] + (["seed"] if "seed" in spec.grid else [])
+    runs = []
+    for combo in itertools.product(*(spec.grid[a] for a in axes)):
+        point = dict(zip(axes, combo))
+        run_id = "_".join(f"{a}-{_value_id(a, v)}" for a, v in point.items())
+        group = "_".join(f"{a}-{_value_id(a, v)}" for a, v in point.items() if a != "seed")
+        settings = {**spec.base, **point}
+        if "randomize" in settings:
+            settings["randomize"] = _randomization(settings["randomize"], settings.get("vessel"))
+        if "net" in settings and isinstance(settings["net"], list):
+            settings["net"] = tuple(settings["net"])
+        try:
+            cfg = TrainConfig(**settings)
+        except InputError as exc:
+            raise InputError(f"run {run_id}: {exc}", argument=exc.argument) from None
+        except TypeError as exc:
+            raise InputError(f"run {run_id}: {exc}") from None
+        runs.append(Run(run_id, group, cfg.to_dict()))
+    _check_files(runs)
+    return runs
+
+
+def _randomization(value, vessel) -> dict | None:
+    from .randomize import load_randomization
+
+    if value is None or value == "none":
+        return None
+    spec = load_randomization(value, vessel)
+    return spec.to_dict() if spec is not None else None
+
+
+def _check_files(runs: list[Run]) -> None:
+    """Every scenario and vessel file the runs name loads (before anything starts)."""
+    from .disturbances import load_scenario
+    from .model import load_vessel
+
+    for run in runs:
+        c = run.config
+        load_scenario(c["scenario"]), load_vessel(c["vessel"]), load_vessel(c["plant"])
+
+
+def check_evaluation(ev: Evaluation) -> None:
+    """The evaluation's names and files exist (before anything starts)."""
+    from . import checks
+    from .controllers import make_controller
+    from .disturbances import load_scenario
+    from .model import load_vessel
+    from .trajectories import make_trajectory
+
+    if not ev.trajectories:
+        raise InputError("name at least one evaluation trajectory", argument="trajectory")
+    checks.integer("repeats", ev.repeats, low=1, high=1000)
+    checks.seed(ev.seed)
+    load_scenario(ev.scenario)
+    for t in ev.trajectories:
+        make_trajectory(t)
+    for p in ev.plants:
+        load_vessel(p)
+    for b in ev.baselines:
+        if b == "drl":
+            raise InputError("drl is what the sweep trains; name other baselines (nmpc, pid, ...)",
+                             argument="baseline")
+        make_controller(b)
+
+
+def check_address(address: str | None, timeout: float = 3.0) -> None:
+    """Refuse an unreachable Ray address at once (``ray.init`` would wait for a minute or more)."""
+    import socket
+
+    if address is None or address in ("auto", "local"):
+        return
+    text = address.split("://", 1)[1] if "://" in address else address
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise InputError(f"address '{address}' is not HOST:PORT (e.g. 10.0.0.5:6379 or ray://10.0.0.5:10001); "
+                         "leave --address out for a local Ray", argument="address")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise InputError(f"cannot reach a Ray cluster at {address} ({exc.strerror or exc}); start one there with "
+                         "`ray start --head`, or leave --address out for a local Ray", argument="address") from None
+
+
+# ---------------------------------------------------------------- the folder
+
+def run_state(run_dir: Path, cfg: dict) -> tuple[str, int]:
+    """``("done"|"failed"|"resume"|"new", episodes_done)`` of one run folder."""
+    marker = run_dir / RUN_MARKER
+    if marker.is_file():
+        try:
+            state = json.loads(marker.read_text()).get("state")
+        except (ValueError, OSError, AttributeError):
+            state = None
+        if state in ("done", "failed"):
+            return state, 0
+    ck = run_dir / "checkpoint.json"
+    if ck.is_file():
+        try:
+            counters = json.loads(ck.read_text())
+            done = int(counters["episodes"])
+        except (ValueError, KeyError, TypeError, OSError):
+            return "new", 0
+        return "resume", done
+    return "new", 0
+
+
+def finished_policies(sweep_dir: str | Path) -> list[tuple[str, Path, str]]:
+    """``(run id, policy.pt, group)`` of every finished run of a sweep folder, in grid order."""
+    sweep_dir = Path(sweep_dir)
+    spec = _read_sweep_json(sweep_dir)
+    out = []
+    for r in spec["runs"]:
+        run_dir = sweep_dir / "runs" / r["run_id"]
+        if run_state(run_dir, r["config"])[0] == "done" and (run_dir / "policy.pt").is_file():
+            out.append((r["run_id"], run_dir / "policy.pt", r["group"]))
+    return out
+
+
+def _read_sweep_json(sweep_dir: Path) -> dict:
+    from .fileio import read_json_file
+
+    d = read_json_file(sweep_dir / "sweep.json", "sweep.json")
+    if not isinstance(d, dict) or d.get("schema") != SCHEMA or not isinstance(d.get("runs"), list):
+        raise InputError(f"{sweep_dir}/sweep.json is not a sweep file (schema {SCHEMA}); rerun the sweep with --force")
+    return d
+
+
+def _prepare_folder(out: Path, record: dict, force: bool) -> None:
+    """Refuse a folder that holds something else; with ``force`` start it over."""
+    import shutil
+
+    from .fileio import atomic_write_text
+
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out} is a file; give a folder for the sweep", argument="out")
+    if out.is_dir() and any(out.iterdir()):
+        if force:
+            shutil.rmtree(out)
+        elif not (out / "sweep.json").is_file():
+            raise InputError(f"{out} holds other files, not a sweep; choose another folder", argument="out",
+                             cli_message=f"{out} holds other files, not a sweep; choose another --out or pass --force")
+        else:
+            old = _read_sweep_json(out)
+            if old.get("spec") != record["spec"]:
+                keys = sorted(k for k in set(old.get("spec", {})) | set(record["spec"])
+                              if old.get("spec", {}).get(k) != record["spec"].get(k))
+                raise InputError(f"{out} holds a different sweep (its {', '.join(keys)} differ); rerun the same "
+                                 "sweep to continue it, or choose another folder",
+                                 cli_message=f"{out} holds a different sweep (its {', '.join(keys)} differ); rerun "
+                                             "the same command to continue it, pass --force to start over, or "
+                                             "choose another --out")
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "sweep.json", json.dumps(record, indent=2) + "\n")
+
+
+# ---------------------------------------------------------------- the work (runs in Ray workers)
+
+def train_run(config: dict, run_dir: str, command: str) -> dict:
+    """Train (or continue) one run of a sweep and mark its folder done or failed; a Ray task's body."""
+    import socket
+    import traceback
+
+    from .fileio import atomic_write_text
+    from .rl.train import TrainConfig, train
+
+    run_dir = Path(run_dir)
+    cfg = TrainConfig.from_dict(config)
+    started = time.time()
+    try:
+        state, done = run_state(run_dir, config)
+        if state == "failed":  # retried: from its checkpoint when it has one
+            (run_dir / RUN_MARKER).unlink()
+            state, done = run_state(run_dir, config)
+        if state == "resume":
+            res = train(replace(cfg, episodes=max(cfg.episodes - done, 1)), run_dir, resume=True, command=command)
+        else:
+            res = train(cfg, run_dir, force=True, command=command)
+        if res.interrupted:
+            return {"state": "interrupted"}
+        record = {"state": "done", "episodes": res.episodes, "steps": res.steps, "wall_s": res.wall_s,
+                  "session_wall_s": time.time() - started, "best_eval_error": res.best_eval_error,
+                  "resumed_from_episode": done if state == "resume" else 0}
+    except KeyboardInterrupt:
+        return {"state": "interrupted"}
+    except Exception as exc:  # recorded with the run: one failing run does not stop the others
+        record = {"state": "failed", "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
+                  "traceback": traceback.format_exc(), "session_wall_s": time.time() - started}
+    record.update(host=socket.gethostname(), pid=os.getpid(), finished_at=time.time())
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / RUN_MARKER, json.dumps(record, indent=2, default=str) + "\n")
+    return record
+
+
+def evaluate_item(sweep_dir: str, trajectory: str, plant: str | None, name: str, ev: dict, command: str) -> dict:
+    """Compare every finished policy of the sweep and the baselines on one trajectory and plant; a Ray task's body."""
+    import torch
+
+    from .evaluate import compare
+
+    torch.set_num_threads(1)
+    out = Path(sweep_dir) / "eval" / name
+    res = compare(["drl", *ev["baselines"]], trajectory, scenario=ev["scenario"], repeats=ev["repeats"],
+                  seed=ev["seed"], policy=Path(sweep_dir), plant=plant, out_dir=out, duration=ev["duration"],
+                  force=True, command=command)
+    return {"evaluation": name, "controllers": len(res.settings["controllers"])}
+
+
+# ---------------------------------------------------------------- the driver
+
+@dataclass
+class SweepResult:
+    out_dir: Path
+    runs: Any  # DataFrame: one row per run
+    summary: Any  # DataFrame: per evaluation and group
+    differences: Any
+    timing: dict
+    interrupted: bool = False
+
+    @property
+    def failed(self) -> list[str]:
+        return list(self.runs.loc[self.runs.state == "failed", "run_id"])
+
+
+def _connect(address: str | None, cpus: int | None):
+    import logging
+
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        import ray
+    except ImportError:
+        raise InputError("asvctl sweep needs Ray: pip install 'asvctl[ray]'") from None
+    kwargs: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.WARNING, "include_dashboard": False}
+    if address is None:
+        kwargs["num_cpus"] = cpus or os.cpu_count() or 1
+    else:
+        kwargs["address"] = address
+    try:
+        ray.init(**kwargs)
+    except Exception as exc:  # ConnectionError and Ray's own errors for a cluster that is not there
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"cannot start or join Ray ({first}); check --address, or leave it out for a local Ray",
+                         argument="address") from None
+    return ray
+
+
+def sweep(spec: SweepSpec, out_dir: str | Path, *, address: str | None = None, cpus: int | None = None,
+          force: bool = False, progress: Callable[[dict], None] | None = None, command: str | None = None
+          ) -> SweepResult:
+    """Run every training run of ``spec`` on Ray, then evaluate every policy; see the module's docstring."""
+    from . import checks
+    from .fileio import folder_lock
+    from .rl.train import versions
+
+    runs = expand(spec)
+    check_evaluation(spec.evaluation)
+    if cpus is not None:
+        checks.integer("cpus", cpus, low=1, high=4096)
+        if address is not None:
+            raise InputError("cpus sets the size of a local Ray; a cluster at address brings its own",
+                             argument="cpus", cli_message="--cpus sets the size of a local Ray; drop it with --address")
+    check_address(address)
+    out = checks.output_folder(out_dir, "out_dir")
+    record = {"schema": SCHEMA, "spec": spec.to_dict(),
+              "runs": [{"run_id": r.run_id, "group": r.group, "config": r.config} for r in runs]}
+    with folder_lock(out):
+        _prepare_folder(out, record, force)
+        from .fileio import atomic_write_text
+
+        with open(out / "command.txt", "a") as fh:
+            fh.write((command or "asvctl.sweep.sweep(...)") + "\n")
+        atomic_write_text(out / "versions.json", json.dumps(versions(), indent=2) + "\n")
+        ray = _connect(address, cpus)
+        try:
+            return _drive(ray, spec, runs, out, progress, command or "asvctl sweep")
+        finally:
+            ray.shutdown()
+
+
+def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: str) -> SweepResult:
+    import pandas as pd
+
+    t0 = time.time()
+    states = {r.run_id: run_state(out / "runs" / r.run_id, r.config)[0] for r in runs}
+    todo = [r for r in runs if states[r.run_id] != "done"]
+    cpus = int(ray.cluster_resources().get("CPU", 1))
+    results: dict[str, dict] = {}
+    task = ray.remote(max_retries=0)(train_run)
+    pending = {}
+    for r in todo:
+        threads = int(r.config.get("threads", 1))
+        ref = task.options(num_cpus=threads).remote(r.config, str(out / "runs" / r.run_id),
+                                                    f"{command}  # run {r.run_id}")
+        pending[ref] = r
+    slots = max(1, cpus // max(1, min((int(r.config.get("threads", 1)) for r in todo), default=1)))
+    walls: list[float] = []
+    interrupted = False
+
+    def report_progress(phase: str) -> None:
+        if progress is None:
+            return
+        done = sum(1 for s in states.values() if s == "done")
+        failed = sum(1 for s in states.values() if s == "failed")
+        running = min(len(pending), slots)
+        eta = (math.ceil(len(pending) / slots) * (sum(walls) / len(walls))) if walls and pending else None
+        progress({"phase": phase, "total": len(runs), "done": done, "failed": failed, "running": running,
+                  "queued": len(pending) - running, "eta_s": eta, "elapsed_s": time.time() - t0})
+
+    report_progress("train")
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
+            for ref in ready:
+                r = pending.pop(ref)
+                try:
+                    res = ray.get(ref)
+                except Exception as exc:  # the worker died (killed, out of memory): recorded like a failure
+                    res = {"state": "failed", "error": f"worker lost: {type(exc).__name__}".splitlines()[0]}
+                    _mark(out / "runs" / r.run_id, res)
+                results[r.run_id] = res
+                states[r.run_id] = res.get("state", "failed") if res.get("state") != "interrupted" else "resume"
+                if res.get("state") == "done":
+                    walls.append(float(res.get("session_wall_s", 0.0)))
+            report_progress("train")
+    except KeyboardInterrupt:
+        interrupted = True
+        for ref in pending:
+            ray.cancel(ref)  # KeyboardInterrupt in the worker: train checkpoints and returns
+        try:
+            ray.wait(list(pending), num_returns=len(pending), timeout=60)
+        except Exception:
+            pass
+    train_wall = time.time() - t0
+    done_runs = [r for r in runs if states[r.run_id] == "done"]
+    if not interrupted and done_runs:
+        report_progress("evaluate")
+        ev = asdict(spec.evaluation)
+        evaluate = ray.remote(max_retries=0, num_cpus=1)(evaluate_item)
+        finished = {str(path) for _, path, _ in finished_policies(out)}
+        refs = [evaluate.remote(str(out), t, p, name, ev, f"{command}  # evaluation {name}")
+                for t, p, name in spec.evaluation.items() if not _evaluated(out / "eval" / name, finished, ev)]
+        try:
+            ray.get(refs)
+        except KeyboardInterrupt:
+            interrupted = True
+            for ref in refs:
+                ray.cancel(ref)
+    table = _runs_table(out, runs)
+    summary, differences = collect(out) if not interrupted and done_runs else (pd.DataFrame(), pd.DataFrame())
+    this = [results[k] for k in results if results[k].get("state") == "done"]
+    timing = {"wall_s": time.time() - t0, "train_wall_s": train_wall, "cpus": cpus,
+              "runs_trained_now": len(this),
+              "sum_run_wall_s": sum(float(r.get("session_wall_s", 0.0)) for r in this),
+              "note": "sum_run_wall_s adds the wall time each run took in this driver's session, measured while "
+                      "the runs shared the machine; train_wall_s / sum_run_wall_s is the parallel speed-up's inverse"}
+    from .fileio import atomic_output, atomic_write_text
+
+    atomic_write_text(out / "timing.json", json.dumps(timing, indent=2) + "\n")
+    with atomic_output(out / "runs.csv") as tmp:
+        table.to_csv(tmp, index=False)
+    return SweepResult(out, table, summary, differences, timing, interrupted)
+
+
+def _evaluated(folder: Path, policies: set[str], ev: dict) -> bool:
+    """Whether ``folder`` is a complete evaluation of exactly these policies with these settings."""
+    try:
+        settings = json.loads((folder / "settings.json").read_text())
+    except (OSError, ValueError):
+        return False
+    had = set((settings.get("policies") or {}).values()) or {settings.get("policy")}
+    return (had == policies and settings.get("repeats") == ev["repeats"] and settings.get("seed") == ev["seed"]
+            and settings.get("controllers", [])[len(policies) if len(policies) > 1 else 1:] == list(ev["baselines"]))
+
+
+def _mark(run_dir: Path, record: dict) -> None:
+    from .fileio import atomic_write_text
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / RUN_MARKER, json.dumps(record, indent=2) + "\n")
+
+
+def _runs_table(out: Path, runs: list[Run]):
+    import pandas as pd
+
+    rows = []
+    for r in runs:
+        run_dir = out / "runs" / r.run_id
+        state, done = run_state(run_dir, r.config)
+        rec: dict = {}
+        if (run_dir / RUN_MARKER).is_file():
+            try:
+                rec = json.loads((run_dir / RUN_MARKER).read_text())
+            except ValueError:
+                rec = {}
+        rows.append({"run_id": r.run_id, "group": r.group, "seed": r.config["seed"],
+                     "state": "interrupted" if state == "resume" else state,
+                     "episodes": rec.get("episodes", done), "steps": rec.get("steps"), "wall_s": rec.get("wall_s"),
+                     "best_eval_error": rec.get("best_eval_error"), "error": rec.get("error")})
+    return pd.DataFrame(rows)
+
+
+def collect(out: str | Path):
+    """The sweep's summary and differences from its evaluation folders (written to summary.csv/differences.csv)."""
+    import pandas as pd
+
+    from .fileio import atomic_output
+
+    out = Path(out)
+    sums, diffs = [], []
+    for folder in sorted((out / "eval").iterdir()) if (out / "eval").is_dir() else []:
+        if folder.name.startswith(".") or not (folder / "summary.parquet").is_file():
+            continue
+        s = pd.read_parquet(folder / "summary.parquet")
+        s = s[s["repeat"].astype(str).isin(("aggregate", "pooled"))].copy()
+        s.insert(0, "evaluation", folder.name)
+        sums.append(s)
+        if (folder / "differences.csv").is_file():
+            d = pd.read_csv(folder / "differences.csv")
+            d.insert(0, "evaluation", folder.name)
+            diffs.append(d)
+    summary = pd.concat(sums, ignore_index=True) if sums else pd.DataFrame()
+    differences = pd.concat(diffs, ignore_index=True) if diffs else pd.DataFrame()
+    for name, table in (("summary.csv", summary), ("differences.csv", differences)):
+        with atomic_output(out / name) as tmp:
+            table.to_csv(tmp, index=False)
+    return summary, differences
