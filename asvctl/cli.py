@@ -676,8 +676,12 @@ def export(
 def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvctl compare`, or a folder holding "
                                                      "such folders."))) -> None:
     """Figures (PNG), report.html (images embedded) and report.md from a compare folder (or each one under FOLDER)."""
-    from .report import compare_folders, report as run_report
+    from .report import compare_folders, report as run_report, report_sweep
 
+    if (folder / "sweep.json").is_file():
+        files = report_sweep(folder)
+        console.print(f"sweep report written to {files['html']} (and {files['md'].name}, "
+                      f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
     for sub in compare_folders(folder):
         files = run_report(sub)
         console.print(f"report written to {files['html']} (and {files['md'].name}, "

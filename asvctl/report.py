@@ -136,9 +136,43 @@ def load_compare(folder: str | Path):
     return settings, summary, logs
 
 
+def _group_colors(settings) -> tuple[dict[str, str], dict[str, str]]:
+    """A colour per controller, shared by the members of a group (the seeds of one policy), and the groups."""
+    groups = settings.get("groups") or {c: c for c in settings["controllers"]}
+    order = list(dict.fromkeys(groups.get(c, c) for c in settings["controllers"]))
+    gcolor = {g: f"C{i % 10}" for i, g in enumerate(order)}
+    return {**gcolor, **{c: gcolor[groups.get(c, c)] for c in settings["controllers"]}}, groups
+
+
+def _repeats_figure(settings, logs, out: Path) -> Path:
+    """The paper's T1-T3 figure: per repeat, the paths with the reference (top) and the position error (bottom)."""
+    ctrls, n = settings["controllers"], settings["repeats"]
+    colors, groups = _group_colors(settings)
+    cols = min(n, 3)
+    fig, axes = _subplots(2, cols, figsize=(4.2 * cols, 7), squeeze=False)
+    for r in range(cols):
+        top, bottom = axes[0, r], axes[1, r]
+        ref = logs[(ctrls[0], r)].data
+        top.plot(ref.x_ref, ref.y_ref, "k--", lw=1.4, label="reference")
+        shown = set()
+        for c in ctrls:
+            d = logs[(c, r)].data
+            g = groups.get(c, c)
+            label = None if g in shown else g
+            shown.add(g)
+            lw = 0.8 if g != c else 1.2
+            top.plot(d.x, d.y, color=colors[c], lw=lw, label=label)
+            bottom.plot(d.t, np.hypot(d.x - d.x_ref, d.y - d.y_ref), color=colors[c], lw=lw, label=label)
+        top.set(xlabel="x [m]", ylabel="y [m] (to starboard)", title=f"T{r + 1}: repeat {r}", aspect="equal")
+        top.invert_yaxis()
+        bottom.set(xlabel="t [s]", ylabel="position error [m]", title=f"T{r + 1}: position error")
+    axes[0, 0].legend(fontsize=7)
+    return _save(fig, out / "repeats.png")
+
+
 def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     ctrls = settings["controllers"]
-    colors = {c: f"C{i}" for i, c in enumerate(ctrls)}
+    colors, _ = _group_colors(settings)
     paths = {}
     first = logs[(ctrls[0], 0)].data
 
@@ -173,15 +207,33 @@ def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     axes[-1, 0].set_xlabel("t [s]")
     paths["thrust"] = _save(fig, out / "thrust.png")
 
-    runs = run_rows(summary)
-    fig, axes = _subplots(1, 2, figsize=(9, 3.6))
-    for ax, (key, label) in zip(axes, (("mean_error", "mean error [m]"), ("e_ave", "E_ave [N]"))):
-        means = [runs[runs.controller == c][key].mean() for c in ctrls]
-        stds = [runs[runs.controller == c][key].std(ddof=0) for c in ctrls]
-        ax.bar(ctrls, means, yerr=stds, color=[colors[c] for c in ctrls], capsize=4)
-        ax.set(ylabel=label, title=f"{label} (mean ± std over repeats)")
-    paths["metrics"] = _save(fig, out / "metrics.png")
+    paths["repeats"] = _repeats_figure(settings, logs, out)
+    paths["metrics"] = _interval_bars(summary, out / "metrics.png", colors)
     return paths
+
+
+def _interval_bars(summary, path: Path, colors: dict[str, str] | None = None, title: str = "") -> Path:
+    """Mean error and E_ave per controller (and pooled group) with their 95 % intervals as error bars."""
+    rows = summary[summary["repeat"].astype(str).isin(("aggregate", "pooled"))]
+    names = [str(c) for c in rows.controller]
+    fig, axes = _subplots(1, 2, figsize=(max(9, 0.7 * len(names) + 4), 4.2))
+    for ax, (key, label, unit) in zip(axes, (("mean_error", "mean error", "[m]"), ("e_ave", "E_ave", "[N]"))):
+        mean = rows[key].to_numpy(dtype=float)
+        if f"{key}_ci_low" in rows:
+            low = np.nan_to_num(mean - rows[f"{key}_ci_low"].to_numpy(dtype=float))
+            high = np.nan_to_num(rows[f"{key}_ci_high"].to_numpy(dtype=float) - mean)
+            err = np.vstack([low, high])
+        else:
+            err = None
+        hatch = ["//" if r == "pooled" else "" for r in rows["repeat"].astype(str)]
+        bars = ax.bar(range(len(names)), mean, yerr=err, capsize=4,
+                      color=[(colors or {}).get(n, "C7") for n in names])
+        for b, h in zip(bars, hatch):
+            b.set_hatch(h)
+        ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 4 else 0, ha="right" if len(names) > 4
+                      else "center", fontsize=8)
+        ax.set(ylabel=f"{label} {unit}", title=f"{label}: mean, 95 % interval{title}")
+    return _save(fig, path)
 
 
 def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, **kwargs):
@@ -287,6 +339,92 @@ td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</
   document.body.setAttribute("data-images-loaded", ok ? "true" : "false");
   document.body.setAttribute("data-image-count", String(document.images.length));
 }});</script>
+</body></html>
+"""
+    atomic_write_text(folder / "report.html", page)
+    return {"html": folder / "report.html", "md": folder / "report.md", **figs}
+
+
+def _learning_curves(runs: list[dict], path: Path) -> Path:
+    """Held-out mean error over training per group: each seed thin, the mean over seeds bold, min-max band."""
+    fig, ax = _subplots(figsize=(8, 4.5))
+    groups = list(dict.fromkeys(r["group"] for r in runs))
+    for i, g in enumerate(groups):
+        curves = [r["curve"] for r in runs if r["group"] == g]
+        for c in curves:
+            ax.plot(c.episode, c.eval_mean_error, color=f"C{i}", lw=0.6, alpha=0.5)
+        episodes = sorted(set.intersection(*(set(c.episode) for c in curves)))
+        if episodes:
+            table = np.array([c.set_index("episode").loc[episodes, "eval_mean_error"].to_numpy() for c in curves])
+            ax.fill_between(episodes, table.min(axis=0), table.max(axis=0), color=f"C{i}", alpha=0.15)
+            ax.plot(episodes, table.mean(axis=0), color=f"C{i}", lw=2, label=f"{g or 'all'} ({len(curves)} seeds)")
+    ax.set(xlabel="training episode", ylabel="held-out mean error [m]", yscale="log",
+           title="learning curves: each seed (thin), mean over seeds (bold), min-max band")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def report_sweep(folder: str | Path) -> dict[str, Path]:
+    """A sweep's own report: learning curves across seeds and interval bars per evaluation (``SWEEP/report.html``)."""
+    from .sweep import RUN_MARKER, _read_sweep_json, run_state
+
+    folder = Path(folder)
+    record = _read_sweep_json(folder)
+    runs = []
+    for r in record["runs"]:
+        run_dir = folder / "runs" / r["run_id"]
+        curve_file = run_dir / "learning_curve.parquet"
+        if run_state(run_dir, r["config"])[0] != "done" or not curve_file.is_file():
+            continue
+        curve = pd.read_parquet(curve_file)
+        runs.append({"run_id": r["run_id"], "group": r["group"],
+                     "curve": curve[curve.eval_mean_error.notna()][["episode", "eval_mean_error"]]})
+    if not runs:
+        raise InputError(f"{folder}: no finished run to report; rerun the sweep to the end first")
+    figs = {"learning_curves": _learning_curves(runs, folder / "learning_curves.png")}
+    summary_file = folder / "summary.csv"
+    notes = [f"{len(runs)} of {len(record['runs'])} runs finished ({RUN_MARKER} in each run folder).",
+             "Intervals: 95 % bootstrap (scipy.stats.bootstrap, percentile); a pooled row's interval is over its "
+             "training seeds' means (each seed's mean over the repeats), a single controller's over the repeats."]
+    md_rows = []
+    if summary_file.is_file() and summary_file.stat().st_size > 1:
+        summary = pd.read_csv(summary_file)
+        for ev, table in summary.groupby("evaluation", sort=False):
+            pooled_groups = set(table.group[table.repeat == "pooled"])  # their seeds are in the pooled row
+            shown = table[(table.repeat == "pooled") | ~table.group.isin(pooled_groups)]
+            figs[f"bars_{ev}"] = _interval_bars(shown, folder / f"bars_{ev}.png", title=f" ({ev})")
+            for r in shown.itertuples():
+                md_rows.append([ev, str(r.controller), str(int(r.members)), f"{r.mean_error:.4f}",
+                                f"[{r.mean_error_ci_low:.4f}, {r.mean_error_ci_high:.4f}]", f"{r.e_ave:.3f}",
+                                f"[{r.e_ave_ci_low:.3f}, {r.e_ave_ci_high:.3f}]"])
+    diff_file = folder / "differences.csv"
+    if diff_file.is_file() and diff_file.stat().st_size > 1:
+        d = pd.read_csv(diff_file)
+        for r in d.itertuples():
+            unit = "m" if r.metric == "mean_error" else "N"
+            notes.append(f"{r.evaluation}: {r.controller} minus {r.minus}, {r.metric}: {r.mean_difference:+.4f} "
+                         f"[{r.ci_low:+.4f}, {r.ci_high:+.4f}] {unit} "
+                         f"({'excludes zero' if r.excludes_zero else 'includes zero'}).")
+    heads = ["evaluation", "group", "seeds", "mean error [m]", "95 % CI [m]", "E_ave [N]", "95 % CI [N]"]
+    title = f"asvctl sweep report: {folder.name} ({len(runs)} runs)"
+    md = [f"# {title}", ""] + [f"- {n}" for n in notes] + ["", "| " + " | ".join(heads) + " |",
+                                                           "|" + "---|" * len(heads)]
+    md += ["| " + " | ".join(row) + " |" for row in md_rows]
+    md += [""] + [f"![{k}]({p.name})" for k, p in figs.items()] + [""]
+    atomic_write_text(folder / "report.md", "\n".join(md))
+    imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
+                     f"<figcaption>{k}</figcaption></figure>" for k, p in figs.items())
+    trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in row) + "</tr>" for row in md_rows)
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body{{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:4px 8px;text-align:right}}
+td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</style></head>
+<body><h1>{html.escape(title)}</h1>
+<ul>{''.join(f'<li>{html.escape(n)}</li>' for n in notes)}</ul>
+<table><tr>{''.join(f'<th>{html.escape(h)}</th>' for h in heads)}</tr>
+{trs}</table>
+{imgs}
 </body></html>
 """
     atomic_write_text(folder / "report.html", page)

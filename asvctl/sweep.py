@@ -99,7 +99,7 @@ class SweepSpec:
         """A sweep from a TOML (``.toml``), YAML (``.yaml``/``.yml``) or JSON file."""
         from . import checks
 
-        path = checks.input_file(path, "config")
+        path = checks.input_file(path, "sweep", "config")
         suffix = path.suffix.lower()
         try:
             text = path.read_text()
@@ -213,7 +213,7 @@ def expand(spec: SweepSpec) -> list[Run]:
         try:
             cfg = TrainConfig(**settings)
         except InputError as exc:
-            raise InputError(f"run {run_id}: {exc}", argument=exc.argument) from None
+            raise InputError(f"run {run_id}: {exc}", cli_message=f"run {run_id}: {exc.for_cli()}") from None
         except TypeError as exc:
             raise InputError(f"run {run_id}: {exc}") from None
         runs.append(Run(run_id, group, cfg.to_dict()))
@@ -388,8 +388,7 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
         record = {"state": "failed", "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
                   "traceback": traceback.format_exc(), "session_wall_s": time.time() - started}
     record.update(host=socket.gethostname(), pid=os.getpid(), finished_at=time.time())
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / RUN_MARKER, json.dumps(record, indent=2, default=str) + "\n")
+    _mark(run_dir, record)
     return record
 
 
@@ -546,7 +545,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
             interrupted = True
             for ref in refs:
                 ray.cancel(ref)
-    table = _runs_table(out, runs)
+    table = _runs_table(out, runs, results)
     summary, differences = collect(out) if not interrupted and done_runs else (pd.DataFrame(), pd.DataFrame())
     this = [results[k] for k in results if results[k].get("state") == "done"]
     timing = {"wall_s": time.time() - t0, "train_wall_s": train_wall, "cpus": cpus,
@@ -574,13 +573,18 @@ def _evaluated(folder: Path, policies: set[str], ev: dict) -> bool:
 
 
 def _mark(run_dir: Path, record: dict) -> None:
+    """Write the run's end record into its folder (not when the folder cannot hold it: the driver keeps it)."""
     from .fileio import atomic_write_text
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / RUN_MARKER, json.dumps(record, indent=2) + "\n")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(run_dir / RUN_MARKER, json.dumps(record, indent=2, default=str) + "\n")
+    except OSError:
+        pass
 
 
-def _runs_table(out: Path, runs: list[Run]):
+def _runs_table(out: Path, runs: list[Run], results: dict[str, dict]):
+    """One row per run; this session's result where the run's folder could not record it."""
     import pandas as pd
 
     rows = []
@@ -593,6 +597,8 @@ def _runs_table(out: Path, runs: list[Run]):
                 rec = json.loads((run_dir / RUN_MARKER).read_text())
             except ValueError:
                 rec = {}
+        elif results.get(r.run_id, {}).get("state") == "failed":
+            rec, state = results[r.run_id], "failed"
         rows.append({"run_id": r.run_id, "group": r.group, "seed": r.config["seed"],
                      "state": "interrupted" if state == "resume" else state,
                      "episodes": rec.get("episodes", done), "steps": rec.get("steps"), "wall_s": rec.get("wall_s"),

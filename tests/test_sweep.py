@@ -1,0 +1,201 @@
+"""`asvctl sweep` on a real local Ray: the smoke grid, failures, resumption after a killed driver, bad input."""
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import bootstrap
+from typer.testing import CliRunner
+
+from asvctl.cli import app
+from asvctl.evaluate import metrics
+from asvctl.logs import read_log
+from asvctl.sweep import SweepSpec, expand, parse_seeds
+
+pytest.importorskip("ray")
+
+runner = CliRunner()
+#: tiny runs: two episodes, no gradient step before 100 env steps, 3 s evaluations
+TINY = ["--episodes", "2", "--eval-every", "1", "--set", "eval_duration=3", "--set", "learning_starts=100",
+        "--duration", "5", "--repeats", "2"]
+
+
+def asvctl(*args, cwd=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "asvctl", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=timeout, env={**os.environ, "COLUMNS": "100"})
+
+
+def one_line_error(res) -> str:
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert "Traceback" not in res.stderr + res.stdout
+    assert len(lines) == 1, res.stderr
+    return lines[0]
+
+
+def test_seed_lists():
+    assert parse_seeds(["0-4"]) == [0, 1, 2, 3, 4]
+    assert parse_seeds(["0,2,7"]) == [0, 2, 7]
+    assert parse_seeds(["1", "3-4"]) == [1, 3, 4]
+
+
+def test_grid_expansion_names_runs_and_groups():
+    runs = expand(SweepSpec({"episodes": 5}, {"seed": [0, 1], "reward": ["paper", "simple"]}))
+    assert [r.run_id for r in runs] == ["reward-paper_seed-0", "reward-paper_seed-1", "reward-simple_seed-0",
+                                        "reward-simple_seed-1"]
+    assert [r.group for r in runs] == ["reward-paper", "reward-paper", "reward-simple", "reward-simple"]
+    assert {r.config["episodes"] for r in runs} == {5}
+    assert [r.config["reward"] for r in runs] == ["paper", "paper", "simple", "simple"]
+
+
+def test_a_toml_file_gives_the_same_sweep_as_the_options(tmp_path):
+    f = tmp_path / "ablation.toml"
+    f.write_text('[train]\nepisodes = 600\n\n[grid]\nseed = [0, 1, 2, 3, 4]\nreward = ["paper", "simple"]\n\n'
+                 '[evaluate]\ntrajectories = ["sinusoid", "c-curve", "line"]\nbaselines = ["nmpc"]\n')
+    spec = SweepSpec.from_file(f)
+    assert [r.run_id for r in expand(spec)] == [f"reward-{r}_seed-{s}" for r in ("paper", "simple") for s in range(5)]
+    assert spec.evaluation.trajectories == ("sinusoid", "c-curve", "line")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seeds", ","], "error: the grid is empty: axis 'seed' has no values"),
+    (["--episodes", "2"], "error: the grid is empty: give --seeds, --reward, --scenario, --randomize or "
+                          "--set FIELD=V1,V2"),
+    (["--seeds", "0-1", "--set", "lr=0.1,0.2"], "error: unknown TrainConfig field 'lr' in the sweep's grid; fields: "),
+    (["--seeds", "0-1", "--set", "lr=0.1"], "error: unknown TrainConfig field 'lr' in the sweep's train; fields: "),
+    (["--seeds", "0-1", "--set", "batch_size=0,64"], "error: run batch_size-0_seed-0: --batch-size must be at least 1"),
+    (["--seeds", "x"], "error: --seeds 'x' is not a seed list; write e.g. 0-4 or 0,2,7"),
+    (["--seeds", "0", "--address", "127.0.0.1:1"], "error: cannot reach a Ray cluster at 127.0.0.1:1 (Connection "
+                                                   "refused); start one there with `ray start --head`, or leave "
+                                                   "--address out for a local Ray"),
+    (["--seeds", "0", "--address", "nohost"], "error: --address 'nohost' is not HOST:PORT"),
+    (["--seeds", "0", "-t", "spiral"], "error: unknown trajectory 'spiral'"),
+    (["--seeds", "0", "--baseline", "lqr"], "error: unknown controller 'lqr'"),
+    (["--seeds", "0", "--config", "missing.toml"], "error: --config missing.toml: sweep file does not exist"),
+])
+def test_bad_sweeps_are_one_line_and_start_nothing(tmp_path, args, message):
+    import ray
+
+    out = tmp_path / "sw"
+    res = runner.invoke(app, ["sweep", "train", *args, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(message), res.output
+    assert not out.exists()  # nothing written
+    assert not ray.is_initialized()  # nothing started
+
+
+def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_path):
+    import shutil
+
+    out = tmp_path / "sw"
+    args = ["sweep", "train", "--seeds", "0-1", "--reward", "paper", "simple", *TINY, "--baseline", "pid",
+            "--out", str(out)]
+    t0 = time.time()
+    res = asvctl(*args, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert time.time() - t0 < 180  # the 2 x 2 smoke target, Ray start-up included
+    runs = pd.read_csv(out / "runs.csv").set_index("run_id")
+    assert set(runs.state) == {"done"} and len(runs) == 4
+    stamps = {r: (out / "runs" / r / "policy.pt").stat().st_mtime_ns for r in runs.index}
+
+    # the summary: pooled over 2 seeds x 2 repeats, checked against the logs and scipy directly
+    summary = pd.read_csv(out / "summary.csv")
+    pooled = summary[summary.repeat == "pooled"].set_index("controller")
+    assert sorted(pooled.index) == ["drl[reward-paper]", "drl[reward-simple]"]
+    folder = out / "eval" / "sinusoid"
+    settings = json.loads((folder / "settings.json").read_text())
+    for group in ("reward-paper", "reward-simple"):
+        per_seed = []
+        for seed in (0, 1):
+            label = f"drl[{group}_seed-{seed}]"
+            assert settings["groups"][label] == f"drl[{group}]"
+            errs = [metrics(read_log(p).data).mean_error for p in sorted(folder.glob(f"drl_{group}_seed-{seed}-sinusoid-*.parquet"))]
+            assert len(errs) == 2
+            per_seed.append(np.mean(errs))
+        row = pooled.loc[f"drl[{group}]"]
+        assert row["members"] == 2
+        assert row["mean_error"] == pytest.approx(np.mean(per_seed), rel=1e-12)
+        ci = bootstrap((np.array(per_seed),), np.mean, n_resamples=2000, method="percentile",
+                       random_state=np.random.default_rng(1)).confidence_interval
+        assert (row["mean_error_ci_low"], row["mean_error_ci_high"]) == pytest.approx((ci.low, ci.high), rel=1e-12)
+    diffs = pd.read_csv(out / "differences.csv")
+    assert set(zip(diffs.controller, diffs.minus)) == {("drl[reward-simple]", "drl[reward-paper]"),
+                                                       ("pid", "drl[reward-paper]")}
+
+    # faults from outside: one run folder deleted (trained again), one replaced by a file (cannot be written)
+    shutil.rmtree(out / "runs" / "reward-simple_seed-0")
+    shutil.rmtree(out / "runs" / "reward-simple_seed-1")
+    (out / "runs" / "reward-simple_seed-1").write_text("in the way")
+    res = asvctl(*args, cwd=tmp_path)
+    assert res.returncode == 1, res.stderr  # one run failed; the other still finished
+    assert "failed: reward-simple_seed-1: InputError: " in res.stderr
+    runs = pd.read_csv(out / "runs.csv").set_index("run_id")
+    assert runs.state.to_dict() == {"reward-paper_seed-0": "done", "reward-paper_seed-1": "done",
+                                    "reward-simple_seed-0": "done", "reward-simple_seed-1": "failed"}
+    assert "is a file" in runs.loc["reward-simple_seed-1", "error"]
+
+    for r in ("reward-paper_seed-0", "reward-paper_seed-1"):  # finished runs were not trained again
+        assert (out / "runs" / r / "policy.pt").stat().st_mtime_ns == stamps[r]
+        assert len((out / "runs" / r / "command.txt").read_text().splitlines()) == 1
+
+
+@contextlib.contextmanager
+def ray_cluster():
+    """A one-CPU Ray head started with `ray start`, as a lab's cluster would be; its address."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray_bin = Path(sys.executable).with_name("ray")
+    start = subprocess.run([str(ray_bin), "start", "--head", f"--port={port}", "--num-cpus=1",
+                            "--include-dashboard=false", "--disable-usage-stats"], capture_output=True, text=True,
+                           timeout=120)
+    assert start.returncode == 0, start.stderr
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120)
+
+
+SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "8", "--eval-every", "2", "--set", "eval_duration=3",
+          "--set", "learning_starts=100", "--duration", "5", "--repeats", "1", "--baseline", "none"]
+
+
+def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
+    out = tmp_path / "sw"
+    proc = subprocess.Popen([sys.executable, "-m", "asvctl", *SWEEP3, "--out", str(out)], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list((out / "runs").glob("*/sweep-run.json")):
+        time.sleep(0.5)
+    finished = [p.parent.name for p in (out / "runs").glob("*/sweep-run.json")]
+    assert finished, "no run finished in time"
+    stamps = {r: (out / "runs" / r / "policy.pt").stat().st_mtime_ns for r in finished}
+    os.kill(proc.pid, signal.SIGKILL)  # the driver only: Ray's own processes see it die
+    proc.wait()
+    with ray_cluster() as address:  # the rerun joins a running cluster: --address
+        res = asvctl(*SWEEP3, "--out", str(out), "--address", address, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((out / "timing.json").read_text())["cpus"] == 1  # the cluster's size, not this machine's
+    runs = pd.read_csv(out / "runs.csv").set_index("run_id")
+    assert set(runs.state) == {"done"} and len(runs) == 3
+    for r in runs.index:
+        run = out / "runs" / r
+        curve = pd.read_parquet(run / "learning_curve.parquet")
+        assert list(curve.episode) == list(range(1, 9))  # every episode once, none past the target
+        record = json.loads((run / "sweep-run.json").read_text())
+        assert record["episodes"] == 8
+        if r in finished:  # done before the kill: untouched by the rerun
+            assert (run / "policy.pt").stat().st_mtime_ns == stamps[r]
+            assert len((run / "command.txt").read_text().splitlines()) == 1
+            assert record["resumed_from_episode"] == 0
+
+
