@@ -374,14 +374,28 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
             (run_dir / RUN_MARKER).unlink()
             state, done = run_state(run_dir, config)
         if state == "resume":
-            res = train(replace(cfg, episodes=max(cfg.episodes - done, 1)), run_dir, resume=True, command=command)
+            _same_config(run_dir, config)
+        if state == "resume" and done >= cfg.episodes and (run_dir / "policy.pt").is_file():
+            # trained to the end outside this sweep (or killed after its last checkpoint): adopted as it is
+            counters = json.loads((run_dir / "checkpoint.json").read_text())
+            curve = run_dir / "learning_curve.parquet"
+            import pandas as pd
+
+            evals = pd.read_parquet(curve)["eval_mean_error"].dropna() if curve.is_file() else []
+            record = {"state": "done", "episodes": done, "steps": counters.get("steps"),
+                      "wall_s": counters.get("wall_s"), "session_wall_s": 0.0,
+                      "best_eval_error": float(min(evals)) if len(evals) else None, "resumed_from_episode": done,
+                      "adopted": True}
         else:
-            res = train(cfg, run_dir, force=True, command=command)
-        if res.interrupted:
-            return {"state": "interrupted"}
-        record = {"state": "done", "episodes": res.episodes, "steps": res.steps, "wall_s": res.wall_s,
-                  "session_wall_s": time.time() - started, "best_eval_error": res.best_eval_error,
-                  "resumed_from_episode": done if state == "resume" else 0}
+            if state == "resume":
+                res = train(replace(cfg, episodes=cfg.episodes - done), run_dir, resume=True, command=command)
+            else:
+                res = train(cfg, run_dir, force=True, command=command)
+            if res.interrupted:
+                return {"state": "interrupted"}
+            record = {"state": "done", "episodes": res.episodes, "steps": res.steps, "wall_s": res.wall_s,
+                      "session_wall_s": time.time() - started, "best_eval_error": res.best_eval_error,
+                      "resumed_from_episode": done if state == "resume" else 0}
     except KeyboardInterrupt:
         return {"state": "interrupted"}
     except Exception as exc:  # recorded with the run: one failing run does not stop the others
@@ -390,6 +404,23 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
     record.update(host=socket.gethostname(), pid=os.getpid(), finished_at=time.time())
     _mark(run_dir, record)
     return record
+
+
+#: TrainConfig fields that may differ between a run folder and its sweep entry (budgets and threads)
+_FREE_FIELDS = ("episodes", "threads", "time_budget")
+
+
+def _same_config(run_dir: Path, config: dict) -> None:
+    """A run folder the sweep continues must hold the run the sweep asks for."""
+    try:
+        have = json.loads((run_dir / "config.json").read_text())
+    except (OSError, ValueError):
+        return  # no readable config yet: train's own resume check decides
+    diff = sorted(k for k in config if k not in _FREE_FIELDS and have.get(k) != config[k])
+    if diff:
+        k = diff[0]
+        raise InputError(f"{run_dir} holds a run with {k} = {have.get(k)!r}, the sweep asks for {config[k]!r}; "
+                         "delete the run folder or use another sweep folder")
 
 
 def evaluate_item(sweep_dir: str, trajectory: str, plant: str | None, name: str, ev: dict, command: str) -> dict:

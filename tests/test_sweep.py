@@ -199,3 +199,23 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
             assert record["resumed_from_episode"] == 0
 
 
+
+
+def test_a_run_trained_outside_the_sweep_is_adopted_and_a_different_one_refused(tmp_path):
+    from asvctl.rl.train import TrainConfig, train
+    from asvctl.sweep import train_run
+
+    run = expand(SweepSpec({"episodes": 2, "eval_every": 1, "eval_duration": 3.0, "learning_starts": 100},
+                           {"seed": [0]}))[0]
+    folder = tmp_path / "runs" / run.run_id
+    train(TrainConfig(**{**TrainConfig.from_dict(run.config).__dict__}), folder)  # e.g. `asvctl train --out ...`
+    before = (folder / "policy.pt").stat().st_mtime_ns
+    record = train_run(run.config, str(folder), "asvctl sweep train ...")
+    assert record["state"] == "done" and record["adopted"] and record["episodes"] == 2
+    assert (folder / "policy.pt").stat().st_mtime_ns == before  # not trained again
+    other = {**run.config, "reward": "simple"}
+    (folder / "sweep-run.json").unlink()
+    record = train_run(other, str(folder), "asvctl sweep train ...")
+    assert record["state"] == "failed"
+    assert record["error"] == (f"InputError: {folder} holds a run with reward = 'paper', the sweep asks for "
+                               "'simple'; delete the run folder or use another sweep folder")
