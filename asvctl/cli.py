@@ -65,6 +65,14 @@ class Measured(str, Enum):
     no = "no"
 
 
+class EstimatorName(str, Enum):
+    none = "none"
+    ekf = "ekf"
+
+
+EST_HELP = "State estimator between the measurements and the controller: none | ekf (on the --vessel model)."
+
+
 class Solver(str, Enum):
     sqp_rti = "sqp-rti"
     fatrop = "fatrop"
@@ -213,6 +221,7 @@ def track(
                                                        "by name: default, simple, robust (default: default).")),
     field_log: bool = typer.Option(False, "--field-log", help=H("Write the log as a boat would: measured states "
                                                                 "only, no disturbance columns.")),
+    estimator: EstimatorName = typer.Option(EstimatorName.none, help=H(EST_HELP)),
 ) -> None:
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .evaluate import track as run_track
@@ -227,9 +236,11 @@ def track(
         _one_torch_thread()
     command = _command("track", controller=controller, trajectory=trajectory, scenario=scenario, seed=seed,
                        duration=duration, plant=plant, vessel=vessel, out=out, nmpc_config=nmpc_config,
-                       horizon=horizon, solver=solver_name, policy=policy, field_log=field_log or None)
+                       horizon=horizon, solver=solver_name, policy=policy, field_log=field_log or None,
+                       estimator=None if estimator is EstimatorName.none else estimator.value)
     res = run_track(controller, trajectory, scenario=scenario, seed=seed, duration=duration, plant=plant,
-                    vessel=vessel, out=out, command=command, field_log=field_log, **options)
+                    vessel=vessel, out=out, command=command, field_log=field_log, estimator=estimator.value,
+                    **options)
     m, meta = res.metrics, res.log.meta
     title = f"asvctl track: {controller} on {trajectory} ({meta['scenario']['name']}, seed {seed})"
     heads = [("duration", "[s]"), ("mean error", "[m]"), ("RMSE", "[m]"), ("heading RMSE", "[rad]"),
@@ -288,7 +299,7 @@ def identify(
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
 RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
-                "randomize")
+                "randomize", "estimator")
 
 
 @app.command()
@@ -319,6 +330,9 @@ def train(
                                                              "(evaluate, checkpoint, export).")),
     max_steps: Optional[int] = typer.Option(None, help=H("Stop after this many environment steps in all "
                                                          "(a step budget, e.g. to match another run).")),
+    estimator: EstimatorName = typer.Option(EstimatorName.none, help=H("State estimator the policy sees the "
+                                                                       "vessel through, in training and "
+                                                                       "evaluation: none | ekf.")),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("Run folder (default: runs/<reward>-seed<seed>, "
                                                                    "runs/<algo>-<reward>-seed<seed> for td3/sac).")),
     resume: Optional[Path] = typer.Option(None, help=H("Continue the run in this folder for --episodes more "
@@ -336,7 +350,7 @@ def train(
     spec = load_randomization(randomize, vessel)
     asked = {"randomize": spec.to_dict() if spec is not None else None,"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
-             "eval_every": eval_every}
+             "eval_every": eval_every, "estimator": estimator.value}
     if resume is not None:
         import json as _json
         from dataclasses import replace
@@ -370,6 +384,7 @@ def train(
                        vessel=cfg.vessel, plant=cfg.plant, seed=cfg.seed, obs_noise=cfg.obs_noise,
                        batch_size=cfg.batch_size, eval_every=cfg.eval_every, threads=cfg.threads,
                        randomize=randomize, time_budget=time_budget, max_steps=max_steps,
+                       estimator=None if cfg.estimator == "none" else cfg.estimator,
                        out=None if resume else run_dir, resume=resume)
     with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),
                   TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console) as bar:
@@ -421,6 +436,8 @@ def compare(
     out: Path = typer.Option(Path("out/compare"), "--out", "-o", help=H("Folder for logs, summary and settings.")),
     force: bool = typer.Option(False, "--force", help=H("Replace an existing compare folder once the new one is "
                                                         "complete.")),
+    estimator: EstimatorName = typer.Option(EstimatorName.none, help=H(EST_HELP + " The same for every "
+                                                                                  "controller.")),
 ) -> None:
     """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -432,7 +449,8 @@ def compare(
     policies = None if not policy else [str(p) for p in policy]
     command = _command("compare " + " ".join(controllers), trajectory=" ".join(trajectory), scenario=scenario,
                        repeats=repeats, seed=seed, policy=" ".join(policies) if policies else None, plant=plant,
-                       vessel=vessel, duration=duration, out=out, force=force or None)
+                       vessel=vessel, duration=duration, out=out, force=force or None,
+                       estimator=None if estimator is EstimatorName.none else estimator.value)
     live = console.is_terminal
     several = len(trajectory) > 1
     try:
@@ -452,7 +470,8 @@ def compare(
                     err_console.print(f"[{done}/{total}] {info}", markup=False, highlight=False, soft_wrap=True)
 
             options = dict(scenario=scenario, repeats=repeats, seed=seed, policy=policies, plant=plant, vessel=vessel,
-                           duration=duration, force=force, progress=progress, command=command)
+                           duration=duration, force=force, progress=progress, command=command,
+                           estimator=estimator.value)
             if several:
                 many = compare_many(controllers, trajectory, out_dir=out, **options)
                 results = list(many.results.items())
@@ -533,6 +552,10 @@ def sweep_train(
     eval_seed: Optional[int] = typer.Option(None, help=H("Base seed of the comparisons' repeats (default: 1).")),
     duration: Optional[float] = typer.Option(None, help=H("Seconds per comparison run [s] (default: the "
                                                           "trajectory's own).")),
+    estimator: Optional[list[EstimatorName]] = typer.Option(None, help=H("Estimators to train with (an axis): "
+                                                                         "none ekf.")),
+    eval_estimator: Optional[EstimatorName] = typer.Option(None, help=H("Estimator of the comparisons, the same "
+                                                                        "for every controller (default: none).")),
     out: Path = typer.Option(..., "--out", "-o", help=H("Sweep folder (rerun the same command to continue it).")),
     address: Optional[str] = typer.Option(None, help=H("Ray cluster to join (HOST:PORT, ray://HOST:PORT or auto); "
                                                        "default: a local Ray on this machine.")),
@@ -551,7 +574,7 @@ def sweep_train(
     base, grid, ev = dict(spec.base), dict(spec.grid), dict(spec.evaluation.__dict__)
     if seeds is not None:
         grid["seed"] = parse_seeds(seeds)
-    for name, values in (("reward", reward), ("scenario", scenario), ("algo", algo)):
+    for name, values in (("reward", reward), ("scenario", scenario), ("algo", algo), ("estimator", estimator)):
         if values:
             grid[name] = [v.value if isinstance(v, Enum) else v for v in values]
     if randomize:
@@ -571,7 +594,7 @@ def sweep_train(
     for key, value in (("trajectories", tuple(trajectory) if trajectory else None),
                        ("plants", tuple(str(p) for p in eval_plant) if eval_plant else None),
                        ("scenario", eval_scenario), ("repeats", repeats), ("seed", eval_seed),
-                       ("duration", duration),
+                       ("duration", duration), ("estimator", eval_estimator.value if eval_estimator else None),
                        ("baselines", tuple(b for b in baseline if b != "none") if baseline else None)):
         if value is not None:
             ev[key] = value

@@ -11,7 +11,7 @@ import pandas as pd
 
 from .controllers import ControlContext, Controller
 from .disturbances import Scenario, load_scenario
-from .logs import ENV, MEAS, REF, STATE, THRUST, Log, make_meta
+from .logs import ENV, EST, MEAS, REF, STATE, THRUST, Log, make_meta
 from .errors import InputError
 from .model import VesselParams, saturate, wrap_angle
 from .sim import DT, Simulator
@@ -83,7 +83,7 @@ def _vessel_file(v) -> str | None:
 
 def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: VesselParams | None = None,
                  model: VesselParams | None = None, scenario: Scenario | str = "calm", seed: int = 0,
-                 duration: float | None = None, dt: float = DT) -> Log:
+                 duration: float | None = None, dt: float = DT, estimator="none") -> Log:
     """Simulate ``controller`` tracking ``trajectory`` and return the log.
 
     Parameters
@@ -101,6 +101,9 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
         Seconds to simulate; the trajectory's default when None.
     dt : float
         Control period [s].
+    estimator : ``"none"``, ``"ekf"`` or an :class:`asvctl.estimators.Estimator`
+        What turns each measurement into the state the controller sees (on the *model*);
+        with one, the log gets ``*_est`` columns.
 
     Notes
     -----
@@ -120,11 +123,15 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     t = np.arange(steps) * dt
     ref = trajectory(t)
     q0 = np.array([ref[0, 0], ref[0, 1], ref[0, 2], 0.0, 0.0, 0.0])
+    from .estimators import make_estimator
+
+    est = make_estimator(estimator)
     sim = Simulator(plant, scenario, n=1, dt=dt)
     sim.reset(q0, seed)
     controller.reset(ControlContext(model, trajectory, dt, seed))
     states = np.empty((steps, 6))
     meas = np.empty((steps, 6))
+    seen = np.empty((steps, 6))
     thrust = np.empty((steps, 4))
     env = np.empty((steps, 5))
     ctime = np.empty(steps)
@@ -132,8 +139,9 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     for k in range(steps):
         states[k] = sim.state[0]
         meas[k] = sim.measure()[0]
+        seen[k] = est.reset(model, scenario, dt, meas[k]) if k == 0 else est.update(meas[k], thrust[k - 1])
         tic = time.perf_counter()
-        f = controller.act(float(t[k]), meas[k])
+        f = controller.act(float(t[k]), seen[k])
         ctime[k] = time.perf_counter() - tic
         status.append(controller.status)
         thrust[k] = saturate(f, plant.f_max)
@@ -146,13 +154,15 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     cols.update(zip(REF, ref.T))
     if any(scenario.noise_std) or plant.measurement_delay:
         cols.update(zip(MEAS, meas.T))
+    if est.name != "none":
+        cols.update(zip(EST, seen.T))
     cols.update(zip(ENV, env.T))
     cols["compute_time_s"] = ctime
     if any(status):
         cols["solver_status"] = status
     meta = make_meta(controller={"name": controller.name, "settings": controller.settings()},
                      trajectory=trajectory.to_dict(), scenario=scenario.to_dict(), seed=int(seed),
-                     plant=plant.to_dict(), vessel=model.to_dict(), duration=duration, dt=dt)
+                     plant=plant.to_dict(), vessel=model.to_dict(), duration=duration, dt=dt, estimator=est.name)
     return Log(pd.DataFrame(cols), meta)
 
 
@@ -167,7 +177,8 @@ class TrackResult:
 
 def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "sinusoid", *,
           scenario: str | Scenario = "calm", seed: int = 0, duration: float | None = None, plant=None, vessel=None,
-          out=None, command: str | None = None, field_log: bool = False, **controller_options) -> TrackResult:
+          out=None, command: str | None = None, field_log: bool = False, estimator="none",
+          **controller_options) -> TrackResult:
     """Run one controller on one reference trajectory (``asvctl track``); write the log to ``out`` if given.
 
     ``controller`` and ``trajectory`` are names, specs (``"sinusoid:amplitude=1.5"``,
@@ -176,12 +187,15 @@ def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "
     ``plant`` the simulated vessel (the vessel when None). ``command`` is recorded in the log.
     ``field_log`` writes the log as a boat would (:func:`asvctl.logs.to_field_log`): measured
     states only, no disturbance columns; the returned log and metrics keep the true state.
+    ``estimator`` (``none`` | ``ekf``) turns the measurements into the state the controller sees.
     """
     from . import checks
     from .controllers import make_controller
+    from .estimators import make_estimator
     from .logs import write_log
     from .trajectories import make_trajectory
 
+    make_estimator(estimator)
     checks.seed(seed)
     checks.duration(duration, DT)
     if out is not None:
@@ -195,7 +209,8 @@ def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "
     traj = make_trajectory(trajectory, seed=seed)
     sc = load_scenario(scenario)
     plant_p, model_p = resolve_vessels(plant, vessel)
-    log = run_tracking(ctrl, traj, plant=plant_p, model=model_p, scenario=sc, seed=seed, duration=duration)
+    log = run_tracking(ctrl, traj, plant=plant_p, model=model_p, scenario=sc, seed=seed, duration=duration,
+                       estimator=estimator)
     log.meta.update(plant_file=_vessel_file(plant if plant is not None else vessel), vessel_file=_vessel_file(vessel))
     if command:
         log.meta["command"] = command
@@ -317,14 +332,15 @@ def resolve_policies(policy) -> list[PolicyEntry]:
 
 def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, scenario: str | Scenario = "paper",
             repeats: int = 3, seed: int = 0, policy=None, vessel=None, plant=None, out_dir="out/compare",
-            duration: float | None = None, force: bool = False, progress=None, command: str | None = None
-            ) -> CompareResult:
+            duration: float | None = None, force: bool = False, progress=None, command: str | None = None,
+            estimator: str = "none") -> CompareResult:
     """Run ``controllers`` side by side on ``trajectory`` under common random numbers (``asvctl compare``).
 
     ``controllers`` are names, specs (``"pid:kp=[1,1,2]"``, ``"pkg.mod:Class"``) or
     :class:`Controller` objects; ``trajectory`` a name, spec or :class:`Trajectory`.
     ``vessel`` is the model every controller is given, ``plant`` the simulated vessel (the
-    vessel when None); ``policy`` the drl controller's policy file.
+    vessel when None); ``policy`` the drl controller's policy file (or several: see :func:`resolve_policies`);
+    ``estimator`` (``none`` | ``ekf``) the state estimator every controller sees the vessel through.
 
     Writes ``<controller>-<trajectory>-<repeat>.parquet`` for every run, ``summary.parquet`` and
     ``summary.csv`` (one row per run, then one ``aggregate`` row per controller: the mean over
@@ -352,6 +368,9 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     checks.integer("repeats", repeats, low=1, high=1000)
     checks.seed(seed)
     checks.duration(duration, DT)
+    from .estimators import make_estimator
+
+    make_estimator(estimator)
     if policy is not None and "drl" not in controllers:
         raise InputError("policy applies to the drl controller; add drl to the controllers or drop policy",
                          cli_message="--policy applies to the drl controller; add drl to the controllers "
@@ -391,7 +410,8 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
                 "policy": str(getattr(built.get("drl"), "path", "")) or None,
                 "policies": {n: str(getattr(c, "path", "")) for n, c in built.items() if n.startswith("drl[")} or None,
                 "groups": groups,
-                "controller_settings": {n: c.settings() for n, c in built.items()}, "command": command}
+                "controller_settings": {n: c.settings() for n, c in built.items()}, "command": command,
+                "estimator": estimator}
     rows: list[dict] = []
     interrupted = False
     total = repeats * len(built)
@@ -401,7 +421,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
                 s = repeat_seed(seed, r)
                 for name, ctrl in built.items():
                     log = run_tracking(ctrl, traj, plant=plant_p, model=model_p, scenario=sc, seed=s,
-                                       duration=duration)
+                                       duration=duration, estimator=estimator)
                     log.meta.update(repeat=r, controller_label=name, plant_file=settings["plant_file"],
                                     vessel_file=settings["vessel_file"])
                     write_log(stage / log_name(name, traj_name, r), log.data, log.meta)

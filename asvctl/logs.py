@@ -27,6 +27,8 @@ THRUST = ["f1", "f2", "f3", "f4"]
 REQUIRED = ["t", *STATE, *THRUST]
 REF = [f"{c}_ref" for c in STATE]
 MEAS = [f"{c}_meas" for c in STATE]
+#: the state estimate the controller was given (``--estimator ekf``)
+EST = [f"{c}_est" for c in STATE]
 ENV = ["tau_env_x", "tau_env_y", "tau_env_n", "current_u", "current_v"]
 #: columns `identify` needs from a real vessel's log
 IDENTIFY_REQUIRED = ["t", "u", "v", "r", *THRUST]

@@ -54,6 +54,7 @@ class Evaluation:
     seed: int = 1
     baselines: tuple[str, ...] = ("nmpc",)
     duration: float | None = None
+    estimator: str = "none"
 
     def items(self) -> list[tuple[str, str | None, str]]:
         """(trajectory, plant, folder name) of every evaluation."""
@@ -252,6 +253,9 @@ def check_evaluation(ev: Evaluation) -> None:
         raise InputError("name at least one evaluation trajectory", argument="trajectory")
     checks.integer("repeats", ev.repeats, low=1, high=1000)
     checks.seed(ev.seed)
+    from .estimators import make_estimator
+
+    make_estimator(ev.estimator)
     load_scenario(ev.scenario)
     for t in ev.trajectories:
         make_trajectory(t)
@@ -433,7 +437,7 @@ def evaluate_item(sweep_dir: str, trajectory: str, plant: str | None, name: str,
     out = Path(sweep_dir) / "eval" / name
     res = compare(["drl", *ev["baselines"]], trajectory, scenario=ev["scenario"], repeats=ev["repeats"],
                   seed=ev["seed"], policy=Path(sweep_dir), plant=plant, out_dir=out, duration=ev["duration"],
-                  force=True, command=command)
+                  force=True, command=command, estimator=ev.get("estimator", "none"))
     return {"evaluation": name, "controllers": len(res.settings["controllers"])}
 
 
@@ -600,6 +604,7 @@ def _evaluated(folder: Path, policies: set[str], ev: dict) -> bool:
         return False
     had = set((settings.get("policies") or {}).values()) or {settings.get("policy")}
     return (had == policies and settings.get("repeats") == ev["repeats"] and settings.get("seed") == ev["seed"]
+            and settings.get("estimator", "none") == ev.get("estimator", "none")
             and settings.get("controllers", [])[len(policies) if len(policies) > 1 else 1:] == list(ev["baselines"]))
 
 

@@ -90,9 +90,13 @@ class TrackingEnv(gym.Env):
     def __init__(self, vessel: str | VesselParams | None = None, scenario: str | Scenario = "paper",
                  trajectory: str | Trajectory = "random-sinusoid", reward: str = "paper", history: int = 2,
                  integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
-                 obs_noise: float | None = None, render_mode: str | None = None, randomize=None):
+                 obs_noise: float | None = None, render_mode: str | None = None, randomize=None,
+                 estimator: str = "none"):
         super().__init__()
+        from ..estimators import make_estimator
         from ..randomize import load_randomization
+
+        self.estimator = make_estimator(estimator)
 
         self.randomize = load_randomization(randomize)
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -145,7 +149,8 @@ class TrackingEnv(gym.Env):
         self._k = 0
         self._f_prev = np.zeros(4)
         self._path = [(q0[0], q0[1])]
-        return self._obs.reset(self._sim.measure()[0], qd), {}
+        seen = self.estimator.reset(self.params, self.scenario, DT, self._sim.measure()[0])
+        return self._obs.reset(seen, qd), {}
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
@@ -157,7 +162,7 @@ class TrackingEnv(gym.Env):
         self._path.append((q[0], q[1]))
         r, out, terms = reward(q, qd, f, self._f_prev, self.reward_cfg)
         self._f_prev = f
-        obs = self._obs(self._sim.measure()[0], qd, a)
+        obs = self._obs(self.estimator.update(self._sim.measure()[0], f), qd, a)
         truncated = self._k >= self.episode_steps and not out
         return obs, float(r), bool(out), bool(truncated), terms
 

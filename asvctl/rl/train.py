@@ -55,6 +55,8 @@ class TrainConfig:
     randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
         simulates a plant drawn around the vessel; the evaluation then also runs two fixed perturbed plants
     time_budget : stop cleanly (evaluate, checkpoint, export) after this many minutes of training
+    estimator : ``none`` (the policy sees the measurements) or ``ekf`` (it sees the EKF's estimate, in
+        training and in the held-out evaluations; :mod:`asvctl.estimators`)
     eval_every : evaluate every this many episodes
     eval_duration : seconds of each evaluation run
     threads : torch threads
@@ -87,6 +89,7 @@ class TrainConfig:
     max_steps: int | None = None
     randomize: dict | None = None
     time_budget: float | None = None
+    estimator: str = "none"
 
     def __post_init__(self):
         from .. import checks
@@ -124,6 +127,11 @@ class TrainConfig:
             Randomization.from_dict(self.randomize)
         if self.time_budget is not None:
             checks.number("time_budget", self.time_budget, low=0.0, low_open=True, high=10 ** 6, unit="min")
+        from ..estimators import ESTIMATORS
+
+        if self.estimator not in ESTIMATORS:
+            raise InputError(f"unknown estimator '{self.estimator}'; use one of {', '.join(ESTIMATORS)}",
+                             argument="estimator")
         if not isinstance(self.integral, bool):
             raise InputError(f"integral must be true or false, got {self.integral!r}")
 
@@ -146,7 +154,7 @@ def make_env(cfg: TrainConfig):
 
     return TrackingEnv(vessel=cfg.vessel, scenario=cfg.scenario, reward=cfg.reward, history=cfg.history,
                        integral=cfg.integral, lookahead=cfg.lookahead, obs_noise=cfg.obs_noise,
-                       randomize=cfg.randomize)
+                       randomize=cfg.randomize, estimator=cfg.estimator)
 
 
 def eval_trajectories():
@@ -201,7 +209,8 @@ def policy_meta(cfg: TrainConfig, env, extra: dict[str, Any]) -> dict[str, Any]:
 
     return {"algo": cfg.algo, "observation": env.obs_cfg.to_dict(), "f_max": env.params.f_max, "dt": DT,
             "vessel": env.params.to_dict(), "plant": cfg.plant, "randomize": cfg.randomize, "scenario": env.scenario.to_dict(), "reward": env.reward_cfg.to_dict(),
-            "seed": cfg.seed, "obs_noise": cfg.obs_noise, "train_config": cfg.to_dict(), **extra}
+            "seed": cfg.seed, "obs_noise": cfg.obs_noise, "estimator": cfg.estimator, "train_config": cfg.to_dict(),
+            **extra}
 
 
 def _sb3_controller(model, obs_cfg):
@@ -238,7 +247,7 @@ def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]
     for p in plants:
         for traj, seed in zip(eval_trajectories(), EVAL_SEEDS):
             log = run_tracking(_sb3_controller(model, env.obs_cfg), traj, plant=p, model=env.params,
-                               scenario=base, seed=seed, duration=cfg.eval_duration)
+                               scenario=base, seed=seed, duration=cfg.eval_duration, estimator=cfg.estimator)
             m = metrics(log.data)
             errs.append(m.mean_error)
             energies.append(m.e_ave)
