@@ -299,7 +299,7 @@ def identify(
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
 RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
-                "randomize", "estimator")
+                "randomize", "estimator", "reward_weights")
 
 
 @app.command()
@@ -333,6 +333,8 @@ def train(
     estimator: EstimatorName = typer.Option(EstimatorName.none, help=H("State estimator the policy sees the "
                                                                        "vessel through, in training and "
                                                                        "evaluation: none | ekf.")),
+    reward_weights: Optional[str] = typer.Option(None, help=H("Reward constants to override, as JSON: "
+                                                              "'{\"k4\": 0.33, \"l4\": 1.0}' (mu, k1-k5, l1-l5).")),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("Run folder (default: runs/<reward>-seed<seed>, "
                                                                    "runs/<algo>-<reward>-seed<seed> for td3/sac).")),
     resume: Optional[Path] = typer.Option(None, help=H("Continue the run in this folder for --episodes more "
@@ -350,7 +352,8 @@ def train(
     spec = load_randomization(randomize, vessel)
     asked = {"randomize": spec.to_dict() if spec is not None else None,"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
-             "eval_every": eval_every, "estimator": estimator.value}
+             "eval_every": eval_every, "estimator": estimator.value,
+             "reward_weights": _json_option("reward-weights", reward_weights)}
     if resume is not None:
         import json as _json
         from dataclasses import replace
@@ -385,6 +388,7 @@ def train(
                        batch_size=cfg.batch_size, eval_every=cfg.eval_every, threads=cfg.threads,
                        randomize=randomize, time_budget=time_budget, max_steps=max_steps,
                        estimator=None if cfg.estimator == "none" else cfg.estimator,
+                       reward_weights=f"'{reward_weights}'" if reward_weights else None,
                        out=None if resume else run_dir, resume=resume)
     with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),
                   TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console) as bar:
@@ -640,6 +644,21 @@ def sweep_train(
                                       ("E_ave", "[N]"), ("95 % CI", "[N]")], rows))
     if res.failed:
         raise typer.Exit(1)
+
+
+def _json_option(flag: str, text: Optional[str]):
+    """A JSON object given on the command line (None when not given)."""
+    import json as _json
+
+    if text is None:
+        return None
+    try:
+        value = _json.loads(text)
+    except ValueError:
+        raise _input_error(f"--{flag} {text!r} is not JSON; write e.g. '{{\"k4\": 0.33}}'") from None
+    if not isinstance(value, dict):
+        raise _input_error(f"--{flag} must be a JSON object, e.g. '{{\"k4\": 0.33}}'")
+    return value
 
 
 def _split_top(text: str) -> list[str]:

@@ -91,7 +91,7 @@ class TrackingEnv(gym.Env):
                  trajectory: str | Trajectory = "random-sinusoid", reward: str = "paper", history: int = 2,
                  integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
                  obs_noise: float | None = None, render_mode: str | None = None, randomize=None,
-                 estimator: str = "none"):
+                 estimator: str = "none", reward_weights: dict | None = None):
         super().__init__()
         from ..estimators import make_estimator
         from ..randomize import load_randomization
@@ -109,7 +109,10 @@ class TrackingEnv(gym.Env):
         sc = load_scenario(scenario)
         self.scenario = sc if obs_noise is None else sc.with_noise(obs_noise)
         self.trajectory_spec = trajectory
-        self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead)
+        from .reward import check_weights
+
+        self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead,
+                                       **(check_weights(reward_weights) if reward_weights else {}))
         if reward not in ("paper", "simple"):
             from ..errors import InputError
 

@@ -48,6 +48,27 @@ class RewardConfig:
         return asdict(self)
 
 
+#: the reward constants a training run may override (``TrainConfig.reward_weights``)
+WEIGHTS = ("mu", "k1", "k2", "k3", "k4", "k5", "l1", "l2", "l3", "l4", "l5")
+
+
+def check_weights(weights) -> dict:
+    """Reward-constant overrides: a dict of names in :data:`WEIGHTS` to finite numbers >= 0."""
+    from ..errors import InputError
+
+    if not isinstance(weights, dict):
+        raise InputError(f"reward_weights must be a table of names to numbers, got {weights!r}",
+                         argument="reward_weights")
+    for k, v in weights.items():
+        if k not in WEIGHTS:
+            raise InputError(f"reward_weights: unknown constant '{k}'; use any of {', '.join(WEIGHTS)}",
+                             argument="reward_weights")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise InputError(f"reward_weights: {k} must be a finite number >= 0, got {v!r}",
+                             argument="reward_weights")
+    return dict(weights)
+
+
 def sight_heading(q: np.ndarray, qd: np.ndarray, lookahead: float) -> float:
     """Heading from the vessel to the point ``lookahead`` ahead of the reference along its tangent."""
     xs = qd[0] + lookahead * math.cos(qd[2])

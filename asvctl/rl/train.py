@@ -55,6 +55,8 @@ class TrainConfig:
     randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
         simulates a plant drawn around the vessel; the evaluation then also runs two fixed perturbed plants
     time_budget : stop cleanly (evaluate, checkpoint, export) after this many minutes of training
+    reward_weights : overrides of the reward's constants (``{"k4": 0.33, "l4": 1.0}``: any of mu, k1-k5,
+        l1-l5; :class:`asvctl.rl.reward.RewardConfig`), None for the paper's
     estimator : ``none`` (the policy sees the measurements) or ``ekf`` (it sees the EKF's estimate, in
         training and in the held-out evaluations; :mod:`asvctl.estimators`)
     eval_every : evaluate every this many episodes
@@ -90,6 +92,7 @@ class TrainConfig:
     randomize: dict | None = None
     time_budget: float | None = None
     estimator: str = "none"
+    reward_weights: dict | None = None
 
     def __post_init__(self):
         from .. import checks
@@ -128,6 +131,10 @@ class TrainConfig:
         if self.time_budget is not None:
             checks.number("time_budget", self.time_budget, low=0.0, low_open=True, high=10 ** 6, unit="min")
         from ..estimators import ESTIMATORS
+        from .reward import check_weights
+
+        if self.reward_weights is not None:
+            check_weights(self.reward_weights)
 
         if self.estimator not in ESTIMATORS:
             raise InputError(f"unknown estimator '{self.estimator}'; use one of {', '.join(ESTIMATORS)}",
@@ -154,7 +161,7 @@ def make_env(cfg: TrainConfig):
 
     return TrackingEnv(vessel=cfg.vessel, scenario=cfg.scenario, reward=cfg.reward, history=cfg.history,
                        integral=cfg.integral, lookahead=cfg.lookahead, obs_noise=cfg.obs_noise,
-                       randomize=cfg.randomize, estimator=cfg.estimator)
+                       randomize=cfg.randomize, estimator=cfg.estimator, reward_weights=cfg.reward_weights)
 
 
 def eval_trajectories():
