@@ -149,7 +149,7 @@ def _repeats_figure(settings, logs, out: Path) -> Path:
     ctrls, n = settings["controllers"], settings["repeats"]
     colors, groups = _group_colors(settings)
     cols = min(n, 3)
-    fig, axes = _subplots(2, cols, figsize=(4.2 * cols, 7), squeeze=False)
+    fig, axes = _subplots(2, cols, figsize=(4.6 * cols, 6.5), squeeze=False, gridspec_kw={"height_ratios": [1, 1.3]})
     for r in range(cols):
         top, bottom = axes[0, r], axes[1, r]
         ref = logs[(ctrls[0], r)].data
@@ -166,7 +166,7 @@ def _repeats_figure(settings, logs, out: Path) -> Path:
         top.set(xlabel="x [m]", ylabel="y [m] (to starboard)", title=f"T{r + 1}: repeat {r}", aspect="equal")
         top.invert_yaxis()
         bottom.set(xlabel="t [s]", ylabel="position error [m]", title=f"T{r + 1}: position error")
-    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7, loc="upper right")
     return _save(fig, out / "repeats.png")
 
 
@@ -227,11 +227,12 @@ def _interval_bars(summary, path: Path, colors: dict[str, str] | None = None, ti
             err = None
         hatch = ["//" if r == "pooled" else "" for r in rows["repeat"].astype(str)]
         bars = ax.bar(range(len(names)), mean, yerr=err, capsize=4,
-                      color=[(colors or {}).get(n, "C7") for n in names])
+                      color=[(colors or {}).get(n, f"C{i % 10}") for i, n in enumerate(names)])
         for b, h in zip(bars, hatch):
             b.set_hatch(h)
-        ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 4 else 0, ha="right" if len(names) > 4
-                      else "center", fontsize=8)
+        tilt = len(names) > 4 or sum(len(n) for n in names) > 40
+        ax.set_xticks(range(len(names)), names, rotation=30 if tilt else 0, ha="right" if tilt else "center",
+                      fontsize=8)
         ax.set(ylabel=f"{label} {unit}", title=f"{label}: mean, 95 % interval{title}")
     return _save(fig, path)
 

@@ -331,6 +331,13 @@ def _read_sweep_json(sweep_dir: Path) -> dict:
     return d
 
 
+def _only_its_runs(out: Path, record: dict) -> bool:
+    """A folder holding nothing but ``runs/<run-id>/`` folders of this sweep (trained outside it: adopted)."""
+    ids = {r["run_id"] for r in record["runs"]}
+    return ({p.name for p in out.iterdir()} == {"runs"}
+            and all(p.is_dir() and p.name in ids for p in (out / "runs").iterdir()))
+
+
 def _prepare_folder(out: Path, record: dict, force: bool) -> None:
     """Refuse a folder that holds something else; with ``force`` start it over."""
     import shutil
@@ -342,10 +349,10 @@ def _prepare_folder(out: Path, record: dict, force: bool) -> None:
     if out.is_dir() and any(out.iterdir()):
         if force:
             shutil.rmtree(out)
-        elif not (out / "sweep.json").is_file():
+        elif not (out / "sweep.json").is_file() and not _only_its_runs(out, record):
             raise InputError(f"{out} holds other files, not a sweep; choose another folder", argument="out",
                              cli_message=f"{out} holds other files, not a sweep; choose another --out or pass --force")
-        else:
+        elif (out / "sweep.json").is_file():
             old = _read_sweep_json(out)
             if old.get("spec") != record["spec"]:
                 keys = sorted(k for k in set(old.get("spec", {})) | set(record["spec"])
@@ -416,9 +423,11 @@ _FREE_FIELDS = ("episodes", "threads", "time_budget")
 
 def _same_config(run_dir: Path, config: dict) -> None:
     """A run folder the sweep continues must hold the run the sweep asks for."""
-    try:
-        have = json.loads((run_dir / "config.json").read_text())
-    except (OSError, ValueError):
+    from .rl.train import TrainConfig
+
+    try:  # fields added to TrainConfig after the run was written take their defaults
+        have = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())).to_dict()
+    except (OSError, ValueError, TypeError):
         return  # no readable config yet: train's own resume check decides
     diff = sorted(k for k in config if k not in _FREE_FIELDS and have.get(k) != config[k])
     if diff:
