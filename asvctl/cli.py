@@ -633,15 +633,15 @@ def sweep_train(
         raise typer.Exit(130)
     if not res.summary.empty:
         rows = []
-        for _, r in res.summary.iterrows():
-            if r["repeat"] == "aggregate" and int(r.get("members", 1)) == 1 and str(r["controller"]).startswith("drl["):
-                continue  # single seeds: in the folder's summary.csv; the table shows the pooled groups
-            rows.append([f"{r['evaluation']}: {r['controller']}", f"{r['mean_error']:.4f}",
-                         f"[{r['mean_error_ci_low']:.4f}, {r['mean_error_ci_high']:.4f}]", f"{r['e_ave']:.3f}",
-                         f"[{r['e_ave_ci_low']:.3f}, {r['e_ave_ci_high']:.3f}]"])
-        console.print(_metrics_table("sweep: mean and 95 % interval across seeds x repeats",
-                                     [("evaluation: group", ""), ("mean error", "[m]"), ("95 % CI", "[m]"),
-                                      ("E_ave", "[N]"), ("95 % CI", "[N]")], rows))
+        table = res.summary
+        pooled = set(table.group[table.repeat == "pooled"])  # single seeds: in the folder's summary.csv
+        for _, r in table[(table.repeat == "pooled") | ~table.group.isin(pooled)].iterrows():
+            rows.append([str(r["evaluation"]), str(r["controller"]), f"{r['mean_error']:.4f}\n"
+                         f"{r['mean_error_ci_low']:.4f}-{r['mean_error_ci_high']:.4f}",
+                         f"{r['e_ave']:.3f}\n{r['e_ave_ci_low']:.3f}-{r['e_ave_ci_high']:.3f}"])
+        console.print(_metrics_table("sweep: mean (95 % interval below) across seeds x repeats",
+                                     [("evaluation", ""), ("group", ""), ("mean error", "[m]"), ("E_ave", "[N]")],
+                                     rows))
     if res.failed:
         raise typer.Exit(1)
 

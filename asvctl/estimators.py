@@ -28,7 +28,7 @@ from .model import VesselParams, wrap_angle
 
 ESTIMATORS = ("none", "ekf")
 #: the disturbance random walk per sqrt(second), as a fraction of the scenario's force level
-DIST_WALK = 0.25
+DIST_WALK = 0.5
 #: velocity process noise floor per sqrt(second) (unmodelled dynamics) [m/s, m/s, rad/s]
 VEL_WALK = (0.01, 0.01, 0.02)
 
