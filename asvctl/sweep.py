@@ -563,7 +563,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
                     _mark(out / "runs" / r.run_id, res)
                 results[r.run_id] = res
                 states[r.run_id] = res.get("state", "failed") if res.get("state") != "interrupted" else "resume"
-                if res.get("state") == "done":
+                if res.get("state") == "done" and not res.get("adopted"):  # adopted runs took no time here
                     walls.append(float(res.get("session_wall_s", 0.0)))
             report_progress("train")
     except KeyboardInterrupt:
