@@ -144,6 +144,34 @@ def _group_colors(settings) -> tuple[dict[str, str], dict[str, str]]:
     return {**gcolor, **{c: gcolor[groups.get(c, c)] for c in settings["controllers"]}}, groups
 
 
+#: what each figure shows (the report's captions)
+CAPTIONS = {
+    "repeats": "Per repeat T1-T3 (each its own wind, wave, current and noise draw, the same for every controller): "
+               "the paths with the reference (top; the inset zooms on a 0.4 m window at mid-run), and the "
+               "position error |p - p_d| over time (bottom). Several seeds of one policy share a colour.",
+    "states": "Heading and body velocities against their references (repeat 0; one controller per group).",
+    "thrust": "The four thrusts per controller (repeat 0), on shared axes; dashed: the +-f_max limits.",
+    "disturbances": "The disturbances the logs hold (repeat 0, as the first controller met them): wind + wave force "
+                    "and moment in the body frame, and the current in the body frame.",
+    "compute": "Controller compute time per step on this machine, all repeats (log scale); the estimator's time "
+               "is not included.",
+    "metrics": "Mean error and E_ave per controller with their 95 % bootstrap intervals (hatched: several training "
+               "seeds pooled; the interval is over the seeds' means).",
+}
+
+
+def _representatives(settings) -> list[str]:
+    """One controller per group (the first seed of a pooled policy), in order."""
+    _, groups = _group_colors(settings)
+    seen, out = set(), []
+    for c in settings["controllers"]:
+        g = groups.get(c, c)
+        if g not in seen:
+            seen.add(g)
+            out.append(c)
+    return out
+
+
 def _repeats_figure(settings, logs, out: Path) -> Path:
     """The paper's T1-T3 figure: per repeat, the paths with the reference (top) and the position error (bottom)."""
     ctrls, n = settings["controllers"], settings["repeats"]
@@ -153,7 +181,11 @@ def _repeats_figure(settings, logs, out: Path) -> Path:
     for r in range(cols):
         top, bottom = axes[0, r], axes[1, r]
         ref = logs[(ctrls[0], r)].data
-        top.plot(ref.x_ref, ref.y_ref, "k--", lw=1.4, label="reference")
+        mid = len(ref) // 2
+        cx, cy = float(ref.x_ref.iloc[mid]), float(ref.y_ref.iloc[mid])
+        inset = top.inset_axes([0.62, 0.05, 0.36, 0.5])
+        for ax in (top, inset):
+            ax.plot(ref.x_ref, ref.y_ref, "k--", lw=1.4, label="reference")
         shown = set()
         for c in ctrls:
             d = logs[(c, r)].data
@@ -162,7 +194,10 @@ def _repeats_figure(settings, logs, out: Path) -> Path:
             shown.add(g)
             lw = 0.8 if g != c else 1.2
             top.plot(d.x, d.y, color=colors[c], lw=lw, label=label)
+            inset.plot(d.x, d.y, color=colors[c], lw=lw)
             bottom.plot(d.t, np.hypot(d.x - d.x_ref, d.y - d.y_ref), color=colors[c], lw=lw, label=label)
+        inset.set(xlim=(cx - 0.2, cx + 0.2), ylim=(cy + 0.2, cy - 0.2), xticks=[], yticks=[])
+        top.indicate_inset_zoom(inset, edgecolor="0.4")
         top.set(xlabel="x [m]", ylabel="y [m] (to starboard)", title=f"T{r + 1}: repeat {r}", aspect="equal")
         top.invert_yaxis()
         bottom.set(xlabel="t [s]", ylabel="position error [m]", title=f"T{r + 1}: position error")
@@ -170,46 +205,77 @@ def _repeats_figure(settings, logs, out: Path) -> Path:
     return _save(fig, out / "repeats.png")
 
 
-def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
-    ctrls = settings["controllers"]
+def _states_figure(settings, logs, out: Path) -> Path:
+    """Heading and body velocities against their references, one controller per group (repeat 0)."""
     colors, _ = _group_colors(settings)
-    paths = {}
-    first = logs[(ctrls[0], 0)].data
+    reps = _representatives(settings)
+    fig, axes = _subplots(4, 1, figsize=(8, 8.5), sharex=True)
+    ref = logs[(reps[0], 0)].data
+    for ax, (key, label) in zip(axes, (("psi", "heading psi [rad]"), ("u", "surge u [m/s]"), ("v", "sway v [m/s]"),
+                                       ("r", "yaw rate r [rad/s]"))):
+        ax.plot(ref.t, ref[f"{key}_ref"], "k--", lw=1.2, label="reference")
+        for c in reps:
+            d = logs[(c, 0)].data
+            ax.plot(d.t, np.unwrap(d[key]) if key == "psi" else d[key], color=colors[c], lw=0.9, label=c)
+        ax.set(ylabel=label)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("t [s]")
+    return _save(fig, out / "states.png")
 
-    fig, ax = _subplots(figsize=(8, 5))
-    ax.plot(first.x_ref, first.y_ref, "k--", lw=1.5, label="reference")
-    for c in ctrls:
-        d = logs[(c, 0)].data
-        ax.plot(d.x, d.y, color=colors[c], lw=1.2, label=c)
-    ax.set(xlabel="x [m]", ylabel="y [m] (to starboard)", title="trajectories (repeat 0)", aspect="equal")
-    ax.invert_yaxis()
-    ax.legend()
-    paths["trajectories"] = _save(fig, out / "trajectories.png")
 
-    fig, ax = _subplots(figsize=(8, 4))
-    for c in ctrls:
-        errs = [np.hypot(logs[(c, r)].data.x - logs[(c, r)].data.x_ref, logs[(c, r)].data.y - logs[(c, r)].data.y_ref)
-                for r in range(settings["repeats"])]
-        n = min(len(e) for e in errs)
-        e = np.mean([np.asarray(x)[:n] for x in errs], axis=0)
-        ax.plot(logs[(c, 0)].data.t[:n], e, color=colors[c], label=f"{c} (mean of {len(errs)} repeats)")
-    ax.set(xlabel="t [s]", ylabel="position error [m]", title="position error over time")
-    ax.legend()
-    paths["error"] = _save(fig, out / "error.png")
-
-    fig, axes = _subplots(len(ctrls), 1, figsize=(8, 2.4 * len(ctrls)), sharex=True, squeeze=False)
-    for ax, c in zip(axes[:, 0], ctrls):
+def _thrust_figure(settings, logs, out: Path) -> Path:
+    reps = _representatives(settings)
+    f_max = float((settings.get("plant") or {}).get("f_max", 6.0))
+    fig, axes = _subplots(len(reps), 1, figsize=(8, 2.3 * len(reps) + 0.6), sharex=True, sharey=True, squeeze=False)
+    for ax, c in zip(axes[:, 0], reps):
         d = logs[(c, 0)].data
         for i, f in enumerate(("f1", "f2", "f3", "f4")):
-            ax.plot(d.t, d[f], lw=0.9, label=["f1 left", "f2 right", "f3 bow", "f4 stern"][i])
-        ax.set(ylabel="thrust [N]", title=f"{c}: thruster forces (repeat 0)")
+            ax.plot(d.t, d[f], lw=0.8, label=["f1 left", "f2 right", "f3 bow", "f4 stern"][i])
+        for y in (-f_max, f_max):
+            ax.axhline(y, color="0.3", ls="--", lw=0.8)
+        ax.set(ylabel="thrust [N]", title=f"{c}: thrusts (repeat 0)", ylim=(-1.1 * f_max, 1.1 * f_max))
     axes[0, 0].legend(ncol=4, fontsize=8)
     axes[-1, 0].set_xlabel("t [s]")
-    paths["thrust"] = _save(fig, out / "thrust.png")
+    return _save(fig, out / "thrust.png")
 
-    paths["repeats"] = _repeats_figure(settings, logs, out)
-    paths["metrics"] = _interval_bars(summary, out / "metrics.png", colors)
-    return paths
+
+def _disturbance_figure(settings, logs, out: Path) -> Path:
+    d = logs[(settings["controllers"][0], 0)].data
+    fig, axes = _subplots(3, 1, figsize=(8, 6.5), sharex=True)
+    axes[0].plot(d.t, d.tau_env_x, lw=0.9, label="X (surge)")
+    axes[0].plot(d.t, d.tau_env_y, lw=0.9, label="Y (sway)")
+    axes[0].set(ylabel="force [N]", title="wind + waves, body frame")
+    axes[1].plot(d.t, d.tau_env_n, lw=0.9, color="C2")
+    axes[1].set(ylabel="moment N [N m]")
+    axes[2].plot(d.t, d.current_u, lw=0.9, label="u_c")
+    axes[2].plot(d.t, d.current_v, lw=0.9, label="v_c")
+    axes[2].set(ylabel="current [m/s]", xlabel="t [s]", title="current, body frame")
+    axes[0].legend(fontsize=8)
+    axes[2].legend(fontsize=8)
+    return _save(fig, out / "disturbances.png")
+
+
+def _compute_figure(settings, logs, out: Path) -> Path:
+    colors, _ = _group_colors(settings)
+    reps = _representatives(settings)
+    fig, ax = _subplots(figsize=(8, 3.8))
+    for c in reps:
+        t = np.concatenate([logs[(c, r)].data.compute_time_s.to_numpy() for r in range(settings["repeats"])]) * 1e3
+        t = t[t > 0]
+        if len(t):
+            ax.hist(t, bins=np.geomspace(max(t.min(), 1e-3), t.max() * 1.01, 60), histtype="step", lw=1.4,
+                    color=colors[c], label=f"{c}: median {np.median(t):.3f} ms, p99 {np.percentile(t, 99):.3f} ms")
+    ax.set(xscale="log", xlabel="compute time per step [ms]", ylabel="steps", title="controller compute time")
+    ax.legend(fontsize=8)
+    return _save(fig, out / "compute.png")
+
+
+def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
+    colors, _ = _group_colors(settings)
+    return {"repeats": _repeats_figure(settings, logs, out), "states": _states_figure(settings, logs, out),
+            "thrust": _thrust_figure(settings, logs, out), "disturbances": _disturbance_figure(settings, logs, out),
+            "compute": _compute_figure(settings, logs, out),
+            "metrics": _interval_bars(summary, out / "metrics.png", colors)}
 
 
 def _interval_bars(summary, path: Path, colors: dict[str, str] | None = None, title: str = "") -> Path:
@@ -246,9 +312,12 @@ def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, **kwargs):
 
 
 def _save(fig, path: Path) -> Path:
+    """The figure as PNG (embedded in the HTML) and SVG beside it."""
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
+    with atomic_output(path.with_suffix(".svg")) as tmp:
+        fig.savefig(tmp, format="svg")
     return path
 
 
@@ -306,8 +375,10 @@ def report(folder: str | Path) -> dict[str, Path]:
     policy_note = settings.get("policy") or "–"
     notes = [f"Plant (simulated vessel): {plant_note}. Model given to the controllers: {vessel_note}. Policy: {policy_note}. Base seed {settings['seed']}; every controller of a "
              "repeat faced the same wind, wave, current and noise draws.",
-             "Mean error = mean of |p - p_d| over the run; E_ave = sqrt(mean_t sum_i |f_i|); compute = controller "
-             "wall time per step on this machine."]
+             "Mean error = mean of |p - p_d| over the run; E_ave = sqrt(mean_t sum_i |f_i|), whose unit is "
+             "sqrt(N): the paper reports it as 'N', and so do these tables; compute = controller wall time per "
+             "step on this machine.",
+             f"State estimator: {settings.get('estimator', 'none')} (the same for every controller)."]
     notes += _interval_notes(folder, summary)
     if paper_rows:
         notes.append("Rows marked 'paper:' are the published simulation figures (Wang et al.: sinusoid with wind, "
@@ -319,10 +390,11 @@ def report(folder: str | Path) -> dict[str, Path]:
     md = [f"# {title}", ""] + [f"- {n}" for n in notes] + ["", "| " + " | ".join(heads) + " |",
                                                            "|" + "---|" * len(heads)]
     md += ["| " + " | ".join([name, *cells]) + " |" for name, cells in rows + paper_rows]
-    md += [""] + [f"![{k}]({p.name})" for k, p in figs.items()] + [""]
+    md += [""] + [f"![{k}]({p.name})\n\n*{CAPTIONS.get(k, k)}* ([SVG]({p.with_suffix('.svg').name}))\n"
+                  for k, p in figs.items()] + [""]
     atomic_write_text(folder / "report.md", "\n".join(md))
     imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
-                     f"<figcaption>{k}</figcaption></figure>" for k, p in figs.items())
+                     f"<figcaption>{html.escape(CAPTIONS.get(k, k))}</figcaption></figure>" for k, p in figs.items())
     trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in [name, *cells]) + "</tr>"
                     for name, cells in rows + paper_rows)
     page = f"""<!DOCTYPE html>
