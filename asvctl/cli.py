@@ -715,11 +715,15 @@ def export(
 
 @app.command()
 @_one_line_errors
-def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvctl compare`, or a folder holding "
-                                                     "such folders."))) -> None:
+def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvctl compare`, a folder holding "
+                                                     "such folders, a sweep folder or a training run folder."))) -> None:
     """Figures (PNG), report.html (images embedded) and report.md from a compare folder (or each one under FOLDER)."""
-    from .report import compare_folders, report as run_report, report_sweep
+    from .report import compare_folders, is_run_folder, report as run_report, report_run, report_sweep
 
+    if is_run_folder(folder):
+        files = report_run(folder)
+        console.print(f"run report written to {files['html']}", markup=False)
+        return
     if (folder / "sweep.json").is_file():
         files = report_sweep(folder)
         console.print(f"sweep report written to {files['html']} (and {files['md'].name}, "

@@ -155,6 +155,10 @@ CAPTIONS = {
                     "and moment in the body frame, and the current in the body frame.",
     "compute": "Controller compute time per step on this machine, all repeats (log scale); the estimator's time "
                "is not included.",
+    "learning": "Training: the return of every episode and its running mean (top), the held-out mean error at "
+                "each evaluation (bottom, log scale).",
+    "learning_curves": "Held-out mean error over training per group: each seed (thin), the mean over seeds (bold), "
+                       "the min-max band across seeds.",
     "metrics": "Mean error and E_ave per controller with their 95 % bootstrap intervals (hatched: several training "
                "seeds pooled; the interval is over the seeds' means).",
 }
@@ -387,35 +391,7 @@ def report(folder: str | Path) -> dict[str, Path]:
     else:
         notes.append("The paper reports simulation figures only for the sinusoid under disturbances, so none are "
                      "shown beside this setting.")
-    md = [f"# {title}", ""] + [f"- {n}" for n in notes] + ["", "| " + " | ".join(heads) + " |",
-                                                           "|" + "---|" * len(heads)]
-    md += ["| " + " | ".join([name, *cells]) + " |" for name, cells in rows + paper_rows]
-    md += [""] + [f"![{k}]({p.name})\n\n*{CAPTIONS.get(k, k)}* ([SVG]({p.with_suffix('.svg').name}))\n"
-                  for k, p in figs.items()] + [""]
-    atomic_write_text(folder / "report.md", "\n".join(md))
-    imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
-                     f"<figcaption>{html.escape(CAPTIONS.get(k, k))}</figcaption></figure>" for k, p in figs.items())
-    trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in [name, *cells]) + "</tr>"
-                    for name, cells in rows + paper_rows)
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
-<style>body{{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}}
-table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:4px 8px;text-align:right}}
-td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</style></head>
-<body><h1>{html.escape(title)}</h1>
-<ul>{''.join(f'<li>{html.escape(n)}</li>' for n in notes)}</ul>
-<table><tr>{''.join(f'<th>{html.escape(h)}</th>' for h in heads)}</tr>
-{trs}</table>
-{imgs}
-<script>window.addEventListener("load", function () {{
-  var ok = Array.prototype.every.call(document.images, function (i) {{ return i.complete && i.naturalWidth > 0; }});
-  document.body.setAttribute("data-images-loaded", ok ? "true" : "false");
-  document.body.setAttribute("data-image-count", String(document.images.length));
-}});</script>
-</body></html>
-"""
-    atomic_write_text(folder / "report.html", page)
-    return {"html": folder / "report.html", "md": folder / "report.md", **figs}
+    return _write_pages(folder, title, notes, heads, [[name, *cells] for name, cells in rows + paper_rows], figs)
 
 
 def _learning_curves(runs: list[dict], path: Path) -> Path:
@@ -480,14 +456,21 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
                          f"({'excludes zero' if r.excludes_zero else 'includes zero'}).")
     heads = ["evaluation", "group", "seeds", "mean error [m]", "95 % CI [m]", "E_ave [N]", "95 % CI [N]"]
     title = f"asvctl sweep report: {folder.name} ({len(runs)} runs)"
+    return _write_pages(folder, title, notes, heads, md_rows, figs)
+
+
+def _write_pages(folder: Path, title: str, notes: list[str], heads: list[str], rows: list[list[str]],
+                 figs: dict[str, Path]) -> dict[str, Path]:
+    """``report.md`` and a self-contained ``report.html`` (images embedded, captions from :data:`CAPTIONS`)."""
     md = [f"# {title}", ""] + [f"- {n}" for n in notes] + ["", "| " + " | ".join(heads) + " |",
                                                            "|" + "---|" * len(heads)]
-    md += ["| " + " | ".join(row) + " |" for row in md_rows]
-    md += [""] + [f"![{k}]({p.name})" for k, p in figs.items()] + [""]
+    md += ["| " + " | ".join(row) + " |" for row in rows]
+    md += [""] + [f"![{k}]({p.name})\n\n*{CAPTIONS.get(k, k)}* ([SVG]({p.with_suffix('.svg').name}))\n"
+                  for k, p in figs.items()] + [""]
     atomic_write_text(folder / "report.md", "\n".join(md))
     imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
-                     f"<figcaption>{k}</figcaption></figure>" for k, p in figs.items())
-    trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in row) + "</tr>" for row in md_rows)
+                     f"<figcaption>{html.escape(CAPTIONS.get(k, k))}</figcaption></figure>" for k, p in figs.items())
+    trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in row) + "</tr>" for row in rows)
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}}
@@ -498,7 +481,44 @@ td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</
 <table><tr>{''.join(f'<th>{html.escape(h)}</th>' for h in heads)}</tr>
 {trs}</table>
 {imgs}
+<script>window.addEventListener("load", function () {{
+  var ok = Array.prototype.every.call(document.images, function (i) {{ return i.complete && i.naturalWidth > 0; }});
+  document.body.setAttribute("data-images-loaded", ok ? "true" : "false");
+  document.body.setAttribute("data-image-count", String(document.images.length));
+}});</script>
 </body></html>
 """
     atomic_write_text(folder / "report.html", page)
     return {"html": folder / "report.html", "md": folder / "report.md", **figs}
+
+
+def is_run_folder(folder: Path) -> bool:
+    """A training run folder (``asvctl train``): config.json and learning_curve.parquet."""
+    return (folder / "config.json").is_file() and (folder / "learning_curve.parquet").is_file()
+
+
+def report_run(folder: str | Path) -> dict[str, Path]:
+    """A training run's report: the learning curve (return and held-out error) and its config."""
+    folder = Path(folder)
+    try:
+        config = json.loads((folder / "config.json").read_text())
+        curve = pd.read_parquet(folder / "learning_curve.parquet")
+    except Exception as exc:  # json and pyarrow raise several types for damaged files
+        raise InputError(f"{folder}: the run's config.json or learning_curve.parquet is damaged "
+                         f"({type(exc).__name__}); rerun the training") from None
+    fig, (ax1, ax2) = _subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax1.plot(curve.episode, curve["return"], lw=0.5, alpha=0.4, color="C0", label="episode return")
+    w = max(1, min(20, len(curve)))
+    ax1.plot(curve.episode.iloc[w - 1:], np.convolve(curve["return"], np.ones(w) / w, mode="valid"), color="C0",
+             label=f"mean of {w}")
+    ax1.set(ylabel="return")
+    ax1.legend(fontsize=8)
+    ev = curve[curve.eval_mean_error.notna()]
+    ax2.plot(ev.episode, ev.eval_mean_error, "o-", color="C1")
+    ax2.set(xlabel="episode", ylabel="held-out mean error [m]", yscale="log")
+    figs = {"learning": _save(fig, folder / "learning.png")}
+    notes = [f"{len(curve)} episodes, {int(curve.steps.iloc[-1]) if len(curve) else 0} steps; best held-out mean "
+             f"error {ev.eval_mean_error.min():.4f} m" if len(ev) else "no evaluation yet",
+             "Held-out evaluation: the default sinusoid and two random sinusoids, the training scenario's noise."]
+    rows = [[k, json.dumps(v)] for k, v in config.items()]
+    return _write_pages(folder, f"asvctl training run: {folder.name}", notes, ["setting", "value"], rows, figs)

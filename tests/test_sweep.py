@@ -209,6 +209,11 @@ def test_a_run_trained_outside_the_sweep_is_adopted_and_a_different_one_refused(
                            {"seed": [0]}))[0]
     folder = tmp_path / "runs" / run.run_id
     train(TrainConfig(**{**TrainConfig.from_dict(run.config).__dict__}), folder)  # e.g. `asvctl train --out ...`
+    rep = runner.invoke(app, ["report", str(folder)])  # a training run folder: its learning curve
+    assert rep.exit_code == 0 and "run report written to" in rep.output
+    page = (folder / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 1 and "2 episodes" in page and "&quot;seed&quot;" not in page
+    assert (folder / "learning.svg").is_file()
     before = (folder / "policy.pt").stat().st_mtime_ns
     record = train_run(run.config, str(folder), "asvctl sweep train ...")
     assert record["state"] == "done" and record["adopted"] and record["episodes"] == 2
