@@ -591,7 +591,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
                 ray.cancel(ref)
     table = _runs_table(out, runs, results)
     summary, differences = collect(out) if not interrupted and done_runs else (pd.DataFrame(), pd.DataFrame())
-    this = [results[k] for k in results if results[k].get("state") == "done"]
+    this = [r for r in results.values() if r.get("state") == "done" and not r.get("adopted")]
     timing = {"wall_s": time.time() - t0, "train_wall_s": train_wall, "cpus": cpus,
               "runs_trained_now": len(this),
               "sum_run_wall_s": sum(float(r.get("session_wall_s", 0.0)) for r in this),
