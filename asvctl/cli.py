@@ -628,6 +628,8 @@ def sweep_train(
                   f"({res.timing['wall_s']:.0f} s); sweep folder {out}", markup=False)
     for _, r in runs[runs.state == "failed"].iterrows():
         err_console.print(f"failed: {r['run_id']}: {r['error']}", markup=False, highlight=False, soft_wrap=True)
+    for line in res.eval_errors:
+        err_console.print(f"evaluation failed: {line}", markup=False, highlight=False, soft_wrap=True)
     if res.interrupted:
         console.print(f"interrupted: rerun the same command to continue {out}", markup=False)
         raise typer.Exit(130)
@@ -642,7 +644,7 @@ def sweep_train(
         console.print(_metrics_table("sweep: mean (95 % interval below) across seeds x repeats",
                                      [("evaluation", ""), ("group", ""), ("mean error", "[m]"), ("E_ave", "[N]")],
                                      rows))
-    if res.failed:
+    if res.failed or res.eval_errors:
         raise typer.Exit(1)
 
 

@@ -460,6 +460,7 @@ class SweepResult:
     differences: Any
     timing: dict
     interrupted: bool = False
+    eval_errors: list = field(default_factory=list)  # one line per evaluation that failed
 
     @property
     def failed(self) -> list[str]:
@@ -576,6 +577,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
             pass
     train_wall = time.time() - t0
     done_runs = [r for r in runs if states[r.run_id] == "done"]
+    eval_errors: list[str] = []
     if not interrupted and done_runs:
         report_progress("evaluate")
         ev = asdict(spec.evaluation)
@@ -584,7 +586,14 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
         refs = [evaluate.remote(str(out), t, p, name, ev, f"{command}  # evaluation {name}")
                 for t, p, name in spec.evaluation.items() if not _evaluated(out / "eval" / name, finished, ev)]
         try:
-            ray.get(refs)
+            for ref in refs:
+                try:
+                    ray.get(ref)
+                except KeyboardInterrupt:
+                    raise
+                except Exception as exc:  # one evaluation failing does not lose the others
+                    cause = getattr(exc, "cause", None) or exc
+                    eval_errors.append(f"{type(cause).__name__}: {cause}".splitlines()[0])
         except KeyboardInterrupt:
             interrupted = True
             for ref in refs:
@@ -602,7 +611,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
     atomic_write_text(out / "timing.json", json.dumps(timing, indent=2) + "\n")
     with atomic_output(out / "runs.csv") as tmp:
         table.to_csv(tmp, index=False)
-    return SweepResult(out, table, summary, differences, timing, interrupted)
+    return SweepResult(out, table, summary, differences, timing, interrupted, eval_errors)
 
 
 def _evaluated(folder: Path, policies: set[str], ev: dict) -> bool:
