@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Callable
 
-from .errors import InputError
+from .errors import AsvctlError, InputError
 
 SCHEMA = "asvctl.sweep/1"
 #: the grid axes that name a file: a run id shows the file's stem
@@ -554,7 +554,11 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
     report_progress("train")
     try:
         while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
+            try:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
+            except ray.exceptions.RayError as exc:  # the local raylet or the cluster went away
+                raise AsvctlError(f"Ray stopped under the sweep ({type(exc).__name__}); the finished runs are "
+                                  "kept: rerun the same command to continue") from None
             for ref in ready:
                 r = pending.pop(ref)
                 try:

@@ -150,19 +150,35 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
 
 @contextlib.contextmanager
 def ray_cluster():
-    """A one-CPU Ray head started with `ray start`, as a lab's cluster would be; its address."""
+    """A one-CPU Ray head started with `ray start`, as a lab's cluster would be; its address.
+
+    `ray start --block` in a session of its own, stopped by signalling that process group: `ray stop`
+    would stop every Ray on the machine, a user's running sweep included.
+    """
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     ray_bin = Path(sys.executable).with_name("ray")
-    start = subprocess.run([str(ray_bin), "start", "--head", f"--port={port}", "--num-cpus=1",
-                            "--include-dashboard=false", "--disable-usage-stats"], capture_output=True, text=True,
-                           timeout=120)
-    assert start.returncode == 0, start.stderr
+    head = subprocess.Popen([str(ray_bin), "start", "--head", f"--port={port}", "--num-cpus=1",
+                             "--include-dashboard=false", "--disable-usage-stats", "--block"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
+        deadline = time.time() + 120
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert head.poll() is None and time.time() < deadline, "ray start --head did not come up"
+                time.sleep(0.5)
         yield f"127.0.0.1:{port}"
     finally:
-        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120)
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+            head.wait()
 
 
 SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "8", "--eval-every", "2", "--set", "eval_duration=3",
