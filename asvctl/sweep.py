@@ -528,6 +528,8 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
     t0 = time.time()
     states = {r.run_id: run_state(out / "runs" / r.run_id, r.config)[0] for r in runs}
     todo = [r for r in runs if states[r.run_id] != "done"]
+    for r in todo:  # a failed run of an earlier session is retried: not failed until it fails again
+        states[r.run_id] = "pending"
     cpus = int(ray.cluster_resources().get("CPU", 1))
     results: dict[str, dict] = {}
     task = ray.remote(max_retries=0)(train_run)
