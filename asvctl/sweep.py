@@ -476,8 +476,8 @@ def _connect(address: str | None, cpus: int | None):
     except ImportError:
         raise InputError("asvctl sweep needs Ray: pip install 'asvctl[ray]'") from None
     kwargs: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.WARNING, "include_dashboard": False}
-    if address is None:
-        kwargs["num_cpus"] = cpus or os.cpu_count() or 1
+    if address is None:  # a new local instance, even when another Ray runs on this machine
+        kwargs.update(address="local", num_cpus=cpus or os.cpu_count() or 1)
     else:
         kwargs["address"] = address
     try:
