@@ -99,10 +99,13 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
     out = tmp_path / "sw"
     args = ["sweep", "train", "--seeds", "0-1", "--reward", "paper", "simple", *TINY, "--baseline", "pid",
             "--out", str(out)]
-    t0 = time.time()
-    res = asvctl(*args, cwd=tmp_path)
+    with ray_cluster():  # another Ray on this machine: without --address the sweep still starts its own
+        t0 = time.time()
+        res = asvctl(*args, cwd=tmp_path)
+        elapsed = time.time() - t0
     assert res.returncode == 0, res.stderr
-    assert time.time() - t0 < 180  # the 2 x 2 smoke target, Ray start-up included
+    assert elapsed < 180  # the 2 x 2 smoke target, Ray start-up included
+    assert json.loads((out / "timing.json").read_text())["cpus"] == os.cpu_count()  # not the other Ray's 1 CPU
     runs = pd.read_csv(out / "runs.csv").set_index("run_id")
     assert set(runs.state) == {"done"} and len(runs) == 4
     stamps = {r: (out / "runs" / r / "policy.pt").stat().st_mtime_ns for r in runs.index}
