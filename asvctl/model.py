@@ -341,7 +341,7 @@ def saturate(f, f_max: float):
     """
     if isinstance(f, float):
         return f_max if f > f_max else -f_max if f < -f_max else f
-    return np.clip(f, -f_max, f_max)
+    return np.minimum(np.maximum(f, -f_max), f_max)  # np.clip's values, without its ~2 us of Python wrapper
 
 
 # ---------------------------------------------------------------------------

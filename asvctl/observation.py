@@ -59,10 +59,12 @@ class ObservationBuilder:
         self._leak = math.exp(-dt / cfg.integral_tau)
 
     def _write_frame(self, q, qd, a_prev) -> None:
-        exb, eyb = to_body(q[2], qd[0] - q[0], qd[1] - q[1])
-        de = qd[2] - q[2]
-        self._out[:self._n] = (exb, eyb, math.sin(de), math.cos(de),
-                               q[3], q[4], q[5], qd[3], qd[4], qd[5], a_prev[0], a_prev[1], a_prev[2], a_prev[3])
+        x, y, psi, u, v, r = q.tolist() if isinstance(q, np.ndarray) else q  # Python floats: faster scalar math
+        xd, yd, psid, ud, vd, rd = qd.tolist() if isinstance(qd, np.ndarray) else qd
+        a = a_prev.tolist() if isinstance(a_prev, np.ndarray) else a_prev
+        exb, eyb = to_body(psi, xd - x, yd - y)
+        de = psid - psi
+        self._out[:self._n] = (exb, eyb, math.sin(de), math.cos(de), u, v, r, ud, vd, rd, a[0], a[1], a[2], a[3])
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """First observation of a run (history filled with the first frame, no previous action)."""

@@ -162,7 +162,7 @@ def _numpy_mlp(module, n_obs: int, torch):
         np.dot(w_out, h, out=res)
         np.add(res, b_out, out=res)
         np.tanh(res, out=res)
-        return res.astype(float) * f_max
+        return np.multiply(res, f_max, dtype=np.float64)  # res.astype(float) * f_max, one temporary less
 
     probe = np.random.default_rng(0).normal(size=(8, n_obs)).astype(np.float32)
     with torch.inference_mode():
