@@ -22,7 +22,8 @@ Sweep folder (a unit that a rerun of the same sweep completes)::
 
 A rerun skips finished runs, resumes interrupted ones from their checkpoint (``train --resume``)
 and retries failed ones; a killed driver loses at most the episodes since the last checkpoint of
-the runs in flight.
+the runs in flight. A rerun may grow the grid (``--seeds 0-9`` after ``--seeds 0-4``, another axis
+value): the runs it shares with the folder must be unchanged.
 """
 
 from __future__ import annotations
@@ -338,6 +339,17 @@ def _only_its_runs(out: Path, record: dict) -> bool:
             and all(p.is_dir() and p.name in ids for p in (out / "runs").iterdir()))
 
 
+def _grows(old: dict, new: dict) -> bool:
+    """Whether ``new`` keeps every run of ``old`` unchanged and adds runs (more seeds, another axis value).
+
+    The evaluation settings may change too: evaluation folders are redone when they differ.
+    """
+    before = {r["run_id"]: r["config"] for r in old.get("runs", [])}
+    after = {r["run_id"]: r["config"] for r in new["runs"]}
+    return (old.get("spec", {}).get("train") == new["spec"]["train"]
+            and all(after.get(k) == cfg for k, cfg in before.items()))
+
+
 def _prepare_folder(out: Path, record: dict, force: bool) -> None:
     """Refuse a folder that holds something else; with ``force`` start it over."""
     import shutil
@@ -354,7 +366,7 @@ def _prepare_folder(out: Path, record: dict, force: bool) -> None:
                              cli_message=f"{out} holds other files, not a sweep; choose another --out or pass --force")
         elif (out / "sweep.json").is_file():
             old = _read_sweep_json(out)
-            if old.get("spec") != record["spec"]:
+            if old.get("spec") != record["spec"] and not _grows(old, record):
                 keys = sorted(k for k in set(old.get("spec", {})) | set(record["spec"])
                               if old.get("spec", {}).get(k) != record["spec"].get(k))
                 raise InputError(f"{out} holds a different sweep (its {', '.join(keys)} differ); rerun the same "

@@ -243,3 +243,25 @@ def test_a_run_trained_outside_the_sweep_is_adopted_and_a_different_one_refused(
     assert record["state"] == "failed"
     assert record["error"] == (f"InputError: {folder} holds a run with reward = 'paper', the sweep asks for "
                                "'simple'; delete the run folder or use another sweep folder")
+
+
+def test_a_rerun_may_grow_the_grid_but_not_change_its_runs(tmp_path):
+    from asvctl.errors import InputError
+    from asvctl.sweep import _prepare_folder
+
+    def record(spec):
+        return {"schema": "asvctl.sweep/1", "spec": spec.to_dict(),
+                "runs": [{"run_id": r.run_id, "group": r.group, "config": r.config} for r in expand(spec)]}
+
+    out = tmp_path / "sw"
+    five = record(SweepSpec({"episodes": 5}, {"seed": [0, 1, 2, 3, 4]}))
+    _prepare_folder(out, five, force=False)
+    ten = record(SweepSpec({"episodes": 5}, {"seed": list(range(10))}))
+    _prepare_folder(out, ten, force=False)  # more seeds: accepted, sweep.json now names ten runs
+    assert len(json.loads((out / "sweep.json").read_text())["runs"]) == 10
+    longer = record(SweepSpec({"episodes": 50}, {"seed": list(range(10))}))
+    with pytest.raises(InputError, match="holds a different sweep"):
+        _prepare_folder(out, longer, force=False)  # the same runs with another budget: refused
+    fewer_but_changed = record(SweepSpec({"episodes": 5}, {"seed": [0], "reward": ["simple"]}))
+    with pytest.raises(InputError, match="holds a different sweep"):
+        _prepare_folder(out, fewer_but_changed, force=False)
