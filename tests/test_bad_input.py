@@ -201,6 +201,19 @@ def test_train_numeric_options(work, capsys, episodes, eval_every, threads):
 
 
 @PROPERTY
+@given(seeds=st.text(max_size=8), episodes=NUMBER_TEXT, setting=st.text(max_size=12), repeats=NUMBER_TEXT)
+def test_sweep_options(work, capsys, seeds, episodes, setting, repeats):
+    # an unreachable --address is the last check: whatever passes the others stops there, and nothing starts
+    values = (seeds, episodes, setting, repeats)
+    assume(not any(v.startswith("-") for v in values) and all("\x00" not in v for v in values))
+    code = run(["sweep", "train", "--seeds", seeds, "--episodes", episodes, "--set", setting, "--repeats", repeats,
+                "--address", "127.0.0.1:1", "--out", "sw"])
+    err = capsys.readouterr().err
+    _assert_clean(code, err)
+    assert code == 2 and not Path("sw").exists()
+
+
+@PROPERTY
 @given(a=NUMBER_TEXT, fraction=NUMBER_TEXT)
 def test_identify_numeric_options(work, capsys, a, fraction):
     assume(not a.startswith("-") and not fraction.startswith("-"))
