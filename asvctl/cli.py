@@ -569,6 +569,7 @@ def sweep_train(
 ) -> None:
     """Train a grid of runs (seeds x rewards x scenarios x any setting) on Ray, then compare every policy."""
     import json as _json
+    import shlex
 
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
@@ -605,8 +606,9 @@ def sweep_train(
     from .sweep import Evaluation
 
     spec = SweepSpec(base, grid, Evaluation(**ev))
-    command = "asvctl sweep train " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["sweep"] else [])
-    command = command.strip() if len(command.split()) > 3 else "asvctl sweep train --config " + _json.dumps(spec.to_dict())
+    given = sys.argv[3:] if sys.argv[1:3] == ["sweep", "train"] else []  # as typed; from a library call: the spec
+    command = ("asvctl sweep train " + " ".join(shlex.quote(a) for a in given) if given
+               else "asvctl sweep train  # spec: " + _json.dumps(spec.to_dict()))
     live = console.is_terminal
     last = [""]
     with Progress(TextColumn("[bold]sweep[/]"), TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(),
@@ -625,13 +627,13 @@ def sweep_train(
         res = sweep(spec, out, address=address, cpus=cpus, force=force, progress=progress, command=command)
     runs = res.runs
     console.print(f"{int((runs.state == 'done').sum())}/{len(runs)} runs done, {len(res.failed)} failed "
-                  f"({res.timing['wall_s']:.0f} s); sweep folder {out}", markup=False)
+                  f"({res.timing['wall_s']:.0f} s); sweep folder {out}", markup=False, soft_wrap=True)
     for _, r in runs[runs.state == "failed"].iterrows():
         err_console.print(f"failed: {r['run_id']}: {r['error']}", markup=False, highlight=False, soft_wrap=True)
     for line in res.eval_errors:
         err_console.print(f"evaluation failed: {line}", markup=False, highlight=False, soft_wrap=True)
     if res.interrupted:
-        console.print(f"interrupted: rerun the same command to continue {out}", markup=False)
+        console.print(f"interrupted: rerun the same command to continue {out}", markup=False, soft_wrap=True)
         raise typer.Exit(130)
     if not res.summary.empty:
         rows = []

@@ -190,6 +190,24 @@ SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "8", "--eval-every",
 
 def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
     out = tmp_path / "sw"
+    # Ctrl-C first: the driver cancels its runs, which checkpoint, and says how to continue
+    proc = subprocess.Popen([sys.executable, "-m", "asvctl", *SWEEP3, "--out", str(out)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list((out / "runs").glob("*/checkpoint.json")):
+        time.sleep(0.5)
+    assert list((out / "runs").glob("*/checkpoint.json")), "no checkpoint in time"
+    os.kill(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert f"interrupted: rerun the same command to continue {out}" in stdout and "Traceback" not in stderr
+    for run in (out / "runs").iterdir():  # every run is finished or resumable, none marked done half-way
+        marker = run / "sweep-run.json"
+        if marker.is_file():
+            assert json.loads(marker.read_text())["state"] == "done"
+            assert pd.read_parquet(run / "learning_curve.parquet").episode.max() == 8
+
+    # then kill -9 in the middle of the continued sweep
     proc = subprocess.Popen([sys.executable, "-m", "asvctl", *SWEEP3, "--out", str(out)], cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 240
@@ -198,6 +216,7 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
     finished = [p.parent.name for p in (out / "runs").glob("*/sweep-run.json")]
     assert finished, "no run finished in time"
     stamps = {r: (out / "runs" / r / "policy.pt").stat().st_mtime_ns for r in finished}
+    starts = {r: (out / "runs" / r / "command.txt").read_text() for r in finished}
     os.kill(proc.pid, signal.SIGKILL)  # the driver only: Ray's own processes see it die
     proc.wait()
     with ray_cluster() as address:  # the rerun joins a running cluster: --address
@@ -214,8 +233,7 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
         assert record["episodes"] == 8
         if r in finished:  # done before the kill: untouched by the rerun
             assert (run / "policy.pt").stat().st_mtime_ns == stamps[r]
-            assert len((run / "command.txt").read_text().splitlines()) == 1
-            assert record["resumed_from_episode"] == 0
+            assert (run / "command.txt").read_text() == starts[r]  # not started again
 
 
 
