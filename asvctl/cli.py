@@ -14,6 +14,7 @@ from typing import Callable, Optional
 
 import typer
 from enum import Enum
+from typer.core import TyperCommand
 
 from rich import box
 from rich.console import Console
@@ -22,6 +23,7 @@ from rich.table import Table
 from rich.text import Text
 
 from .errors import AsvctlError
+from .estimators import ESTIMATORS
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="rich",
                   help="Trajectory-tracking control of small autonomous surface vessels.")
@@ -65,9 +67,8 @@ class Measured(str, Enum):
     no = "no"
 
 
-class EstimatorName(str, Enum):
-    none = "none"
-    ekf = "ekf"
+#: the estimator choices, from the one list in asvctl.estimators
+EstimatorName = Enum("EstimatorName", {name: name for name in ESTIMATORS}, type=str)
 
 
 EST_HELP = "State estimator between the measurements and the controller: none | ekf (on the --vessel model)."
@@ -77,9 +78,6 @@ class Solver(str, Enum):
     sqp_rti = "sqp-rti"
     fatrop = "fatrop"
     ipopt = "ipopt"
-
-
-from typer.core import TyperCommand
 
 
 class ListOptionsCommand(TyperCommand):

@@ -39,11 +39,14 @@ class Estimator:
     name = "none"
 
     def reset(self, model: VesselParams, scenario, dt: float, z0: np.ndarray) -> np.ndarray:
-        return np.asarray(z0, dtype=float).copy()
+        return np.asarray(z0, dtype=float)
 
     def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
-        """The estimate at this step from its measurement ``z`` and the thrust applied since the last one."""
-        return np.asarray(z, dtype=float).copy()
+        """The estimate at this step from its measurement ``z`` and the thrust applied since the last one.
+
+        ``none`` hands the measurement on as it is (no copy: the loop's hot path).
+        """
+        return np.asarray(z, dtype=float)
 
     @property
     def disturbance(self) -> np.ndarray | None:

@@ -529,7 +529,7 @@ def summarize(runs: pd.DataFrame, seed: int = 0) -> tuple[pd.DataFrame, pd.DataF
     seeds x repeats, interval over the seeds' means, see :func:`asvctl.stats.pooled_interval`).
     Differences: every group minus the first, paired by repeat (:func:`asvctl.stats.group_difference`).
     """
-    from .stats import group_difference, pooled_interval
+    from .stats import group_difference, mean_interval, pooled_interval
 
     if "group" not in runs:
         runs = runs.assign(group=runs.controller)
@@ -540,8 +540,7 @@ def summarize(runs: pd.DataFrame, seed: int = 0) -> tuple[pd.DataFrame, pd.DataF
     agg.insert(3, "seed", -1)
     agg.insert(4, "members", 1)
     for key in INTERVAL_METRICS:
-        cis = [pooled_interval(group_samples(runs[runs.controller == c], g, key), seed)
-               for c, g in zip(agg.controller, agg.group)]
+        cis = [mean_interval(runs.loc[runs.controller == c, key], seed) for c in agg.controller]
         agg[f"{key}_ci_low"] = [ci.low for ci in cis]
         agg[f"{key}_ci_high"] = [ci.high for ci in cis]
     order = list(dict.fromkeys(runs.group))

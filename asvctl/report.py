@@ -415,19 +415,17 @@ def _learning_curves(runs: list[dict], path: Path) -> Path:
 
 def report_sweep(folder: str | Path) -> dict[str, Path]:
     """A sweep's own report: learning curves across seeds and interval bars per evaluation (``SWEEP/report.html``)."""
-    from .sweep import RUN_MARKER, _read_sweep_json, run_state
+    from .sweep import RUN_MARKER, _read_sweep_json, finished_policies
 
     folder = Path(folder)
     record = _read_sweep_json(folder)
     runs = []
-    for r in record["runs"]:
-        run_dir = folder / "runs" / r["run_id"]
-        curve_file = run_dir / "learning_curve.parquet"
-        if run_state(run_dir, r["config"])[0] != "done" or not curve_file.is_file():
-            continue
-        curve = pd.read_parquet(curve_file)
-        runs.append({"run_id": r["run_id"], "group": r["group"],
-                     "curve": curve[curve.eval_mean_error.notna()][["episode", "eval_mean_error"]]})
+    for run_id, policy, group in finished_policies(folder):
+        curve_file = policy.parent / "learning_curve.parquet"
+        if curve_file.is_file():
+            curve = pd.read_parquet(curve_file)
+            runs.append({"run_id": run_id, "group": group,
+                         "curve": curve[curve.eval_mean_error.notna()][["episode", "eval_mean_error"]]})
     if not runs:
         raise InputError(f"{folder}: no finished run to report; rerun the sweep to the end first")
     figs = {"learning_curves": _learning_curves(runs, folder / "learning_curves.png")}

@@ -141,25 +141,18 @@ class Run:
 
 
 def parse_seeds(values) -> list[int]:
-    """Seeds from ``0-4``, ``0,2,7`` or several such values."""
+    """Seeds from ``0-4``, ``0,2,7`` or several such values (their range is checked with the run's config)."""
     out: list[int] = []
     for v in values:
-        for part in str(v).split(","):
-            part = part.strip()
-            if not part:
-                continue
+        for part in filter(None, (p.strip() for p in str(v).split(","))):
+            lo, dash, hi = part.partition("-")
             try:
-                if "-" in part[1:]:
-                    a, b = part.split("-", 1) if not part.startswith("-") else ("-" + part[1:].split("-", 1)[0],
-                                                                                 part[1:].split("-", 1)[1])
-                    lo, hi = int(a), int(b)
-                    if hi < lo:
-                        raise ValueError
-                    out += list(range(lo, hi + 1))
-                else:
-                    out.append(int(part))
+                first, last = int(lo), int(hi) if dash else int(lo)
             except ValueError:
-                raise InputError(f"seeds '{v}' is not a seed list; write e.g. 0-4 or 0,2,7", argument="seeds") from None
+                first, last = 0, -1
+            if last < first:
+                raise InputError(f"seeds '{v}' is not a seed list; write e.g. 0-4 or 0,2,7", argument="seeds")
+            out += range(first, last + 1)
     return out
 
 
@@ -247,6 +240,7 @@ def check_evaluation(ev: Evaluation) -> None:
     from . import checks
     from .controllers import make_controller
     from .disturbances import load_scenario
+    from .estimators import make_estimator
     from .model import load_vessel
     from .trajectories import make_trajectory
 
@@ -254,8 +248,6 @@ def check_evaluation(ev: Evaluation) -> None:
         raise InputError("name at least one evaluation trajectory", argument="trajectory")
     checks.integer("repeats", ev.repeats, low=1, high=1000)
     checks.seed(ev.seed)
-    from .estimators import make_estimator
-
     make_estimator(ev.estimator)
     load_scenario(ev.scenario)
     for t in ev.trajectories:
@@ -290,7 +282,7 @@ def check_address(address: str | None, timeout: float = 3.0) -> None:
 
 # ---------------------------------------------------------------- the folder
 
-def run_state(run_dir: Path, cfg: dict) -> tuple[str, int]:
+def run_state(run_dir: Path) -> tuple[str, int]:
     """``("done"|"failed"|"resume"|"new", episodes_done)`` of one run folder."""
     marker = run_dir / RUN_MARKER
     if marker.is_file():
@@ -318,7 +310,7 @@ def finished_policies(sweep_dir: str | Path) -> list[tuple[str, Path, str]]:
     out = []
     for r in spec["runs"]:
         run_dir = sweep_dir / "runs" / r["run_id"]
-        if run_state(run_dir, r["config"])[0] == "done" and (run_dir / "policy.pt").is_file():
+        if run_state(run_dir)[0] == "done" and (run_dir / "policy.pt").is_file():
             out.append((r["run_id"], run_dir / "policy.pt", r["group"]))
     return out
 
@@ -385,17 +377,16 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
     import socket
     import traceback
 
-    from .fileio import atomic_write_text
     from .rl.train import TrainConfig, train
 
     run_dir = Path(run_dir)
     cfg = TrainConfig.from_dict(config)
     started = time.time()
     try:
-        state, done = run_state(run_dir, config)
+        state, done = run_state(run_dir)
         if state == "failed":  # retried: from its checkpoint when it has one
             (run_dir / RUN_MARKER).unlink()
-            state, done = run_state(run_dir, config)
+            state, done = run_state(run_dir)
         if state == "resume":
             _same_config(run_dir, config)
         if state == "resume" and done >= cfg.episodes and (run_dir / "policy.pt").is_file():
@@ -538,7 +529,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
     import pandas as pd
 
     t0 = time.time()
-    states = {r.run_id: run_state(out / "runs" / r.run_id, r.config)[0] for r in runs}
+    states = {r.run_id: run_state(out / "runs" / r.run_id)[0] for r in runs}
     todo = [r for r in runs if states[r.run_id] != "done"]
     for r in todo:  # a failed run of an earlier session is retried: not failed until it fails again
         states[r.run_id] = "pending"
@@ -641,7 +632,7 @@ def _evaluated(folder: Path, policies: set[str], ev: dict) -> bool:
     had = set((settings.get("policies") or {}).values()) or {settings.get("policy")}
     return (had == policies and settings.get("repeats") == ev["repeats"] and settings.get("seed") == ev["seed"]
             and settings.get("estimator", "none") == ev.get("estimator", "none")
-            and settings.get("controllers", [])[len(policies) if len(policies) > 1 else 1:] == list(ev["baselines"]))
+            and [c for c in settings.get("controllers", []) if not c.startswith("drl")] == list(ev["baselines"]))
 
 
 def _mark(run_dir: Path, record: dict) -> None:
@@ -662,7 +653,7 @@ def _runs_table(out: Path, runs: list[Run], results: dict[str, dict]):
     rows = []
     for r in runs:
         run_dir = out / "runs" / r.run_id
-        state, done = run_state(run_dir, r.config)
+        state, done = run_state(run_dir)
         rec: dict = {}
         if (run_dir / RUN_MARKER).is_file():
             try:

@@ -1,6 +1,7 @@
 """The EKF in the loop: estimate error against the truth, and what it does to tracking and effort.
 
-    python benchmarks/estimator.py [--seeds 1 2 3] [--trajectory sinusoid]
+    python benchmarks/estimator.py [--seeds 1 2 3] [--trajectory sinusoid] [--scenario paper] [--noise STD]
+        [--walk 0.5] [--controllers pid nmpc drl]
 
 For pid, nmpc and drl (the shipped default policy, trained without an estimator) on the
 `paper` scenario: RMSE of the measurement and of the EKF estimate against the true state
@@ -30,18 +31,29 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--trajectory", default="sinusoid")
+    ap.add_argument("--scenario", default="paper", help="scenario name or file")
+    ap.add_argument("--noise", type=float, default=None, help="measurement noise std in place of the scenario's")
+    ap.add_argument("--walk", type=float, default=None, help="EKF disturbance walk (asvctl.estimators.DIST_WALK)")
+    ap.add_argument("--controllers", nargs="+", default=["pid", "nmpc", "drl"])
     args = ap.parse_args()
     import torch
 
+    import asvctl.estimators
+
     torch.set_num_threads(1)
+    if args.walk is not None:
+        asvctl.estimators.DIST_WALK = args.walk
+    scenario = load_scenario(args.scenario)
+    if args.noise is not None:
+        scenario = scenario.with_noise(args.noise)
     traj = make_trajectory(args.trajectory)
     out: dict = {}
     e_meas, e_est = [], []
-    for name in ("pid", "nmpc", "drl"):
+    for name in args.controllers:
         for est in ("none", "ekf"):
             ms = []
             for s in args.seeds:
-                log = run_tracking(make_controller(name), traj, scenario="paper", seed=s, estimator=est)
+                log = run_tracking(make_controller(name), traj, scenario=scenario, seed=s, estimator=est)
                 ms.append(metrics(log.data))
                 if est == "ekf":  # the estimate's error against the truth, after the first 5 s
                     d = log.data.iloc[50:]
