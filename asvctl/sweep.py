@@ -42,6 +42,8 @@ SCHEMA = "asvctl.sweep/1"
 #: the grid axes that name a file: a run id shows the file's stem
 FILE_AXES = ("scenario", "vessel", "plant", "randomize")
 RUN_MARKER = "sweep-run.json"
+#: written by a driver stopped with Ctrl-C: every run of the sweep ends at its next step
+STOP_FILE = "stop-requested"
 
 
 @dataclass(frozen=True)
@@ -381,7 +383,10 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
 
     run_dir = Path(run_dir)
     cfg = TrainConfig.from_dict(config)
+    stop_file = run_dir.parent.parent / STOP_FILE
     started = time.time()
+    if stop_file.exists():  # queued when the driver was stopped
+        return {"state": "interrupted"}
     try:
         state, done = run_state(run_dir)
         if state == "failed":  # retried: from its checkpoint when it has one
@@ -402,9 +407,10 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
                       "adopted": True}
         else:
             if state == "resume":
-                res = train(replace(cfg, episodes=cfg.episodes - done), run_dir, resume=True, command=command)
+                res = train(replace(cfg, episodes=cfg.episodes - done), run_dir, resume=True, command=command,
+                            stop=stop_file.exists)
             else:
-                res = train(cfg, run_dir, force=True, command=command)
+                res = train(cfg, run_dir, force=True, command=command, stop=stop_file.exists)
             if res.interrupted:
                 return {"state": "interrupted"}
             record = {"state": "done", "episodes": res.episodes, "steps": res.steps, "wall_s": res.wall_s,
@@ -529,6 +535,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
     import pandas as pd
 
     t0 = time.time()
+    (out / STOP_FILE).unlink(missing_ok=True)  # left by a driver killed while stopping
     states = {r.run_id: run_state(out / "runs" / r.run_id)[0] for r in runs}
     todo = [r for r in runs if states[r.run_id] != "done"]
     for r in todo:  # a failed run of an earlier session is retried: not failed until it fails again
@@ -578,12 +585,17 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
             report_progress("train")
     except KeyboardInterrupt:
         interrupted = True
-        for ref in pending:
-            ray.cancel(ref)  # KeyboardInterrupt in the worker: train checkpoints and returns
+        # asked, not forced: each run stops between two steps and checkpoints (a KeyboardInterrupt sent
+        # into a worker could land inside a checkpoint being written); queued runs return at once
+        (out / STOP_FILE).touch()
         try:
-            ray.wait(list(pending), num_returns=len(pending), timeout=60)
+            _, late = ray.wait(list(pending), num_returns=len(pending), timeout=120)
+            for ref in late:  # a run that did not stop in time: interrupted the hard way
+                ray.cancel(ref)
+            ray.wait(late, num_returns=len(late), timeout=30)
         except Exception:
             pass
+        (out / STOP_FILE).unlink(missing_ok=True)
     train_wall = time.time() - t0
     done_runs = [r for r in runs if states[r.run_id] == "done"]
     eval_errors: list[str] = []

@@ -194,3 +194,24 @@ def test_a_second_writer_of_a_compare_folder_is_refused(tmp_path):
         res = subprocess.run([*CLI, *COMPARE, "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 2
     assert "is being written by another asvctl process" in res.stderr and not out.exists()
+
+
+def test_a_stop_request_ends_training_between_steps_and_the_run_resumes(tmp_path):
+    """train(stop=...) returns like Ctrl-C (interrupted, checkpoint and policy written); --resume finishes it."""
+    from asvctl.rl.train import TrainConfig, train
+
+    cfg = TrainConfig(episodes=4, eval_every=2, eval_duration=3.0, learning_starts=100)
+    run = tmp_path / "r"
+    after = []
+
+    def stop() -> bool:  # asked a few steps into episode 3, after the checkpoint of episode 2
+        if (run / "checkpoint.json").is_file():
+            after.append(1)
+        return len(after) > 5
+
+    res = train(cfg, run, stop=stop)
+    assert res.interrupted and res.episodes == 2 and len(after) == 6
+    assert (run / "policy.pt").is_file() and json.loads((run / "checkpoint.json").read_text())["episodes"] == 2
+    res = train(TrainConfig(**{**cfg.__dict__, "episodes": 2}), run, resume=True)
+    assert not res.interrupted and res.episodes == 4
+    assert list(pd.read_parquet(run / "learning_curve.parquet")["episode"]) == [1, 2, 3, 4]

@@ -204,7 +204,7 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
     for run in (out / "runs").iterdir():  # every run is finished or resumable, none marked done half-way
         marker = run / "sweep-run.json"
         if marker.is_file():
-            assert json.loads(marker.read_text())["state"] == "done"
+            assert json.loads(marker.read_text())["state"] == "done", marker.read_text()
             assert pd.read_parquet(run / "learning_curve.parquet").episode.max() == 8
 
     # then kill -9 in the middle of the continued sweep

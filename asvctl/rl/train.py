@@ -413,12 +413,16 @@ def check_run_folder(run_dir: str | Path, *, resume: bool, force: bool) -> Path:
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force: bool = False, command: str = "",
-          progress: Callable[[dict[str, Any]], None] | None = None) -> TrainResult:
+          progress: Callable[[dict[str, Any]], None] | None = None,
+          stop: Callable[[], bool] | None = None) -> TrainResult:
     """Train DDPG on ``asvctl/Tracking-v0`` and write the run folder.
 
     ``progress`` is called after every episode with a dict (episode, steps, return, eval error).
     Ctrl-C (KeyboardInterrupt) stops training and still writes a usable checkpoint and policy; a
     checkpoint is also written at every evaluation, so a killed run resumes from the last one.
+    ``stop`` (checked before every environment step) is the same stop asked for politely: when it
+    returns True the run ends as if interrupted, between two steps rather than wherever the
+    signal happened to land (inside a checkpoint being written, say).
 
     With ``resume``, ``cfg.episodes`` is the number of *further* episodes; the random streams,
     the episode and step counts and the wall time continue from the checkpoint, and
@@ -434,10 +438,14 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force:
         if force and not resume and run_dir.is_dir():
             shutil.rmtree(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
-        return _train(cfg, run_dir, resume, command, progress)
+        return _train(cfg, run_dir, resume, command, progress, stop)
 
 
-def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress) -> TrainResult:
+class _StopRequested(Exception):
+    """Raised by the training callback when ``train(stop=...)`` asks for the run to end."""
+
+
+def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress, stop) -> TrainResult:
     import dataclasses
 
     import pandas as pd
@@ -506,6 +514,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
 
         def _on_step(self) -> bool:
             nonlocal best
+            if stop is not None and stop():
+                raise _StopRequested
             state["return"] += float(self.locals["rewards"][0])
             state["length"] += 1
             if self.locals["dones"][0]:
@@ -542,7 +552,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     interrupted = False
     try:
         model.learn(total_timesteps=10 ** 9, callback=Callback(), reset_num_timesteps=not resume)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, _StopRequested):
         interrupted = True
     if not interrupted and curve and curve[-1]["eval_mean_error"] != curve[-1]["eval_mean_error"]:
         # stopped by max_steps between evaluations: the final policy is evaluated too
