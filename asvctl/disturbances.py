@@ -41,7 +41,23 @@ CD_L_STERN = 0.60  # the same, wind from astern
 CN_SLOPE = 0.18  # yaw-moment coefficient: C_N = -CN_SLOPE (|gamma| - pi/2) C_Y
 
 
-def wind_force(u, v, psi, speed, direction):
+def _atan2(y, x, ops):
+    return ops.arctan2(y, x) if ops is np else ops.atan2(y, x)
+
+
+def _where(cond, a, b, ops):
+    return np.where(cond, a, b) if ops is np else ops.if_else(cond, a, b)
+
+
+def _clip(x, low, high, ops):
+    return np.clip(x, low, high) if ops is np else ops.fmin(ops.fmax(x, low), high)
+
+
+def _hypot(a, b, ops):
+    return np.hypot(a, b) if ops is np else ops.sqrt(a * a + b * b)
+
+
+def wind_force(u, v, psi, speed, direction, ops=np):
     """Blendermann-type wind force and moment in the body frame.
 
     Parameters
@@ -50,6 +66,9 @@ def wind_force(u, v, psi, speed, direction):
         Body velocities [m/s] and heading [rad] of the vessel(s).
     speed, direction : array_like
         Wind speed V_w [m/s] and the inertial direction it blows towards [rad].
+    ops : module
+        ``numpy`` (arrays) or ``casadi`` (the compiled simulator step builds its C from this same
+        function); the formulas are written once for both.
 
     Returns
     -------
@@ -57,19 +76,54 @@ def wind_force(u, v, psi, speed, direction):
         Force [N, N] and moment [N m].
     """
     rel = direction - psi
-    u_rw = u - speed * np.cos(rel)
-    v_rw = v - speed * np.sin(rel)
+    u_rw = u - speed * ops.cos(rel)
+    v_rw = v - speed * ops.sin(rel)
     v2 = u_rw * u_rw + v_rw * v_rw
-    gamma = -np.arctan2(v_rw, u_rw)
-    cdl_af = np.where(np.abs(gamma) <= 0.5 * np.pi, CD_L_HEAD, CD_L_STERN)
+    gamma = -_atan2(v_rw, u_rw, ops)
+    cdl_af = _where(abs(gamma) <= 0.5 * np.pi, CD_L_HEAD, CD_L_STERN, ops)
     cdl = cdl_af * A_FW / A_LW
-    den = 1.0 - 0.5 * DELTA * (1.0 - cdl / CD_T) * np.sin(2.0 * gamma) ** 2
-    cx = -cdl_af * np.cos(gamma) / den
-    cy = CD_T * np.sin(gamma) / den
+    den = 1.0 - 0.5 * DELTA * (1.0 - cdl / CD_T) * ops.sin(2.0 * gamma) ** 2
+    cx = -cdl_af * ops.cos(gamma) / den
+    cy = CD_T * ops.sin(gamma) / den
     # |gamma| (not signed gamma as in the authors' code) keeps C_N antisymmetric in gamma
-    cn = -CN_SLOPE * (np.abs(gamma) - 0.5 * np.pi) * cy
+    cn = -CN_SLOPE * (abs(gamma) - 0.5 * np.pi) * cy
     q = 0.5 * RHO_AIR * v2
     return q * cx * A_FW, q * cy * A_LW, q * cn * A_LW * L_OA
+
+
+def wave_force(F, N, direction, psi, ops=np):
+    """Body-frame force and moment of a wave force ``F`` travelling towards ``direction`` and moment ``N``."""
+    bx, by = to_body(psi, F * ops.cos(direction), F * ops.sin(direction), ops)
+    return bx, by, N
+
+
+def wave_step(state, xi, u, v, psi, direction, w: "Waves", dt: float, ops=np):
+    """The wave state ``(F x1, F x2, F d, N x1, N x2, N d)`` one step of ``dt`` on (:class:`Waves`).
+
+    ``xi``: four unit normal draws (oscillator force, oscillator moment, drift force, drift
+    moment). The encounter frequency depends on the vessel's speed and heading. Semi-implicit
+    Euler for the oscillators: velocity first, then position with the new velocity (stable).
+    """
+    speed = _hypot(u, v, ops)
+    we = abs(w.w0 - (w.w0 ** 2 / G) * speed * ops.cos(direction - psi))
+    gain = ops.sqrt(4 * w.damping * w.w0)  # ops: the fields may be CasADi symbols
+    sq = math.sqrt(dt)
+    out = []
+    for k, (std, dmax, intensity) in enumerate(((w.force_std, w.drift_max, w.drift_intensity),
+                                                (w.moment_std, w.moment_drift_max, w.moment_drift_intensity))):
+        x1, x2, d = state[3 * k], state[3 * k + 1], state[3 * k + 2]
+        x2 = x2 + (dt * (-we ** 2 * x1 - 2 * w.damping * we * x2) + std * gain * sq * xi[k])
+        x1 = x1 + dt * x2
+        d = _clip(d + ops.sqrt(intensity * dt) * xi[2 + k], -dmax, dmax, ops)
+        out += [x1, x2, d]
+    return out
+
+
+def current_step(speed, xi, c: "Current", dt: float, ops=np):
+    """The Gauss–Markov current speed one step of ``dt`` on (unchanged when ``c.steady``)."""
+    if c.steady is not None:
+        return speed
+    return _clip(speed - dt * c.mu * speed + ops.sqrt(c.intensity * dt) * xi, 0.0, c.v_max, ops)
 
 
 @dataclass(frozen=True)
@@ -263,8 +317,8 @@ class WindProcess:
 class WaveProcess:
     """Force F and moment N of the second-order wave model plus drift (:class:`Waves`), per vessel.
 
-    The state is ``(x1, x2, d)`` for the force and the same for the moment; it starts in the
-    oscillators' stationary distribution at ``w0`` and with the drift uniform in half its band.
+    ``state`` is ``(n, 6)``: ``(x1, x2, d)`` for the force, then the same for the moment; it starts
+    in the oscillators' stationary distribution at ``w0`` and with the drift uniform in half its band.
     """
 
     def __init__(self, spec: Waves):
@@ -277,34 +331,24 @@ class WaveProcess:
         self.direction = _direction(w.direction, rng, n)
         z = rng.standard_normal((4, n))
         u = rng.uniform(-0.5, 0.5, (2, n))
-        self.force_state = np.stack([z[0] * w.force_std / w.w0, z[1] * w.force_std, u[0] * w.drift_max])
-        self.moment_state = np.stack([z[2] * w.moment_std / w.w0, z[3] * w.moment_std, u[1] * w.moment_drift_max])
+        self.state = np.stack([z[0] * w.force_std / w.w0, z[1] * w.force_std, u[0] * w.drift_max,
+                               z[2] * w.moment_std / w.w0, z[3] * w.moment_std, u[1] * w.moment_drift_max], axis=1)
 
     def magnitude(self) -> tuple[np.ndarray, np.ndarray]:
         """Wave force F [N] and moment N [N m] now, shape (n,) each."""
-        return self.force_state[1] + self.force_state[2], self.moment_state[1] + self.moment_state[2]
+        return self.state[:, 1] + self.state[:, 2], self.state[:, 4] + self.state[:, 5]
 
     def force(self, q: np.ndarray) -> np.ndarray:
-        F, N = self.magnitude()
-        bx, by = to_body(q[2], F * np.cos(self.direction), F * np.sin(self.direction), np)
-        return np.stack([bx, by, N])
+        return np.stack(wave_force(*self.magnitude(), self.direction, q[2]))
 
-    def step(self, dt: float, q: np.ndarray) -> None:
-        """Advance by ``dt``; the encounter frequency depends on the vessel's speed and heading ``q (6, n)``."""
-        w = self.spec
-        xi = self._rng.standard_normal((4, self.n))
-        speed = np.hypot(q[3], q[4])
-        we = np.abs(w.w0 - (w.w0 ** 2 / G) * speed * np.cos(self.direction - q[2]))
-        gain = np.sqrt(4 * w.damping * w.w0)
-        sq = math.sqrt(dt)
-        for s, std, k in ((self.force_state, w.force_std, 0), (self.moment_state, w.moment_std, 1)):
-            # semi-implicit Euler: velocity first, then position with the new velocity (stable oscillator)
-            s[1] += dt * (-we ** 2 * s[0] - 2 * w.damping * we * s[1]) + std * gain * sq * xi[k]
-            s[0] += dt * s[1]
-        self.force_state[2] = np.clip(self.force_state[2] + math.sqrt(w.drift_intensity * dt) * xi[2],
-                                      -w.drift_max, w.drift_max)
-        self.moment_state[2] = np.clip(self.moment_state[2] + math.sqrt(w.moment_drift_intensity * dt) * xi[3],
-                                       -w.moment_drift_max, w.moment_drift_max)
+    def draw(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The unit normal draws of one step, ``(4, n)`` (see :func:`wave_step`), into ``out`` when given."""
+        return self._rng.standard_normal((4, self.n), out=out)
+
+    def step(self, dt: float, q: np.ndarray, xi: np.ndarray | None = None) -> None:
+        """Advance by ``dt`` given the vessel states ``q (6, n)`` (and the draws ``xi``, else drawn here)."""
+        xi = self.draw() if xi is None else xi
+        self.state = np.stack(wave_step(self.state.T, xi, q[3], q[4], q[2], self.direction, self.spec, dt), axis=1)
 
 
 class CurrentProcess:
@@ -327,12 +371,14 @@ class CurrentProcess:
     def velocity(self) -> np.ndarray:
         return np.stack([self.speed * np.cos(self.direction), self.speed * np.sin(self.direction)])
 
-    def step(self, dt: float, q: np.ndarray) -> None:
-        c = self.spec
-        xi = self._rng.standard_normal(self.n)  # drawn even when steady: the other streams do not shift
-        if c.steady is not None:
-            return
-        self.speed = np.clip(self.speed - dt * c.mu * self.speed + math.sqrt(c.intensity * dt) * xi, 0.0, c.v_max)
+    def draw(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The unit normal draw of one step, ``(n,)`` (into ``out`` when given); drawn even when steady, so
+        the other streams do not shift."""
+        return self._rng.standard_normal(self.n, out=out)
+
+    def step(self, dt: float, q: np.ndarray, xi: np.ndarray | None = None) -> None:
+        xi = self.draw() if xi is None else xi
+        self.speed = current_step(self.speed, xi, self.spec, dt)
 
 
 class MeasurementNoise:

@@ -26,29 +26,63 @@ DT = 0.1
 DEFAULT_SUBSTEPS = 1
 
 
-_KERNEL_C = """
-int asv_batch(casadi_int n, const casadi_real* q, const casadi_real* f, const casadi_real* te,
-              const casadi_real* cur, const casadi_real* th, casadi_real* out) {
-  const casadi_real* arg[ASV_SZ_ARG];
-  casadi_real* res[ASV_SZ_RES];
-  casadi_int iw[ASV_SZ_IW + 1];
-  casadi_real w[ASV_SZ_W + 1];
+def _loop_source(fn, strides_in: tuple[int, ...], strides_out: tuple[int, ...]) -> str:
+    """C of ``asv_batch(n, in_0, ..., out_0, ...)``: the CasADi function ``fn`` called once per vessel.
+
+    Argument ``k`` of vessel ``i`` starts at ``in_k + strides_in[k] * i`` (stride 0: shared by all).
+    """
+    ins = ", ".join(f"const casadi_real* a{k}" for k in range(len(strides_in)))
+    outs = ", ".join(f"casadi_real* r{k}" for k in range(len(strides_out)))
+    set_in = " ".join(f"arg[{k}] = a{k} + {st} * i;" for k, st in enumerate(strides_in))
+    set_out = " ".join(f"res[{k}] = r{k} + {st} * i;" for k, st in enumerate(strides_out))
+    return f"""
+int asv_batch(casadi_int n, {ins}, {outs}) {{
+  const casadi_real* arg[{fn.sz_arg()}];
+  casadi_real* res[{fn.sz_res()}];
+  casadi_int iw[{fn.sz_iw() + 1}];
+  casadi_real w[{fn.sz_w() + 1}];
   casadi_int i;
-  for (i = 0; i < n; ++i) {
-    arg[0] = q + 6 * i; arg[1] = f + 4 * i; arg[2] = te + 3 * i; arg[3] = cur + 2 * i; arg[4] = th;
-    res[0] = out + 6 * i;
-    if (asv_step(arg, res, iw, w, 0)) return 1;
-  }
+  for (i = 0; i < n; ++i) {{
+    {set_in}
+    {set_out}
+    if ({fn.name()}(arg, res, iw, w, 0)) return 1;
+  }}
   return 0;
-}
+}}
 """
+
+
+def _compile_loop(tag: str, key: str, fn, strides_in, strides_out):
+    """``asv_batch`` of :func:`_loop_source` compiled (cached on disk) and loaded; None without a C compiler."""
+    import ctypes
+
+    from .compiled import build_library
+
+    def write(folder):
+        import casadi as ca
+
+        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+        cg.add(fn)
+        cg.generate(str(folder) + "/")
+        src = folder / f"{fn.name()}.c"
+        src.write_text(src.read_text() + _loop_source(fn, strides_in, strides_out))
+        return [src]
+
+    lib = build_library(tag, key, write, flags=("-O3", "-fno-math-errno"))
+    if lib is None:
+        return None
+    loop = ctypes.CDLL(str(lib)).asv_batch
+    loop.argtypes = [ctypes.c_longlong] + [ctypes.c_void_p] * (len(strides_in) + len(strides_out))  # raw addresses
+    loop.restype = ctypes.c_int
+    return loop
 
 
 class _BatchKernel:
     """The RK4 step of :func:`asvctl.model.casadi_rk4_step` as compiled C, looped over vessels.
 
-    The same CasADi expression the NMPC predicts with, generated as C and called
-    through ctypes on ``(n, 6)`` C-contiguous arrays; None when no C compiler works.
+    The same CasADi expression the NMPC predicts with, generated as C and called through ctypes
+    on C-contiguous arrays: ``(n, q[6], f[4], tau_env[3], current[2], vessel[8] shared, out[6])``;
+    None when no C compiler works.
     """
 
     _cache: dict = {}
@@ -57,42 +91,94 @@ class _BatchKernel:
     def get(cls, dt: float, substeps: int):
         key = (round(dt, 12), substeps)
         if key not in cls._cache:
-            cls._cache[key] = cls._build(dt, substeps)
+            from .model import casadi_rk4_step
+
+            step = casadi_rk4_step(None, dt, substeps=substeps, parametric=True)
+            cls._cache[key] = _compile_loop("asv-batch-step", f"kernel2|{dt!r}|{substeps}", step,
+                                            (6, 4, 3, 2, 0), (6,))
         return cls._cache[key]
 
-    @classmethod
-    def _build(cls, dt: float, substeps: int):
-        import ctypes
 
-        from .compiled import build_library
+#: the scenario constants the disturbed kernel takes, in order (one vector shared by all vessels)
+_SCENARIO_INPUTS = ("wind_on", "wind_speed", "force_std", "moment_std", "drift_max", "moment_drift_max",
+                    "drift_intensity", "moment_drift_intensity", "w0", "damping", "v_max", "mu", "intensity",
+                    "steady")
+
+
+def _scenario_vector(sc: Scenario) -> np.ndarray:
+    w, c = sc.waves, sc.current
+    return np.array([float(sc.wind.speed > 0), sc.wind.speed, w.force_std, w.moment_std, w.drift_max,
+                     w.moment_drift_max, w.drift_intensity, w.moment_drift_intensity, w.w0, w.damping,
+                     c.v_max, c.mu, c.intensity, float(c.steady is not None)], dtype=float)
+
+
+class _DisturbedKernel:
+    """One whole control step under wind, waves and current, as compiled C looped over vessels.
+
+    Built by CasADi from the same functions the NumPy path runs (:func:`asvctl.disturbances.wind_force`,
+    ``wave_force``, ``wave_step``, ``current_step`` and the RK4 step), so there is one definition
+    of each formula. Per vessel: ``q[6], f[4], directions[3] (wind, waves, current), wave state[6],
+    current speed[1], wave draws[4], current draw[1]``; shared: ``vessel[8], scenario[14]``; out:
+    ``q_next[6], tau_env[3], current_body[2], wave state[6], current speed[1]``. The random draws
+    come from the processes' own generators in Python, so the streams are those of the NumPy path.
+    """
+
+    _cache: dict = {}
+
+    @classmethod
+    def get(cls, dt: float, substeps: int):
+        key = (round(dt, 12), substeps)
+        if key not in cls._cache:
+            cls._cache[key] = _compile_loop("asv-disturbed-step", f"disturbed1|{dt!r}|{substeps}",
+                                            cls._function(dt, substeps), (6, 4, 3, 6, 1, 4, 1, 0, 0),
+                                            (6, 3, 2, 6, 1))
+        return cls._cache[key]
+
+    @staticmethod
+    def _function(dt: float, substeps: int):
+        import casadi as ca
+        from types import SimpleNamespace
+
+        from .disturbances import current_step, wave_force, wave_step, wind_force
         from .model import casadi_rk4_step
 
-        step = casadi_rk4_step(None, dt, substeps=substeps, parametric=True)
-
-        def write(folder):
-            import casadi as ca
-
-            cg = ca.CodeGenerator("asv_step.c", {"with_header": False})
-            cg.add(step)
-            cg.generate(str(folder) + "/")
-            src = folder / "asv_step.c"
-            sizes = (f"#define ASV_SZ_ARG {step.sz_arg()}\n#define ASV_SZ_RES {step.sz_res()}\n"
-                     f"#define ASV_SZ_IW {step.sz_iw()}\n#define ASV_SZ_W {step.sz_w()}\n")
-            src.write_text(src.read_text() + sizes + _KERNEL_C)
-            return [src]
-
-        lib = build_library("asv-batch-step", f"kernel1|{dt!r}|{substeps}", write, flags=("-O3", "-fno-math-errno"))
-        if lib is None:
-            return None
-        fn = ctypes.CDLL(str(lib)).asv_batch
-        fn.argtypes = [ctypes.c_longlong] + [ctypes.c_void_p] * 6  # raw addresses: cheaper than POINTER casts
-        fn.restype = ctypes.c_int
-        return fn
+        q, f, dirs, wave = ca.SX.sym("q", 6), ca.SX.sym("f", 4), ca.SX.sym("dirs", 3), ca.SX.sym("wave", 6)
+        speed, xw, xc = ca.SX.sym("current_speed"), ca.SX.sym("xi_waves", 4), ca.SX.sym("xi_current")
+        theta = ca.SX.sym("vessel", len(casadi_params_vector(VesselParams())))
+        sc = ca.SX.sym("scenario", len(_SCENARIO_INPUTS))
+        k = SimpleNamespace(**{name: sc[i] for i, name in enumerate(_SCENARIO_INPUTS)})
+        psi, u, v = q[2], q[3], q[4]
+        wind = wind_force(u, v, psi, k.wind_speed, dirs[0], ca)
+        waves = wave_force(wave[1] + wave[2], wave[4] + wave[5], dirs[1], psi, ca)
+        tau = ca.vertcat(*[k.wind_on * wind[i] + waves[i] for i in range(3)])
+        cur = ca.vertcat(speed * ca.cos(dirs[2]), speed * ca.sin(dirs[2]))
+        q_next = casadi_rk4_step(None, dt, substeps=substeps, parametric=True)(q, f, tau, cur, theta)
+        body = ca.vertcat(*to_body(psi, cur[0], cur[1], ca))
+        wave_next = ca.vertcat(*wave_step([wave[i] for i in range(6)], xw, u, v, psi, dirs[1], k, dt, ca))
+        stepped = current_step(speed, xc, SimpleNamespace(steady=None, mu=k.mu, intensity=k.intensity,
+                                                          v_max=k.v_max), dt, ca)
+        speed_next = ca.if_else(k.steady, speed, stepped)
+        return ca.Function("asv_disturbed", [q, f, dirs, wave, speed, xw, xc, theta, sc],
+                           [q_next, tau, body, wave_next, speed_next])
 
 
 def _ptr(a: np.ndarray) -> int:
     """Address of a C-contiguous float64 array's data, for the kernel."""
     return a.ctypes.data
+
+
+class _Buffers:
+    """The arrays a compiled step reads and writes, allocated once with their addresses (about 1 us each
+    to look up): ``fixed`` ones (thrusts, draws, forces) and two sets of the ``state`` ones (vessel,
+    wave and current states), read from one set and written to the other, in turn."""
+
+    def __init__(self, n: int):
+        self.fixed = {"f": np.zeros((n, 4)), "xw": np.zeros((4, n)), "xw_rows": np.zeros((n, 4)),
+                      "xc": np.zeros(n), "tau": np.zeros((n, 3)), "body": np.zeros((n, 2))}
+        self.sets = [{"q": np.zeros((n, 6)), "wave": np.zeros((n, 6)), "speed": np.zeros(n)} for _ in range(2)]
+        self.ptr = {k: _ptr(a) for k, a in self.fixed.items()}
+        self.set_ptrs = [{k: _ptr(a) for k, a in st.items()} for st in self.sets]
+        self.live = 0
 
 
 BACKENDS = ("auto", "float", "numpy", "compiled")
@@ -146,7 +232,8 @@ class Simulator:
             raise InputError("backend 'compiled' needs thrusters without lag and linear drag; use numpy")
         self._kernel = None
         if backend == "compiled" or (backend == "auto" and ideal and not float_ok):
-            self._kernel = _BatchKernel.get(self.dt, self.substeps)
+            kernel = _BatchKernel if self.scenario.is_calm else _DisturbedKernel
+            self._kernel = kernel.get(self.dt, self.substeps)
             if self._kernel is None and backend == "compiled":
                 raise InputError("backend 'compiled' needs a C compiler (cc or gcc) on PATH")
         if backend == "auto":
@@ -157,6 +244,8 @@ class Simulator:
         self._theta = casadi_params_vector(self.params)
         self._zeros3, self._zeros2 = np.zeros((self.n, 3)), np.zeros((self.n, 2))
         self._theta_ptr, self._zeros3_ptr, self._zeros2_ptr = _ptr(self._theta), _ptr(self._zeros3), _ptr(self._zeros2)
+        self._scenario_vec = _scenario_vector(self.scenario)
+        self._scenario_ptr = _ptr(self._scenario_vec)
         self._q = np.zeros((self.n, 6))  # (n, 6) C-contiguous; the float backend keeps a list in _qs
         self._qs: list[float] = [0.0] * 6
         self._f_act = np.zeros((4, self.n))
@@ -183,8 +272,24 @@ class Simulator:
         self.env = self.scenario.make(self.n, seed)
         self.tau_env = np.zeros((self.n, 3))
         self.current_body = np.zeros((self.n, 2))
+        if self.backend == "compiled":
+            self._reset_buffers()
         self._commands = [np.zeros((self.n, 4))] * self.params.actuation_delay
         self._past = [self.state] * self.params.measurement_delay
+
+    def _reset_buffers(self) -> None:
+        """The compiled step's buffers, holding this run's start (the processes' states live in them)."""
+        env, b = self.env, _Buffers(self.n)
+        live = b.sets[0]
+        live["q"][:] = self._q
+        live["wave"][:], live["speed"][:] = env.waves.state, env.current.speed
+        self._q, env.waves.state, env.current.speed = live["q"], live["wave"], live["speed"]
+        self.tau_env, self.current_body = b.fixed["tau"], b.fixed["body"]
+        # per vessel, for the disturbed kernel: the directions drawn for this run
+        self._directions = np.ascontiguousarray(np.stack([env.wind.direction, env.waves.direction,
+                                                          env.current.direction], axis=1))
+        self._directions_ptr = _ptr(self._directions)
+        self._buffers = b
 
     def measure(self) -> np.ndarray:
         """The state the controllers see, (n, 6): the state ``measurement_delay`` steps ago plus the scenario's noise."""
@@ -232,20 +337,29 @@ class Simulator:
         self._qs = q
 
     def _step_compiled(self, f) -> None:
-        fn = np.ascontiguousarray(saturate(np.broadcast_to(np.asarray(f, dtype=float), (self.n, 4)), self.params.f_max))
-        q = self._q
-        te, cu, cur_rows = self._zeros3_ptr, self._zeros2_ptr, None
+        b, fm = self._buffers, self.params.f_max
+        np.minimum(np.maximum(f, -fm), fm, out=b.fixed["f"])  # saturate's values, into the kernel's buffer
+        src, dst = b.set_ptrs[b.live], b.set_ptrs[1 - b.live]
+        if self._calm:
+            self._kernel(self.n, src["q"], b.ptr["f"], self._zeros3_ptr, self._zeros2_ptr, self._theta_ptr, dst["q"])
+        else:  # disturbances and their processes inside the kernel; the draws from the processes' own streams
+            env = self.env
+            xw = "xw"
+            if env.waves.enabled:
+                env.waves.draw(out=b.fixed["xw"])
+                if self.n > 1:  # (4, n) drawn, (n, 4) per vessel
+                    np.copyto(b.fixed["xw_rows"], b.fixed["xw"].T)
+                    xw = "xw_rows"
+            if env.current.enabled:
+                env.current.draw(out=b.fixed["xc"])
+            self._kernel(self.n, src["q"], b.ptr["f"], self._directions_ptr, src["wave"], src["speed"],
+                         b.ptr[xw], b.ptr["xc"], self._theta_ptr, self._scenario_ptr,
+                         dst["q"], b.ptr["tau"], b.ptr["body"], dst["wave"], dst["speed"])
+        b.live = 1 - b.live
+        new = b.sets[b.live]
+        self._q = new["q"]
         if not self._calm:
-            _, cur = self._disturbances(q.T)
-            te = _ptr(self.tau_env)
-            if self.env.current.enabled:
-                cur_rows = np.ascontiguousarray(cur.T)  # kept alive over the call
-                cu = _ptr(cur_rows)
-        out = np.empty((self.n, 6))
-        self._kernel(self.n, _ptr(q), _ptr(fn), te, cu, self._theta_ptr, _ptr(out))
-        if not self._calm:
-            self.env.advance(self.dt, q.T)
-        self._q = out
+            self.env.waves.state, self.env.current.speed = new["wave"], new["speed"]
 
     def _step_numpy(self, f) -> None:
         p = self.params

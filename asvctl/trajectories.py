@@ -32,15 +32,19 @@ from .errors import InputError
 
 @dataclass(frozen=True)
 class Trajectory:
-    """Base class: subclasses implement :meth:`path`."""
+    """Base class: subclasses implement :meth:`local_path`."""
 
     family: ClassVar[str] = ""
+    #: ``local_path(t, ops)`` also takes ``ops=math`` for one float time (the built-in families); a
+    #: plug-in that implements ``local_path(t)`` for arrays only leaves this False
+    scalar_ops: ClassVar[bool] = False
     x0: float = 0.0
     y0: float = 0.0
     direction: float = 0.0
 
-    def local_path(self, t: np.ndarray):
-        """Path in the trajectory's own frame: ``(px, py, dpx, dpy, ddpx, ddpy)`` arrays."""
+    def local_path(self, t: np.ndarray, ops=np):
+        """Path in the trajectory's own frame: ``(px, py, dpx, dpy, ddpx, ddpy)``, arrays or scalars (the
+        caller broadcasts them); ``ops`` is ``numpy``, or ``math`` for one float time when :attr:`scalar_ops`."""
         raise NotImplementedError
 
     @property
@@ -48,8 +52,12 @@ class Trajectory:
         return 60.0
 
     def path(self, t):
-        """Inertial position, velocity and acceleration, each a pair of arrays."""
-        px, py, dx, dy, ddx, ddy = self.local_path(np.asarray(t, dtype=float))
+        """Inertial position, velocity and acceleration, each a pair of arrays (floats for a float ``t``
+        when :attr:`scalar_ops`)."""
+        if self.scalar_ops and isinstance(t, (float, int)):
+            px, py, dx, dy, ddx, ddy = self.local_path(float(t), math)
+        else:
+            px, py, dx, dy, ddx, ddy = self.local_path(np.asarray(t, dtype=float))
         c, s = math.cos(self.direction), math.sin(self.direction)
         rot = lambda a, b: (c * a - s * b, s * a + c * b)  # noqa: E731
         p = rot(px, py)
@@ -59,11 +67,11 @@ class Trajectory:
         """Reference state ``q_d = [x_d, y_d, psi_d, u_d, v_d, r_d]``, shape ``t.shape + (6,)``."""
         (x, y), (dx, dy), (ddx, ddy) = self.path(t)
         speed2 = dx * dx + dy * dy
-        if np.ndim(x) == 0:  # one time: skip the array machinery (controllers call this every step)
+        if np.ndim(t) == 0:  # one time: skip the array machinery (controllers call this every step)
             return np.array([x, y, math.atan2(dy, dx), math.sqrt(speed2), 0.0, (dx * ddy - dy * ddx) / speed2])
-        out = np.stack(np.broadcast_arrays(
-            x, y, np.arctan2(dy, dx), np.sqrt(speed2), np.zeros_like(x), (dx * ddy - dy * ddx) / speed2), axis=-1)
-        return out
+        t = np.asarray(t, dtype=float)  # families return scalars for what does not depend on t
+        parts = (x, y, np.arctan2(dy, dx), np.sqrt(speed2), 0.0, (dx * ddy - dy * ddx) / speed2)
+        return np.stack([np.broadcast_to(v, t.shape) for v in parts], axis=-1)
 
     def to_dict(self) -> dict[str, Any]:
         return {"family": self.family, **asdict(self)}
@@ -74,16 +82,17 @@ class Sinusoid(Trajectory):
     """``p(t) = [U t, A sin(2 pi U t / lambda)]`` rotated by ``direction`` and shifted to (x0, y0)."""
 
     family: ClassVar[str] = "sinusoid"
+    scalar_ops: ClassVar[bool] = True
     amplitude: float = 1.0
     wavelength: float = 8.0
     speed: float = 0.2
 
-    def local_path(self, t):
+    def local_path(self, t, ops=np):
         k = 2 * math.pi / self.wavelength
         s = self.speed * t
-        sin, cos = np.sin(k * s), np.cos(k * s)
+        sin, cos = ops.sin(k * s), ops.cos(k * s)
         a, u = self.amplitude, self.speed
-        return s, a * sin, np.full_like(s, u), a * k * u * cos, np.zeros_like(s), -a * k * k * u * u * sin
+        return s, a * sin, u, a * k * u * cos, 0.0, -a * k * k * u * u * sin
 
 
 @dataclass(frozen=True)
@@ -91,6 +100,7 @@ class CCurve(Trajectory):
     """Circular arc of ``radius`` at constant ``speed``, starting at (x0, y0) heading ``direction``."""
 
     family: ClassVar[str] = "c-curve"
+    scalar_ops: ClassVar[bool] = True
     radius: float = 3.0
     speed: float = 0.2
     turn: float = 1.0
@@ -99,9 +109,9 @@ class CCurve(Trajectory):
     def default_duration(self) -> float:
         return math.pi * self.radius / self.speed
 
-    def local_path(self, t):
+    def local_path(self, t, ops=np):
         w = self.speed / self.radius
-        sin, cos = np.sin(w * t), np.cos(w * t)
+        sin, cos = ops.sin(w * t), ops.cos(w * t)
         R, U, s = self.radius, self.speed, math.copysign(1.0, self.turn)
         return R * sin, s * R * (1 - cos), U * cos, s * U * sin, -U * w * sin, s * U * w * cos
 
@@ -111,11 +121,11 @@ class Line(Trajectory):
     """Straight line at constant ``speed``."""
 
     family: ClassVar[str] = "line"
+    scalar_ops: ClassVar[bool] = True
     speed: float = 0.2
 
-    def local_path(self, t):
-        z = np.zeros_like(t)
-        return self.speed * t, z, z + self.speed, z, z, z
+    def local_path(self, t, ops=np):
+        return self.speed * t, 0.0, self.speed, 0.0, 0.0, 0.0
 
 
 def random_sinusoid(rng: np.random.Generator, x0: float = 0.0, y0: float = 0.0) -> Sinusoid:

@@ -27,8 +27,9 @@ def emit(name: str, results: dict[str, Any], table_keys: Iterable[str] | None = 
     """Print ``table_keys`` (default: every scalar) of ``results`` and write ``results/<name>.json``."""
     keys = list(table_keys) if table_keys is not None else [k for k, v in results.items()
                                                            if isinstance(v, (int, float, str))]
-    width = max(len(k) for k in keys) + 2
-    print(f"{'metric':<{width}}{'value':>14}")
+    width = max((len(k) for k in keys), default=0) + 2
+    if keys:
+        print(f"{'metric':<{width}}{'value':>14}")
     for k in keys:
         v = results[k]
         print(f"{k:<{width}}{v:>14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{k:<{width}}{v!s:>14}")

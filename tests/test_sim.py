@@ -67,6 +67,46 @@ def make_paper():
     return SCENARIOS["paper"]
 
 
+def _one_process(name):
+    """``paper`` with only one of its processes left on (and its measurement noise)."""
+    from dataclasses import replace
+
+    from asvctl.disturbances import SCENARIOS, Current, Waves, Wind
+
+    sc = SCENARIOS["paper"]
+    off = {"wind": Wind(), "waves": Waves(), "current": Current()}
+    return replace(sc, name=name, **{k: v for k, v in off.items() if k != name})
+
+
+@pytest.mark.parametrize("n", [1, 8])
+@pytest.mark.parametrize("scenario", ["paper", "river", "wind", "waves", "current"])
+def test_the_disturbed_compiled_step_equals_the_numpy_path_step_by_step(scenario, n):
+    """Wind, waves and current inside the C kernel: states, the logged forces and current, the process
+    states and the measurement (noise) equal the NumPy path on the same seed, every step of 30 s."""
+    from asvctl.compiled import c_compiler
+    from asvctl.disturbances import SCENARIOS
+
+    if c_compiler() is None:
+        pytest.skip("no C compiler: the simulator runs the NumPy path only")
+    sc = SCENARIOS.get(scenario) or _one_process(scenario)
+    rng = np.random.default_rng(7)
+    q0 = rng.normal(size=(n, 6)) * [1, 1, 3, 0.3, 0.3, 0.3]
+    f = rng.uniform(-6, 6, size=(300, n, 4))
+    sims = [Simulator(scenario=sc, n=n, backend=b) for b in ("numpy", "compiled")]
+    for sim in sims:
+        sim.reset(q0, seed=12)
+    assert sims[1]._kernel is not None and sims[1].backend == "compiled"
+    for fk in f:
+        seen = []
+        for sim in sims:
+            sim.step(fk)
+            seen.append(np.concatenate([sim.state, sim.tau_env, sim.current_body, sim.measure(),
+                                        np.stack(sim.env.wave_force(), axis=1), sim.env.current_speed[:, None]],
+                                       axis=1))
+        np.testing.assert_allclose(seen[0], seen[1], rtol=0, atol=1e-12)
+    assert np.abs(seen[0][:, 6:11]).max() > 0.01  # the disturbances were there
+
+
 @pytest.mark.parametrize("scenario", ["calm", "paper"])
 def test_compiled_kernel_equals_the_numpy_path(scenario):
     from asvctl.compiled import c_compiler

@@ -38,3 +38,15 @@ def test_make_and_round_trip():
     assert r1 == r2 and r1 != r3
     with pytest.raises(InputError, match="unknown trajectory 'zigzag'; use one of sinusoid, c-curve, line, random-sinusoid"):
         make_trajectory("zigzag")
+
+
+@pytest.mark.parametrize("traj", [Sinusoid(direction=2.5, x0=1.0), CCurve(turn=-1.0, direction=-1.0), Line(direction=0.7)],
+                         ids=["sinusoid", "c-curve", "line"])
+def test_one_time_with_math_equals_the_array_evaluation(traj):
+    """The built-in families evaluate one float time with math (the per-step path); same numbers as arrays."""
+    t = np.linspace(0.0, 40.0, 81)
+    whole = traj(t)
+    assert whole.shape == (81, 6) and np.all(whole[:, 4] == 0.0)
+    one = np.array([traj(float(ti)) for ti in t])
+    np.testing.assert_allclose(one, whole, rtol=0, atol=1e-12)
+    assert traj(np.float64(3.0)).shape == (6,) and traj(np.asarray(3.0)).shape == (6,)

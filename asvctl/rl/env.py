@@ -156,7 +156,7 @@ class TrackingEnv(gym.Env):
         return self._obs.reset(seen, qd), {}
 
     def step(self, action):
-        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        a = np.minimum(np.maximum(np.asarray(action, dtype=float), -1.0), 1.0)  # np.clip without its wrapper
         f = a * self.params.f_max
         self._sim.step(f)
         self._k += 1

@@ -89,12 +89,12 @@ def r_yaw_rate(r: float, r_d: float, c: RewardConfig) -> float:
     return math.exp(-c.k3 * abs(r - r_d)) - 1.0
 
 
-def r_action(f: np.ndarray, f_prev: np.ndarray, c: RewardConfig) -> float:
-    return math.exp(-c.k4 * float(np.abs(f - f_prev).sum())) - 1.0
+def r_action(f, f_prev, c: RewardConfig) -> float:
+    return math.exp(-c.k4 * sum(abs(a - b) for a, b in zip(f, f_prev))) - 1.0
 
 
-def r_energy(f: np.ndarray, c: RewardConfig) -> float:
-    return math.exp(-c.k5 * float(np.dot(f, f))) - 1.0
+def r_energy(f, c: RewardConfig) -> float:
+    return math.exp(-c.k5 * sum(a * a for a in f)) - 1.0
 
 
 def reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: RewardConfig) -> tuple[float, bool, dict]:
@@ -109,12 +109,14 @@ def reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: 
     -------
     reward, out_of_bound, terms (dict of the five terms and e_p)
     """
+    # Python floats: faster scalar math than NumPy scalars
+    q, qd, f, f_prev = (np.asarray(x, float).tolist() for x in (q, qd, f, f_prev))
     e_p = math.hypot(q[0] - qd[0], q[1] - qd[1])
     if e_p > c.e_bound:
         return c.out_of_bound, True, {"e_p": e_p}
     e_v = math.hypot(q[3] - qd[3], q[4] - qd[4])
     terms = {"r_p": r_position(e_p, e_v, c),
-             "r_psi": r_heading(wrap_angle(float(q[2] - sight_heading(q, qd, c.lookahead))), c)}
+             "r_psi": r_heading(wrap_angle(q[2] - sight_heading(q, qd, c.lookahead)), c)}
     total = c.l1 * terms["r_p"] + c.l2 * terms["r_psi"]
     if c.kind == "paper":
         terms["r_w"] = r_yaw_rate(q[5], qd[5], c)
