@@ -3,8 +3,9 @@
     python benchmarks/bench_drl.py [--train-steps 3000]
 
 ``policy_step_us``: median over repeats of one ``drl`` controller step
-(reference lookup, observation building, TorchScript forward, one torch
-thread). ``train_env_steps_per_s``: env steps per second of `asvctl train`
+(reference lookup, observation building, the network as compiled C, clipping);
+``torchscript_forward_us``, ``numpy_mlp_us``, ``compiled_mlp_us``: the network
+alone, three ways. ``train_env_steps_per_s``: env steps per second of `asvctl train`
 (DDPG, one gradient step per env step, batch 64, 300-300 networks, `paper`
 scenario) measured after ``learning_starts``. Writes benchmarks/results/drl.json.
 """
@@ -58,9 +59,14 @@ def forward_us(policy: Path, reps: int = 7, inner: int = 3000) -> dict[str, floa
             h = np.maximum(h, 0.0) if i < len(layers) - 1 else np.tanh(h)
         return h
 
+    from asvctl.controllers.policy import _compiled_mlp
+
+    compiled = _compiled_mlp([(W.astype(np.float32), b.astype(np.float32)) for W, b in layers], 6.0)
     with torch.inference_mode():
         return {"torchscript_forward_us": median_time(lambda: module(x), reps, inner, warmup=200) * 1e6,
-                "numpy_mlp_us": median_time(numpy_mlp, reps, inner, warmup=200) * 1e6}
+                "numpy_mlp_us": median_time(numpy_mlp, reps, inner, warmup=200) * 1e6,
+                "compiled_mlp_us": (median_time(lambda: compiled(obs), reps, inner, warmup=200) * 1e6
+                                    if compiled is not None else float("nan"))}
 
 
 def env_step_us(reps: int = 5, inner: int = 1000) -> float:
@@ -87,12 +93,12 @@ def main() -> None:
             policy = Path(tmp) / "p" / "policy.pt"
         step_us = policy_step_us(policy)
         network = forward_us(policy)
+        env_us = env_step_us()  # before training: torch's threads stay busy for a while after it
         cfg = TrainConfig(episodes=10 ** 6, max_steps=args.train_steps, learning_starts=1000, eval_every=10 ** 6)
         tic = time.time()
         res = train(cfg, Path(tmp) / "t")
         wall = time.time() - tic
     # steps after learning_starts over the time they took (the first 1000 random steps are cheap)
-    env_us = env_step_us()
     out = {"policy_step_us": step_us, **network, "env_step_us": env_us,
            "train_env_steps_per_s": (res.steps - 1000) / max(res.wall_s - 1000 * env_us * 1e-6, 1e-9),
            "train_wall_s": wall, "train_steps": res.steps}

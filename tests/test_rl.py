@@ -206,6 +206,36 @@ def test_the_numpy_forward_equals_torchscript_in_closed_loop():
     log = run_tracking(fast, make_trajectory("sinusoid"), scenario="paper", seed=2, duration=30)
     ref = run_tracking(TorchScriptOnly(), make_trajectory("sinusoid"), scenario="paper", seed=2, duration=30)
     assert fast._mlp is not None  # the fast path was taken
+    from asvctl.compiled import c_compiler
+
+    assert fast.network == ("compiled" if c_compiler() else "numpy")
     f = ["f1", "f2", "f3", "f4"]
     np.testing.assert_allclose(log.data[f].to_numpy(), ref.data[f].to_numpy(), atol=1e-4)
     np.testing.assert_allclose(log.data[["x", "y"]].to_numpy(), ref.data[["x", "y"]].to_numpy(), atol=1e-5)
+
+
+@pytest.mark.parametrize("sizes", [[30, 300, 300, 4], [30, 37, 13, 4], [9, 6, 4]])
+def test_the_compiled_and_numpy_networks_equal_a_float64_reference(sizes):
+    """Both fast forwards of the drl controller on random weights, widths not multiples of the C loop's
+    four-input blocks included, against the same MLP in float64 (relu hidden, f_max tanh out)."""
+    from asvctl.compiled import c_compiler
+    from asvctl.controllers.policy import _compiled_mlp, _numpy_mlp
+
+    rng = np.random.default_rng(3)
+    layers = [(rng.normal(0, 1 / np.sqrt(a), (b, a)).astype(np.float32), rng.normal(0, 0.1, b).astype(np.float32))
+              for a, b in zip(sizes[:-1], sizes[1:])]
+    obs = rng.normal(size=(50, sizes[0])).astype(np.float32)
+
+    def reference(x):
+        h = x.astype(np.float64)
+        for i, (W, b) in enumerate(layers):
+            h = W.astype(np.float64) @ h + b
+            h = np.maximum(h, 0.0) if i < len(layers) - 1 else 6.0 * np.tanh(h)
+        return h
+
+    want = np.stack([reference(o) for o in obs])
+    assert np.abs(want).max() > 1.0  # the outputs are not all near zero
+    fast = [_numpy_mlp(layers, 6.0)] + ([_compiled_mlp(layers, 6.0)] if c_compiler() else [])
+    for forward in fast:
+        got = np.stack([forward(o) for o in obs])
+        np.testing.assert_allclose(got, want, rtol=0, atol=6e-5, err_msg=forward.kind)

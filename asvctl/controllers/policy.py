@@ -113,7 +113,9 @@ class PolicyController(ObservationController):
             raise PolicyError(f"{self.path}: the network outputs shape {tuple(np.shape(out))}, not the 4 thrusts "
                               "f1..f4; re-export it with `asvctl train`")
 
-        self._mlp = _numpy_mlp(self.module, cfg.size, torch)  # None: TorchScript for every step
+        # the network as compiled C, else float32 NumPy, each checked against TorchScript; else TorchScript
+        self._mlp = _network(self.module, cfg.size, torch)
+        self.network = getattr(self._mlp, "kind", "torchscript")
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
         if self._mlp is not None:
@@ -129,14 +131,11 @@ class PolicyController(ObservationController):
                                                                                      "episodes", "obs_noise")}}
 
 
-def _numpy_mlp(module, n_obs: int, torch):
-    """The policy network as float32 NumPy mat-vecs (about half the time of a TorchScript call here).
+def _layers(module, n_obs: int):
+    """``(f_max, [(W, b), ...])`` in float32 from the archive's state dict, or None for another architecture.
 
     asvctl's policies are ``f_max * tanh(W_k relu(... relu(W_1 obs + b_1) ...) + b_k)`` (DDPG, TD3 and
-    SAC actors as exported by :mod:`asvctl.rl.export`): the Linear layers are read from the archive's
-    state dict in order. The result is checked against the TorchScript module on random observations
-    (within 1e-5 f_max: float32 rounding of 300-term sums); any other architecture keeps the
-    TorchScript call (None is returned).
+    SAC actors as exported by :mod:`asvctl.rl.export`): the Linear layers in order.
     """
     sd = module.state_dict()
     weights = [k for k, v in sd.items() if k.endswith("weight") and v.dim() == 2]
@@ -148,6 +147,29 @@ def _numpy_mlp(module, n_obs: int, torch):
         return None
     if not layers or layers[0][0].shape[1] != n_obs or layers[-1][0].shape[0] != 4:
         return None
+    return f_max, layers
+
+
+def _network(module, n_obs: int, torch):
+    """The fastest forward that equals the TorchScript module on random observations (within 1e-5 f_max:
+    float32 rounding of 300-term sums in another order): compiled C, else NumPy; None: TorchScript."""
+    found = _layers(module, n_obs)
+    if found is None:
+        return None
+    f_max, layers = found
+    probe = np.random.default_rng(0).normal(size=(8, n_obs)).astype(np.float32)
+    with torch.inference_mode():
+        reference = module(torch.from_numpy(probe)).numpy()
+    for make in (_compiled_mlp, _numpy_mlp):
+        forward = make(layers, f_max)
+        if forward is not None and np.allclose(np.stack([forward(o) for o in probe]), reference,
+                                               atol=1e-5 * f_max, rtol=0):
+            return forward
+    return None
+
+
+def _numpy_mlp(layers, f_max: float):
+    """The network as float32 NumPy mat-vecs (about half the time of a TorchScript call here)."""
     hidden, (w_out, b_out) = layers[:-1], layers[-1]
     bufs = [np.empty(W.shape[0], np.float32) for W, _ in hidden]
     res = np.empty(4, np.float32)
@@ -164,9 +186,86 @@ def _numpy_mlp(module, n_obs: int, torch):
         np.tanh(res, out=res)
         return np.multiply(res, f_max, dtype=np.float64)  # res.astype(float) * f_max, one temporary less
 
-    probe = np.random.default_rng(0).normal(size=(8, n_obs)).astype(np.float32)
-    with torch.inference_mode():
-        reference = module(torch.from_numpy(probe)).numpy()
-    if not np.allclose(np.stack([forward(o) for o in probe]), reference, atol=1e-5 * f_max, rtol=0):
+    forward.kind = "numpy"
+    return forward
+
+
+def _cpu_flags() -> tuple[str, ...]:
+    """Compiler flags for this CPU's vector units (AVX2 + FMA when /proc/cpuinfo lists them)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            flags = next((line.split(":", 1)[1].split() for line in fh if line.startswith("flags")), [])
+    except OSError:
+        flags = []
+    return ("-mavx2", "-mfma") if {"avx2", "fma"} <= set(flags) else ()
+
+
+def _mlp_source(sizes: list[int], f_max: float) -> str:
+    """C of ``asv_mlp(params, obs, work, out)`` for layer widths ``sizes`` (inputs first).
+
+    ``params`` holds, per layer, the weights transposed (input-major) and then the biases, so each
+    layer is a sum of scaled weight rows: a loop the compiler vectorises without reordering any sum.
+    """
+    body, off, work = [], 0, 0
+    for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        last = k == len(sizes) - 2
+        src = "x" if k == 0 else f"(h + {work - sizes[k]})"
+        dst = f"(h + {work})"
+        blocks = n_in // 4 * 4
+        body.append(f"""  {{
+    const float* restrict wt = p + {off}; const float* restrict b = p + {off + n_in * n_out};
+    const float* restrict in = {src}; float* restrict y = {dst};
+    for (int i = 0; i < {n_out}; ++i) y[i] = b[i];
+    for (int j = 0; j < {blocks}; j += 4) {{  /* four inputs per pass: y stays in registers */
+      const float x0 = in[j], x1 = in[j + 1], x2 = in[j + 2], x3 = in[j + 3];
+      const float* restrict w0 = wt + {n_out} * j; const float* restrict w1 = w0 + {n_out};
+      const float* restrict w2 = w1 + {n_out}; const float* restrict w3 = w2 + {n_out};
+      for (int i = 0; i < {n_out}; ++i) {{
+        float acc = y[i];
+        acc += w0[i] * x0; acc += w1[i] * x1; acc += w2[i] * x2; acc += w3[i] * x3;
+        y[i] = acc;
+      }}
+    }}
+    for (int j = {blocks}; j < {n_in}; ++j) {{
+      const float xj = in[j]; const float* restrict w = wt + {n_out} * j;
+      for (int i = 0; i < {n_out}; ++i) y[i] += w[i] * xj;
+    }}
+    for (int i = 0; i < {n_out}; ++i) {"out[i] = (double)tanhf(y[i]) * " + repr(f_max) if last else "y[i] = y[i] > 0.0f ? y[i] : 0.0f"};
+  }}""")
+        off += n_in * n_out + n_out
+        work += n_out
+    return ("#include <math.h>\nvoid asv_mlp(const float* restrict p, const float* restrict x, float* restrict h, "
+            "double* restrict out) {\n" + "\n".join(body) + "\n}\n")
+
+
+def _compiled_mlp(layers, f_max: float):
+    """The network as one compiled C call (no NumPy call per layer), or None without a C compiler."""
+    import ctypes
+
+    from ..compiled import build_library
+
+    sizes = [layers[0][0].shape[1]] + [W.shape[0] for W, _ in layers]
+    flags = ("-O3", "-fno-math-errno", *_cpu_flags())
+    source = _mlp_source(sizes, f_max)
+
+    def write(folder):
+        (folder / "mlp.c").write_text(source)
+        return [folder / "mlp.c"]
+
+    lib = build_library("asv-mlp", "mlp1|" + source, write, flags=flags)
+    if lib is None:
         return None
+    fn = ctypes.CDLL(str(lib)).asv_mlp
+    fn.argtypes, fn.restype = [ctypes.c_void_p] * 4, None
+    params = np.concatenate([np.concatenate([W.T.ravel(), b]) for W, b in layers]).astype(np.float32)
+    x, work, out = np.zeros(sizes[0], np.float32), np.zeros(sum(sizes[1:]), np.float32), np.zeros(4)
+    addresses = (params.ctypes.data, x.ctypes.data, work.ctypes.data, out.ctypes.data)  # looked up once
+
+    def forward(obs: np.ndarray) -> np.ndarray:
+        np.copyto(x, obs)
+        fn(*addresses)
+        return out.copy()
+
+    forward.kind = "compiled"
+    forward.keep = (params, x, work, out)  # the buffers live as long as the function
     return forward
