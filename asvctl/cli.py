@@ -297,7 +297,7 @@ def identify(
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
 RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
-                "randomize", "estimator", "reward_weights")
+                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps")
 
 
 @app.command()
@@ -319,6 +319,8 @@ def train(
     obs_noise: Optional[float] = typer.Option(None, help=H("Training measurement-noise std on all six state "
                                                            "components (default: the scenario's).")),
     batch_size: int = typer.Option(64, help=H("Minibatch size.")),
+    train_freq: int = typer.Option(1, help=H("Environment steps between two rounds of gradient steps.")),
+    gradient_steps: int = typer.Option(1, help=H("Gradient steps per round (after every --train-freq steps).")),
     eval_every: int = typer.Option(100, help=H("Evaluate (and checkpoint) every this many episodes.")),
     threads: int = typer.Option(1, help=H("torch threads of the training process.")),
     randomize: Optional[str] = typer.Option(None, help=H("Domain randomisation: a spec file (JSON: scale and set "
@@ -351,7 +353,8 @@ def train(
     asked = {"randomize": spec.to_dict() if spec is not None else None,"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
              "eval_every": eval_every, "estimator": estimator.value,
-             "reward_weights": _json_option("reward-weights", reward_weights)}
+             "reward_weights": _json_option("reward-weights", reward_weights), "train_freq": train_freq,
+             "gradient_steps": gradient_steps}
     if resume is not None:
         import json as _json
         from dataclasses import replace
@@ -383,7 +386,8 @@ def train(
     load_scenario(cfg.scenario), load_vessel(cfg.vessel), load_vessel(cfg.plant)  # fail fast on bad names/files
     command = _command("train", episodes=episodes, algo=cfg.algo, reward=cfg.reward, scenario=cfg.scenario,
                        vessel=cfg.vessel, plant=cfg.plant, seed=cfg.seed, obs_noise=cfg.obs_noise,
-                       batch_size=cfg.batch_size, eval_every=cfg.eval_every, threads=cfg.threads,
+                       batch_size=cfg.batch_size, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+                       eval_every=cfg.eval_every, threads=cfg.threads,
                        randomize=randomize, time_budget=time_budget, max_steps=max_steps,
                        estimator=None if cfg.estimator == "none" else cfg.estimator,
                        reward_weights=f"'{reward_weights}'" if reward_weights else None,

@@ -50,6 +50,8 @@ class TrainConfig:
     seed : seeds the environment, the exploration noise and the networks
     history, integral, lookahead : observation frames, error-integral feature, LOS lookahead [m]
     learning_rate, gamma, batch_size, buffer_size, learning_starts, tau : DDPG hyper-parameters
+    train_freq, gradient_steps : ``gradient_steps`` gradient steps after every ``train_freq`` environment
+        steps (1 and 1: one per step, the paper's setting and SB3's default for DDPG)
     ou_theta, ou_sigma : Ornstein–Uhlenbeck exploration noise (the paper: 0.2, 0.15)
     net : hidden layers of actor and critic (the paper: 300-300)
     randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
@@ -82,6 +84,8 @@ class TrainConfig:
     buffer_size: int = 300_000
     learning_starts: int = 1000
     tau: float = 0.005
+    train_freq: int = 1
+    gradient_steps: int = 1
     ou_theta: float = 0.2
     ou_sigma: float = 0.15
     net: tuple[int, ...] = (300, 300)
@@ -108,7 +112,7 @@ class TrainConfig:
         checks.seed(self.seed)
         for name, low, high in (("episodes", 1, 10 ** 7), ("history", 1, 100), ("batch_size", 1, 1 << 16),
                                 ("buffer_size", 1, 10 ** 8), ("learning_starts", 0, None), ("eval_every", 1, None),
-                                ("threads", 1, 1024)):
+                                ("threads", 1, 1024), ("train_freq", 1, 10 ** 6), ("gradient_steps", 1, 10 ** 6)):
             checks.integer(name, getattr(self, name), low=low, high=high)
         if self.max_steps is not None:
             checks.integer("max_steps", self.max_steps, low=1)
@@ -484,7 +488,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                                                                   theta=cfg.ou_theta, dt=1.0)
         model = algo("MlpPolicy", monitored, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
                      learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
-                     train_freq=(1, "step"), gradient_steps=1, policy_kwargs={"net_arch": list(cfg.net)},
+                     train_freq=(cfg.train_freq, "step"), gradient_steps=cfg.gradient_steps, policy_kwargs={"net_arch": list(cfg.net)},
                      seed=cfg.seed, device="cpu", verbose=0, **kwargs)
         env.reset(seed=cfg.seed)
     model.set_logger(_sb3_logger(run_dir))
