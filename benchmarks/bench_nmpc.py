@@ -19,6 +19,7 @@ from asvctl.trajectories import make_trajectory
 
 CONFIGS = {
     "sqp-rti/hpipm (default)": {},
+    "sqp-rti/hpipm, exact Hessian": {"hessian": "exact"},
     "sqp-rti/qrqp": {"qpsol": "qrqp"},
     "fatrop": {"solver": "fatrop"},
     "ipopt": {"solver": "ipopt"},

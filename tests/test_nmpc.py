@@ -35,6 +35,44 @@ def test_chosen_solver_matches_converged_ipopt(seed):
     assert rti.mean_error == pytest.approx(ref.mean_error, rel=0.05)
 
 
+def test_the_gauss_newton_hessian_tracks_within_1_percent_of_the_exact_one():
+    """The default real-time iteration with the Gauss-Newton Hessian against the exact Lagrangian Hessian,
+    both under paper on the same draws: the errors agree to 1 %, the thrusts closely."""
+    gn = run_tracking(make_controller("nmpc"), SIN, scenario="paper", seed=3, duration=30).data
+    exact = run_tracking(make_controller("nmpc", hessian="exact"), SIN, scenario="paper", seed=3, duration=30).data
+    assert metrics(gn, t_start=5.0).mean_error == pytest.approx(metrics(exact, t_start=5.0).mean_error, rel=0.01)
+    assert not gn.solver_status.str.startswith("error").any()
+    f = ["f1", "f2", "f3", "f4"]
+    assert np.abs(gn[f].to_numpy() - exact[f].to_numpy()).mean() < 0.05  # N, of thrusts up to 6 N
+
+
+def test_the_gauss_newton_hessian_is_the_cost_as_squared_residuals():
+    """J = |R|^2 exactly (2 (1 - cos e) = (2 sin(e/2))^2), so 2 J_R' J_R is the Gauss-Newton Hessian of J;
+    at a point where every residual is zero it equals the cost's exact Hessian."""
+    import casadi as ca
+
+    from asvctl.controllers.nmpc import NS, NX, _nlp
+
+    N = 3
+    nlp = _nlp(N, DT)
+    gn = nlp.pop("gauss_newton")
+    H_exact = ca.Function("h", [nlp["x"], nlp["p"]], [ca.hessian(nlp["f"], nlp["x"])[0]])
+    rng = np.random.default_rng(1)
+    ref = rng.normal(size=(6, N + 1))
+    p = np.concatenate([ref.T.ravel(), np.zeros(3), casadi_params_vector(VesselParams()),
+                        [20.0, 2.0, 1.0, 0.2, 0.005, 0.05, 5.0]])
+    w = np.zeros(NS * N + NX)
+    for k in range(N + 1):  # on the reference, with zero thrusts: every residual vanishes
+        w[NS * k:NS * k + 6] = ref[:, k]
+    w[NS * N:NS * N + 6] = ref[:, N]
+    H = np.array(gn(w, p, 1.0, np.zeros(NX * N)))
+    np.testing.assert_allclose(H, np.array(H_exact(w, p)), atol=1e-9)
+    w2 = w + rng.normal(size=w.size) * 0.3  # elsewhere: symmetric, positive semi-definite
+    H2 = np.array(gn(w2, p, 1.0, np.zeros(NX * N)))
+    np.testing.assert_allclose(H2, H2.T, atol=1e-12)
+    assert np.linalg.eigvalsh(H2).min() > -1e-9
+
+
 def test_offset_free_halves_the_error_under_a_cross_current():
     nominal = metrics(run_tracking(make_controller("nmpc"), SIN, scenario=CROSS).data, t_start=5.0)
     offset_free = metrics(run_tracking(make_controller("nmpc-offset-free"), SIN, scenario=CROSS).data, t_start=5.0)
@@ -104,6 +142,8 @@ def test_settings_file_and_errors(tmp_path):
         NMPCSettings.from_file(path)
     with pytest.raises(InputError, match="unknown NMPC solver 'acados'; use one of fatrop, sqp-rti, ipopt"):
         NMPCSettings(solver="acados")
+    with pytest.raises(InputError, match="NMPC hessian must be gauss-newton or exact, got 'bfgs'"):
+        NMPCSettings(hessian="bfgs")
 
 
 def test_track_cli_logs_status_and_compute_time(tmp_path):

@@ -58,6 +58,7 @@ class NMPCSettings:
     max_iter: int = 30  # interior-point iterations per step (fatrop / ipopt)
     tol: float = 1e-6
     qpsol: str = "hpipm"  # QP solver of sqp-rti: hpipm (Riccati, structure-exploiting) or qrqp
+    hessian: str = "gauss-newton"  # sqp-rti's Hessian: gauss-newton (2 J_r' J_r of the cost's residuals) | exact
     compile: str = "auto"  # C-compile the NLP functions: auto (when a C compiler is found) | always | never
     offset_free: bool = False
     disturbance_gain: float = 0.05  # per-step gain of the disturbance estimator
@@ -90,6 +91,8 @@ class NMPCSettings:
             raise InputError(f"unknown NMPC solver '{self.solver}'; use one of {', '.join(SOLVERS)}")
         if self.horizon < 2:
             raise InputError(f"NMPC horizon must be at least 2 steps, got {self.horizon}")
+        if self.hessian not in ("gauss-newton", "exact"):
+            raise InputError(f"NMPC hessian must be gauss-newton or exact, got '{self.hessian}'")
         if self.qpsol not in ("hpipm", "qrqp"):
             raise InputError(f"unknown NMPC QP solver '{self.qpsol}'; use hpipm or qrqp")
         if self.compile not in ("auto", "always", "never"):
@@ -113,7 +116,7 @@ def _shift(v: np.ndarray, block: int) -> np.ndarray:
     return np.concatenate([v[block:], v[-block:]])
 
 
-FORMULATION_VERSION = "2"  # bump when _nlp changes, so cached compiled libraries are rebuilt
+FORMULATION_VERSION = "3"  # bump when _nlp changes, so cached compiled libraries are rebuilt
 
 
 def _nlp(N: int, dt: float) -> dict:
@@ -132,6 +135,13 @@ def _nlp(N: int, dt: float) -> dict:
              + wq[2] * ((x[3] - r[3]) ** 2 + (x[4] - r[4]) ** 2) + wq[3] * (x[5] - r[5]) ** 2)
     stage = ca.Function("stage", [x, u, r, wq], [track + wq[4] * ca.sumsqr(u) + wq[5] * ca.sumsqr(u - x[6:10])])
     term = ca.Function("term", [x, r, wq], [wq[6] * track])
+    # the same cost as a sum of squared residuals, J = |R|^2 (2 (1 - cos e) = (2 sin(e / 2))^2), for the
+    # Gauss-Newton Hessian 2 J_R' J_R: no second derivatives, positive semi-definite by construction
+    sq = ca.sqrt
+    res = ca.vertcat(sq(wq[0]) * (x[0] - r[0]), sq(wq[0]) * (x[1] - r[1]), sq(wq[1]) * 2 * ca.sin((x[2] - r[2]) / 2),
+                     sq(wq[2]) * (x[3] - r[3]), sq(wq[2]) * (x[4] - r[4]), sq(wq[3]) * (x[5] - r[5]))
+    stage_res = ca.Function("stage_res", [x, u, r, wq], [ca.vertcat(res, sq(wq[4]) * u, sq(wq[5]) * (u - x[6:10]))])
+    term_res = ca.Function("term_res", [x, r, wq], [sq(wq[6]) * res])
     W = ca.MX.sym("w", NS * N + NX)
     P = ca.MX.sym("p", 6 * (N + 1) + 3 + 8 + 7)
     o = 6 * (N + 1)
@@ -141,7 +151,17 @@ def _nlp(N: int, dt: float) -> dict:
     Xn = ca.horzcat(Wm[:NX, 1:], W[NS * N:])
     g = Xn - dyn.map(N)(Xk, Uk, dd, TH)  # x_{k+1} - F(x_k, u_k): stage-wise gap constraints
     J = ca.sum2(stage.map(N)(Xk, Uk, ref[:, :N], WQ)) + term(W[NS * N:], ref[:, N], WQ)
-    return {"x": W, "f": J, "g": ca.vec(g), "p": P}
+    # stage k's residuals depend on (x_k, u_k) only: the Hessian is block-diagonal, one 14 x 14 block per stage
+    z = ca.vertcat(x, u)
+    jz = ca.jacobian(stage_res(x, u, r, wq), z)
+    block = ca.Function("gn_block", [x, u, r, wq], [2 * ca.mtimes(jz.T, jz)])
+    jt = ca.jacobian(term_res(x, r, wq), x)
+    last = ca.Function("gn_last", [x, r, wq], [2 * ca.mtimes(jt.T, jt)])
+    blocks = ca.horzsplit(block.map(N)(Xk, Uk, ref[:, :N], WQ), NS)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+    H = lam_f * ca.diagcat(*blocks, last(W[NS * N:], ref[:, N], WQ))
+    gn = ca.Function("nlp_hess_l", [W, P, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    return {"x": W, "f": J, "g": ca.vec(g), "p": P, "gauss_newton": gn}
 
 
 def _compiled_library(solver, tag: str, required: bool) -> Path | None:
@@ -178,6 +198,7 @@ class NMPCController(Controller):
         s = self.s
         N = s.horizon
         nlp = _nlp(N, ctx.dt)
+        gauss_newton = nlp.pop("gauss_newton")
         ng = NX * N
         if s.solver == "ipopt":
             plugin = "ipopt"
@@ -197,10 +218,13 @@ class NMPCController(Controller):
             opts = {"max_iter": 1, "qpsol": s.qpsol, "print_header": False, "print_iteration": False,
                     "print_status": False, "print_time": False, "hessian_approximation": "exact",
                     "error_on_fail": False, "qpsol_options": qp_opts}
+            if s.hessian == "gauss-newton":
+                opts["hess_lag"] = gauss_newton
         solver = ca.nlpsol("nmpc", plugin, nlp, opts)
         self.compiled = False
         if s.compile != "never":
-            lib = _compiled_library(solver, f"{plugin}-{s.qpsol}-N{N}-dt{ctx.dt:g}", required=s.compile == "always")
+            hess = f"-{s.hessian}" if plugin == "sqpmethod" else ""
+            lib = _compiled_library(solver, f"{plugin}-{s.qpsol}{hess}-N{N}-dt{ctx.dt:g}", required=s.compile == "always")
             if lib is not None:
                 solver = ca.nlpsol("nmpc", plugin, str(lib), opts)
                 self.compiled = True
