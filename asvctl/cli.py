@@ -297,7 +297,7 @@ def identify(
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
 RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
-                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps")
+                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps", "fused_adam")
 
 
 @app.command()
@@ -319,10 +319,12 @@ def train(
     obs_noise: Optional[float] = typer.Option(None, help=H("Training measurement-noise std on all six state "
                                                            "components (default: the scenario's).")),
     batch_size: int = typer.Option(64, help=H("Minibatch size.")),
-    train_freq: int = typer.Option(1, help=H("Environment steps between two rounds of gradient steps.")),
+    train_freq: int = typer.Option(4, help=H("Environment steps between two rounds of gradient steps "
+                                             "(the paper's: 1).")),
     gradient_steps: int = typer.Option(1, help=H("Gradient steps per round (after every --train-freq steps).")),
+    fused_adam: bool = typer.Option(True, help=H("torch's fused Adam kernel (same algorithm, faster).")),
     eval_every: int = typer.Option(100, help=H("Evaluate (and checkpoint) every this many episodes.")),
-    threads: int = typer.Option(1, help=H("torch threads of the training process.")),
+    threads: int = typer.Option(2, help=H("torch threads of the training process.")),
     randomize: Optional[str] = typer.Option(None, help=H("Domain randomisation: a spec file (JSON: scale and set "
                                                          "ranges per parameter) or identified:K (K standard errors "
                                                          "of the --vessel file's identification).")),
@@ -354,7 +356,7 @@ def train(
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
              "eval_every": eval_every, "estimator": estimator.value,
              "reward_weights": _json_option("reward-weights", reward_weights), "train_freq": train_freq,
-             "gradient_steps": gradient_steps}
+             "gradient_steps": gradient_steps, "fused_adam": fused_adam}
     if resume is not None:
         import json as _json
         from dataclasses import replace
@@ -363,7 +365,7 @@ def train(
             raise _input_error("--resume continues the run in its own folder; drop --out and --force")
         check_run_folder(resume, resume=True, force=False)
         try:
-            cfg = TrainConfig.from_dict(_json.loads((resume / "config.json").read_text()))
+            cfg = TrainConfig.from_run(_json.loads((resume / "config.json").read_text()))
         except (ValueError, TypeError) as exc:
             raise _input_error(f"--resume {resume}: config.json is not a valid run config ({exc})") from None
         clash = [n for n in sorted(given) if asked[n] != getattr(cfg, n)]
@@ -387,6 +389,7 @@ def train(
     command = _command("train", episodes=episodes, algo=cfg.algo, reward=cfg.reward, scenario=cfg.scenario,
                        vessel=cfg.vessel, plant=cfg.plant, seed=cfg.seed, obs_noise=cfg.obs_noise,
                        batch_size=cfg.batch_size, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+                       no_fused_adam=not cfg.fused_adam,
                        eval_every=cfg.eval_every, threads=cfg.threads,
                        randomize=randomize, time_budget=time_budget, max_steps=max_steps,
                        estimator=None if cfg.estimator == "none" else cfg.estimator,

@@ -202,7 +202,7 @@ def expand(spec: SweepSpec) -> list[Run]:
         point = dict(zip(axes, combo))
         run_id = "_".join(f"{a}-{_value_id(a, v)}" for a, v in point.items())
         group = "_".join(f"{a}-{_value_id(a, v)}" for a, v in point.items() if a != "seed")
-        settings = {**spec.base, **point}
+        settings = {"threads": 1, **spec.base, **point}  # one run per core unless threads is set
         if "randomize" in settings:
             settings["randomize"] = _randomization(settings["randomize"], settings.get("vessel"))
         if "net" in settings and isinstance(settings["net"], list):
@@ -434,8 +434,8 @@ def _same_config(run_dir: Path, config: dict) -> None:
     """A run folder the sweep continues must hold the run the sweep asks for."""
     from .rl.train import TrainConfig
 
-    try:  # fields added to TrainConfig after the run was written take their defaults
-        have = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())).to_dict()
+    try:  # fields added to TrainConfig after the run was written take the values runs used then
+        have = TrainConfig.from_run(json.loads((run_dir / "config.json").read_text())).to_dict()
     except (OSError, ValueError, TypeError):
         return  # no readable config yet: train's own resume check decides
     diff = sorted(k for k in config if k not in _FREE_FIELDS and have.get(k) != config[k])

@@ -5,9 +5,10 @@
 ``policy_step_us``: median over repeats of one ``drl`` controller step
 (reference lookup, observation building, the network as compiled C, clipping);
 ``torchscript_forward_us``, ``numpy_mlp_us``, ``compiled_mlp_us``: the network
-alone, three ways. ``train_env_steps_per_s``: env steps per second of `asvctl train`
-(DDPG, one gradient step per env step, batch 64, 300-300 networks, `paper`
-scenario) measured after ``learning_starts``. Writes benchmarks/results/drl.json.
+alone, three ways. ``train_env_steps_per_s``: env steps per second of `asvctl train` with the
+default TrainConfig (DDPG, one gradient step per 4 env steps, two torch threads,
+fused Adam, batch 64, 300-300 networks, `paper` scenario) measured after
+``learning_starts``; ``benchmarks/train_speed.py`` compares settings. Writes benchmarks/results/drl.json.
 """
 
 from __future__ import annotations

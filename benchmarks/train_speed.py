@@ -3,8 +3,9 @@
     python benchmarks/train_speed.py [--settings 1x1 4x1] [--seeds 0 1 2] [--target 0.02]
                                      [--max-episodes 400] [--jobs 2]
 
-A setting ``FxG`` is ``train_freq=F, gradient_steps=G`` (G gradient steps after every F environment
-steps; ``1x1`` is the paper's and the setting before this benchmark existed). Every (setting, seed)
+A setting ``FxG[tT][f]`` is ``train_freq=F, gradient_steps=G`` (G gradient steps after every F
+environment steps), ``threads=T`` (default 1) and, with ``f``, ``fused_adam``; ``1x1`` (one thread, the
+loop-over-tensors Adam) is the paper's and the setting before this benchmark existed. Every (setting, seed)
 trains DDPG with the defaults otherwise (``paper`` scenario, full reward), evaluating every 10
 episodes (the training's own held-out evaluation, ``paper``), and stops at the first evaluation
 with mean error <= ``--target`` (or after ``--max-episodes``). Runs go ``--jobs`` at a time,
@@ -30,8 +31,13 @@ def run(setting: str, seed: int, target: float, max_episodes: int) -> dict:
 
     from asvctl.rl.train import TrainConfig, train
 
-    freq, steps = (int(x) for x in setting.split("x"))
-    cfg = TrainConfig(episodes=max_episodes, seed=seed, eval_every=10, train_freq=freq, gradient_steps=steps)
+    import re
+
+    m = re.fullmatch(r"(\d+)x(\d+)(?:t(\d+))?(f?)", setting)
+    if m is None:
+        raise SystemExit(f"setting {setting!r} is not FxG[tT][f], e.g. 1x1 or 4x1t2f")
+    cfg = TrainConfig(episodes=max_episodes, seed=seed, eval_every=10, train_freq=int(m[1]),
+                      gradient_steps=int(m[2]), threads=int(m[3] or 1), fused_adam=bool(m[4]))
     hit = {"row": None}
 
     def progress(row: dict) -> None:

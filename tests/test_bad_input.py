@@ -63,6 +63,8 @@ CASES = [
     (["train", "--eval-every", "0"], "--eval-every must be at least 1, got 0"),
     (["train", "--threads", "0"], "--threads must be at least 1, got 0"),
     (["train", "--batch-size", "0"], "--batch-size must be at least 1, got 0"),
+    (["train", "--train-freq", "0"], "--train-freq must be at least 1, got 0"),
+    (["train", "--gradient-steps", "-2"], "--gradient-steps must be at least 1, got -2"),
     (["train", "--seed", "-1"], "--seed must be at least 0, got -1"),
     (["train", "--obs-noise", "nan"], "--obs-noise must be a finite number, got nan"),
     (["train", "--obs-noise", "-0.1"], "--obs-noise must be >= 0, got -0.1"),

@@ -146,6 +146,9 @@ def test_train_refuses_an_existing_run_folder_and_contradicting_resume_flags(tmp
     res = runner.invoke(app, ["train", "--episodes", "1", "--resume", str(run), "--reward", "simple"])
     assert res.exit_code == 2 and "--reward simple contradicts the run being resumed (reward = paper)" in " ".join(
         res.output.split())
+    res = runner.invoke(app, ["train", "--episodes", "1", "--resume", str(run), "--train-freq", "1"])
+    assert res.exit_code == 2 and "--train-freq 1 contradicts the run being resumed (train_freq = 4)" in " ".join(
+        res.output.split())
     res = runner.invoke(app, ["train", "--episodes", "1", "--resume", str(run), "--seed", "0"])  # agrees: accepted
     assert res.exit_code == 0, res.output
     assert json.loads((run / "config.json").read_text())["episodes"] == 3  # the total
@@ -215,3 +218,23 @@ def test_a_stop_request_ends_training_between_steps_and_the_run_resumes(tmp_path
     res = train(TrainConfig(**{**cfg.__dict__, "episodes": 2}), run, resume=True)
     assert not res.interrupted and res.episodes == 4
     assert list(pd.read_parquet(run / "learning_curve.parquet")["episode"]) == [1, 2, 3, 4]
+
+
+def test_a_run_folder_from_before_the_speed_round_resumes_with_the_settings_it_was_trained_with(tmp_path):
+    """config.json without train_freq / gradient_steps / fused_adam: those runs used 1, 1 and the plain Adam,
+    so a resume keeps them (not today's defaults 4, 1, fused)."""
+    run = tmp_path / "old"
+    args = ["train", "--episodes", "2", "--eval-every", "2", "--train-freq", "1", "--no-fused-adam", "--threads",
+            "1", "--out", str(run)]
+    assert runner.invoke(app, args).exit_code == 0
+    cfg = json.loads((run / "config.json").read_text())
+    for key in ("train_freq", "gradient_steps", "fused_adam"):  # as an older asvctl wrote it
+        del cfg[key]
+    (run / "config.json").write_text(json.dumps(cfg))
+    res = runner.invoke(app, ["train", "--episodes", "1", "--resume", str(run), "--train-freq", "4"])
+    assert res.exit_code == 2 and "--train-freq 4 contradicts the run being resumed (train_freq = 1)" in " ".join(
+        res.output.split())
+    res = runner.invoke(app, ["train", "--episodes", "1", "--resume", str(run), "--threads", "1"])
+    assert res.exit_code == 0, res.output
+    cfg = json.loads((run / "config.json").read_text())
+    assert (cfg["train_freq"], cfg["gradient_steps"], cfg["fused_adam"], cfg["episodes"]) == (1, 1, False, 3)

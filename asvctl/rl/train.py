@@ -51,7 +51,12 @@ class TrainConfig:
     history, integral, lookahead : observation frames, error-integral feature, LOS lookahead [m]
     learning_rate, gamma, batch_size, buffer_size, learning_starts, tau : DDPG hyper-parameters
     train_freq, gradient_steps : ``gradient_steps`` gradient steps after every ``train_freq`` environment
-        steps (1 and 1: one per step, the paper's setting and SB3's default for DDPG)
+        steps. Default 4 and 1 (with two torch threads and the fused Adam: 3.3x the env steps per
+        second of 1 and 1, and a held-out 0.02 m in 0.78x the wall time, 3 seeds each,
+        ``benchmarks/train_speed.py``; docs/speed.md). 1 and 1 is the paper's setting (and every run
+        before the speed round)
+    fused_adam : torch's fused Adam kernel for actor and critic (same algorithm, one kernel per
+        parameter group instead of a loop over tensors: about 1.5 ms less per gradient step here)
     ou_theta, ou_sigma : Ornstein–Uhlenbeck exploration noise (the paper: 0.2, 0.15)
     net : hidden layers of actor and critic (the paper: 300-300)
     randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
@@ -63,7 +68,7 @@ class TrainConfig:
         training and in the held-out evaluations; :mod:`asvctl.estimators`)
     eval_every : evaluate every this many episodes
     eval_duration : seconds of each evaluation run
-    threads : torch threads
+    threads : torch threads (2: both cores of a small machine; a sweep gives each run 1 unless set)
     max_steps : stop after this many env steps whatever the episode count (None: no cap)
     """
 
@@ -84,14 +89,15 @@ class TrainConfig:
     buffer_size: int = 300_000
     learning_starts: int = 1000
     tau: float = 0.005
-    train_freq: int = 1
+    train_freq: int = 4
     gradient_steps: int = 1
+    fused_adam: bool = True
     ou_theta: float = 0.2
     ou_sigma: float = 0.15
     net: tuple[int, ...] = (300, 300)
     eval_every: int = 100
     eval_duration: float = 30.0
-    threads: int = 1
+    threads: int = 2
     max_steps: int | None = None
     randomize: dict | None = None
     time_budget: float | None = None
@@ -143,8 +149,9 @@ class TrainConfig:
         if self.estimator not in ESTIMATORS:
             raise InputError(f"unknown estimator '{self.estimator}'; use one of {', '.join(ESTIMATORS)}",
                              argument="estimator")
-        if not isinstance(self.integral, bool):
-            raise InputError(f"integral must be true or false, got {self.integral!r}")
+        for name in ("integral", "fused_adam"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -153,11 +160,22 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        """A config from settings; the fields ``d`` leaves out take their defaults."""
         names = {f.name for f in fields(cls)}
         d = {k: v for k, v in d.items() if k in names}
         if "net" in d:
             d["net"] = tuple(d["net"])
         return cls(**d)
+
+    @classmethod
+    def from_run(cls, d: dict[str, Any]) -> "TrainConfig":
+        """The config a run folder's ``config.json`` records; a field the file lacks (written before the
+        field existed) takes the value every run used then (:data:`BEFORE_FIELD`), not today's default."""
+        return cls.from_dict({**BEFORE_FIELD, **d})
+
+
+#: what runs used before these TrainConfig fields were added (the speed round made 4, 1, True the defaults)
+BEFORE_FIELD = {"train_freq": 1, "gradient_steps": 1, "fused_adam": False}
 
 
 def make_env(cfg: TrainConfig):
@@ -486,9 +504,12 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         if cfg.algo in ("ddpg", "td3"):  # SAC explores through its own stochastic policy
             kwargs["action_noise"] = OrnsteinUhlenbeckActionNoise(mean=np.zeros(4), sigma=cfg.ou_sigma * np.ones(4),
                                                                   theta=cfg.ou_theta, dt=1.0)
+        policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net)}
+        if cfg.fused_adam:
+            policy_kwargs["optimizer_kwargs"] = {"fused": True}
         model = algo("MlpPolicy", monitored, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
                      learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
-                     train_freq=(cfg.train_freq, "step"), gradient_steps=cfg.gradient_steps, policy_kwargs={"net_arch": list(cfg.net)},
+                     train_freq=(cfg.train_freq, "step"), gradient_steps=cfg.gradient_steps, policy_kwargs=policy_kwargs,
                      seed=cfg.seed, device="cpu", verbose=0, **kwargs)
         env.reset(seed=cfg.seed)
     model.set_logger(_sb3_logger(run_dir))
