@@ -27,16 +27,17 @@ DEFAULT_SUBSTEPS = 1
 
 
 def _loop_source(fn, strides_in: tuple[int, ...], strides_out: tuple[int, ...]) -> str:
-    """C of ``asv_batch(n, in_0, ..., out_0, ...)``: the CasADi function ``fn`` called once per vessel.
+    """C of ``asv_batch(n, p)``: the CasADi function ``fn`` called once per vessel.
 
-    Argument ``k`` of vessel ``i`` starts at ``in_k + strides_in[k] * i`` (stride 0: shared by all).
+    ``p`` is a table of addresses, the inputs then the outputs; argument ``k`` of vessel ``i`` starts
+    at ``p[k] + strides_in[k] * i`` (stride 0: shared by all). One table argument instead of one per
+    array: ctypes converts each argument of every call (about 0.15 us each).
     """
-    ins = ", ".join(f"const casadi_real* a{k}" for k in range(len(strides_in)))
-    outs = ", ".join(f"casadi_real* r{k}" for k in range(len(strides_out)))
-    set_in = " ".join(f"arg[{k}] = a{k} + {st} * i;" for k, st in enumerate(strides_in))
-    set_out = " ".join(f"res[{k}] = r{k} + {st} * i;" for k, st in enumerate(strides_out))
+    n_in = len(strides_in)
+    set_in = " ".join(f"arg[{k}] = (const casadi_real*)p[{k}] + {st} * i;" for k, st in enumerate(strides_in))
+    set_out = " ".join(f"res[{k}] = (casadi_real*)p[{n_in + k}] + {st} * i;" for k, st in enumerate(strides_out))
     return f"""
-int asv_batch(casadi_int n, {ins}, {outs}) {{
+int asv_batch(casadi_int n, void* const* p) {{
   const casadi_real* arg[{fn.sz_arg()}];
   casadi_real* res[{fn.sz_res()}];
   casadi_int iw[{fn.sz_iw() + 1}];
@@ -72,9 +73,17 @@ def _compile_loop(tag: str, key: str, fn, strides_in, strides_out):
     if lib is None:
         return None
     loop = ctypes.CDLL(str(lib)).asv_batch
-    loop.argtypes = [ctypes.c_longlong] + [ctypes.c_void_p] * (len(strides_in) + len(strides_out))  # raw addresses
+    loop.argtypes = [ctypes.c_longlong, ctypes.c_void_p]  # n and the address of the table of addresses
     loop.restype = ctypes.c_int
     return loop
+
+
+def _address_table(addresses: list[int]):
+    """A C array of the given addresses and its own address (the ``p`` of ``asv_batch``)."""
+    import ctypes
+
+    table = (ctypes.c_void_p * len(addresses))(*addresses)
+    return table, ctypes.addressof(table)
 
 
 class _BatchKernel:
@@ -94,7 +103,7 @@ class _BatchKernel:
             from .model import casadi_rk4_step
 
             step = casadi_rk4_step(None, dt, substeps=substeps, parametric=True)
-            cls._cache[key] = _compile_loop("asv-batch-step", f"kernel2|{dt!r}|{substeps}", step,
+            cls._cache[key] = _compile_loop("asv-batch-step", f"kernel3|{dt!r}|{substeps}", step,
                                             (6, 4, 3, 2, 0), (6,))
         return cls._cache[key]
 
@@ -129,7 +138,7 @@ class _DisturbedKernel:
     def get(cls, dt: float, substeps: int):
         key = (round(dt, 12), substeps)
         if key not in cls._cache:
-            cls._cache[key] = _compile_loop("asv-disturbed-step", f"disturbed1|{dt!r}|{substeps}",
+            cls._cache[key] = _compile_loop("asv-disturbed-step", f"disturbed2|{dt!r}|{substeps}",
                                             cls._function(dt, substeps), (6, 4, 3, 6, 1, 4, 1, 0, 0),
                                             (6, 3, 2, 6, 1))
         return cls._cache[key]
@@ -290,6 +299,17 @@ class Simulator:
                                                           env.current.direction], axis=1))
         self._directions_ptr = _ptr(self._directions)
         self._buffers = b
+        xw = "xw_rows" if self.n > 1 else "xw"  # (4, n) drawn, (n, 4) per vessel; the same memory for n = 1
+        b.tables = []  # per live set: the kernel's addresses reading it and writing the other
+        for live in (0, 1):
+            src, dst = b.set_ptrs[live], b.set_ptrs[1 - live]
+            if self._calm:
+                addresses = [src["q"], b.ptr["f"], self._zeros3_ptr, self._zeros2_ptr, self._theta_ptr, dst["q"]]
+            else:
+                addresses = [src["q"], b.ptr["f"], self._directions_ptr, src["wave"], src["speed"], b.ptr[xw],
+                             b.ptr["xc"], self._theta_ptr, self._scenario_ptr, dst["q"], b.ptr["tau"], b.ptr["body"],
+                             dst["wave"], dst["speed"]]
+            b.tables.append(_address_table(addresses))
 
     def measure(self) -> np.ndarray:
         """The state the controllers see, (n, 6): the state ``measurement_delay`` steps ago plus the scenario's noise."""
@@ -339,22 +359,15 @@ class Simulator:
     def _step_compiled(self, f) -> None:
         b, fm = self._buffers, self.params.f_max
         np.minimum(np.maximum(f, -fm), fm, out=b.fixed["f"])  # saturate's values, into the kernel's buffer
-        src, dst = b.set_ptrs[b.live], b.set_ptrs[1 - b.live]
-        if self._calm:
-            self._kernel(self.n, src["q"], b.ptr["f"], self._zeros3_ptr, self._zeros2_ptr, self._theta_ptr, dst["q"])
-        else:  # disturbances and their processes inside the kernel; the draws from the processes' own streams
+        if not self._calm:  # disturbances and their processes run in the kernel; the draws from their own streams
             env = self.env
-            xw = "xw"
             if env.waves.enabled:
                 env.waves.draw(out=b.fixed["xw"])
-                if self.n > 1:  # (4, n) drawn, (n, 4) per vessel
+                if self.n > 1:
                     np.copyto(b.fixed["xw_rows"], b.fixed["xw"].T)
-                    xw = "xw_rows"
             if env.current.enabled:
                 env.current.draw(out=b.fixed["xc"])
-            self._kernel(self.n, src["q"], b.ptr["f"], self._directions_ptr, src["wave"], src["speed"],
-                         b.ptr[xw], b.ptr["xc"], self._theta_ptr, self._scenario_ptr,
-                         dst["q"], b.ptr["tau"], b.ptr["body"], dst["wave"], dst["speed"])
+        self._kernel(self.n, b.tables[b.live][1])
         b.live = 1 - b.live
         new = b.sets[b.live]
         self._q = new["q"]

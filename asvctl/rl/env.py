@@ -140,7 +140,9 @@ class TrackingEnv(gym.Env):
         # so a resumed run starts with the episode an uninterrupted run would have had next
         self.rng_state_at_reset = rng.bit_generator.state
         self.traj = self._pick_trajectory()
-        qd = self.traj(0.0)
+        # the episode's reference in one vectorised call (one step then reads a row)
+        self._ref = self.traj(np.arange(self.episode_steps + 1) * DT)
+        qd = self._ref[0]
         r0, a0 = 0.2 * rng.uniform(), rng.uniform(-math.pi, math.pi)
         q0 = np.array([qd[0] + r0 * math.cos(a0), qd[1] + r0 * math.sin(a0),
                        qd[2] + rng.uniform(-math.pi / 4, math.pi / 4), 0.0, 0.0, 0.0])
@@ -160,7 +162,7 @@ class TrackingEnv(gym.Env):
         f = a * self.params.f_max
         self._sim.step(f)
         self._k += 1
-        qd = self.traj(self._k * DT)
+        qd = self._ref[self._k] if self._k < len(self._ref) else self.traj(self._k * DT)
         q = self._sim.state[0]
         self._path.append((q[0], q[1]))
         r, out, terms = reward(q, qd, f, self._f_prev, self.reward_cfg)
