@@ -217,6 +217,8 @@ class Simulator:
     -----
     States are ``(n, 6)`` arrays ``[x, y, psi, u, v, r]``, thrusts ``(n, 4)``. All three
     backends run the same RK4 step (:func:`asvctl.model.rk4`) and agree to rounding (tested).
+    ``tau_env`` and ``current_body`` (the last step's wind + wave force and body-frame current, for
+    the log) are arrays the next step overwrites under the compiled backend: copy them to keep them.
     """
 
     def __init__(self, params: VesselParams | None = None, scenario: Scenario | None = None, n: int = 1,
