@@ -396,9 +396,7 @@ class MeasurementNoise:
         if not self.enabled:
             return q.copy()
         out = q + self.std * self._rng.standard_normal(q.shape)
-        psi = out[2]
-        np.remainder(psi + np.pi, 2 * np.pi, out=psi)  # wrap_angle's arithmetic, in place
-        psi -= np.pi
+        out[2] = wrap_angle(out[2])
         return out
 
 

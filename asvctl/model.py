@@ -334,14 +334,15 @@ def actuate(f, p: VesselParams):
     return f
 
 
-def saturate(f, f_max: float):
+def saturate(f, f_max: float, out: np.ndarray | None = None):
     """Clip every thrust to ``[-f_max, f_max]`` (the actuator limit the simulator applies).
 
-    A float stays a float (the single-vessel hot loop); anything else becomes an array.
+    A float stays a float (the single-vessel hot loop); anything else becomes an array, written into
+    ``out`` when given (broadcast to its shape).
     """
-    if isinstance(f, float):
+    if isinstance(f, float) and out is None:
         return f_max if f > f_max else -f_max if f < -f_max else f
-    return np.minimum(np.maximum(f, -f_max), f_max)  # np.clip's values, without its ~2 us of Python wrapper
+    return np.minimum(np.maximum(f, -f_max), f_max, out=out)  # np.clip's values, without its ~2 us of Python wrapper
 
 
 # ---------------------------------------------------------------------------

@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from .disturbances import SCENARIOS, Environment, Scenario
-from .model import VesselParams, actuate, casadi_params_vector, rk4, saturate, thrust_to_tau, to_body
+from .model import (CASADI_PARAM_NAMES, VesselParams, actuate, casadi_params_vector, rk4, saturate, thrust_to_tau,
+                    to_body)
 
 DT = 0.1
 DEFAULT_SUBSTEPS = 1
@@ -115,6 +116,8 @@ _SCENARIO_INPUTS = ("wind_on", "wind_speed", "force_std", "moment_std", "drift_m
 
 
 def _scenario_vector(sc: Scenario) -> np.ndarray:
+    # wind_on is not wind_speed > 0 restated for nothing: with no wind the formula still gives the
+    # air drag of the vessel's own motion, which the NumPy path leaves out (the process is off)
     w, c = sc.waves, sc.current
     return np.array([float(sc.wind.speed > 0), sc.wind.speed, w.force_std, w.moment_std, w.drift_max,
                      w.moment_drift_max, w.drift_intensity, w.moment_drift_intensity, w.w0, w.damping,
@@ -153,7 +156,7 @@ class _DisturbedKernel:
 
         q, f, dirs, wave = ca.SX.sym("q", 6), ca.SX.sym("f", 4), ca.SX.sym("dirs", 3), ca.SX.sym("wave", 6)
         speed, xw, xc = ca.SX.sym("current_speed"), ca.SX.sym("xi_waves", 4), ca.SX.sym("xi_current")
-        theta = ca.SX.sym("vessel", len(casadi_params_vector(VesselParams())))
+        theta = ca.SX.sym("vessel", len(CASADI_PARAM_NAMES))
         sc = ca.SX.sym("scenario", len(_SCENARIO_INPUTS))
         k = SimpleNamespace(**{name: sc[i] for i, name in enumerate(_SCENARIO_INPUTS)})
         psi, u, v = q[2], q[3], q[4]
@@ -188,6 +191,7 @@ class _Buffers:
         self.ptr = {k: _ptr(a) for k, a in self.fixed.items()}
         self.set_ptrs = [{k: _ptr(a) for k, a in st.items()} for st in self.sets]
         self.live = 0
+        self.tables: list = []  # per live set: the kernel's (table, address) reading it and writing the other
 
 
 BACKENDS = ("auto", "float", "numpy", "compiled")
@@ -291,24 +295,23 @@ class Simulator:
     def _reset_buffers(self) -> None:
         """The compiled step's buffers, holding this run's start (the processes' states live in them)."""
         env, b = self.env, _Buffers(self.n)
-        live = b.sets[0]
-        live["q"][:] = self._q
-        live["wave"][:], live["speed"][:] = env.waves.state, env.current.speed
-        self._q, env.waves.state, env.current.speed = live["q"], live["wave"], live["speed"]
+        start = b.sets[0]
+        start["q"][:] = self._q
+        start["wave"][:], start["speed"][:] = env.waves.state, env.current.speed
+        self._q, env.waves.state, env.current.speed = start["q"], start["wave"], start["speed"]
         self.tau_env, self.current_body = b.fixed["tau"], b.fixed["body"]
         # per vessel, for the disturbed kernel: the directions drawn for this run
         self._directions = np.ascontiguousarray(np.stack([env.wind.direction, env.waves.direction,
                                                           env.current.direction], axis=1))
-        self._directions_ptr = _ptr(self._directions)
+        directions = _ptr(self._directions)
         self._buffers = b
         xw = "xw_rows" if self.n > 1 else "xw"  # (4, n) drawn, (n, 4) per vessel; the same memory for n = 1
-        b.tables = []  # per live set: the kernel's addresses reading it and writing the other
         for live in (0, 1):
             src, dst = b.set_ptrs[live], b.set_ptrs[1 - live]
             if self._calm:
                 addresses = [src["q"], b.ptr["f"], self._zeros3_ptr, self._zeros2_ptr, self._theta_ptr, dst["q"]]
             else:
-                addresses = [src["q"], b.ptr["f"], self._directions_ptr, src["wave"], src["speed"], b.ptr[xw],
+                addresses = [src["q"], b.ptr["f"], directions, src["wave"], src["speed"], b.ptr[xw],
                              b.ptr["xc"], self._theta_ptr, self._scenario_ptr, dst["q"], b.ptr["tau"], b.ptr["body"],
                              dst["wave"], dst["speed"]]
             b.tables.append(_address_table(addresses))
@@ -360,7 +363,7 @@ class Simulator:
 
     def _step_compiled(self, f) -> None:
         b, fm = self._buffers, self.params.f_max
-        np.minimum(np.maximum(f, -fm), fm, out=b.fixed["f"])  # saturate's values, into the kernel's buffer
+        saturate(f, fm, out=b.fixed["f"])  # into the kernel's buffer
         if not self._calm:  # disturbances and their processes run in the kernel; the draws from their own streams
             env = self.env
             if env.waves.enabled:

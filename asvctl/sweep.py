@@ -384,6 +384,7 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
     run_dir = Path(run_dir)
     cfg = TrainConfig.from_dict(config)
     stop_file = run_dir.parent.parent / STOP_FILE
+    stop = _asked_to_stop(stop_file)
     started = time.time()
     if stop_file.exists():  # queued when the driver was stopped
         return {"state": "interrupted"}
@@ -408,9 +409,9 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
         else:
             if state == "resume":
                 res = train(replace(cfg, episodes=cfg.episodes - done), run_dir, resume=True, command=command,
-                            stop=stop_file.exists)
+                            stop=stop)
             else:
-                res = train(cfg, run_dir, force=True, command=command, stop=stop_file.exists)
+                res = train(cfg, run_dir, force=True, command=command, stop=stop)
             if res.interrupted:
                 return {"state": "interrupted"}
             record = {"state": "done", "episodes": res.episodes, "steps": res.steps, "wall_s": res.wall_s,
@@ -424,6 +425,21 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
     record.update(host=socket.gethostname(), pid=os.getpid(), finished_at=time.time())
     _mark(run_dir, record)
     return record
+
+
+def _asked_to_stop(stop_file: Path, every_s: float = 0.5) -> Callable[[], bool]:
+    """``train(stop=...)`` for a sweep run: whether the driver wrote its stop file, looked up at most every
+    ``every_s`` seconds (the check runs before every step; on a cluster the folder may be a network share)."""
+    last = [-math.inf]
+
+    def asked() -> bool:
+        now = time.monotonic()
+        if now - last[0] < every_s:
+            return False
+        last[0] = now
+        return stop_file.exists()
+
+    return asked
 
 
 #: TrainConfig fields that may differ between a run folder and its sweep entry (budgets and threads)

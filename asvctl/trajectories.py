@@ -52,8 +52,9 @@ class Trajectory:
         return 60.0
 
     def path(self, t):
-        """Inertial position, velocity and acceleration, each a pair of arrays (floats for a float ``t``
-        when :attr:`scalar_ops`)."""
+        """Inertial position, velocity and acceleration, each a pair; floats for a float ``t`` when
+        :attr:`scalar_ops`, else arrays or, where a family's term does not depend on ``t``, scalars
+        (broadcast them to ``t``'s shape, as :meth:`__call__` does)."""
         if self.scalar_ops and isinstance(t, (float, int)):
             px, py, dx, dy, ddx, ddy = self.local_path(float(t), math)
         else:

@@ -5,7 +5,8 @@
 ``policy_step_us``: median over repeats of one ``drl`` controller step
 (reference lookup, observation building, the network as compiled C, clipping);
 ``torchscript_forward_us``, ``numpy_mlp_us``, ``compiled_mlp_us``: the network
-alone, three ways. ``train_env_steps_per_s``: env steps per second of `asvctl train` with the
+alone, three ways. ``gradient_step_ms_*``: one DDPG gradient step timed with ``model.train``,
+one thread and the loop-over-tensors Adam vs two threads and the fused Adam. ``train_env_steps_per_s``: env steps per second of `asvctl train` with the
 default TrainConfig (DDPG, one gradient step per 4 env steps, two torch threads,
 fused Adam, batch 64, 300-300 networks, `paper` scenario) measured after
 ``learning_starts``; ``benchmarks/train_speed.py`` compares settings. Writes benchmarks/results/drl.json.
@@ -70,6 +71,21 @@ def forward_us(policy: Path, reps: int = 7, inner: int = 3000) -> dict[str, floa
                                     if compiled is not None else float("nan"))}
 
 
+def gradient_step_ms(threads: int, fused: bool, steps: int = 200) -> float:
+    """One DDPG gradient step (batch 64, 300-300 networks) timed directly with ``model.train``."""
+    import torch
+    from stable_baselines3 import DDPG
+
+    torch.set_num_threads(threads)
+    kwargs = {"net_arch": [300, 300], **({"optimizer_kwargs": {"fused": True}} if fused else {})}
+    model = DDPG("MlpPolicy", TrackingEnv(), batch_size=64, learning_starts=0, policy_kwargs=kwargs, device="cpu",
+                 seed=0)
+    model.learn(300)  # fills the buffer (and warms up)
+    tic = time.perf_counter()
+    model.train(gradient_steps=steps, batch_size=64)
+    return (time.perf_counter() - tic) / steps * 1e3
+
+
 def env_step_us(reps: int = 5, inner: int = 1000) -> float:
     env = TrackingEnv()
     env.reset(seed=0)
@@ -95,12 +111,14 @@ def main() -> None:
         step_us = policy_step_us(policy)
         network = forward_us(policy)
         env_us = env_step_us()  # before training: torch's threads stay busy for a while after it
+        grads = {"gradient_step_ms_1_thread": gradient_step_ms(1, False),
+                 "gradient_step_ms_2_threads_fused": gradient_step_ms(2, True)}
         cfg = TrainConfig(episodes=10 ** 6, max_steps=args.train_steps, learning_starts=1000, eval_every=10 ** 6)
         tic = time.time()
         res = train(cfg, Path(tmp) / "t")
         wall = time.time() - tic
     # steps after learning_starts over the time they took (the first 1000 random steps are cheap)
-    out = {"policy_step_us": step_us, **network, "env_step_us": env_us,
+    out = {"policy_step_us": step_us, **network, "env_step_us": env_us, **grads,
            "train_env_steps_per_s": (res.steps - 1000) / max(res.wall_s - 1000 * env_us * 1e-6, 1e-9),
            "train_wall_s": wall, "train_steps": res.steps}
     emit("drl", out)

@@ -190,7 +190,7 @@ SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "8", "--eval-every",
 
 def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
     out = tmp_path / "sw"
-    # Ctrl-C first: the driver cancels its runs, which checkpoint, and says how to continue
+    # Ctrl-C first: the driver asks its runs to stop, which checkpoint, and says how to continue
     proc = subprocess.Popen([sys.executable, "-m", "asvctl", *SWEEP3, "--out", str(out)], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 240
@@ -283,3 +283,16 @@ def test_a_rerun_may_grow_the_grid_but_not_change_its_runs(tmp_path):
     fewer_but_changed = record(SweepSpec({"episodes": 5}, {"seed": [0], "reward": ["simple"]}))
     with pytest.raises(InputError, match="holds a different sweep"):
         _prepare_folder(out, fewer_but_changed, force=False)
+
+
+def test_a_sweep_run_looks_for_the_stop_file_at_most_twice_a_second(tmp_path):
+    """The stop check runs before every training step; the file is looked up only every 0.5 s."""
+    from asvctl.sweep import STOP_FILE, _asked_to_stop
+
+    stop_file = tmp_path / STOP_FILE
+    asked = _asked_to_stop(stop_file)
+    assert asked() is False  # looked up: no file
+    stop_file.touch()
+    assert asked() is False  # within 0.5 s of the last look: not looked up again
+    time.sleep(0.6)
+    assert asked() is True

@@ -50,3 +50,5 @@ def test_one_time_with_math_equals_the_array_evaluation(traj):
     one = np.array([traj(float(ti)) for ti in t])
     np.testing.assert_allclose(one, whole, rtol=0, atol=1e-12)
     assert traj(np.float64(3.0)).shape == (6,) and traj(np.asarray(3.0)).shape == (6,)
+    (x, _), _, _ = traj.path(3.0)
+    assert type(x) is float  # the math path was taken (NumPy would give a 0-d array or np.float64)

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..disturbances import Scenario, load_scenario
-from ..model import VesselParams, load_vessel
+from ..model import VesselParams, load_vessel, saturate
 from ..sim import DT, Simulator
 from ..trajectories import Trajectory, make_trajectory, random_sinusoid
 from ..observation import ObsConfig, ObservationBuilder
@@ -158,7 +158,7 @@ class TrackingEnv(gym.Env):
         return self._obs.reset(seen, qd), {}
 
     def step(self, action):
-        a = np.minimum(np.maximum(np.asarray(action, dtype=float), -1.0), 1.0)  # np.clip without its wrapper
+        a = saturate(np.asarray(action, dtype=float), 1.0)
         f = a * self.params.f_max
         self._sim.step(f)
         self._k += 1

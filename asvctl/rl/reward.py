@@ -91,7 +91,7 @@ def r_yaw_rate(r: float, r_d: float, c: RewardConfig) -> float:
 
 def r_action(f, f_prev, c: RewardConfig) -> float:
     total = 0.0
-    for a, b in zip(f, f_prev):  # a plain loop: about 3x a generator's speed on four numbers
+    for a, b in zip(f, f_prev):  # a plain loop: about 1.5x a generator's speed on four numbers
         total += abs(a - b)
     return math.exp(-c.k4 * total) - 1.0
 
