@@ -216,7 +216,7 @@ def track(
     horizon: Optional[int] = typer.Option(None, help=H("NMPC horizon in control steps (default: 40, i.e. 4 s).")),
     solver: Optional[Solver] = typer.Option(None, help=H("NMPC solver (default: sqp-rti).")),
     policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for --controller drl, or a shipped one "
-                                                       "by name: default, simple, robust (default: default).")),
+                                                       "by name: default, paper, simple, robust (default: default).")),
     field_log: bool = typer.Option(False, "--field-log", help=H("Write the log as a boat would: measured states "
                                                                 "only, no disturbance columns.")),
     estimator: EstimatorName = typer.Option(EstimatorName.none, help=H(EST_HELP)),
@@ -297,7 +297,7 @@ def identify(
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
 RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
-                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps", "fused_adam")
+                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps", "fused_adam", "select")
 
 
 @app.command()
@@ -337,6 +337,9 @@ def train(
                                                                        "evaluation: none | ekf.")),
     reward_weights: Optional[str] = typer.Option(None, help=H("Reward constants to override, as JSON: "
                                                               "'{\"k4\": 0.33, \"l4\": 1.0}' (mu, k1-k5, l1-l5).")),
+    select: str = typer.Option("error", help=H("Which evaluated policy becomes policy.pt: error (the lowest "
+                                               "held-out mean error) or vs:CONTROLLER, e.g. vs:nmpc (the one "
+                                               "that beats it on both error and E_ave by the widest margin).")),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("Run folder (default: runs/<reward>-seed<seed>, "
                                                                    "runs/<algo>-<reward>-seed<seed> for td3/sac).")),
     resume: Optional[Path] = typer.Option(None, help=H("Continue the run in this folder for --episodes more "
@@ -356,7 +359,7 @@ def train(
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
              "eval_every": eval_every, "estimator": estimator.value,
              "reward_weights": _json_option("reward-weights", reward_weights), "train_freq": train_freq,
-             "gradient_steps": gradient_steps, "fused_adam": fused_adam}
+             "gradient_steps": gradient_steps, "fused_adam": fused_adam, "select": select}
     if resume is not None:
         import json as _json
         from dataclasses import replace
@@ -394,6 +397,7 @@ def train(
                        randomize=randomize, time_budget=time_budget, max_steps=max_steps,
                        estimator=None if cfg.estimator == "none" else cfg.estimator,
                        reward_weights=f"'{reward_weights}'" if reward_weights else None,
+                       select=None if cfg.select == "error" else cfg.select,
                        out=None if resume else run_dir, resume=resume)
     with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),
                   TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console) as bar:
@@ -413,7 +417,8 @@ def train(
     state = ("interrupted, checkpoint saved" if res.interrupted
              else f"time budget of {time_budget:g} min reached" if res.time_budget_hit else "done")
     console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; "
-                  f"best eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}", markup=False)
+                  f"chosen policy's eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}",
+                  markup=False)
     if res.interrupted:
         console.print(f"continue with: asvctl train --resume {res.run_dir} --episodes N", markup=False)
 
@@ -434,7 +439,7 @@ def compare(
                                           "controllers.")),
     seed: int = typer.Option(0, help=H("Base seed of the repeats.")),
     policy: Optional[list[Path]] = typer.Option(None, help=H("TorchScript policy for drl, or a shipped one by "
-                                                             "name: default, simple, robust (default: default). "
+                                                             "name: default, paper, simple, robust (default: default). "
                                                              "Several, run folders or a sweep folder: one drl "
                                                              "controller each, pooled as training seeds.")),
     plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated (true) vessel "
@@ -699,7 +704,7 @@ def _json_value(text: str):
 @_one_line_errors
 def export(
     policy: Path = typer.Argument(..., help=H("A TorchScript policy written by `asvctl train` (or a shipped name: "
-                                              "default, simple, robust).")),
+                                              "default, paper, simple, robust).")),
     onnx: bool = typer.Option(False, "--onnx", help=H("Write an ONNX model (needs the onnx extra).")),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("File to write (default: the policy's name "
                                                                    "with .onnx).")),
@@ -803,6 +808,22 @@ def run(argv: list[str] | None = None) -> int:
     from .interrupts import install
 
     install()  # Ctrl-C reaches the command even while CasADi runs (asvctl.interrupts)
+    import warnings
+
+    from .errors import AsvctlWarning
+
+    shown, seen = warnings.showwarning, set()
+
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, AsvctlWarning):
+            if str(message) in seen:  # once per command, however many runs raise it
+                return
+            seen.add(str(message))
+            err_console.print(f"warning: {message}", style="yellow", markup=False, highlight=False, soft_wrap=True)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = one_line
     try:
         rv = app(args=argv, prog_name="asvctl", standalone_mode=False)
     except typer.Exit as exc:
@@ -814,6 +835,8 @@ def run(argv: list[str] | None = None) -> int:
         hint = f" (see {ctx.command_path} --help)" if ctx is not None else " (see asvctl --help)"
         _error(exc.format_message() + hint)
         return exc.exit_code
+    finally:
+        warnings.showwarning = shown
     return rv if isinstance(rv, int) else 0
 
 

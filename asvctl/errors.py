@@ -36,6 +36,10 @@ class InputError(AsvctlError, ValueError):
         return text
 
 
+class AsvctlWarning(UserWarning):
+    """Something the user should know that does not stop the run; the CLI prints it as one line."""
+
+
 class LogFormatError(InputError):
     """A Parquet log that is missing columns, has bad values or bad time stamps."""
 

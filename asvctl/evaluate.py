@@ -126,6 +126,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     from .estimators import make_estimator
 
     est = make_estimator(estimator)
+    _check_trained_estimator(controller, est.name)
     sim = Simulator(plant, scenario, n=1, dt=dt)
     sim.reset(q0, seed)
     controller.reset(ControlContext(model, trajectory, dt, seed))
@@ -164,6 +165,22 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
                      trajectory=trajectory.to_dict(), scenario=scenario.to_dict(), seed=int(seed),
                      plant=plant.to_dict(), vessel=model.to_dict(), duration=duration, dt=dt, estimator=est.name)
     return Log(pd.DataFrame(cols), meta)
+
+
+def _check_trained_estimator(controller, estimator: str) -> None:
+    """Warn when a policy runs behind another estimator than it was trained behind (a drift it never saw)."""
+    trained = (getattr(controller, "meta", None) or {}).get("estimator")
+    if trained is not None and trained != estimator:
+        import warnings
+
+        from .errors import AsvctlWarning
+
+        def seen(name: str) -> str:
+            return "the raw measurements" if name == "none" else f"the {name} estimate"
+
+        path = getattr(controller, "path", "the policy")
+        warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; "
+                      f"pass --estimator {trained} to run it as trained", AsvctlWarning, stacklevel=3)
 
 
 @dataclass

@@ -345,6 +345,15 @@ def saturate(f, f_max: float, out: np.ndarray | None = None):
     return np.minimum(np.maximum(f, -f_max), f_max, out=out)  # np.clip's values, without its ~2 us of Python wrapper
 
 
+def smooth_action(a, a_prev, alpha: float):
+    """First-order filter on a command: ``alpha a_prev + (1 - alpha) a`` (``alpha`` in [0, 1)).
+
+    At 10 Hz, ``alpha`` 0.5 keeps 1/3 of a step-to-step alternation (the Nyquist frequency) and
+    passes slow changes with a time constant of ``-dt / ln(alpha)`` (0.14 s).
+    """
+    return alpha * a_prev + (1.0 - alpha) * a
+
+
 # ---------------------------------------------------------------------------
 # Vessel file
 # ---------------------------------------------------------------------------

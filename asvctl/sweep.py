@@ -401,10 +401,15 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
             curve = run_dir / "learning_curve.parquet"
             import pandas as pd
 
+            from .policyfile import load_policy
+
             evals = pd.read_parquet(curve)["eval_mean_error"].dropna() if curve.is_file() else []
+            # the held-out error of the policy the run chose (its selection need not be the lowest error)
+            chosen = load_policy(run_dir / "policy.pt")[1].get("eval_mean_error")
             record = {"state": "done", "episodes": done, "steps": counters.get("steps"),
                       "wall_s": counters.get("wall_s"), "session_wall_s": 0.0,
-                      "best_eval_error": float(min(evals)) if len(evals) else None, "resumed_from_episode": done,
+                      "best_eval_error": chosen if chosen is not None else float(min(evals)) if len(evals) else None,
+                      "resumed_from_episode": done,
                       "adopted": True}
         else:
             if state == "resume":

@@ -1,4 +1,4 @@
-"""The shipped robust policy's targets (issue: sim-to-real), measured beside the default policy and the NMPC.
+"""The shipped robust policy's targets (issue: sim-to-real), measured beside the paper policy and the NMPC.
 
     python benchmarks/robust_policy.py [POLICY ...]
 
@@ -47,7 +47,7 @@ def main() -> None:
     nominal = VesselParams()
     river = read_vessel_file(ROOT / "examples" / "plants" / "river.json")[0]
     plants = {"nominal": nominal, "lag 0.4 s": replace(nominal, thrust_lag=0.4), "river": river}
-    policies = sys.argv[1:] or ["default", str(ROOT / "asvctl" / "data" / "robust-policy.pt")]
+    policies = sys.argv[1:] or ["paper", str(ROOT / "asvctl" / "data" / "robust-policy.pt")]
     out = {}
     for pol in policies:
         out[pol] = {name: mean_error("drl", p, nominal, policy=pol) for name, p in plants.items()}

@@ -36,7 +36,7 @@ def test_default_policy_meets_the_papers_error_on_unseen_seeds(tmp_path):
 
 
 def test_the_robust_policy_is_shipped_by_name_and_holds_up_under_lag(tmp_path):
-    """The issue's targets, against the default policy measured here on the same repeats."""
+    """The issue's targets, against the paper policy (the default before the energy round) on the same repeats."""
     from dataclasses import replace
 
     from asvctl.evaluate import metrics, repeat_seed, run_tracking
@@ -48,8 +48,8 @@ def test_the_robust_policy_is_shipped_by_name_and_holds_up_under_lag(tmp_path):
     assert robust.meta["randomize"]["set"]["thrust_lag"] == [0.0, 0.45]
     record = json.loads((DATA / "robust-policy.json").read_text())
     assert "--randomize examples/randomize.json" in record["command"]
-    default = json.loads((DATA / "default-policy.json").read_text())
-    assert f"--max-steps {default['steps_trained']}" in record["command"]  # the default policy's step budget
+    paper = json.loads((DATA / "paper-policy.json").read_text())
+    assert f"--max-steps {paper['steps_trained']}" in record["command"]  # the paper policy's step budget
 
     def error(policy, plant):
         return sum(metrics(run_tracking(make_controller("drl", policy=policy), make_trajectory("sinusoid"),
@@ -58,5 +58,5 @@ def test_the_robust_policy_is_shipped_by_name_and_holds_up_under_lag(tmp_path):
 
     lag = replace(VesselParams(), thrust_lag=0.4)
     assert error("robust", lag) <= 0.025
-    assert error("robust", lag) <= 0.7 * error("default", lag)
-    assert error("robust", VesselParams()) <= 1.2 * error("default", VesselParams())
+    assert error("robust", lag) <= 0.7 * error("paper", lag)
+    assert error("robust", VesselParams()) <= 1.2 * error("paper", VesselParams())

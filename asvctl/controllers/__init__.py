@@ -69,15 +69,21 @@ def _nmpc(offset_free: bool):
 
 @dataclass(frozen=True)
 class PolicySettings:
-    """Settings of the ``drl`` controller: the TorchScript policy file (None: the shipped default)."""
+    """Settings of the ``drl`` controller.
+
+    policy : the TorchScript policy file (None: the shipped default)
+    action_filter : weight of the previous command in a first-order filter on the network's thrusts,
+        in [0, 1) (``drl:action_filter=0.3``); None: the filter the policy was trained with (none so far)
+    """
 
     policy: str | None = None
+    action_filter: float | None = None
 
 
 def _drl(settings: PolicySettings):
     from .policy import PolicyController
 
-    return PolicyController(settings.policy)
+    return PolicyController(settings.policy, action_filter=settings.action_filter)
 
 
 def _register_builtins() -> None:

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PolicyError
-from ..model import saturate
+from ..model import saturate, smooth_action
 from .base import ControlContext, Controller
 
 DEFAULT_POLICY = "default-policy.pt"
 #: shipped policies by name (``--policy robust``): asvctl/data/<name>-policy.pt
-SHIPPED = ("default", "simple", "robust")
+SHIPPED = ("default", "paper", "simple", "robust")
 
 
 def default_policy_path() -> Path:
@@ -42,6 +42,10 @@ class ObservationController(Controller):
     the previous action back; shared by the ``drl`` controller and the
     evaluation of a policy during training.
     """
+
+    #: weight of the previous command in the first-order filter on the network's output
+    #: (:func:`asvctl.model.smooth_action`); 0 passes the network's thrusts through
+    action_filter: float = 0.0
 
     def _start(self, ctx: ControlContext, cfg, f_max: float) -> None:
         from ..observation import ObservationBuilder
@@ -76,14 +80,20 @@ class ObservationController(Controller):
         else:
             obs = self._obs(q, qd, self._a_prev)
         f = self._forward(obs)
-        self._a_prev = saturate(f, self._f_max) / self._f_max
+        a = saturate(f, self._f_max) / self._f_max
+        if self.action_filter:  # the filtered command is what the thrusters get and what the next step sees
+            a = smooth_action(a, self._a_prev, self.action_filter)
+            f = a * self._f_max
+        self._a_prev = a
         return f
 
 
 class PolicyController(ObservationController):
     name = "drl"
 
-    def __init__(self, policy: str | Path | None = None):
+    def __init__(self, policy: str | Path | None = None, action_filter: float | None = None):
+        """``action_filter`` None: the filter the policy was trained with (its metadata; 0 for older files)."""
+        from .. import checks
         from ..policyfile import load_policy
 
         if policy is not None and str(policy) in SHIPPED and not Path(policy).exists():
@@ -92,6 +102,9 @@ class PolicyController(ObservationController):
         if policy is None and not self.path.is_file():
             raise PolicyError(f"no default policy is shipped at {self.path}; pass policy=FILE")
         self.module, self.meta = load_policy(self.path)
+        if action_filter is None:
+            action_filter = self.meta.get("action_filter", 0.0)
+        self.action_filter = float(checks.number("drl setting action_filter", action_filter, low=0.0, high=1.0, high_open=True))
 
     def reset(self, ctx: ControlContext) -> None:
         import torch
@@ -127,8 +140,9 @@ class PolicyController(ObservationController):
             return self.module(self._torch.from_numpy(obs)).numpy().astype(float)
 
     def settings(self) -> dict:
-        return {"policy": str(self.path), "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario",
-                                                                                     "episodes", "obs_noise")}}
+        return {"policy": str(self.path), "action_filter": self.action_filter,
+                "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes", "obs_noise",
+                                                          "estimator", "action_filter")}}
 
 
 def _layers(module, n_obs: int):

@@ -10,7 +10,7 @@ A run folder holds::
     monitor.csv            SB3's Monitor: reward, length and time of every episode
     logs/part<K>/          SB3's logger for the K-th start (progress.csv; TensorBoard events
                            when tensorboard is installed: ``tensorboard --logdir runs/``)
-    policy.pt              best policy by evaluation error (TorchScript, thrust in N)
+    policy.pt              best policy by the held-out evaluation (``select``; TorchScript, thrust in N)
     policy_last.pt         the last policy
     model_last.zip, replay.npz, rng_state.pkl, checkpoint.json
                            the checkpoint for --resume (written at every evaluation and at the end;
@@ -62,6 +62,9 @@ class TrainConfig:
     randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
         simulates a plant drawn around the vessel; the evaluation then also runs two fixed perturbed plants
     time_budget : stop cleanly (evaluate, checkpoint, export) after this many minutes of training
+    select : which evaluated policy becomes ``policy.pt`` (:class:`Selection`): ``error`` (the lowest
+        held-out mean error) or ``vs:CONTROLLER``, e.g. ``vs:nmpc`` (the one that beats that controller
+        on the held-out set on both error and E_ave by the widest margin)
     reward_weights : overrides of the reward's constants (``{"k4": 0.33, "l4": 1.0}``: any of mu, k1-k5,
         l1-l5; :class:`asvctl.rl.reward.RewardConfig`), None for the paper's
     estimator : ``none`` (the policy sees the measurements) or ``ekf`` (it sees the EKF's estimate, in
@@ -103,6 +106,7 @@ class TrainConfig:
     time_budget: float | None = None
     estimator: str = "none"
     reward_weights: dict | None = None
+    select: str = "error"
 
     def __post_init__(self):
         from .. import checks
@@ -149,6 +153,7 @@ class TrainConfig:
         if self.estimator not in ESTIMATORS:
             raise InputError(f"unknown estimator '{self.estimator}'; use one of {', '.join(ESTIMATORS)}",
                              argument="estimator")
+        _check_select(self.select)
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -172,6 +177,26 @@ class TrainConfig:
         """The config a run folder's ``config.json`` records; a field the file lacks (written before the
         field existed) takes the value every run used then (:data:`BEFORE_FIELD`), not today's default."""
         return cls.from_dict({**BEFORE_FIELD, **d})
+
+
+def _check_select(select) -> None:
+    """``error`` or ``vs:CONTROLLER`` naming a controller that needs no policy file."""
+    if select == "error":
+        return
+    if not isinstance(select, str) or not select.startswith("vs:") or not select[3:]:
+        raise InputError(f"select must be 'error' or 'vs:CONTROLLER' (e.g. vs:nmpc), got {select!r}",
+                         argument="select")
+    from ..controllers import CONTROLLERS
+    from ..registry import parse_spec
+
+    name = parse_spec(select[3:])[0]
+    if name == "drl":
+        raise InputError("select vs:drl would need a policy file; name a model-based baseline such as vs:nmpc",
+                         argument="select")
+    try:
+        CONTROLLERS.entry(name)
+    except InputError as exc:
+        raise InputError(f"select {select}: {exc}", argument="select") from None
 
 
 #: what runs used before these TrainConfig fields were added (the speed round made 4, 1, True the defaults)
@@ -265,6 +290,11 @@ def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]
     The runs simulate ``plant`` (the training model when None) and give the policy the model;
     with randomisation, also two fixed plants drawn from the spec around it.
     """
+    return evaluate_controller(lambda: _sb3_controller(model, env.obs_cfg), env, cfg, plant)
+
+
+def evaluate_controller(make, env, cfg: TrainConfig, plant=None) -> dict[str, float]:
+    """:func:`evaluate_model` for any controller: ``make()`` gives a fresh one per run."""
     from ..disturbances import load_scenario
     from ..evaluate import metrics, run_tracking
 
@@ -275,12 +305,44 @@ def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]
     errs, energies = [], []
     for p in plants:
         for traj, seed in zip(eval_trajectories(), EVAL_SEEDS):
-            log = run_tracking(_sb3_controller(model, env.obs_cfg), traj, plant=p, model=env.params,
+            log = run_tracking(make(), traj, plant=p, model=env.params,
                                scenario=base, seed=seed, duration=cfg.eval_duration, estimator=cfg.estimator)
             m = metrics(log.data)
             errs.append(m.mean_error)
             energies.append(m.e_ave)
     return {"eval_mean_error": float(np.mean(errs)), "eval_e_ave": float(np.mean(energies))}
+
+
+class Selection:
+    """Which evaluated policy becomes ``policy.pt``: the lowest score wins.
+
+    ``error`` scores the held-out mean error. ``vs:CONTROLLER`` (e.g. ``vs:nmpc``) first runs that
+    controller on the same held-out set (same plant, model, estimator and seeds) and scores a policy
+    by ``max(error / error_b, E_ave / E_ave_b)``: the policy that beats the baseline on *both* by the
+    widest margin, so a score below 1 tracks better and spends less on the held-out set.
+    """
+
+    def __init__(self, cfg: TrainConfig, env, plant=None):
+        self.spec = cfg.select
+        self.baseline: dict[str, float] | None = None
+        if cfg.select != "error":
+            from ..controllers import make_controller
+
+            name = cfg.select.split(":", 1)[1]
+            self.baseline = evaluate_controller(lambda: make_controller(name), env, cfg, plant)
+
+    def score(self, ev: dict[str, float]) -> float:
+        if self.baseline is None:
+            return ev["eval_mean_error"]
+        return max(ev["eval_mean_error"] / self.baseline["eval_mean_error"],
+                   ev["eval_e_ave"] / self.baseline["eval_e_ave"])
+
+    def meta(self) -> dict[str, Any]:
+        """What the policy's metadata records about how it was chosen."""
+        out: dict[str, Any] = {"select": self.spec}
+        if self.baseline is not None:
+            out["select_baseline"] = dict(self.baseline)
+        return out
 
 
 def _write_curve(run_dir: Path, curve: list[dict[str, Any]]) -> None:
@@ -483,12 +545,13 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     torch.set_num_threads(cfg.threads)  # the training process's own setting (train() is its entry point)
     env = make_env(cfg)
     plant = load_vessel(cfg.plant) if cfg.plant is not None else None
+    selection = Selection(cfg, env, plant)  # a baseline's held-out runs, once (deterministic: again on resume)
     # SB3 sees the Monitor wrapper (episode stats to monitor.csv); asvctl keeps the TrackingEnv for its streams
     monitored = Monitor(env, str(run_dir / "monitor.csv"), override_existing=not resume)
     algo = algorithm_class(cfg.algo)
     curve: list[dict[str, Any]] = []
     done_episodes, prior_wall = 0, 0.0
-    best = math.inf
+    best, best_error = math.inf, math.inf  # the selection score and held-out error of policy.pt
     if resume:
         model = algo.load(run_dir / "model_last.zip", env=monitored, device="cpu")
         counters = _restore(model, env, run_dir)
@@ -496,8 +559,10 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         if (run_dir / "learning_curve.parquet").is_file():  # rows past the checkpoint were lost with the kill
             old = pd.read_parquet(run_dir / "learning_curve.parquet")
             curve = old[old["episode"] <= done_episodes].to_dict("records")
-        evals = [r["eval_mean_error"] for r in curve if r["eval_mean_error"] == r["eval_mean_error"]]
-        best = min(evals) if evals else math.inf
+        rows = [r for r in curve if r["eval_mean_error"] == r["eval_mean_error"]]
+        if rows:
+            chosen = min(rows, key=selection.score)
+            best, best_error = selection.score(chosen), chosen["eval_mean_error"]
         cfg = dataclasses.replace(cfg, episodes=done_episodes + cfg.episodes)
     else:
         kwargs: dict[str, Any] = {}
@@ -525,7 +590,15 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         return prior_wall + time.time() - t0
 
     def save(tag: str, extra: dict[str, Any]) -> None:
-        export_policy(model, run_dir / f"policy{tag}.pt", policy_meta(cfg, env, extra))
+        export_policy(model, run_dir / f"policy{tag}.pt", policy_meta(cfg, env, {**selection.meta(), **extra}))
+
+    def consider(ev: dict[str, float], steps: int) -> None:
+        """policy.pt becomes this policy when it scores better than the one there."""
+        nonlocal best, best_error
+        score = selection.score(ev)
+        if score < best:
+            best, best_error = score, ev["eval_mean_error"]
+            save("", {"episodes": state["episodes"], "steps": steps, **ev, "eval_score": score})
 
     def checkpoint() -> None:
         _write_curve(run_dir, curve)
@@ -538,7 +611,6 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
             state["episode_seed"] = env.episode_seed  # the first episode, drawn by SB3's reset in learn()
 
         def _on_step(self) -> bool:
-            nonlocal best
             if stop is not None and stop():
                 raise _StopRequested
             state["return"] += float(self.locals["rewards"][0])
@@ -561,9 +633,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                     self.logger.record("eval/e_ave_N", ev["eval_e_ave"])
                     self.logger.record("eval/episodes", state["episodes"])
                     self.logger.dump(self.num_timesteps)  # SB3 dumps every 4 episodes itself; evaluations always
-                    if ev["eval_mean_error"] < best:
-                        best = ev["eval_mean_error"]
-                        save("", {"episodes": state["episodes"], "steps": int(self.num_timesteps), **ev})
+                    consider(ev, int(self.num_timesteps))
                 state["return"], state["length"] = 0.0, 0
                 state["episode_seed"] = env.episode_seed  # the VecEnv has already reset for the next episode
                 if evaluated and state["episodes"] < target:
@@ -583,14 +653,12 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         # stopped by max_steps between evaluations: the final policy is evaluated too
         ev = evaluate_model(model, env, cfg, plant)
         curve[-1].update(ev)
-        if ev["eval_mean_error"] < best:
-            best = ev["eval_mean_error"]
-            save("", {"episodes": state["episodes"], "steps": int(model.num_timesteps), **ev})
+        consider(ev, int(model.num_timesteps))
     checkpoint()
     last = curve[-1] if curve else {}
     save("_last", {"episodes": state["episodes"], "steps": int(model.num_timesteps),
                    "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
     if not (run_dir / "policy.pt").exists():  # no evaluation happened yet: the last policy is the best we have
         save("", {"episodes": state["episodes"], "steps": int(model.num_timesteps)})
-    return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall(), best, interrupted,
+    return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall(), best_error, interrupted,
                        state["budget_hit"])
