@@ -44,6 +44,11 @@ class Reward(str, Enum):
     simple = "simple"
 
 
+class EnergyNorm(str, Enum):
+    l2 = "l2"
+    l1 = "l1"
+
+
 class Algo(str, Enum):
     ddpg = "ddpg"
     td3 = "td3"
@@ -297,7 +302,8 @@ def identify(
 
 #: train options that define a run; on --resume each must be left out or agree with the run's config
 RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
-                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps", "fused_adam", "select")
+                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps", "fused_adam", "select",
+                "energy_norm")
 
 
 @app.command()
@@ -337,6 +343,9 @@ def train(
                                                                        "evaluation: none | ekf.")),
     reward_weights: Optional[str] = typer.Option(None, help=H("Reward constants to override, as JSON: "
                                                               "'{\"k4\": 0.33, \"l4\": 1.0}' (mu, k1-k5, l1-l5).")),
+    energy_norm: EnergyNorm = typer.Option(EnergyNorm.l2, help=H("The reward's energy term over the sum of "
+                                                                 "f_i^2 (l2, the paper's) or of |f_i| (l1, "
+                                                                 "the sum E_ave averages).")),
     select: str = typer.Option("error", help=H("Which evaluated policy becomes policy.pt: error (the lowest "
                                                "held-out mean error) or vs:CONTROLLER, e.g. vs:nmpc (the one "
                                                "that beats it on both error and E_ave by the widest margin).")),
@@ -359,7 +368,8 @@ def train(
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
              "eval_every": eval_every, "estimator": estimator.value,
              "reward_weights": _json_option("reward-weights", reward_weights), "train_freq": train_freq,
-             "gradient_steps": gradient_steps, "fused_adam": fused_adam, "select": select}
+             "gradient_steps": gradient_steps, "fused_adam": fused_adam, "select": select,
+             "energy_norm": energy_norm.value}
     if resume is not None:
         import json as _json
         from dataclasses import replace
@@ -397,6 +407,7 @@ def train(
                        randomize=randomize, time_budget=time_budget, max_steps=max_steps,
                        estimator=None if cfg.estimator == "none" else cfg.estimator,
                        reward_weights=f"'{reward_weights}'" if reward_weights else None,
+                       energy_norm=None if cfg.energy_norm == "l2" else cfg.energy_norm,
                        select=None if cfg.select == "error" else cfg.select,
                        out=None if resume else run_dir, resume=resume)
     with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),

@@ -75,6 +75,7 @@ CASES = [
     (["train", "--time-budget", "0"], "--time-budget must be > 0 min, got 0 min"),
     (["train", "--time-budget", "nan"], "--time-budget must be a finite number, got nan"),
     (["train", "--max-steps", "0"], "--max-steps must be at least 1, got 0"),
+    (["train", "--energy-norm", "l3"], "Invalid value for '--energy-norm'"),
     (["train", "--select", "best"], "--select must be 'error' or 'vs:CONTROLLER' (e.g. vs:nmpc), got 'best'"),
     (["train", "--select", "vs:"], "--select must be 'error' or 'vs:CONTROLLER' (e.g. vs:nmpc), got 'vs:'"),
     (["train", "--select", "vs:drl"], "--select vs:drl would need a policy file; name a model-based baseline"),

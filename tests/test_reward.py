@@ -39,6 +39,22 @@ def test_yaw_action_energy_terms():
     f, fp = np.array([1.0, -1.0, 0.5, 0.0]), np.zeros(4)
     assert r_action(f, fp, C) == pytest.approx(math.exp(-0.033 * 2.5) - 1)
     assert r_energy(f, C) == pytest.approx(math.exp(-0.017 * 2.25) - 1)
+    # the l1 energy term: the sum of |f_i| that E_ave averages (2.5 here, not 2.25)
+    assert r_energy(f, RewardConfig(energy_norm="l1")) == pytest.approx(math.exp(-0.017 * 2.5) - 1)
+
+
+def test_the_env_and_training_take_the_energy_norm_and_refuse_others():
+    from asvctl.errors import InputError
+    from asvctl.rl.env import TrackingEnv
+    from asvctl.rl.train import TrainConfig
+
+    env = TrackingEnv(scenario="calm", energy_norm="l1", reward_weights={"k5": 0.05, "l5": 1.0})
+    env.reset(seed=0)
+    _, _, _, _, terms = env.step(np.array([0.5, -0.5, 0.25, 0.0], np.float32))
+    assert terms["r_e"] == pytest.approx(math.exp(-0.05 * 6.0 * 1.25) - 1)  # f = 6 N x action
+    for make in (lambda: TrackingEnv(energy_norm="l3"), lambda: TrainConfig(energy_norm="abs")):
+        with pytest.raises(InputError, match=r"^energy_norm must be one of l2, l1, got '(l3|abs)'$"):
+            make()
 
 
 def test_total_reward_and_the_bound():

@@ -74,6 +74,7 @@ class TrackingEnv(gym.Env):
     * ``vessel``: vessel file path or :class:`VesselParams` (Roboat defaults when None)
     * ``scenario``: ``calm``, ``paper``, a JSON file or a :class:`Scenario`
     * ``trajectory``: ``random-sinusoid`` or a fixed family name / :class:`Trajectory`
+    * ``energy_norm``: the reward's energy term over ``sum f_i^2`` (``l2``, the paper's) or ``sum |f_i|`` (``l1``)
     * ``obs_noise``: measurement noise std on all six state components (overrides the scenario's)
     * ``randomize``: a :class:`asvctl.randomize.Randomization` (or spec file / dict): each episode
       simulates a plant drawn around ``vessel`` (the model); None simulates the vessel itself
@@ -91,7 +92,7 @@ class TrackingEnv(gym.Env):
                  trajectory: str | Trajectory = "random-sinusoid", reward: str = "paper", history: int = 2,
                  integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
                  obs_noise: float | None = None, render_mode: str | None = None, randomize=None,
-                 estimator: str = "none", reward_weights: dict | None = None):
+                 estimator: str = "none", reward_weights: dict | None = None, energy_norm: str = "l2"):
         super().__init__()
         from ..estimators import make_estimator
         from ..randomize import load_randomization
@@ -109,9 +110,14 @@ class TrackingEnv(gym.Env):
         sc = load_scenario(scenario)
         self.scenario = sc if obs_noise is None else sc.with_noise(obs_noise)
         self.trajectory_spec = trajectory
-        from .reward import check_weights
+        from .reward import ENERGY_NORMS, check_weights
 
-        self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead,
+        if energy_norm not in ENERGY_NORMS:
+            from ..errors import InputError
+
+            raise InputError(f"energy_norm must be one of {', '.join(ENERGY_NORMS)}, got {energy_norm!r}",
+                             argument="energy_norm")
+        self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead, energy_norm=energy_norm,
                                        **(check_weights(reward_weights) if reward_weights else {}))
         if reward not in ("paper", "simple"):
             from ..errors import InputError

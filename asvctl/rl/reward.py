@@ -7,7 +7,8 @@ With ``e_p = |p - p_d|``, ``e_v = |(u - u_d, v - v_d)|``:
   ``psi_s`` the line-of-sight heading towards the point ``L`` ahead of the reference point along its tangent
 * ``r_w = exp(-k3 |r - r_d|) - 1``
 * ``r_a = exp(-k4 sum_i |f_i(t) - f_i(t-1)|) - 1``
-* ``r_e = exp(-k5 sum_i f_i^2) - 1``
+* ``r_e = exp(-k5 sum_i f_i^2) - 1`` (``energy_norm = "l2"``, the paper's), or ``exp(-k5 sum_i |f_i|) - 1``
+  (``"l1"``: the sum that E_ave, the paper's energy figure, averages)
 
 ``r = l1 r_p + l2 r_psi + l3 r_w + l4 r_a + l5 r_e`` while ``e_p <= e_bound``, else
 ``-25`` and the episode ends. ``simple`` keeps ``l1 r_p + l2 r_psi`` (the paper's ablation).
@@ -43,6 +44,7 @@ class RewardConfig:
     e_bound: float = 1.0
     out_of_bound: float = -25.0
     lookahead: float = 0.5
+    energy_norm: str = "l2"  # l2: sum f_i^2 (the paper's reward) | l1: sum |f_i| (what E_ave measures)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -98,9 +100,17 @@ def r_action(f, f_prev, c: RewardConfig) -> float:
 
 def r_energy(f, c: RewardConfig) -> float:
     total = 0.0
-    for a in f:
-        total += a * a
+    if c.energy_norm == "l1":
+        for a in f:
+            total += abs(a)
+    else:
+        for a in f:
+            total += a * a
     return math.exp(-c.k5 * total) - 1.0
+
+
+#: the energy term's sums (:class:`RewardConfig` ``energy_norm``)
+ENERGY_NORMS = ("l2", "l1")
 
 
 def reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: RewardConfig) -> tuple[float, bool, dict]:

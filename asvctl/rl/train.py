@@ -62,6 +62,8 @@ class TrainConfig:
     randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
         simulates a plant drawn around the vessel; the evaluation then also runs two fixed perturbed plants
     time_budget : stop cleanly (evaluate, checkpoint, export) after this many minutes of training
+    energy_norm : the reward's energy term over ``sum f_i^2`` (``l2``, the paper's) or ``sum |f_i|``
+        (``l1``, the sum that E_ave averages; :mod:`asvctl.rl.reward`)
     select : which evaluated policy becomes ``policy.pt`` (:class:`Selection`): ``error`` (the lowest
         held-out mean error) or ``vs:CONTROLLER``, e.g. ``vs:nmpc`` (the one that beats that controller
         on the held-out set on both error and E_ave by the widest margin)
@@ -106,6 +108,7 @@ class TrainConfig:
     time_budget: float | None = None
     estimator: str = "none"
     reward_weights: dict | None = None
+    energy_norm: str = "l2"
     select: str = "error"
 
     def __post_init__(self):
@@ -153,6 +156,11 @@ class TrainConfig:
         if self.estimator not in ESTIMATORS:
             raise InputError(f"unknown estimator '{self.estimator}'; use one of {', '.join(ESTIMATORS)}",
                              argument="estimator")
+        from .reward import ENERGY_NORMS
+
+        if self.energy_norm not in ENERGY_NORMS:
+            raise InputError(f"energy_norm must be one of {', '.join(ENERGY_NORMS)}, got {self.energy_norm!r}",
+                             argument="energy_norm")
         _check_select(self.select)
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
@@ -208,7 +216,8 @@ def make_env(cfg: TrainConfig):
 
     return TrackingEnv(vessel=cfg.vessel, scenario=cfg.scenario, reward=cfg.reward, history=cfg.history,
                        integral=cfg.integral, lookahead=cfg.lookahead, obs_noise=cfg.obs_noise,
-                       randomize=cfg.randomize, estimator=cfg.estimator, reward_weights=cfg.reward_weights)
+                       randomize=cfg.randomize, estimator=cfg.estimator, reward_weights=cfg.reward_weights,
+                       energy_norm=cfg.energy_norm)
 
 
 def eval_trajectories():
