@@ -19,7 +19,7 @@ $(STAMP): $(PY) pyproject.toml constraints.txt
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/asvctl compare drl nmpc --trajectory sinusoid --seed 1 --out out/demo --force
+	$(VENV)/bin/asvctl compare drl nmpc --trajectory sinusoid --seed 1 --estimator ekf --out out/demo --force
 	$(VENV)/bin/asvctl report out/demo
 	@echo "report: $(CURDIR)/out/demo/report.html"
 

@@ -2,7 +2,7 @@
 
     python benchmarks/paper_table.py [--repeats 3] [--seed 1]
 
-* ablation: the shipped full-reward policy vs the simple-reward policy, default sinusoid, `paper`;
+* ablation: the shipped full-reward `paper` policy (raw measurements, paper weights) vs the simple-reward policy, default sinusoid, `paper`;
 * DRL vs NMPC (and nmpc-offset-free, pid) under `paper` on sinusoid, c-curve and line.
 
 Every row of one trajectory faces the same disturbance and noise draws (common
@@ -22,6 +22,7 @@ from asvctl.evaluate import compare
 
 DATA = Path(default_policy_path()).parent
 SIMPLE = DATA / "simple-policy.pt"
+PAPER = DATA / "paper-policy.pt"  # the full-reward policy of the paper table (the default until the energy round)
 
 
 def _agg(res, name):
@@ -36,7 +37,8 @@ def main() -> None:
     args = ap.parse_args()
     out: dict = {"repeats": args.repeats, "seed": args.seed}
     with tempfile.TemporaryDirectory() as tmp:
-        full = compare(["drl"], "sinusoid", repeats=args.repeats, seed=args.seed, out_dir=Path(tmp) / "full")
+        full = compare(["drl"], "sinusoid", repeats=args.repeats, seed=args.seed, policy=PAPER,
+                       out_dir=Path(tmp) / "full")
         simple = compare(["drl"], "sinusoid", repeats=args.repeats, seed=args.seed, policy=SIMPLE,
                          out_dir=Path(tmp) / "simple")
         out["ablation"] = {"full": _agg(full, "drl"), "simple": _agg(simple, "drl"),
@@ -44,7 +46,7 @@ def main() -> None:
         out["controllers"] = {}
         for traj in ("sinusoid", "c-curve", "line"):
             res = compare(["drl", "nmpc", "nmpc-offset-free", "pid"], traj, repeats=args.repeats, seed=args.seed,
-                          out_dir=Path(tmp) / traj)
+                          policy=PAPER, out_dir=Path(tmp) / traj)
             out["controllers"][traj] = {c: _agg(res, c) for c in ("drl", "nmpc", "nmpc-offset-free", "pid")}
     a = out["ablation"]
     print("| policy | mean error [m] | RMSE [m] | E_ave [N] |\n|---|---|---|---|")

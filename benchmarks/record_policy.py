@@ -1,19 +1,20 @@
 """Copy a trained policy into asvctl/data and record how it was made and how it scores.
 
-    python benchmarks/record_policy.py RUN_DIR NAME [--target]   # e.g. runs/paper-seed0 paper-policy
+    python benchmarks/record_policy.py RUN_DIR NAME [--target] [--selection FILE]   # e.g. runs/paper-seed0 paper-policy
 
 Evaluation: `asvctl compare drl --policy asvctl/data/NAME.pt --trajectory sinusoid --scenario paper
 --repeats 3 --seed 1 [--estimator E]` (repeat seeds that training never used; E the estimator the
 policy was trained behind). ``--target`` adds the energy round's target (issue 14): `asvctl compare
 drl nmpc` on sinusoid, c-curve and line with the same estimator for both, and whether the policy's
-mean error and E_ave are at or below the NMPC's on all three. Writes asvctl/data/NAME.pt and NAME.json.
+mean error and E_ave are at or below the NMPC's on all three. ``--selection FILE`` embeds the
+``selection.json`` of ``benchmarks/select_seed.py`` (how the training seed was picked). Writes
+asvctl/data/NAME.pt and NAME.json.
 """
 
 from __future__ import annotations
 
 import json
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
@@ -45,7 +46,7 @@ def target(policy: Path, estimator: str) -> dict:
     return out
 
 
-def main(run: Path, name: str, with_target: bool = False) -> None:
+def main(run: Path, name: str, with_target: bool = False, selection: Path | None = None) -> None:
     dst = DATA / f"{name}.pt"
     shutil.copy(run / "policy.pt", dst)
     _, meta = load_policy(dst)
@@ -74,6 +75,9 @@ def main(run: Path, name: str, with_target: bool = False) -> None:
         "learning_curve_evals": curve.dropna()[["episode", "steps", "wall_s", "eval_mean_error", "eval_e_ave"]]
         .to_dict("records"),
     }
+    if selection is not None:
+        record["seed_selection"] = {"command": f"python benchmarks/select_seed.py {run.parent.parent}",
+                                    **json.loads(selection.read_text())}
     if with_target:
         record["target"] = target(dst, estimator)
     (DATA / f"{name}.json").write_text(json.dumps(record, indent=2) + "\n")
@@ -82,5 +86,12 @@ def main(run: Path, name: str, with_target: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--target"]
-    main(Path(args[0]), args[1], "--target" in sys.argv[1:])
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("run", type=Path)
+    ap.add_argument("name")
+    ap.add_argument("--target", action="store_true")
+    ap.add_argument("--selection", type=Path, default=None)
+    a = ap.parse_args()
+    main(a.run, a.name, a.target, a.selection)
