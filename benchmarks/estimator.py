@@ -3,7 +3,7 @@
     python benchmarks/estimator.py [--seeds 1 2 3] [--trajectory sinusoid] [--scenario paper] [--noise STD]
         [--walk 0.5] [--controllers pid nmpc drl]
 
-For pid, nmpc and drl (the shipped default policy, trained without an estimator) on the
+For pid, nmpc and drl (the shipped paper policy, trained without an estimator) on the
 `paper` scenario: RMSE of the measurement and of the EKF estimate against the true state
 (after the first 5 s), and mean error / E_ave with and without the EKF, same seeds. Also the
 EKF's update time. Writes benchmarks/results/estimator.json.
@@ -19,6 +19,9 @@ import numpy as np
 from _results import emit
 
 from asvctl.controllers import make_controller
+
+#: drl runs the paper policy (raw measurements; the default before the energy round), as these figures did
+PAPER = {"drl": {"policy": "paper"}}
 from asvctl.estimators import EKF
 from asvctl.evaluate import metrics, run_tracking
 from asvctl.logs import EST, MEAS, STATE
@@ -53,7 +56,7 @@ def main() -> None:
         for est in ("none", "ekf"):
             ms = []
             for s in args.seeds:
-                log = run_tracking(make_controller(name), traj, scenario=scenario, seed=s, estimator=est)
+                log = run_tracking(make_controller(name, **PAPER.get(name, {})), traj, scenario=scenario, seed=s, estimator=est)
                 ms.append(metrics(log.data))
                 if est == "ekf":  # the estimate's error against the truth, after the first 5 s
                     d = log.data.iloc[50:]

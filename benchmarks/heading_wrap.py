@@ -14,6 +14,9 @@ import math
 from _results import emit
 
 from asvctl.controllers import make_controller
+
+#: drl runs the paper policy (raw measurements; the default before the energy round), as these figures did
+PAPER = {"drl": {"policy": "paper"}}
 from asvctl.disturbances import SCENARIOS
 from asvctl.evaluate import metrics, run_tracking
 from asvctl.trajectories import CCurve, Sinusoid
@@ -26,9 +29,9 @@ def main() -> None:
     out = {}
     for name in ("nmpc", "nmpc-offset-free", "pid", "drl"):
         for label, d in DIRECTIONS.items():
-            log = run_tracking(make_controller(name), Sinusoid(direction=d), scenario=noisy, seed=0, duration=30)
+            log = run_tracking(make_controller(name, **PAPER.get(name, {})), Sinusoid(direction=d), scenario=noisy, seed=0, duration=30)
             out[f"{name} sinusoid {label} [m]"] = metrics(log.data).mean_error
-        log = run_tracking(make_controller(name), CCurve(direction=math.pi / 2), scenario=noisy, seed=0)
+        log = run_tracking(make_controller(name, **PAPER.get(name, {})), CCurve(direction=math.pi / 2), scenario=noisy, seed=0)
         out[f"{name} c-curve through pi [m]"] = metrics(log.data).mean_error
     emit("heading_wrap", out)
 

@@ -5,7 +5,7 @@
 For every plant: 600 s of excitation is logged as a boat would (field log: measured states, no
 disturbance columns) under the `paper` disturbances, `asvctl.identify` fits it, and the model-based
 controllers (nmpc, nmpc-offset-free, pid) are given that *identified* model. The policies are given
-the nominal model (they only use its f_max): `drl` is the shipped default policy (nominal training),
+the nominal model (they only use its f_max): `drl` is the shipped paper policy (nominal training; the default before the energy round),
 `drl-robust` the one trained with domain randomisation at the same step budget. Every controller
 runs the same trajectories with the same disturbance draws (common random numbers).
 
@@ -73,7 +73,7 @@ def main() -> None:
     duration = 20.0 if args.quick else None
     work = ROOT / "benchmarks" / "results" / "sim_to_real_logs"
     work.mkdir(parents=True, exist_ok=True)
-    controllers = {"drl": ("drl", {}), "drl-robust": ("drl", {"policy": args.robust}),
+    controllers = {"drl": ("drl", {"policy": "paper"}), "drl-robust": ("drl", {"policy": args.robust}),
                    "nmpc": ("nmpc", {}), "nmpc-offset-free": ("nmpc-offset-free", {}), "pid": ("pid", {})}
     if not Path(args.robust).is_file():
         print(f"no robust policy at {args.robust}: drl-robust left out", file=sys.stderr)
