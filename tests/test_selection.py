@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from asvctl.controllers import ControlContext, make_controller
 from asvctl.errors import InputError
@@ -125,3 +127,15 @@ def test_a_policy_run_behind_another_estimator_than_its_training_gets_one_warnin
                       "measurements; pass --estimator ekf to run it as trained"]
     assert run([*argv, "--estimator", "ekf", "--out", str(tmp_path / "b")]) == 0
     assert "warning:" not in capsys.readouterr().err
+
+
+@settings(max_examples=150, deadline=None)
+@given(select=st.one_of(st.text(max_size=12), st.text(max_size=10).map(lambda t: "vs:" + t),
+                        st.sampled_from(["error", "vs:nmpc", "vs:pid", "vs:pid:kp=[1,1,2]", "vs:drl"])))
+def test_any_select_text_is_taken_or_refused_in_one_line(select):
+    try:
+        cfg = TrainConfig(select=select)
+    except InputError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith(("select must be", "select vs:", "select 'vs:", 'select "vs:'))
+    else:
+        assert cfg.select == "error" or cfg.select.startswith("vs:")

@@ -191,20 +191,29 @@ def _check_select(select) -> None:
     """``error`` or ``vs:CONTROLLER`` naming a controller that needs no policy file."""
     if select == "error":
         return
-    if not isinstance(select, str) or not select.startswith("vs:") or not select[3:]:
+    if not isinstance(select, str) or not select.startswith("vs:") or not select[3:].strip():
         raise InputError(f"select must be 'error' or 'vs:CONTROLLER' (e.g. vs:nmpc), got {select!r}",
                          argument="select")
     from ..controllers import CONTROLLERS
     from ..registry import parse_spec
 
-    name = parse_spec(select[3:])[0]
+    shown = select if select.isprintable() else repr(select)  # one line, whatever was typed
+
+    def refused(exc: InputError) -> InputError:
+        why = str(exc).replace("\n", "\\n")
+        return InputError(f"select {shown}: {why}", argument="select")
+
+    try:
+        name = parse_spec(select[3:])[0]
+    except InputError as exc:
+        raise refused(exc) from None
     if name == "drl":
-        raise InputError("select vs:drl would need a policy file; name a model-based baseline such as vs:nmpc",
+        raise InputError(f"select {shown} would need a policy file; name a model-based baseline such as vs:nmpc",
                          argument="select")
     try:
         CONTROLLERS.entry(name)
     except InputError as exc:
-        raise InputError(f"select {select}: {exc}", argument="select") from None
+        raise refused(exc) from None
 
 
 #: what runs used before these TrainConfig fields were added (the speed round made 4, 1, True the defaults)
