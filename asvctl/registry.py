@@ -126,7 +126,7 @@ def build_settings(cls: type, options: dict[str, Any], what: str, base=None):
 def import_object(target: str, what: str):
     """``package.module:Name`` or ``path/to/file.py:Name`` -> the object."""
     module_name, _, attr = target.partition(":")
-    if not attr:
+    if not attr or not module_name:
         raise InputError(f"'{target}' is not module:Name")
     try:
         if module_name.endswith(".py"):
@@ -144,7 +144,7 @@ def import_object(target: str, what: str):
             module = importlib.import_module(module_name)
     except InputError:
         raise
-    except ImportError as exc:
+    except (ImportError, ValueError, TypeError) as exc:  # ValueError/TypeError: an empty or relative module name
         raise InputError(f"cannot import {module_name} for {what} '{target}' ({exc}); "
                          "install the package or add its folder to PYTHONPATH") from None
     try:

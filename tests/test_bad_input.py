@@ -76,6 +76,8 @@ CASES = [
     (["train", "--time-budget", "nan"], "--time-budget must be a finite number, got nan"),
     (["train", "--max-steps", "0"], "--max-steps must be at least 1, got 0"),
     (["train", "--energy-norm", "l3"], "Invalid value for '--energy-norm'"),
+    (["track", "--controller", ":x", *O], "':x' is not module:Name"),
+    (["track", "--controller", ".a:x", *O], "cannot import .a for controller '.a:x'"),
     (["train", "--select", "best"], "--select must be 'error' or 'vs:CONTROLLER' (e.g. vs:nmpc), got 'best'"),
     (["train", "--select", "vs:"], "--select must be 'error' or 'vs:CONTROLLER' (e.g. vs:nmpc), got 'vs:'"),
     (["train", "--select", "vs:drl"], "--select vs:drl would need a policy file; name a model-based baseline"),
