@@ -398,17 +398,12 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
         if state == "resume" and done >= cfg.episodes and (run_dir / "policy.pt").is_file():
             # trained to the end outside this sweep (or killed after its last checkpoint): adopted as it is
             counters = json.loads((run_dir / "checkpoint.json").read_text())
-            curve = run_dir / "learning_curve.parquet"
-            import pandas as pd
-
             from .policyfile import load_policy
 
-            evals = pd.read_parquet(curve)["eval_mean_error"].dropna() if curve.is_file() else []
-            # the held-out error of the policy the run chose (its selection need not be the lowest error)
+            # the held-out error of the policy the run chose (None when no evaluation happened)
             chosen = load_policy(run_dir / "policy.pt")[1].get("eval_mean_error")
             record = {"state": "done", "episodes": done, "steps": counters.get("steps"),
-                      "wall_s": counters.get("wall_s"), "session_wall_s": 0.0,
-                      "best_eval_error": chosen if chosen is not None else float(min(evals)) if len(evals) else None,
+                      "wall_s": counters.get("wall_s"), "session_wall_s": 0.0, "best_eval_error": chosen,
                       "resumed_from_episode": done,
                       "adopted": True}
         else:

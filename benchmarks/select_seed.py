@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from asvctl.evaluate import compare_many
+from asvctl.rl.train import margin_score
 
 TRAJECTORIES = ("sinusoid", "c-curve", "line")
 
@@ -38,7 +39,7 @@ def main() -> None:
         for name, row in s.iterrows():
             if name == "nmpc" or row["repeat"] == "pooled":
                 continue
-            score = max(row["mean_error"] / base["mean_error"], row["e_ave"] / base["e_ave"])
+            score = margin_score(row["mean_error"], row["e_ave"], base["mean_error"], base["e_ave"])
             table.setdefault(name, {})[traj] = {"mean_error": float(row["mean_error"]), "e_ave": float(row["e_ave"]),
                                                 "score": float(score)}
     worst = {name: max(v["score"] for v in rows.values()) for name, rows in table.items()}

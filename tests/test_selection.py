@@ -105,10 +105,6 @@ def test_the_action_filter_blends_the_previous_command_and_feeds_the_filtered_on
     assert ctrl.settings()["action_filter"] == alpha
 
 
-def test_the_shipped_policies_run_unfiltered():
-    assert make_controller("drl").action_filter == 0.0  # trained without one (no action_filter in the metadata)
-
-
 def test_a_policy_run_behind_another_estimator_than_its_training_gets_one_warning_line(tmp_path, capsys):
     import json
 

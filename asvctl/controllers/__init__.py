@@ -73,11 +73,11 @@ class PolicySettings:
 
     policy : the TorchScript policy file (None: the shipped default)
     action_filter : weight of the previous command in a first-order filter on the network's thrusts,
-        in [0, 1) (``drl:action_filter=0.3``); None: the filter the policy was trained with (none so far)
+        in [0, 1) (``drl:action_filter=0.3``); 0: none (training has no filter, so none by default)
     """
 
     policy: str | None = None
-    action_filter: float | None = None
+    action_filter: float = 0.0
 
 
 def _drl(settings: PolicySettings):

@@ -91,8 +91,7 @@ class ObservationController(Controller):
 class PolicyController(ObservationController):
     name = "drl"
 
-    def __init__(self, policy: str | Path | None = None, action_filter: float | None = None):
-        """``action_filter`` None: the filter the policy was trained with (its metadata; 0 for older files)."""
+    def __init__(self, policy: str | Path | None = None, action_filter: float = 0.0):
         from .. import checks
         from ..policyfile import load_policy
 
@@ -102,9 +101,8 @@ class PolicyController(ObservationController):
         if policy is None and not self.path.is_file():
             raise PolicyError(f"no default policy is shipped at {self.path}; pass policy=FILE")
         self.module, self.meta = load_policy(self.path)
-        if action_filter is None:
-            action_filter = self.meta.get("action_filter", 0.0)
-        self.action_filter = float(checks.number("drl setting action_filter", action_filter, low=0.0, high=1.0, high_open=True))
+        self.action_filter = checks.number("drl setting action_filter", action_filter, low=0.0, high=1.0,
+                                           high_open=True)
 
     def reset(self, ctx: ControlContext) -> None:
         import torch
@@ -142,7 +140,7 @@ class PolicyController(ObservationController):
     def settings(self) -> dict:
         return {"policy": str(self.path), "action_filter": self.action_filter,
                 "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes", "obs_noise",
-                                                          "estimator", "action_filter")}}
+                                                          "estimator")}}
 
 
 def _layers(module, n_obs: int):

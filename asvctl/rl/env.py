@@ -110,13 +110,8 @@ class TrackingEnv(gym.Env):
         sc = load_scenario(scenario)
         self.scenario = sc if obs_noise is None else sc.with_noise(obs_noise)
         self.trajectory_spec = trajectory
-        from .reward import ENERGY_NORMS, check_weights
+        from .reward import check_weights
 
-        if energy_norm not in ENERGY_NORMS:
-            from ..errors import InputError
-
-            raise InputError(f"energy_norm must be one of {', '.join(ENERGY_NORMS)}, got {energy_norm!r}",
-                             argument="energy_norm")
         self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead, energy_norm=energy_norm,
                                        **(check_weights(reward_weights) if reward_weights else {}))
         if reward not in ("paper", "simple"):

@@ -46,8 +46,25 @@ class RewardConfig:
     lookahead: float = 0.5
     energy_norm: str = "l2"  # l2: sum f_i^2 (the paper's reward) | l1: sum |f_i| (what E_ave measures)
 
+    def __post_init__(self):
+        check_energy_norm(self.energy_norm)
+
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+#: the energy term's sums (:class:`RewardConfig` ``energy_norm``)
+ENERGY_NORMS = ("l2", "l1")
+
+
+def check_energy_norm(norm) -> str:
+    """``l2`` or ``l1``, else the one-line error."""
+    if norm not in ENERGY_NORMS:
+        from ..errors import InputError
+
+        raise InputError(f"energy_norm must be one of {', '.join(ENERGY_NORMS)}, got {norm!r}",
+                         argument="energy_norm")
+    return norm
 
 
 #: the reward constants a training run may override (``TrainConfig.reward_weights``)
@@ -108,9 +125,6 @@ def r_energy(f, c: RewardConfig) -> float:
             total += a * a
     return math.exp(-c.k5 * total) - 1.0
 
-
-#: the energy term's sums (:class:`RewardConfig` ``energy_norm``)
-ENERGY_NORMS = ("l2", "l1")
 
 
 def reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: RewardConfig) -> tuple[float, bool, dict]:

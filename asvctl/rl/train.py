@@ -156,11 +156,9 @@ class TrainConfig:
         if self.estimator not in ESTIMATORS:
             raise InputError(f"unknown estimator '{self.estimator}'; use one of {', '.join(ESTIMATORS)}",
                              argument="estimator")
-        from .reward import ENERGY_NORMS
+        from .reward import check_energy_norm
 
-        if self.energy_norm not in ENERGY_NORMS:
-            raise InputError(f"energy_norm must be one of {', '.join(ENERGY_NORMS)}, got {self.energy_norm!r}",
-                             argument="energy_norm")
+        check_energy_norm(self.energy_norm)
         _check_select(self.select)
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
@@ -331,6 +329,11 @@ def evaluate_controller(make, env, cfg: TrainConfig, plant=None) -> dict[str, fl
     return {"eval_mean_error": float(np.mean(errs)), "eval_e_ave": float(np.mean(energies))}
 
 
+def margin_score(error: float, e_ave: float, base_error: float, base_e_ave: float) -> float:
+    """``max(error / base_error, E_ave / base_E_ave)``: below 1 beats the baseline on both figures."""
+    return max(error / base_error, e_ave / base_e_ave)
+
+
 class Selection:
     """Which evaluated policy becomes ``policy.pt``: the lowest score wins.
 
@@ -352,8 +355,8 @@ class Selection:
     def score(self, ev: dict[str, float]) -> float:
         if self.baseline is None:
             return ev["eval_mean_error"]
-        return max(ev["eval_mean_error"] / self.baseline["eval_mean_error"],
-                   ev["eval_e_ave"] / self.baseline["eval_e_ave"])
+        return margin_score(ev["eval_mean_error"], ev["eval_e_ave"], self.baseline["eval_mean_error"],
+                            self.baseline["eval_e_ave"])
 
     def meta(self) -> dict[str, Any]:
         """What the policy's metadata records about how it was chosen."""
