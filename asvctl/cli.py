@@ -23,7 +23,8 @@ from rich.table import Table
 from rich.text import Text
 
 from .errors import AsvctlError
-from .estimators import ESTIMATORS
+from .estimators import ESTIMATOR_NAMES
+from .registry import split_top_level
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="rich",
                   help="Trajectory-tracking control of small autonomous surface vessels.")
@@ -39,50 +40,27 @@ def H(text: str) -> str:
     return escape(text)
 
 
-class Reward(str, Enum):
-    paper = "paper"
-    simple = "simple"
+def _choices(name: str, values) -> type[Enum]:
+    """A CLI choice type from a library tuple (the one list of those names)."""
+    return Enum(name, {v.replace("-", "_"): v for v in values}, type=str)
 
 
-class EnergyNorm(str, Enum):
-    l2 = "l2"
-    l1 = "l1"
+from .controllers.nmpc import SOLVERS  # noqa: E402  (the library tuples the choices come from)
+from .identify import MEASURED, METHODS, MODELS  # noqa: E402
+from .rl.export import ALGORITHMS  # noqa: E402
+from .rl.reward import ENERGY_NORMS, REWARDS  # noqa: E402
 
+Reward = _choices("Reward", REWARDS)
+EnergyNorm = _choices("EnergyNorm", ENERGY_NORMS)
+Algo = _choices("Algo", ALGORITHMS)
+Method = _choices("Method", METHODS)
+IdModel = _choices("IdModel", MODELS)
+Measured = _choices("Measured", MEASURED)
+Solver = _choices("Solver", SOLVERS)
 
-class Algo(str, Enum):
-    ddpg = "ddpg"
-    td3 = "td3"
-    sac = "sac"
-
-
-class Method(str, Enum):
-    equation = "equation"
-    simulation = "simulation"
-
-
-class IdModel(str, Enum):
-    linear = "linear"
-    quadratic = "quadratic"
-    auto = "auto"
-
-
-class Measured(str, Enum):
-    auto = "auto"
-    yes = "yes"
-    no = "no"
-
-
-#: the estimator choices, from the one list in asvctl.estimators
-EstimatorName = Enum("EstimatorName", {name: name for name in ESTIMATORS}, type=str)
-
-
-EST_HELP = "State estimator between the measurements and the controller: none | ekf (on the --vessel model)."
-
-
-class Solver(str, Enum):
-    sqp_rti = "sqp-rti"
-    fatrop = "fatrop"
-    ipopt = "ipopt"
+EST_HELP = ("State estimator between the measurements and the controller: " + " | ".join(ESTIMATOR_NAMES)
+            + " (on the --vessel model), a plug-in or package.module:Class; settings as NAME:key=value "
+              "(docs/estimator.md).")
 
 
 class ListOptionsCommand(TyperCommand):
@@ -117,6 +95,12 @@ def _complete_controllers(incomplete: str) -> list[str]:
     from .controllers import controller_names
 
     return [n for n in controller_names() if n.startswith(incomplete)]
+
+
+def _complete_estimators(incomplete: str) -> list[str]:
+    from .estimators import ESTIMATORS
+
+    return [n for n in ESTIMATORS.names() if n.startswith(incomplete)]
 
 
 def _complete_trajectories(incomplete: str) -> list[str]:
@@ -224,25 +208,27 @@ def track(
                                                        "by name: default, paper, simple, robust (default: default).")),
     field_log: bool = typer.Option(False, "--field-log", help=H("Write the log as a boat would: measured states "
                                                                 "only, no disturbance columns.")),
-    estimator: EstimatorName = typer.Option(EstimatorName.none, help=H(EST_HELP)),
+    estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H(EST_HELP)),
 ) -> None:
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .evaluate import track as run_track
 
     solver_name = solver.value if solver is not None else None
     options = _nmpc_options(controller, nmpc_config, horizon, solver_name)
-    if policy is not None:
-        if controller != "drl":
-            raise _input_error(f"--policy applies to --controller drl, not '{controller}'")
+    from .evaluate import takes_policy
+
+    if policy is not None:  # --policy X becomes the controller's policy setting, here, once
+        if not takes_policy(controller):
+            raise _input_error(f"--policy applies to a controller with a policy setting (drl), not '{controller}'")
         options["policy"] = str(policy)
-    if controller == "drl":
+    if takes_policy(controller):
         _one_torch_thread()
     command = _command("track", controller=controller, trajectory=trajectory, scenario=scenario, seed=seed,
                        duration=duration, plant=plant, vessel=vessel, out=out, nmpc_config=nmpc_config,
                        horizon=horizon, solver=solver_name, policy=policy, field_log=field_log or None,
-                       estimator=None if estimator is EstimatorName.none else estimator.value)
+                       estimator=None if estimator == "none" else estimator)
     res = run_track(controller, trajectory, scenario=scenario, seed=seed, duration=duration, plant=plant,
-                    vessel=vessel, out=out, command=command, field_log=field_log, estimator=estimator.value,
+                    vessel=vessel, out=out, command=command, field_log=field_log, estimator=estimator,
                     **options)
     m, meta = res.metrics, res.log.meta
     title = f"asvctl track: {controller} on {trajectory} ({meta['scenario']['name']}, seed {seed})"
@@ -338,7 +324,7 @@ def train(
                                                              "(evaluate, checkpoint, export).")),
     max_steps: Optional[int] = typer.Option(None, help=H("Stop after this many environment steps in all "
                                                          "(a step budget, e.g. to match another run).")),
-    estimator: EstimatorName = typer.Option(EstimatorName.none, help=H("State estimator the policy sees the "
+    estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H("State estimator the policy sees the "
                                                                        "vessel through, in training and "
                                                                        "evaluation: none | ekf.")),
     reward_weights: Optional[str] = typer.Option(None, help=H("Reward constants to override, as JSON: "
@@ -366,7 +352,7 @@ def train(
     spec = load_randomization(randomize, vessel)
     asked = {"randomize": spec.to_dict() if spec is not None else None,"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
-             "eval_every": eval_every, "estimator": estimator.value,
+             "eval_every": eval_every, "estimator": estimator,
              "reward_weights": _json_option("reward-weights", reward_weights), "train_freq": train_freq,
              "gradient_steps": gradient_steps, "fused_adam": fused_adam, "select": select,
              "energy_norm": energy_norm.value}
@@ -461,21 +447,21 @@ def compare(
     out: Path = typer.Option(Path("out/compare"), "--out", "-o", help=H("Folder for logs, summary and settings.")),
     force: bool = typer.Option(False, "--force", help=H("Replace an existing compare folder once the new one is "
                                                         "complete.")),
-    estimator: EstimatorName = typer.Option(EstimatorName.none, help=H(EST_HELP + " The same for every "
+    estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H(EST_HELP + " The same for every "
                                                                                   "controller.")),
 ) -> None:
     """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .evaluate import CompareInterrupted, compare as run_compare, compare_many
+    from .evaluate import CompareInterrupted, compare as run_compare, compare_many, takes_policy
 
-    if "drl" in controllers:
+    if any(takes_policy(c) for c in controllers):
         _one_torch_thread()
     policies = None if not policy else [str(p) for p in policy]
     command = _command("compare " + " ".join(controllers), trajectory=" ".join(trajectory), scenario=scenario,
                        repeats=repeats, seed=seed, policy=" ".join(policies) if policies else None, plant=plant,
                        vessel=vessel, duration=duration, out=out, force=force or None,
-                       estimator=None if estimator is EstimatorName.none else estimator.value)
+                       estimator=None if estimator == "none" else estimator)
     live = console.is_terminal
     several = len(trajectory) > 1
     try:
@@ -487,7 +473,7 @@ def compare(
             def progress(row: dict) -> None:
                 info = f"{row['controller']} repeat {row['repeat']}: mean error {row['mean_error']:.4f} m"
                 done, total = row["done"], row["total"]
-                if "trajectory" in row:  # several trajectories: count over all of them
+                if "trajectory_index" in row:  # several trajectories: count over all of them
                     info = f"{row['trajectory']}: {info}"
                     done, total = row["trajectory_index"] * total + done, row["trajectories"] * total
                 bar.update(task, completed=done, total=total, info=info)
@@ -496,7 +482,7 @@ def compare(
 
             options = dict(scenario=scenario, repeats=repeats, seed=seed, policy=policies, plant=plant, vessel=vessel,
                            duration=duration, force=force, progress=progress, command=command,
-                           estimator=estimator.value)
+                           estimator=estimator)
             if several:
                 many = compare_many(controllers, trajectory, out_dir=out, **options)
                 results = list(many.results.items())
@@ -577,9 +563,9 @@ def sweep_train(
     eval_seed: Optional[int] = typer.Option(None, help=H("Base seed of the comparisons' repeats (default: 1).")),
     duration: Optional[float] = typer.Option(None, help=H("Seconds per comparison run [s] (default: the "
                                                           "trajectory's own).")),
-    estimator: Optional[list[EstimatorName]] = typer.Option(None, help=H("Estimators to train with (an axis): "
+    estimator: Optional[list[str]] = typer.Option(None, autocompletion=_complete_estimators, help=H("Estimators to train with (an axis): "
                                                                          "none ekf.")),
-    eval_estimator: Optional[EstimatorName] = typer.Option(None, help=H("Estimator of the comparisons, the same "
+    eval_estimator: Optional[str] = typer.Option(None, autocompletion=_complete_estimators, help=H("Estimator of the comparisons, the same "
                                                                         "for every controller (default: none).")),
     out: Path = typer.Option(..., "--out", "-o", help=H("Sweep folder (rerun the same command to continue it).")),
     address: Optional[str] = typer.Option(None, help=H("Ray cluster to join (HOST:PORT, ray://HOST:PORT or auto); "
@@ -609,7 +595,7 @@ def sweep_train(
         key, eq, text = item.partition("=")
         if not eq or not key:
             raise _input_error(f"--set {item}: write FIELD=VALUE or FIELD=V1,V2")
-        values = [_json_value(v) for v in _split_top(text)]
+        values = [_json_value(v) for v in split_top_level(text, keep_empty=True)]
         if len(values) == 1:
             base[key] = values[0]
         else:
@@ -620,7 +606,7 @@ def sweep_train(
     for key, value in (("trajectories", tuple(trajectory) if trajectory else None),
                        ("plants", tuple(str(p) for p in eval_plant) if eval_plant else None),
                        ("scenario", eval_scenario), ("repeats", repeats), ("seed", eval_seed),
-                       ("duration", duration), ("estimator", eval_estimator.value if eval_estimator else None),
+                       ("duration", duration), ("estimator", eval_estimator),
                        ("baselines", tuple(b for b in baseline if b != "none") if baseline else None)):
         if value is not None:
             ev[key] = value
@@ -684,22 +670,6 @@ def _json_option(flag: str, text: Optional[str]):
     if not isinstance(value, dict):
         raise _input_error(f"--{flag} must be a JSON object, e.g. '{{\"k4\": 0.33}}'")
     return value
-
-
-def _split_top(text: str) -> list[str]:
-    """``a,b,[1,2]`` -> ``['a', 'b', '[1,2]']``: commas inside brackets stay."""
-    parts, depth, cur = [], 0, ""
-    for ch in text:
-        if ch in "[{":
-            depth += 1
-        elif ch in "]}":
-            depth -= 1
-        if ch == "," and depth == 0:
-            parts.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    return parts + [cur]
 
 
 def _json_value(text: str):

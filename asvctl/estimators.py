@@ -1,83 +1,142 @@
-"""State estimators between the measurement and every controller (SPEC §13 "the loop with an estimator").
+"""State estimators between the measurement and every controller (docs/estimator.md).
 
-A real vessel never feeds raw SLAM/IMU samples to its controller. ``none`` passes the measurement
-through (the paper's setting); ``ekf`` is an extended Kalman filter on the controller's *model*
-(not the plant) driven by the thrust actually commanded:
+A real vessel never feeds raw SLAM/IMU samples to its controller. Estimators are plug-ins like
+controllers: a name maps to a settings dataclass and a factory in :data:`ESTIMATORS` (an
+:class:`asvctl.registry.Registry`); installed packages add entries through the entry-point group
+``asvctl.estimators``, ``package.module:Class`` works on the command line, and a spec sets
+options (``ekf:noise_std=0.05``). The built-ins:
 
-* state ``x = [x, y, psi, u, v, r, d_u, d_v, d_r]``: the vessel state and a body-frame
-  disturbance force/moment (random walk), which absorbs the wind, the waves' slow part and the
-  current's drag, so the velocity estimate does not lag behind a steady push;
-* prediction: the same CasADi RK4 step of the one model definition that the NMPC uses
-  (:func:`asvctl.model.casadi_rk4_step`), its Jacobian by CasADi's automatic differentiation;
-* update: all six state components measured, noise covariance from the scenario's ``noise_std``,
-  heading innovation wrapped to (-pi, pi].
+* ``none``: the measurement itself (the paper's setting);
+* ``ekf``: an extended Kalman filter on the controller's *model* (not the plant), driven by the
+  thrust the loop applied;
+* ``ukf``: an unscented Kalman filter on the same model and state (sigma points through the same
+  RK4 step instead of its Jacobian).
 
-Tuning (from the scenario): measurement noise ``R = diag(noise_std^2)``; disturbance random walk
-per step ``sigma_d = DIST_WALK * (force_std + wind force + 0.05)`` scaled by sqrt(dt); a small
-model-error floor on the velocities. Measured by ``benchmarks/estimator.py``.
+Both filters estimate ``x = [x, y, psi, u, v, r, d_u, d_v, d_r]``: the vessel state and a body-frame
+disturbance force/moment (random walk) that absorbs the wind, the waves' slow part and the
+current's drag, so the velocity estimate does not lag behind a steady push. Prediction is the
+CasADi RK4 step of the one model definition the NMPC uses (:func:`asvctl.model.casadi_rk4_step`);
+all six state components are measured; the heading innovation is wrapped to (-pi, pi].
+
+An estimator knows only what an estimator on a boat knows: its noise and disturbance settings are
+its own (:class:`KalmanSettings`), never read from the simulated scenario. The defaults describe a
+LiDAR-SLAM pose and velocity estimate (0.02 m, 0.02 rad, 0.02 m/s, 0.02 rad/s standard deviation,
+the paper's measurement noise) and the disturbance level of the paper's conditions (waves, wind and
+current on a 0.9 m hull: 1.71 N); measured by ``benchmarks/estimator.py``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .errors import InputError
 from .model import VesselParams, wrap_angle
+from .registry import Entry, Registry
 
-ESTIMATORS = ("none", "ekf")
-#: the disturbance random walk per sqrt(second), as a fraction of the scenario's force level
-DIST_WALK = 0.5
-#: velocity process noise floor per sqrt(second) (unmodelled dynamics) [m/s, m/s, rad/s]
-VEL_WALK = (0.01, 0.01, 0.02)
+#: the disturbance force level of the defaults [N]: the paper scenario's wave force std, the wind's
+#: mean side force and the current's drag on a 0.9 m hull (what the EKF derived from the scenario before)
+PAPER_FORCE_LEVEL = 1.7056157459319683
 
 
 class Estimator:
-    """Maps each measurement (and the thrust applied over the last step) to the state a controller sees."""
+    """Maps each measurement (and the thrust applied over the last step) to the state a controller sees.
 
-    name = "none"
+    Subclasses set ``name`` and implement :meth:`reset` and :meth:`update`; a ``Settings`` dataclass
+    (if any) holds their options. ``disturbance`` is the body-frame force/moment estimate [N, N, N m]
+    where the estimator has one (None otherwise): an offset-free controller may use it.
+    """
 
-    def reset(self, model: VesselParams, scenario, dt: float, z0: np.ndarray) -> np.ndarray:
-        return np.asarray(z0, dtype=float)
+    name = "estimator"
+
+    def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
+        """Start on the first measurement ``z0`` (shape (6,)); the estimate at step 0."""
+        raise NotImplementedError
 
     def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
-        """The estimate at this step from its measurement ``z`` and the thrust applied since the last one.
-
-        ``none`` hands the measurement on as it is (no copy: the loop's hot path).
-        """
-        return np.asarray(z, dtype=float)
+        """The estimate at this step from its measurement ``z`` and the thrust applied since the last one."""
+        raise NotImplementedError
 
     @property
     def disturbance(self) -> np.ndarray | None:
         return None
 
+    def settings(self) -> dict[str, Any]:
+        """Resolved settings, recorded in log metadata."""
+        s = getattr(self, "_settings", None)
+        return dataclasses.asdict(s) if s is not None else {}
 
-class EKF(Estimator):
-    """Extended Kalman filter on the controller's model with a body-frame disturbance state (see the module)."""
 
-    name = "ekf"
-    _cache: dict = {}
+class PassThrough(Estimator):
+    """``none``: the measurement is the estimate (no copy: the loop's hot path)."""
 
-    def reset(self, model: VesselParams, scenario, dt: float, z0: np.ndarray) -> np.ndarray:
+    name = "none"
+
+    def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
+        return np.asarray(z0, dtype=float)
+
+    def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
+        return np.asarray(z, dtype=float)
+
+
+@dataclass(frozen=True)
+class KalmanSettings:
+    """Settings of the ``ekf`` and ``ukf`` estimators (what a boat's filter is tuned with).
+
+    noise_std : measurement noise standard deviation of x, y, psi, u, v, r [m, m, rad, m/s, m/s, rad/s]
+        (default: a LiDAR-SLAM pose and velocity estimate, the paper's 0.02 on each)
+    force_level : the disturbance force scale [N]: the disturbance state walks ``dist_walk * force_level``
+        per sqrt(second) (half that in yaw) and starts with a std of ``2 force_level``
+        (default: the paper's waves, wind and current on a 0.9 m hull)
+    dist_walk : the disturbance random walk per sqrt(second), as a fraction of ``force_level``
+    vel_walk : velocity process noise per sqrt(second) (unmodelled dynamics) [m/s, m/s, rad/s]
+    """
+
+    noise_std: tuple[float, ...] = (0.02,) * 6
+    force_level: float = PAPER_FORCE_LEVEL
+    dist_walk: float = 0.5
+    vel_walk: tuple[float, ...] = (0.01, 0.01, 0.02)
+
+    def __post_init__(self):
+        from . import checks
+
+        noise = self.noise_std
+        if isinstance(noise, (int, float)) and not isinstance(noise, bool):
+            object.__setattr__(self, "noise_std", (float(noise),) * 6)  # ekf:noise_std=0.05: all six
+        for name, size in (("noise_std", 6), ("vel_walk", 3)):
+            value = getattr(self, name)
+            if not isinstance(value, (tuple, list)) or len(value) != size:
+                raise InputError(f"estimator setting {name} must be {size} numbers (or one for all), got {value!r}")
+            object.__setattr__(self, name, tuple(checks.number(f"estimator setting {name}", v, low=0.0, high=1e6)
+                                                 for v in value))
+        checks.number("estimator setting force_level", self.force_level, low=0.0, high=1e6)
+        checks.number("estimator setting dist_walk", self.dist_walk, low=0.0, high=1e6)
+
+
+class _Kalman(Estimator):
+    """What the EKF and the UKF share: the nine-state model, its noise, the measurement update."""
+
+    def __init__(self, settings: KalmanSettings | None = None):
+        self._settings = settings or KalmanSettings()
+
+    def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
+        s = self._settings
         self._fn = self._function(model.linear(), dt)
-        std = np.asarray(scenario.noise_std, dtype=float)
+        std = np.asarray(s.noise_std, dtype=float)
         self._R = np.diag(np.maximum(std, 1e-4) ** 2)
-        level = self._force_level(scenario)
-        walk = np.r_[np.zeros(3), VEL_WALK, DIST_WALK * level * np.array([1.0, 1.0, 0.5])]
+        level = s.force_level + 0.0
+        walk = np.r_[np.zeros(3), s.vel_walk, s.dist_walk * level * np.array([1.0, 1.0, 0.5])]
         self._Q = np.diag((walk * math.sqrt(dt)) ** 2 + 1e-12)
         self._x = np.r_[np.asarray(z0, dtype=float), np.zeros(3)]
         self._P = np.diag(np.r_[np.maximum(std, 1e-3) ** 2, (2.0 * level * np.ones(3)) ** 2])
         self._x[2] = wrap_angle(self._x[2])
         return self._x[:6].copy()
 
-    @staticmethod
-    def _force_level(scenario) -> float:
-        """The scenario's disturbance force scale [N]: waves' force std, the wind's mean force, a floor."""
-        waves = scenario.waves.force_std if scenario.waves.enabled else 0.0
-        wind = 0.5 * 1.225 * 0.3 * scenario.wind.speed ** 2 * 0.2  # rho/2 C A V^2 for a 0.9 m hull's side
-        current = 6.0 * (scenario.current.steady or scenario.current.v_max) if scenario.current.enabled else 0.0
-        return float(waves + wind + current + 0.05)
+    _cache: dict = {}
 
     @classmethod
     def _function(cls, p: VesselParams, dt: float):
@@ -93,14 +152,11 @@ class EKF(Estimator):
             f = ca.SX.sym("f", 4)
             q_next = step(x[:6], f, x[6:], ca.DM.zeros(2))
             nxt = ca.vertcat(q_next, x[6:])
-            cls._cache[key] = ca.Function("ekf_predict", [x, f], [nxt, ca.jacobian(nxt, x)])
+            cls._cache[key] = ca.Function("kalman_predict", [x, f], [nxt, ca.jacobian(nxt, x)])
         return cls._cache[key]
 
-    def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
-        nxt, F = self._fn(self._x, np.asarray(f_prev, dtype=float))
-        x = np.asarray(nxt).ravel()
-        F = np.asarray(F)
-        P = F @ self._P @ F.T + self._Q
+    def _correct(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The measurement update of the predicted ``x``, ``P`` (all six states measured, H = [I 0])."""
         y = np.asarray(z, dtype=float) - x[:6]
         y[2] = wrap_angle(y[2])
         S = P[:6, :6] + self._R
@@ -117,12 +173,97 @@ class EKF(Estimator):
         return self._x[6:].copy()
 
 
-def make_estimator(name: str | Estimator | None) -> Estimator:
-    """``none`` (the measurement itself) or ``ekf``; an :class:`Estimator` object as it is."""
-    if isinstance(name, Estimator):
-        return name
-    if name in (None, "none"):
-        return Estimator()
-    if name == "ekf":
-        return EKF()
-    raise InputError(f"unknown estimator '{name}'; use one of {', '.join(ESTIMATORS)}", argument="estimator")
+class EKF(_Kalman):
+    """Extended Kalman filter on the controller's model with a body-frame disturbance state (see the module)."""
+
+    name = "ekf"
+    Settings = KalmanSettings
+
+    def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
+        nxt, F = self._fn(self._x, np.asarray(f_prev, dtype=float))
+        x = np.asarray(nxt).ravel()
+        F = np.asarray(F)
+        return self._correct(x, F @ self._P @ F.T + self._Q, z)
+
+
+class UKF(_Kalman):
+    """Unscented Kalman filter on the same model and state as the EKF (Julier's symmetric sigma points).
+
+    The 2n + 1 sigma points of the nine-state estimate go through the model's RK4 step; the heading's
+    mean is a circular mean, its deviations wrapped. ``alpha = 1, beta = 0, kappa = 0`` (weights
+    ``1/(2n)``, the centre point weight 0): spread at one standard deviation, all weights positive.
+    """
+
+    name = "ukf"
+    Settings = KalmanSettings
+    _maps: dict = {}
+
+    def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
+        out = super().reset(model, dt, z0)
+        key = (tuple(model.linear().to_dict().items()), dt)
+        if key not in self._maps:  # the step alone (no Jacobian), mapped over the 18 sigma points
+            import casadi as ca
+
+            x, f = ca.SX.sym("x", 9), ca.SX.sym("f", 4)
+            nxt = self._fn(x, f)[0]
+            self._maps[key] = ca.Function("ukf_step", [x, f], [nxt]).map(2 * len(self._x))
+        self._points = self._maps[key]
+        return out
+
+    def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
+        n = len(self._x)
+        f = np.asarray(f_prev, dtype=float)
+        try:
+            root = np.linalg.cholesky(n * self._P)
+        except np.linalg.LinAlgError:
+            root = np.linalg.cholesky(n * self._P + 1e-12 * np.eye(n))
+        sigma = np.concatenate([self._x + root.T, self._x - root.T])  # (2n, n): rows are points
+        # the points through the model, one vectorised call (CasADi maps the step over the columns)
+        moved = np.asarray(self._points(sigma.T, np.tile(f[:, None], (1, 2 * n)))).T
+        x = moved.mean(axis=0)
+        x[2] = math.atan2(np.sin(moved[:, 2]).mean(), np.cos(moved[:, 2]).mean())
+        dev = moved - x
+        dev[:, 2] = wrap_angle(dev[:, 2])
+        P = dev.T @ dev / (2 * n) + self._Q
+        return self._correct(x, P, z)
+
+
+def _entry_from_object(name: str, obj: Any) -> Entry:
+    """A plug-in estimator: an :class:`Estimator` subclass (its ``Settings`` dataclass, if any, holds the options)."""
+    if not (isinstance(obj, type) and issubclass(obj, Estimator)):
+        raise InputError(f"estimator '{name}' is {obj!r}, not a subclass of asvctl.estimators.Estimator")
+    settings = getattr(obj, "Settings", None)
+    if settings is not None and dataclasses.is_dataclass(settings):
+        return Entry(name, obj, settings)
+    return Entry(name, obj)
+
+
+ESTIMATORS = Registry("estimator", "asvctl.estimators", _entry_from_object)
+ESTIMATORS.register("none", PassThrough, None, "the measurement itself (the paper's setting)")
+ESTIMATORS.register("ekf", EKF, KalmanSettings, "extended Kalman filter with a disturbance state")
+ESTIMATORS.register("ukf", UKF, KalmanSettings, "unscented Kalman filter on the same model and state")
+#: the built-in names (CLI choices and help come from the registry)
+ESTIMATOR_NAMES = tuple(ESTIMATORS.names())
+
+
+def make_estimator(spec: str | Estimator | None = None, **options) -> Estimator:
+    """An estimator by name or spec (``"ekf"``, ``"ukf:noise_std=0.05"``, ``"pkg.mod:Class"``); an object as it is."""
+    if isinstance(spec, Estimator):
+        if options:
+            raise InputError("estimator options apply to an estimator given by name, not to an Estimator object")
+        return spec
+    if spec is None:
+        spec = "none"
+    if not isinstance(spec, str):
+        raise InputError(f"estimator must be a name or an Estimator, got {type(spec).__name__}",
+                         argument="estimator")
+    est = ESTIMATORS.make(spec, **options)
+    if not isinstance(est, Estimator):
+        raise InputError(f"estimator '{spec}' built a {type(est).__name__}, not an asvctl Estimator",
+                         argument="estimator")
+    return est
+
+
+def estimator_label(est: Estimator, spec=None) -> str:
+    """What logs and policy metadata call an estimator: the spec as given, else the object's name."""
+    return spec if isinstance(spec, str) else est.name

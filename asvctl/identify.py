@@ -47,6 +47,9 @@ MIN_ROWS = 300  # 30 s at 10 Hz for estimation
 MAX_CONDITION = 1e4
 POOR_NRMSE = 0.3  # held-out NRMSE above which the fit is reported as poor (good fits of noisy logs here: below 0.2)
 MODELS = ("linear", "quadratic", "auto")
+#: the fitting methods and the choices of which velocity columns to use
+METHODS = ("equation", "simulation")
+MEASURED = ("auto", "yes", "no")
 REVERSE_MIN_SHARE = 0.1  # reverse efficiency is estimated when reverse thrust carries this share of |f|
 CLEAN_RESIDUAL = 0.05  # relative stage-1 residual of noise-free, undisturbed logs (0.02-0.045 here; noisy: > 0.2)
 QUAD_GAIN = 0.01  # model="auto": quadratic drag kept when significant and it lowers the worst held-out NRMSE by 1 %
@@ -526,11 +529,11 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     """
     from . import checks
 
-    if method not in ("equation", "simulation"):
+    if method not in METHODS:
         raise InputError(f"unknown method '{method}'; use equation or simulation", argument="method")
     if model not in MODELS:
         raise InputError(f"unknown model '{model}'; use one of {', '.join(MODELS)}", argument="model")
-    if measured not in ("auto", "yes", "no"):
+    if measured not in MEASURED:
         raise InputError(f"measured must be auto, yes or no, got {measured!r}", argument="measured")
     checks.number("a", a, low=0.0, low_open=True, high=100.0)
     checks.number("b", b, low=0.0, low_open=True, high=100.0)

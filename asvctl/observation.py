@@ -38,6 +38,15 @@ class ObsConfig:
     def size(self) -> int:
         return self.history * len(FRAME) + (2 if self.integral else 0)
 
+    def bounds(self) -> np.ndarray:
+        """Bounds ``high`` of each value (the space is ``[-high, high]``): exact for sin, cos and the
+        actions; for errors and velocities generous physical bounds (errors beyond 1 m end a training
+        episode; a small vessel moves well below 10 m/s); the integral: the error bound times its
+        time constant."""
+        frame = [10.0, 10.0, 1.0, 1.0] + [50.0] * 6 + [1.0] * 4
+        high = frame * self.history + ([10.0 * self.integral_tau] * 2 if self.integral else [])
+        return np.array(high, dtype=np.float32)
+
     def layout(self) -> list[str]:
         names = [f"{n}[t-{k}]" for k in range(self.history) for n in FRAME]
         return names + (["i_xb", "i_yb"] if self.integral else [])

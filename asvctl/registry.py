@@ -62,7 +62,7 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     if not name:
         raise InputError(f"'{spec}' names nothing; write NAME or NAME:key=value,...")
     options: dict[str, Any] = {}
-    for item in _split_top_level(params):
+    for item in split_top_level(params):
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", key):
@@ -73,17 +73,23 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return name, options
 
 
-def _split_top_level(text: str) -> list[str]:
-    """Split at commas outside brackets: ``"a=1,b=[1,2]"`` -> ``["a=1", "b=[1,2]"]``."""
+def split_top_level(text: str, keep_empty: bool = False) -> list[str]:
+    """Split at commas outside brackets: ``"a=1,b=[1,2]"`` -> ``["a=1", "b=[1,2]"]``.
+
+    Brackets are ``[]``, ``()`` and ``{}``. Blank parts are dropped unless ``keep_empty`` (the CLI's
+    ``--set FIELD=V1,V2`` wants to see an empty value to refuse it).
+    """
     parts, depth, cur = [], 0, ""
     for ch in text:
-        depth += ch in "[("
-        depth -= ch in "])"
+        depth += ch in "[({"
+        depth -= ch in "])}"
         if ch == "," and depth == 0:
             parts.append(cur)
             cur = ""
         else:
             cur += ch
+    if keep_empty:
+        return parts + [cur]
     if cur.strip():
         parts.append(cur)
     return [p for p in parts if p.strip()]

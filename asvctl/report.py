@@ -30,110 +30,7 @@ COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}"), ("rmse", "RMSE [m]",
            ("left_corridor", "runs leaving the 1 m corridor [%]", 100.0, "{:.0f}")]
 
 
-COMPARE_SCHEMA = "asvctl.compare/1"
-
-
-def run_rows(summary: pd.DataFrame) -> pd.DataFrame:
-    """The per-run rows of a compare summary (not its ``aggregate`` and ``pooled`` rows)."""
-    return summary[~summary["repeat"].astype(str).isin(("aggregate", "pooled"))]
-
-
-def _is_compare_folder(folder: Path) -> bool:
-    try:
-        return json.loads((folder / "settings.json").read_text()).get("schema") == COMPARE_SCHEMA
-    except (OSError, ValueError, AttributeError):
-        return False
-
-
-def compare_folders(folder: str | Path) -> list[Path]:
-    """``folder`` itself when it is a compare folder, else every compare folder below it (sorted)."""
-    folder = Path(folder)
-    if not folder.exists():
-        raise InputError(f"{folder} does not exist; pass the --out folder of `asvctl compare`")
-    if not folder.is_dir():
-        raise InputError(f"{folder} is not a folder; pass the --out folder of `asvctl compare`")
-    if (folder / "settings.json").is_file() or (folder / "summary.parquet").is_file():
-        return [folder]  # a compare folder, perhaps a broken one: load_compare says what is wrong
-    found = sorted(p.parent for p in folder.rglob("settings.json")
-                   if not any(part.startswith(".") for part in p.relative_to(folder).parts) and _is_compare_folder(p.parent))
-    if not found:
-        raise InputError(f"{folder} holds no compare folder (settings.json of schema {COMPARE_SCHEMA}); "
-                         "run `asvctl compare ... --out FOLDER` first")
-    return found
-
-
-def _settings(folder: Path) -> dict:
-    """settings.json of a compare folder, checked for the keys the report reads."""
-    sfile = folder / "settings.json"
-    broken = f"{folder}: settings.json is damaged"
-    hint = "; rerun `asvctl compare ... --out FOLDER --force`"
-    if not sfile.is_file():
-        raise InputError(f"{folder} is not a compare folder (no settings.json); run `asvctl compare ... --out FOLDER` first")
-    try:
-        settings = json.loads(sfile.read_text())
-    except (ValueError, UnicodeDecodeError):
-        raise InputError(f"{broken} (not valid JSON){hint}") from None
-    if not isinstance(settings, dict) or settings.get("schema") != COMPARE_SCHEMA:
-        raise InputError(f"{folder} is not a compare folder (settings.json is not of schema {COMPARE_SCHEMA}); "
-                         "run `asvctl compare ... --out FOLDER` first")
-    ok = (isinstance(settings.get("controllers"), list) and settings["controllers"]
-          and all(isinstance(c, str) for c in settings["controllers"])
-          and isinstance(settings.get("repeats"), int) and not isinstance(settings["repeats"], bool)
-          and 1 <= settings["repeats"] <= 1000 and isinstance(settings.get("trajectory_name"), str)
-          and isinstance(settings.get("scenario"), dict) and isinstance(settings.get("seed"), int))
-    if not ok:
-        raise InputError(f"{broken} (controllers, repeats, trajectory_name, scenario or seed missing or of the "
-                         f"wrong type){hint}")
-    return settings
-
-
-def load_compare(folder: str | Path):
-    """Settings, summary table and logs (``{(controller, repeat): Log}``) of a compare folder.
-
-    The folder must be consistent: every log the settings name is present, there is no other
-    log, and each log's metrics equal its row of the summary. Anything else is refused.
-    """
-    from .evaluate import SUMMARY_METRICS, log_name, metrics
-
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{folder} is not a folder; pass the --out folder of `asvctl compare`")
-    settings = _settings(folder)
-    hint = "; rerun `asvctl compare ... --out FOLDER --force`"
-    spath = folder / "summary.parquet"
-    if not spath.is_file():
-        raise InputError(f"{folder}: summary.parquet is missing (the compare did not finish){hint}")
-    try:
-        summary = pd.read_parquet(spath)
-    except Exception as exc:  # pyarrow raises several types for a damaged file
-        raise InputError(f"{folder}: summary.parquet is damaged ({type(exc).__name__}){hint}") from None
-    need = {"controller", "repeat", *SUMMARY_METRICS[:6]}  # the failure columns are newer: shown when present
-    if not need <= set(summary.columns):
-        raise InputError(f"{folder}: summary.parquet lacks columns {', '.join(sorted(need - set(summary.columns)))}{hint}")
-    name, ctrls, repeats = settings["trajectory_name"], settings["controllers"], settings["repeats"]
-    expected = {log_name(c, name, r): (c, r) for c in ctrls for r in range(repeats)}
-    extra = sorted(p.name for p in folder.glob("*.parquet") if p.name != "summary.parquet" and p.name not in expected)
-    if extra:
-        raise InputError(f"{folder}: log {extra[0]} is not part of this compare (settings name "
-                         f"{len(expected)} logs); the folder is mixed{hint}")
-    runs = run_rows(summary)
-    logs = {}
-    for fname, (c, r) in expected.items():
-        path = folder / fname
-        if not path.is_file():
-            raise InputError(f"{folder}: log {fname} is missing{hint}")
-        log = read_log(path, required=["t", "x", "y", "psi", "f1", "f2", "f3", "f4", "x_ref", "y_ref", "psi_ref"])
-        row = runs[(runs["controller"] == c) & (runs["repeat"].astype(str) == str(r))]
-        if len(row) != 1:
-            raise InputError(f"{folder}: summary.parquet has {len(row)} rows for {c} repeat {r}, expected 1{hint}")
-        got = metrics(log.data).mean_error
-        if not np.isclose(got, float(row["mean_error"].iloc[0]), rtol=1e-9, atol=1e-12):
-            raise InputError(f"{folder}: log {fname} does not match summary.parquet (mean error {got:.6g} m vs "
-                             f"{float(row['mean_error'].iloc[0]):.6g} m); the folder is mixed{hint}")
-        logs[(c, r)] = log
-    if len(runs) != len(expected):
-        raise InputError(f"{folder}: summary.parquet has {len(runs)} runs but settings name {len(expected)}{hint}")
-    return settings, summary, logs
+from .folders import COMPARE_SCHEMA, DIFFERENCES, SUMMARY_CSV, compare_folders, is_run_folder, load_compare, run_rows  # noqa: E402,F401
 
 
 def _group_colors(settings) -> tuple[dict[str, str], dict[str, str]]:
@@ -334,7 +231,7 @@ def _interval_notes(folder: Path, summary) -> list[str]:
              for r in agg.itertuples()]
     notes = ["Mean error with its 95 % bootstrap interval over the repeats (scipy.stats.bootstrap): "
              + "; ".join(parts) + "."]
-    dpath = folder / "differences.csv"
+    dpath = folder / DIFFERENCES
     if dpath.is_file():
         d = pd.read_csv(dpath)
         for r in d[d.metric == "mean_error"].itertuples():
@@ -415,13 +312,13 @@ def _learning_curves(runs: list[dict], path: Path) -> Path:
 
 def report_sweep(folder: str | Path) -> dict[str, Path]:
     """A sweep's own report: learning curves across seeds and interval bars per evaluation (``SWEEP/report.html``)."""
-    from .sweep import RUN_MARKER, _read_sweep_json, finished_policies
+    from .folders import CURVE, RUN_MARKER, finished_policies, read_sweep
 
     folder = Path(folder)
-    record = _read_sweep_json(folder)
+    record = read_sweep(folder)
     runs = []
     for run_id, policy, group in finished_policies(folder):
-        curve_file = policy.parent / "learning_curve.parquet"
+        curve_file = policy.parent / CURVE
         if curve_file.is_file():
             curve = pd.read_parquet(curve_file)
             runs.append({"run_id": run_id, "group": group,
@@ -429,7 +326,7 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
     if not runs:
         raise InputError(f"{folder}: no finished run to report; rerun the sweep to the end first")
     figs = {"learning_curves": _learning_curves(runs, folder / "learning_curves.png")}
-    summary_file = folder / "summary.csv"
+    summary_file = folder / SUMMARY_CSV
     notes = [f"{len(runs)} of {len(record['runs'])} runs finished ({RUN_MARKER} in each run folder).",
              "Intervals: 95 % bootstrap (scipy.stats.bootstrap, percentile); a pooled row's interval is over its "
              "training seeds' means (each seed's mean over the repeats), a single controller's over the repeats."]
@@ -444,7 +341,7 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
                 md_rows.append([ev, str(r.controller), str(int(r.members)), f"{r.mean_error:.4f}",
                                 f"[{r.mean_error_ci_low:.4f}, {r.mean_error_ci_high:.4f}]", f"{r.e_ave:.3f}",
                                 f"[{r.e_ave_ci_low:.3f}, {r.e_ave_ci_high:.3f}]"])
-    diff_file = folder / "differences.csv"
+    diff_file = folder / DIFFERENCES
     if diff_file.is_file() and diff_file.stat().st_size > 1:
         d = pd.read_csv(diff_file)
         for r in d.itertuples():
@@ -490,17 +387,14 @@ td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</
     return {"html": folder / "report.html", "md": folder / "report.md", **figs}
 
 
-def is_run_folder(folder: Path) -> bool:
-    """A training run folder (``asvctl train``): config.json and learning_curve.parquet."""
-    return (folder / "config.json").is_file() and (folder / "learning_curve.parquet").is_file()
-
-
 def report_run(folder: str | Path) -> dict[str, Path]:
     """A training run's report: the learning curve (return and held-out error) and its config."""
     folder = Path(folder)
     try:
-        config = json.loads((folder / "config.json").read_text())
-        curve = pd.read_parquet(folder / "learning_curve.parquet")
+        from .folders import CURVE, read_run_config
+
+        config = read_run_config(folder)
+        curve = pd.read_parquet(folder / CURVE)
     except Exception as exc:  # json and pyarrow raise several types for damaged files
         raise InputError(f"{folder}: the run's config.json or learning_curve.parquet is damaged "
                          f"({type(exc).__name__}); rerun the training") from None

@@ -38,12 +38,12 @@ from typing import Any, Callable
 
 from .errors import AsvctlError, InputError
 
-SCHEMA = "asvctl.sweep/1"
+from . import folders
+from .folders import RUN_MARKER, STOP_FILE, finished_policies, run_state
+
+SCHEMA = folders.SWEEP_SCHEMA
 #: the grid axes that name a file: a run id shows the file's stem
 FILE_AXES = ("scenario", "vessel", "plant", "randomize")
-RUN_MARKER = "sweep-run.json"
-#: written by a driver stopped with Ctrl-C: every run of the sweep ends at its next step
-STOP_FILE = "stop-requested"
 
 
 @dataclass(frozen=True)
@@ -61,12 +61,11 @@ class Evaluation:
 
     def items(self) -> list[tuple[str, str | None, str]]:
         """(trajectory, plant, folder name) of every evaluation."""
-        from .evaluate import _file_part
 
         out = []
         for p in self.plants:
             for t in self.trajectories:
-                out.append((t, p, _file_part(t) + ("" if p is None else "@" + _file_part(Path(p).stem))))
+                out.append((t, p, folders.file_part(t) + ("" if p is None else "@" + folders.file_part(Path(p).stem))))
         return out
 
 
@@ -159,15 +158,14 @@ def parse_seeds(values) -> list[int]:
 
 
 def _value_id(axis: str, value) -> str:
-    from .evaluate import _file_part
 
     if value is None:
         return "none"
     if axis in FILE_AXES and isinstance(value, str) and value.endswith(".json"):
-        return _file_part(Path(value).stem)
+        return folders.file_part(Path(value).stem)
     if isinstance(value, (list, tuple)):
-        return "x".join(_file_part(str(v)) for v in value)
-    return _file_part(str(value))
+        return "x".join(folders.file_part(str(v)) for v in value)
+    return folders.file_part(str(value))
 
 
 def expand(spec: SweepSpec) -> list[Run]:
@@ -284,53 +282,11 @@ def check_address(address: str | None, timeout: float = 3.0) -> None:
 
 # ---------------------------------------------------------------- the folder
 
-def run_state(run_dir: Path) -> tuple[str, int]:
-    """``("done"|"failed"|"resume"|"new", episodes_done)`` of one run folder."""
-    marker = run_dir / RUN_MARKER
-    if marker.is_file():
-        try:
-            state = json.loads(marker.read_text()).get("state")
-        except (ValueError, OSError, AttributeError):
-            state = None
-        if state in ("done", "failed"):
-            return state, 0
-    ck = run_dir / "checkpoint.json"
-    if ck.is_file():
-        try:
-            counters = json.loads(ck.read_text())
-            done = int(counters["episodes"])
-        except (ValueError, KeyError, TypeError, OSError):
-            return "new", 0
-        return "resume", done
-    return "new", 0
-
-
-def finished_policies(sweep_dir: str | Path) -> list[tuple[str, Path, str]]:
-    """``(run id, policy.pt, group)`` of every finished run of a sweep folder, in grid order."""
-    sweep_dir = Path(sweep_dir)
-    spec = _read_sweep_json(sweep_dir)
-    out = []
-    for r in spec["runs"]:
-        run_dir = sweep_dir / "runs" / r["run_id"]
-        if run_state(run_dir)[0] == "done" and (run_dir / "policy.pt").is_file():
-            out.append((r["run_id"], run_dir / "policy.pt", r["group"]))
-    return out
-
-
-def _read_sweep_json(sweep_dir: Path) -> dict:
-    from .fileio import read_json_file
-
-    d = read_json_file(sweep_dir / "sweep.json", "sweep.json")
-    if not isinstance(d, dict) or d.get("schema") != SCHEMA or not isinstance(d.get("runs"), list):
-        raise InputError(f"{sweep_dir}/sweep.json is not a sweep file (schema {SCHEMA}); rerun the sweep with --force")
-    return d
-
-
 def _only_its_runs(out: Path, record: dict) -> bool:
     """A folder holding nothing but ``runs/<run-id>/`` folders of this sweep (trained outside it: adopted)."""
     ids = {r["run_id"] for r in record["runs"]}
-    return ({p.name for p in out.iterdir()} == {"runs"}
-            and all(p.is_dir() and p.name in ids for p in (out / "runs").iterdir()))
+    return ({p.name for p in out.iterdir()} == {folders.RUNS_DIR}
+            and all(p.is_dir() and p.name in ids for p in (out / folders.RUNS_DIR).iterdir()))
 
 
 def _grows(old: dict, new: dict) -> bool:
@@ -355,11 +311,11 @@ def _prepare_folder(out: Path, record: dict, force: bool) -> None:
     if out.is_dir() and any(out.iterdir()):
         if force:
             shutil.rmtree(out)
-        elif not (out / "sweep.json").is_file() and not _only_its_runs(out, record):
+        elif not (out / folders.SWEEP).is_file() and not _only_its_runs(out, record):
             raise InputError(f"{out} holds other files, not a sweep; choose another folder", argument="out",
                              cli_message=f"{out} holds other files, not a sweep; choose another --out or pass --force")
-        elif (out / "sweep.json").is_file():
-            old = _read_sweep_json(out)
+        elif (out / folders.SWEEP).is_file():
+            old = folders.read_sweep(out)
             if old.get("spec") != record["spec"] and not _grows(old, record):
                 keys = sorted(k for k in set(old.get("spec", {})) | set(record["spec"])
                               if old.get("spec", {}).get(k) != record["spec"].get(k))
@@ -368,8 +324,8 @@ def _prepare_folder(out: Path, record: dict, force: bool) -> None:
                                  cli_message=f"{out} holds a different sweep (its {', '.join(keys)} differ); rerun "
                                              "the same command to continue it, pass --force to start over, or "
                                              "choose another --out")
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "sweep.json", json.dumps(record, indent=2) + "\n")
+    (out / folders.RUNS_DIR).mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / folders.SWEEP, json.dumps(record, indent=2) + "\n")
 
 
 # ---------------------------------------------------------------- the work (runs in Ray workers)
@@ -395,13 +351,13 @@ def train_run(config: dict, run_dir: str, command: str) -> dict:
             state, done = run_state(run_dir)
         if state == "resume":
             _same_config(run_dir, config)
-        if state == "resume" and done >= cfg.episodes and (run_dir / "policy.pt").is_file():
+        if state == "resume" and done >= cfg.episodes and (run_dir / folders.POLICY).is_file():
             # trained to the end outside this sweep (or killed after its last checkpoint): adopted as it is
-            counters = json.loads((run_dir / "checkpoint.json").read_text())
+            counters = json.loads((run_dir / folders.CHECKPOINT).read_text())
             from .policyfile import load_policy
 
             # the held-out error of the policy the run chose (None when no evaluation happened)
-            chosen = load_policy(run_dir / "policy.pt")[1].get("eval_mean_error")
+            chosen = load_policy(run_dir / folders.POLICY)[1].get("eval_mean_error")
             record = {"state": "done", "episodes": done, "steps": counters.get("steps"),
                       "wall_s": counters.get("wall_s"), "session_wall_s": 0.0, "best_eval_error": chosen,
                       "resumed_from_episode": done,
@@ -451,7 +407,7 @@ def _same_config(run_dir: Path, config: dict) -> None:
     from .rl.train import TrainConfig
 
     try:  # fields added to TrainConfig after the run was written take the values runs used then
-        have = TrainConfig.from_run(json.loads((run_dir / "config.json").read_text())).to_dict()
+        have = TrainConfig.from_run(json.loads((run_dir / folders.CONFIG).read_text())).to_dict()
     except (OSError, ValueError, TypeError):
         return  # no readable config yet: train's own resume check decides
     diff = sorted(k for k in config if k not in _FREE_FIELDS and have.get(k) != config[k])
@@ -468,7 +424,7 @@ def evaluate_item(sweep_dir: str, trajectory: str, plant: str | None, name: str,
     from .evaluate import compare
 
     torch.set_num_threads(1)
-    out = Path(sweep_dir) / "eval" / name
+    out = Path(sweep_dir) / folders.EVAL_DIR / name
     res = compare(["drl", *ev["baselines"]], trajectory, scenario=ev["scenario"], repeats=ev["repeats"],
                   seed=ev["seed"], policy=Path(sweep_dir), plant=plant, out_dir=out, duration=ev["duration"],
                   force=True, command=command, estimator=ev.get("estimator", "none"))
@@ -537,9 +493,9 @@ def sweep(spec: SweepSpec, out_dir: str | Path, *, address: str | None = None, c
         _prepare_folder(out, record, force)
         from .fileio import atomic_write_text
 
-        with open(out / "command.txt", "a") as fh:
+        with open(out / folders.COMMAND, "a") as fh:
             fh.write((command or "asvctl.sweep.sweep(...)") + "\n")
-        atomic_write_text(out / "versions.json", json.dumps(versions(), indent=2) + "\n")
+        atomic_write_text(out / folders.VERSIONS, json.dumps(versions(), indent=2) + "\n")
         ray = _connect(address, cpus)
         try:
             return _drive(ray, spec, runs, out, progress, command or "asvctl sweep")
@@ -552,7 +508,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
 
     t0 = time.time()
     (out / STOP_FILE).unlink(missing_ok=True)  # left by a driver killed while stopping
-    states = {r.run_id: run_state(out / "runs" / r.run_id)[0] for r in runs}
+    states = {r.run_id: run_state(out / folders.RUNS_DIR / r.run_id)[0] for r in runs}
     todo = [r for r in runs if states[r.run_id] != "done"]
     for r in todo:  # a failed run of an earlier session is retried: not failed until it fails again
         states[r.run_id] = "pending"
@@ -562,7 +518,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
     pending = {}
     for r in todo:
         threads = int(r.config.get("threads", 1))
-        ref = task.options(num_cpus=threads).remote(r.config, str(out / "runs" / r.run_id),
+        ref = task.options(num_cpus=threads).remote(r.config, str(out / folders.RUNS_DIR / r.run_id),
                                                     f"{command}  # run {r.run_id}")
         pending[ref] = r
     slots = max(1, cpus // max(1, min((int(r.config.get("threads", 1)) for r in todo), default=1)))
@@ -593,7 +549,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
                     res = ray.get(ref)
                 except Exception as exc:  # the worker died (killed, out of memory): recorded like a failure
                     res = {"state": "failed", "error": f"worker lost: {type(exc).__name__}".splitlines()[0]}
-                    _mark(out / "runs" / r.run_id, res)
+                    _mark(out / folders.RUNS_DIR / r.run_id, res)
                 results[r.run_id] = res
                 states[r.run_id] = res.get("state", "failed") if res.get("state") != "interrupted" else "resume"
                 if res.get("state") == "done" and not res.get("adopted"):  # adopted runs took no time here
@@ -621,7 +577,7 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
         evaluate = ray.remote(max_retries=0, num_cpus=1)(evaluate_item)
         finished = {str(path) for _, path, _ in finished_policies(out)}
         refs = [evaluate.remote(str(out), t, p, name, ev, f"{command}  # evaluation {name}")
-                for t, p, name in spec.evaluation.items() if not _evaluated(out / "eval" / name, finished, ev)]
+                for t, p, name in spec.evaluation.items() if not _evaluated(out / folders.EVAL_DIR / name, finished, ev)]
         try:
             for ref in refs:
                 try:
@@ -645,8 +601,8 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
                       "the runs shared the machine; train_wall_s / sum_run_wall_s is the parallel speed-up's inverse"}
     from .fileio import atomic_output, atomic_write_text
 
-    atomic_write_text(out / "timing.json", json.dumps(timing, indent=2) + "\n")
-    with atomic_output(out / "runs.csv") as tmp:
+    atomic_write_text(out / folders.TIMING, json.dumps(timing, indent=2) + "\n")
+    with atomic_output(out / folders.RUNS_CSV) as tmp:
         table.to_csv(tmp, index=False)
     return SweepResult(out, table, summary, differences, timing, interrupted, eval_errors)
 
@@ -654,13 +610,14 @@ def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: 
 def _evaluated(folder: Path, policies: set[str], ev: dict) -> bool:
     """Whether ``folder`` is a complete evaluation of exactly these policies with these settings."""
     try:
-        settings = json.loads((folder / "settings.json").read_text())
+        settings = json.loads((folder / folders.SETTINGS).read_text())
     except (OSError, ValueError):
         return False
     had = set((settings.get("policies") or {}).values()) or {settings.get("policy")}
+    with_policy = set(settings.get("policy_controllers") or [])
     return (had == policies and settings.get("repeats") == ev["repeats"] and settings.get("seed") == ev["seed"]
             and settings.get("estimator", "none") == ev.get("estimator", "none")
-            and [c for c in settings.get("controllers", []) if not c.startswith("drl")] == list(ev["baselines"]))
+            and [c for c in settings.get("controllers", []) if c not in with_policy] == list(ev["baselines"]))
 
 
 def _mark(run_dir: Path, record: dict) -> None:
@@ -680,7 +637,7 @@ def _runs_table(out: Path, runs: list[Run], results: dict[str, dict]):
 
     rows = []
     for r in runs:
-        run_dir = out / "runs" / r.run_id
+        run_dir = out / folders.RUNS_DIR / r.run_id
         state, done = run_state(run_dir)
         rec: dict = {}
         if (run_dir / RUN_MARKER).is_file():
@@ -705,15 +662,15 @@ def collect(out: str | Path):
 
     out = Path(out)
     sums, diffs = [], []
-    for folder in sorted((out / "eval").iterdir()) if (out / "eval").is_dir() else []:
-        if folder.name.startswith(".") or not (folder / "summary.parquet").is_file():
+    for folder in sorted((out / folders.EVAL_DIR).iterdir()) if (out / folders.EVAL_DIR).is_dir() else []:
+        if folder.name.startswith(".") or not (folder / folders.SUMMARY).is_file():
             continue
-        s = pd.read_parquet(folder / "summary.parquet")
+        s = pd.read_parquet(folder / folders.SUMMARY)
         s = s[s["repeat"].astype(str).isin(("aggregate", "pooled"))].copy()
         s.insert(0, "evaluation", folder.name)
         sums.append(s)
-        if (folder / "differences.csv").is_file():
-            d = pd.read_csv(folder / "differences.csv")
+        if (folder / folders.DIFFERENCES).is_file():
+            d = pd.read_csv(folder / folders.DIFFERENCES)
             d.insert(0, "evaluation", folder.name)
             diffs.append(d)
     summary = pd.concat(sums, ignore_index=True) if sums else pd.DataFrame()

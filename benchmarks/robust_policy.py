@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from asvctl.controllers import make_controller
-from asvctl.evaluate import metrics, repeat_seed, run_tracking
+from asvctl.experiment import Arm, Experiment
 from asvctl.model import VesselParams, read_vessel_file
 from asvctl.trajectories import make_trajectory
 
@@ -28,14 +28,11 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def mean_error(spec, plant, model, **opts):
-    errs, energies = [], []
-    for r in range(3):
-        log = run_tracking(make_controller(spec, **opts), make_trajectory("sinusoid"), plant=plant, model=model,
-                           scenario="paper", seed=repeat_seed(1, r))
-        m = metrics(log.data)
-        errs.append(m.mean_error)
-        energies.append(m.e_ave)
-    return float(np.mean(errs)), float(np.mean(energies))
+    """Mean error and E_ave over three repeats (base seed 1), one :class:`asvctl.experiment.Experiment`."""
+    arm = Arm(lambda: make_controller(spec, **opts), spec, model=model)
+    res = Experiment.grid([arm], {"sinusoid": make_trajectory("sinusoid")}, plants={"plant": plant}, repeats=3,
+                          seed=1, scenario="paper").run(keep_logs=False)
+    return float(np.mean(res.runs.mean_error.to_list())), float(np.mean(res.runs.e_ave.to_list()))
 
 
 def main() -> None:

@@ -25,7 +25,8 @@ import numpy as np
 
 
 from asvctl.controllers import make_controller
-from asvctl.evaluate import metrics, repeat_seed, run_tracking
+from asvctl.experiment import Arm, Experiment
+from asvctl.loop import run_tracking
 from asvctl.identify import identify
 from asvctl.logs import to_field_log, write_log
 from asvctl.model import VesselParams, read_vessel_file
@@ -88,18 +89,15 @@ def main() -> None:
         ident[pname] = info
         print(f"{pname}: identified ({info['model']}, delay {info['delay_steps']}): "
               + " ".join(f"{k} {100 * v:+.1f}%" for k, v in info["relative_error"].items()), flush=True)
-        for traj_name in trajectories:
-            traj = make_trajectory(traj_name)
-            for r in range(seeds):
-                s = repeat_seed(1, r)  # base seed 1: seeds the policies' training never saw
-                for cname, (spec, opts) in controllers.items():
-                    ctrl = make_controller(spec, **opts)
-                    given = NOMINAL if cname.startswith("drl") else model
-                    log = run_tracking(ctrl, traj, plant=plant, model=given, scenario=scenario, seed=s,
-                                       duration=duration)
-                    m = metrics(log.data)
-                    rows.append({"plant": pname, "scenario": scenario, "trajectory": traj_name, "repeat": r,
-                                 "controller": cname, **m.as_dict()})
+        # one experiment per plant: each controller with its own model (the policies: the nominal one they
+        # were trained on; the model-based ones: the identified one), base seed 1 (seeds training never saw)
+        arms = [Arm(lambda sp=spec, o=opts: make_controller(sp, **o), cname,
+                    model=NOMINAL if cname.startswith("drl") else model)
+                for cname, (spec, opts) in controllers.items()]
+        exp = Experiment.grid(arms, {t: make_trajectory(t) for t in trajectories}, plants={pname: plant},
+                              repeats=seeds, seed=1, scenario=scenario, duration=duration)
+        runs = exp.run(keep_logs=False).runs
+        rows += runs.assign(scenario=scenario).drop(columns=["group", "seed"]).to_dict("records")
         print(f"  done in {time.time() - t0:.0f} s", flush=True)
     import pandas as pd
 

@@ -72,8 +72,8 @@ def test_policy_files_and_run_folders_are_labelled_by_their_run(tmp_path):
     run.mkdir()
     (run / "policy.pt").write_bytes(shipped_policy_path("default").read_bytes())
     entries = resolve_policies([run, run / "policy.pt", shipped_policy_path("simple")])
-    assert [(e.label, e.group) for e in entries] == [("paper-seed3", "drl"), ("paper-seed3.1", "drl"),
-                                                     ("simple-policy", "drl")]
+    assert [(e.label, e.group) for e in entries] == [("paper-seed3", ""), ("paper-seed3.1", ""),
+                                                     ("simple-policy", "")]
     empty = tmp_path / "empty"
     empty.mkdir()
     res = runner.invoke(app, ["compare", "drl", "--policy", str(empty), "--out", str(tmp_path / "o")])

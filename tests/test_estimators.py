@@ -78,5 +78,5 @@ def test_the_training_env_observes_through_the_estimator():
     for _ in range(20):
         o1, *_ = plain.step(a)
         o2, *_ = filtered.step(a)
-    np.testing.assert_array_equal(plain._sim.state, filtered._sim.state)  # the same vessel and draws
+    np.testing.assert_array_equal(plain.loop.state, filtered.loop.state)  # the same vessel and draws
     assert not np.allclose(o1, o2)  # seen through the filter

@@ -152,10 +152,9 @@ def test_drl_controller_reproduces_the_env_observation(tiny_run):
     ctrl = make_controller("drl", policy=tiny_run / "policy.pt")
     log = run_tracking(ctrl, make_trajectory("sinusoid"), scenario="calm", duration=3)
     env = TrackingEnv(scenario="calm", trajectory="sinusoid")
-    env.reset(seed=0)
-    # replay the logged thrusts through the env from the same start state
-    env._sim.reset(np.array([*make_trajectory("sinusoid")(0.0)[:3], 0, 0, 0]))
-    obs = env._obs.reset(env._sim.measure()[0], env.traj(0.0))
+    # the env from the run's start state and disturbance seed: the policy then sees the same observations
+    obs, _ = env.reset(seed=0, options={"q0": [*make_trajectory("sinusoid")(0.0)[:3], 0, 0, 0],
+                                        "disturbance_seed": 0})
     module, _ = load_policy(tiny_run / "policy.pt")
     f_log = log.data[["f1", "f2", "f3", "f4"]].to_numpy()
     for k in range(len(f_log) - 1):

@@ -204,7 +204,7 @@ def test_the_env_simulates_a_new_plant_each_episode():
     for seed in range(5):
         env.reset(seed=seed)
         seen.add(env.plant)
-        assert env._sim.params is env.plant
+        assert env.loop.plant is env.plant and env.loop.sim.params is env.plant
     assert len(seen) == 5 and all(p.m22 == 24.0 for p in seen)
     # the plant is drawn after the episode's other draws: the same seed gives the same trajectory,
     # start and disturbance seed with and without randomisation

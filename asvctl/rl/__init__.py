@@ -15,7 +15,7 @@ def register() -> None:
     except ImportError:  # pragma: no cover - gymnasium is a core dependency
         return
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="asvctl.rl.env:TrackingEnv", max_episode_steps=None)
+        gym.register(id=ENV_ID, entry_point="asvctl.rl.env:TrackingEnv", max_episode_steps=300)  # 30 s at 10 Hz, the default episode
 
 
 register()

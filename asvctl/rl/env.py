@@ -9,8 +9,9 @@ import gymnasium as gym
 import numpy as np
 
 from ..disturbances import Scenario, load_scenario
-from ..model import VesselParams, load_vessel, saturate
-from ..sim import DT, Simulator
+from ..loop import Loop
+from ..model import VesselParams, load_vessel, saturate, wrap_angle
+from ..sim import DT
 from ..trajectories import Trajectory, make_trajectory, random_sinusoid
 from ..observation import ObsConfig, ObservationBuilder
 from .reward import RewardConfig, reward
@@ -37,8 +38,10 @@ class TrackingEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (14 H + 2,), float32)`` (``+ 2`` with the error integral), built by
-    :class:`asvctl.observation.ObservationBuilder` from the *measured* state; frames newest first.
+    ``Box(-high, high, (14 H + 2,), float32)`` (``+ 2`` with the error integral), built by
+    :class:`asvctl.observation.ObservationBuilder` from the estimate of the *measured* state;
+    frames newest first. ``high`` is exact where the value is bounded (sin, cos, actions) and a
+    generous physical bound elsewhere (:meth:`asvctl.observation.ObsConfig.bounds`).
 
     | Num (frame k) | Observation | Unit |
     |-----|-------------|------|
@@ -60,10 +63,20 @@ class TrackingEnv(gym.Env):
     speed and direction); the vessel starts at rest within 0.2 m of its first point, with a
     heading within ±45° of the reference heading.
 
+    ``reset(options={"q0": q0, "disturbance_seed": s})`` starts at the state ``q0`` (shape (6,)) and
+    seeds the episode's disturbances and noise with ``s`` (an evaluation that must match a
+    :func:`asvctl.loop.run_tracking` run); the episode's other draws happen as usual.
+
     ## Episode End
 
     Terminated when the position error exceeds ``e_bound`` (1 m); truncated after
-    ``episode_s`` (30 s, 300 steps).
+    ``episode_s`` (30 s, 300 steps). ``gymnasium.make`` registers ``max_episode_steps=300`` (the
+    default episode); pass ``max_episode_steps`` with another ``episode_s``.
+
+    ## Info
+
+    The reward's terms (``r_p``, ``r_psi``, ``r_w``, ``r_a``, ``r_e``), the position error ``e_p`` [m],
+    ``heading_error`` psi - psi_d [rad], ``thrust_abs_sum`` sum |f_i| [N] of the step and ``t`` [s].
 
     ## Arguments
 
@@ -78,12 +91,15 @@ class TrackingEnv(gym.Env):
     * ``obs_noise``: measurement noise std on all six state components (overrides the scenario's)
     * ``randomize``: a :class:`asvctl.randomize.Randomization` (or spec file / dict): each episode
       simulates a plant drawn around ``vessel`` (the model); None simulates the vessel itself
+    * ``estimator``: name or spec of the estimator between the measurement and the policy (:mod:`asvctl.estimators`)
+    * ``dt``: control period [s]
     * ``render_mode``: ``None`` or ``"rgb_array"`` (a 480x480 frame: the reference, the path so far,
       the vessel and its heading), so ``gymnasium.wrappers.RecordVideo`` works
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version (finite observation bounds, ``max_episode_steps`` and the step's metrics in
+      ``info`` added without changing the dynamics, the reward or the observation).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / DT))}
@@ -92,39 +108,38 @@ class TrackingEnv(gym.Env):
                  trajectory: str | Trajectory = "random-sinusoid", reward: str = "paper", history: int = 2,
                  integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
                  obs_noise: float | None = None, render_mode: str | None = None, randomize=None,
-                 estimator: str = "none", reward_weights: dict | None = None, energy_norm: str = "l2"):
+                 estimator: str = "none", reward_weights: dict | None = None, energy_norm: str = "l2",
+                 dt: float = DT):
         super().__init__()
+        from ..errors import InputError
         from ..estimators import make_estimator
         from ..randomize import load_randomization
+        from .reward import REWARDS, check_weights
 
         self.estimator = make_estimator(estimator)
-
         self.randomize = load_randomization(randomize)
         if render_mode not in (None, *self.metadata["render_modes"]):
-            from ..errors import InputError
-
             raise InputError(f"unknown render_mode {render_mode!r}; use None or 'rgb_array'", argument="render_mode")
+        if reward not in REWARDS:
+            raise InputError(f"unknown reward '{reward}'; use one of {', '.join(REWARDS)}", argument="reward")
         self.render_mode = render_mode
         self._path: list[tuple[float, float]] = []
         self.params = vessel if isinstance(vessel, VesselParams) else load_vessel(vessel)
         sc = load_scenario(scenario)
         self.scenario = sc if obs_noise is None else sc.with_noise(obs_noise)
         self.trajectory_spec = trajectory
-        from .reward import check_weights
-
         self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead, energy_norm=energy_norm,
                                        **(check_weights(reward_weights) if reward_weights else {}))
-        if reward not in ("paper", "simple"):
-            from ..errors import InputError
-
-            raise InputError(f"unknown reward '{reward}'; use paper or simple")
         self.obs_cfg = ObsConfig(history=history, integral=integral)
-        self.episode_steps = int(round(episode_s / DT))
+        self.dt = float(dt)
+        self.episode_steps = int(round(episode_s / self.dt))
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_cfg.size,), np.float32)
-        self._sim = Simulator(self.params, self.scenario)
+        high = self.obs_cfg.bounds()
+        self.observation_space = gym.spaces.Box(-high, high, (self.obs_cfg.size,), np.float32)
         self.plant = self.params
-        self._obs = ObservationBuilder(self.obs_cfg, DT)
+        # the one closed loop (asvctl.loop), with the agent in the controller's seat
+        self.loop = Loop(self.params, self.params, self.scenario, self.estimator, self.dt)
+        self._obs = ObservationBuilder(self.obs_cfg, self.dt)
 
     def _pick_trajectory(self) -> Trajectory:
         spec = self.trajectory_spec
@@ -142,35 +157,41 @@ class TrackingEnv(gym.Env):
         self.rng_state_at_reset = rng.bit_generator.state
         self.traj = self._pick_trajectory()
         # the episode's reference in one vectorised call (one step then reads a row)
-        self._ref = self.traj(np.arange(self.episode_steps + 1) * DT)
+        self._ref = self.traj(np.arange(self.episode_steps + 1) * self.dt)
         qd = self._ref[0]
         r0, a0 = 0.2 * rng.uniform(), rng.uniform(-math.pi, math.pi)
         q0 = np.array([qd[0] + r0 * math.cos(a0), qd[1] + r0 * math.sin(a0),
                        qd[2] + rng.uniform(-math.pi / 4, math.pi / 4), 0.0, 0.0, 0.0])
         self.episode_seed = int(rng.integers(2 ** 63))  # seeds this episode's disturbances and noise
+        options = options or {}
+        if "q0" in options:  # a given start (the draws above still happen: the stream stays the same)
+            q0 = np.asarray(options["q0"], dtype=float).reshape(6)
+        if "disturbance_seed" in options:
+            self.episode_seed = int(options["disturbance_seed"])
         if self.randomize is not None:  # drawn last, so a spec does not shift the draws above
             self.plant = self.randomize.draw(rng, self.params)
-            self._sim = Simulator(self.plant, self.scenario)
-        self._sim.reset(q0, seed=self.episode_seed)
+            self.loop = Loop(self.plant, self.params, self.scenario, self.estimator, self.dt)
         self._k = 0
         self._f_prev = np.zeros(4)
         self._path = [(q0[0], q0[1])]
-        seen = self.estimator.reset(self.params, self.scenario, DT, self._sim.measure()[0])
+        seen = self.loop.reset(q0, self.episode_seed)
         return self._obs.reset(seen, qd), {}
 
     def step(self, action):
         a = saturate(np.asarray(action, dtype=float), 1.0)
-        f = a * self.params.f_max
-        self._sim.step(f)
+        seen = self.loop.step(a * self.params.f_max)  # the model's f_max scales, the plant's saturates
+        f = self.loop.thrust
         self._k += 1
-        qd = self._ref[self._k] if self._k < len(self._ref) else self.traj(self._k * DT)
-        q = self._sim.state[0]
+        qd = self._ref[self._k] if self._k < len(self._ref) else self.traj(self._k * self.dt)
+        q = self.loop.state
         self._path.append((q[0], q[1]))
         r, out, terms = reward(q, qd, f, self._f_prev, self.reward_cfg)
         self._f_prev = f
-        obs = self._obs(self.estimator.update(self._sim.measure()[0], f), qd, a)
+        obs = self._obs(seen, qd, a)
         truncated = self._k >= self.episode_steps and not out
-        return obs, float(r), bool(out), bool(truncated), terms
+        info = {**terms, "t": self._k * self.dt, "thrust_abs_sum": float(np.abs(f).sum()),
+                "heading_error": float(wrap_angle(q[2] - qd[2]))}
+        return obs, float(r), bool(out), bool(truncated), info
 
     def render(self):
         """An RGB frame ``(480, 480, 3) uint8`` in ``rgb_array`` mode (None otherwise)."""
@@ -179,8 +200,8 @@ class TrackingEnv(gym.Env):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
-        q = self._sim.state[0]
-        t = np.arange(self.episode_steps + 1) * DT
+        q = self.loop.state
+        t = np.arange(self.episode_steps + 1) * self.dt
         ref = self.traj(t)
         fig = Figure(figsize=(4.8, 4.8), dpi=100)
         canvas = FigureCanvasAgg(fig)
@@ -188,7 +209,7 @@ class TrackingEnv(gym.Env):
         ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference")
         path = np.array(self._path)
         ax.plot(path[:, 0], path[:, 1], color="C0", lw=1.5, label="path")
-        qd = self.traj(self._k * DT)
+        qd = self.traj(self._k * self.dt)
         ax.plot(qd[0], qd[1], "o", color="C3", ms=5, label="reference now")
         L, B = self.params.length, self.params.beam  # the hull as a pointed outline, heading psi
         hull = np.array([[0.5 * L, 0.0], [0.2 * L, 0.5 * B], [-0.5 * L, 0.5 * B], [-0.5 * L, -0.5 * B],
@@ -201,7 +222,7 @@ class TrackingEnv(gym.Env):
         span = max(np.ptp(ref[:, 0]), np.ptp(ref[:, 1]), 2.0) / 2 + 1.0
         cx, cy = (ref[:, 0].max() + ref[:, 0].min()) / 2, (ref[:, 1].max() + ref[:, 1].min()) / 2
         ax.set(xlim=(cx - span, cx + span), ylim=(cy + span, cy - span), aspect="equal",  # y to starboard
-               xlabel="x [m]", ylabel="y [m]", title=f"t = {self._k * DT:.1f} s")
+               xlabel="x [m]", ylabel="y [m]", title=f"t = {self._k * self.dt:.1f} s")
         ax.legend(loc="upper right", fontsize=7)
         canvas.draw()
         return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()

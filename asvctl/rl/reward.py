@@ -53,6 +53,8 @@ class RewardConfig:
         return asdict(self)
 
 
+#: the reward kinds: the paper's five terms, or its two-term ablation
+REWARDS = ("paper", "simple")
 #: the energy term's sums (:class:`RewardConfig` ``energy_norm``)
 ENERGY_NORMS = ("l2", "l1")
 

@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .. import folders
 from ..errors import InputError
 
 EVAL_SEEDS = (9001, 9002, 9003)  # held-out evaluation trajectories and disturbance seeds
@@ -118,8 +119,10 @@ class TrainConfig:
 
         if self.algo not in ALGORITHMS:
             raise InputError(f"unknown algo '{self.algo}'; use one of {', '.join(ALGORITHMS)}", argument="algo")
-        if self.reward not in ("paper", "simple"):
-            raise InputError(f"unknown reward '{self.reward}'; use paper or simple")
+        from .reward import REWARDS
+
+        if self.reward not in REWARDS:
+            raise InputError(f"unknown reward '{self.reward}'; use one of {', '.join(REWARDS)}", argument="reward")
         if not isinstance(self.scenario, str):
             raise InputError(f"scenario must be a name or a file path, got {self.scenario!r}")
         checks.seed(self.seed)
@@ -147,15 +150,15 @@ class TrainConfig:
             Randomization.from_dict(self.randomize)
         if self.time_budget is not None:
             checks.number("time_budget", self.time_budget, low=0.0, low_open=True, high=10 ** 6, unit="min")
-        from ..estimators import ESTIMATORS
+        from ..estimators import make_estimator
         from .reward import check_weights
 
         if self.reward_weights is not None:
             check_weights(self.reward_weights)
 
-        if self.estimator not in ESTIMATORS:
-            raise InputError(f"unknown estimator '{self.estimator}'; use one of {', '.join(ESTIMATORS)}",
-                             argument="estimator")
+        if not isinstance(self.estimator, str):
+            raise InputError(f"estimator must be a name or spec, got {self.estimator!r}", argument="estimator")
+        make_estimator(self.estimator)
         from .reward import check_energy_norm
 
         check_energy_norm(self.energy_norm)
@@ -310,23 +313,26 @@ def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]
 
 
 def evaluate_controller(make, env, cfg: TrainConfig, plant=None) -> dict[str, float]:
-    """:func:`evaluate_model` for any controller: ``make()`` gives a fresh one per run."""
+    """:func:`evaluate_model` for any controller: ``make()`` gives a fresh one per run.
+
+    One :class:`asvctl.experiment.Experiment`: the held-out plants (the plant, or the randomisation's
+    fixed evaluation plants) x the held-out trajectories, each with its own seed.
+    """
     from ..disturbances import load_scenario
-    from ..evaluate import metrics, run_tracking
+    from ..experiment import Arm, Case, Experiment, mean_figures
 
     base = load_scenario(cfg.scenario)  # the scenario's own (evaluation) noise level, whatever obs_noise was
     plants = [plant or env.params]
     if env.randomize is not None:
         plants = env.randomize.evaluation_plants(plants[0])
-    errs, energies = [], []
-    for p in plants:
-        for traj, seed in zip(eval_trajectories(), EVAL_SEEDS):
-            log = run_tracking(make(), traj, plant=p, model=env.params,
-                               scenario=base, seed=seed, duration=cfg.eval_duration, estimator=cfg.estimator)
-            m = metrics(log.data)
-            errs.append(m.mean_error)
-            energies.append(m.e_ave)
-    return {"eval_mean_error": float(np.mean(errs)), "eval_e_ave": float(np.mean(energies))}
+    cases = [Case(traj, f"held-out-{i}", p, seed, repeat=i, plant_name=f"plant-{j}")
+             for j, p in enumerate(plants) for i, (traj, seed) in enumerate(zip(eval_trajectories(), EVAL_SEEDS))]
+    experiment = Experiment([Arm(make, "evaluated")], cases, model=env.params, scenario=base,
+                            duration=cfg.eval_duration, estimator=cfg.estimator, dt=env.dt)
+    result = experiment.run(keep_logs=False)
+    if result.interrupted:
+        raise KeyboardInterrupt
+    return mean_figures(result.runs)
 
 
 def margin_score(error: float, e_ave: float, base_error: float, base_e_ave: float) -> float:
@@ -371,12 +377,11 @@ def _write_curve(run_dir: Path, curve: list[dict[str, Any]]) -> None:
 
     from ..fileio import atomic_output
 
-    with atomic_output(run_dir / "learning_curve.parquet") as tmp:
+    with atomic_output(run_dir / folders.CURVE) as tmp:
         pd.DataFrame(curve).to_parquet(tmp, index=False)
 
 
-#: what a run folder must hold to be resumed
-CHECKPOINT_FILES = ("config.json", "model_last.zip", "checkpoint.json", "rng_state.pkl", "replay.npz")
+from ..folders import CHECKPOINT_FILES  # noqa: E402  (what a run folder must hold to be resumed)
 #: the replay buffer's per-transition arrays that a checkpoint keeps (the filled part only)
 _BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 
@@ -417,15 +422,15 @@ def _checkpoint(model, env, run_dir: Path, counters: dict[str, Any]) -> None:
 
     from ..fileio import atomic_output, atomic_write_text
 
-    with atomic_output(run_dir / "model_last.zip") as tmp:
+    with atomic_output(run_dir / folders.MODEL_LAST) as tmp:
         with open(tmp, "wb") as fh:  # a file object: SB3 would append ".zip" to a path
             model.save(fh)
-    _save_buffer(model.replay_buffer, run_dir / "replay.npz")
+    _save_buffer(model.replay_buffer, run_dir / folders.REPLAY)
     rng = {"env": env.rng_state_at_reset, "numpy": np.random.get_state(),
            "torch": torch.get_rng_state(), "noise": model.action_noise}
-    with atomic_output(run_dir / "rng_state.pkl") as tmp:
+    with atomic_output(run_dir / folders.RNG_STATE) as tmp:
         tmp.write_bytes(pickle.dumps(rng))
-    atomic_write_text(run_dir / "checkpoint.json", json.dumps(counters, indent=2) + "\n")
+    atomic_write_text(run_dir / folders.CHECKPOINT, json.dumps(counters, indent=2) + "\n")
 
 
 def _restore(model, env, run_dir: Path) -> dict[str, Any]:
@@ -434,8 +439,8 @@ def _restore(model, env, run_dir: Path) -> dict[str, Any]:
 
     import torch
 
-    _load_buffer(model.replay_buffer, run_dir / "replay.npz")
-    rng = pickle.loads((run_dir / "rng_state.pkl").read_bytes())
+    _load_buffer(model.replay_buffer, run_dir / folders.REPLAY)
+    rng = pickle.loads((run_dir / folders.RNG_STATE).read_bytes())
     venv = model.get_env()
     venv.reset()  # consumes the seed DDPG.load handed the VecEnv, so the next reset draws from the restored stream
     # the state before the draws of the episode that had just begun when the checkpoint was taken
@@ -444,7 +449,7 @@ def _restore(model, env, run_dir: Path) -> dict[str, Any]:
     torch.set_rng_state(rng["torch"])
     model.action_noise = rng["noise"]
     model._last_obs = venv.reset()  # the first resumed episode: drawn from the continued stream
-    return json.loads((run_dir / "checkpoint.json").read_text())
+    return json.loads((run_dir / folders.CHECKPOINT).read_text())
 
 
 def _sb3_logger(run_dir: Path):
@@ -453,7 +458,7 @@ def _sb3_logger(run_dir: Path):
 
     from stable_baselines3.common.logger import configure
 
-    logs = run_dir / "logs"
+    logs = run_dir / folders.SB3_LOGS
     k = 1
     while (logs / f"part{k}").exists():
         k += 1
@@ -483,7 +488,7 @@ def _plot_curve(run_dir: Path, curve: list[dict[str, Any]]) -> None:
         ax2.plot(*zip(*ev), "o-", color="C1")
     ax2.set(xlabel="episode", ylabel="eval mean error [m]")
     fig.tight_layout()
-    with atomic_output(run_dir / "learning_curve.png") as tmp:
+    with atomic_output(run_dir / folders.CURVE_PNG) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
 
 
@@ -568,17 +573,17 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     plant = load_vessel(cfg.plant) if cfg.plant is not None else None
     selection = Selection(cfg, env, plant)  # a baseline's held-out runs, once (deterministic: again on resume)
     # SB3 sees the Monitor wrapper (episode stats to monitor.csv); asvctl keeps the TrackingEnv for its streams
-    monitored = Monitor(env, str(run_dir / "monitor.csv"), override_existing=not resume)
+    monitored = Monitor(env, str(run_dir / folders.MONITOR), override_existing=not resume)
     algo = algorithm_class(cfg.algo)
     curve: list[dict[str, Any]] = []
     done_episodes, prior_wall = 0, 0.0
     best, best_error = math.inf, math.inf  # the selection score and held-out error of policy.pt
     if resume:
-        model = algo.load(run_dir / "model_last.zip", env=monitored, device="cpu")
+        model = algo.load(run_dir / folders.MODEL_LAST, env=monitored, device="cpu")
         counters = _restore(model, env, run_dir)
         done_episodes, prior_wall = int(counters["episodes"]), float(counters["wall_s"])
-        if (run_dir / "learning_curve.parquet").is_file():  # rows past the checkpoint were lost with the kill
-            old = pd.read_parquet(run_dir / "learning_curve.parquet")
+        if (run_dir / folders.CURVE).is_file():  # rows past the checkpoint were lost with the kill
+            old = pd.read_parquet(run_dir / folders.CURVE)
             curve = old[old["episode"] <= done_episodes].to_dict("records")
         rows = [r for r in curve if r["eval_mean_error"] == r["eval_mean_error"]]
         if rows:
@@ -599,10 +604,10 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
                      seed=cfg.seed, device="cpu", verbose=0, **kwargs)
         env.reset(seed=cfg.seed)
     model.set_logger(_sb3_logger(run_dir))
-    atomic_write_text(run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
-    with open(run_dir / "command.txt", "a") as fh:
+    atomic_write_text(run_dir / folders.CONFIG, json.dumps(cfg.to_dict(), indent=2) + "\n")
+    with open(run_dir / folders.COMMAND, "a") as fh:
         fh.write((command or "asvctl.rl.train.train(...)") + "\n")
-    atomic_write_text(run_dir / "versions.json", json.dumps(versions(), indent=2) + "\n")
+    atomic_write_text(run_dir / folders.VERSIONS, json.dumps(versions(), indent=2) + "\n")
     target = cfg.episodes
     t0 = time.time()
     state = {"episodes": done_episodes, "return": 0.0, "length": 0, "episode_seed": None, "budget_hit": False}
@@ -611,7 +616,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         return prior_wall + time.time() - t0
 
     def save(tag: str, extra: dict[str, Any]) -> None:
-        export_policy(model, run_dir / f"policy{tag}.pt", policy_meta(cfg, env, {**selection.meta(), **extra}))
+        export_policy(model, run_dir / (folders.POLICY if not tag else folders.POLICY_LAST), policy_meta(cfg, env, {**selection.meta(), **extra}))
 
     def consider(ev: dict[str, float], steps: int) -> None:
         """policy.pt becomes this policy when it scores better than the one there."""
@@ -679,7 +684,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     last = curve[-1] if curve else {}
     save("_last", {"episodes": state["episodes"], "steps": int(model.num_timesteps),
                    "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
-    if not (run_dir / "policy.pt").exists():  # no evaluation happened yet: the last policy is the best we have
+    if not (run_dir / folders.POLICY).exists():  # no evaluation happened yet: the last policy is the best we have
         save("", {"episodes": state["episodes"], "steps": int(model.num_timesteps)})
     return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall(), best_error, interrupted,
                        state["budget_hit"])

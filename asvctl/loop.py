@@ -1,0 +1,206 @@
+"""The closed loop, once: plant → measurement → estimator → controller → actuator (docs/simulator.md).
+
+:class:`Loop` is one vessel's loop without its controller: ``reset`` starts the plant and returns
+the first estimate, ``step(command)`` sends one thrust command through the actuator and the plant
+for one control period and returns the next estimate. :func:`run_tracking` puts a
+:class:`~asvctl.controllers.Controller` in the controller's place and records a log; the Gymnasium
+environment (:class:`asvctl.rl.env.TrackingEnv`) puts the agent's action there. Nothing else
+steps a plant for a controller.
+
+One meaning for each quantity of the loop:
+
+* ``dt``: the loop's control period, given once (the controller's :class:`ControlContext`, the
+  observation builder and the plant all take it from here);
+* the *thrust* of a step: the command saturated at the plant's ``f_max`` (what the thrusters are
+  asked for; the plant's own actuator effects then act on it). It is what the log records, what
+  drives the estimator's prediction, and what the reward's previous-thrust term compares with;
+* ``f_max`` a controller scales with: its *model's* (what it was told); the plant's own limit is
+  applied here, by the actuator.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .controllers import ControlContext, Controller
+from .disturbances import Scenario, load_scenario
+from .estimators import Estimator, make_estimator
+from .logs import ENV, EST, MEAS, REF, STATE, THRUST, Log, make_meta
+from .model import VesselParams, saturate
+from .sim import DT, Simulator
+from .trajectories import Trajectory
+
+
+class Loop:
+    """One vessel's closed loop with an empty controller seat.
+
+    Parameters
+    ----------
+    plant : VesselParams
+        The simulated ("true") vessel.
+    model : VesselParams
+        What the estimator (and the controller in the seat) is given; the plant when None.
+    scenario : Scenario
+        Disturbances and measurement noise.
+    estimator : name, spec or :class:`asvctl.estimators.Estimator`
+    dt : float
+        Control period [s].
+    """
+
+    def __init__(self, plant: VesselParams, model: VesselParams | None = None, scenario: Scenario | None = None,
+                 estimator: str | Estimator | None = "none", dt: float = DT):
+        self.plant = plant
+        self.model = model or plant
+        self.scenario = load_scenario(scenario if scenario is not None else "calm")
+        self.estimator = make_estimator(estimator)
+        self.dt = float(dt)
+        self.sim = Simulator(plant, self.scenario, n=1, dt=self.dt)
+        self.thrust = np.zeros(4)
+        self.measurement = np.zeros(6)
+        self.estimate = np.zeros(6)
+
+    def reset(self, q0: np.ndarray, seed) -> np.ndarray:
+        """Start the plant at ``q0`` (disturbances and noise seeded by ``seed``); the first estimate."""
+        self.sim.reset(q0, seed)
+        self.thrust = np.zeros(4)
+        self.measurement = self.sim.measure()[0]
+        self.estimate = self.estimator.reset(self.model, self.dt, self.measurement)
+        return self.estimate
+
+    def step(self, command: np.ndarray) -> np.ndarray:
+        """Apply ``command`` [N] for one control period; the estimate at the next step."""
+        self.thrust = saturate(command, self.plant.f_max)
+        self.sim.step(self.thrust)
+        self.measurement = self.sim.measure()[0]
+        self.estimate = self.estimator.update(self.measurement, self.thrust)
+        return self.estimate
+
+    @property
+    def state(self) -> np.ndarray:
+        """The plant's true state now, shape (6,) (a copy)."""
+        return self.sim.state[0]
+
+    @property
+    def tau_env(self) -> np.ndarray:
+        """Wind + wave force of the last step (valid until the next step)."""
+        return self.sim.tau_env[0]
+
+    @property
+    def current_body(self) -> np.ndarray:
+        """Body-frame current of the last step (valid until the next step)."""
+        return self.sim.current_body[0]
+
+
+def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: VesselParams | None = None,
+                 model: VesselParams | None = None, scenario: Scenario | str = "calm", seed: int = 0,
+                 duration: float | None = None, dt: float = DT, estimator="none") -> Log:
+    """Simulate ``controller`` tracking ``trajectory`` in the :class:`Loop` and return the log.
+
+    Parameters
+    ----------
+    controller : Controller
+    trajectory : Trajectory
+    plant : VesselParams
+        The simulated ("true") vessel; Roboat defaults when None.
+    model : VesselParams
+        The model the controller (and the estimator) is given; the plant when None.
+    scenario : Scenario or name
+    seed : int
+        Seeds the disturbances and noise (and the controller's own randomness).
+    duration : float
+        Seconds to simulate; the trajectory's default when None.
+    dt : float
+        Control period [s].
+    estimator : name, spec or :class:`asvctl.estimators.Estimator`
+        What turns each measurement into the state the controller sees (on the *model*);
+        with one other than ``none``, the log gets ``*_est`` columns.
+
+    Notes
+    -----
+    The run starts on the reference at rest with the reference heading. Row k
+    holds the state at ``t_k``, the thrust applied over ``[t_k, t_k + dt)``
+    (after saturation at the plant's f_max) and the wind/wave force and current
+    of that step. The metadata records the plant and the model.
+    """
+    from . import checks
+
+    plant = plant or VesselParams()
+    model = model or plant
+    scenario = load_scenario(scenario)
+    checks.seed(seed)
+    duration = trajectory.default_duration if duration is None else checks.duration(duration, dt)
+    steps = int(round(duration / dt))
+    t = np.arange(steps) * dt
+    ref = trajectory(t)
+    q0 = np.array([ref[0, 0], ref[0, 1], ref[0, 2], 0.0, 0.0, 0.0])
+    loop = Loop(plant, model, scenario, estimator, dt)
+    est = loop.estimator
+    _check_trained_estimator(controller, est.name)
+    seen = loop.reset(q0, seed)
+    controller.reset(ControlContext(model, trajectory, dt, seed))
+    states = np.empty((steps, 6))
+    meas = np.empty((steps, 6))
+    seens = np.empty((steps, 6))
+    thrust = np.empty((steps, 4))
+    env = np.empty((steps, 5))
+    ctime = np.empty(steps)
+    status: list[str] = []
+    for k in range(steps):
+        states[k] = loop.state
+        meas[k] = loop.measurement
+        seens[k] = seen
+        tic = time.perf_counter()
+        f = controller.act(float(t[k]), seen)
+        ctime[k] = time.perf_counter() - tic
+        status.append(controller.status)
+        seen = loop.step(f) if k + 1 < steps else _last_step(loop, f)
+        thrust[k] = loop.thrust
+        env[k, :3] = loop.tau_env
+        env[k, 3:] = loop.current_body
+    cols: dict[str, Any] = {"t": t}
+    cols.update(zip(STATE, states.T))
+    cols.update(zip(THRUST, thrust.T))
+    cols.update(zip(REF, ref.T))
+    if any(scenario.noise_std) or plant.measurement_delay:
+        cols.update(zip(MEAS, meas.T))
+    if est.name != "none":
+        cols.update(zip(EST, seens.T))
+    cols.update(zip(ENV, env.T))
+    cols["compute_time_s"] = ctime
+    if any(status):
+        cols["solver_status"] = status
+    meta = make_meta(controller={"name": controller.name, "settings": controller.settings()},
+                     trajectory=trajectory.to_dict(), scenario=scenario.to_dict(), seed=int(seed),
+                     plant=plant.to_dict(), vessel=model.to_dict(), duration=duration, dt=dt, estimator=est.name)
+    if est.settings():
+        meta["estimator_settings"] = est.settings()
+    return Log(pd.DataFrame(cols), meta)
+
+
+def _last_step(loop: Loop, command: np.ndarray) -> None:
+    """The run's last step: the plant moves, nobody measures it any more."""
+    loop.thrust = saturate(command, loop.plant.f_max)
+    loop.sim.step(loop.thrust)
+
+
+def _check_trained_estimator(controller, estimator: str) -> None:
+    """Warn when a policy runs behind another estimator than it was trained behind (a drift it never saw)."""
+    meta = getattr(controller, "meta", None) or {}
+    if not meta:
+        return
+    trained = meta.get("estimator") or "none"  # a policy from before estimators saw the raw measurements
+    if trained != estimator:
+        import warnings
+
+        from .errors import AsvctlWarning
+
+        def seen(name: str) -> str:
+            return "the raw measurements" if name == "none" else f"the {name} estimate"
+
+        path = getattr(controller, "path", "the policy")
+        warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; "
+                      f"pass --estimator {trained} to run it as trained", AsvctlWarning, stacklevel=3)
