@@ -23,8 +23,9 @@ demo: $(STAMP)
 	$(VENV)/bin/asvctl report out/demo
 	@echo "report: $(CURDIR)/out/demo/report.html"
 
+# the suite on every core (pytest-xdist); the long tests go first (tests/conftest.py)
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py

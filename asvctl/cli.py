@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 from typing import Callable, Optional
 
+import time
+
 import typer
 from enum import Enum
 from typer.core import TyperCommand
@@ -286,12 +288,6 @@ def identify(
     console.print(f"vessel file written to {out}", markup=False, highlight=False)
 
 
-#: train options that define a run; on --resume each must be left out or agree with the run's config
-RESUME_FIXED = ("algo", "reward", "scenario", "vessel", "plant", "seed", "obs_noise", "batch_size", "eval_every",
-                "randomize", "estimator", "reward_weights", "train_freq", "gradient_steps", "fused_adam", "select",
-                "energy_norm")
-
-
 @app.command()
 @_one_line_errors
 def train(
@@ -340,6 +336,9 @@ def train(
     resume: Optional[Path] = typer.Option(None, help=H("Continue the run in this folder for --episodes more "
                                                        "episodes.")),
     force: bool = typer.Option(False, "--force", help=H("Replace an existing run folder (its files are deleted).")),
+    config: Optional[Path] = typer.Option(None, "--config", help=H("Training settings file (TOML, YAML or JSON: any "
+                                                                  "TrainConfig field, e.g. learning_rate, net); "
+                                                                  "options typed here override it.")),
 ) -> None:
     """Train a tracking policy (DDPG by default) and export it as TorchScript (run folder: config, curve, policies)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -348,7 +347,8 @@ def train(
 
     from .randomize import load_randomization
 
-    given = {name for name in RESUME_FIXED if ctx.get_parameter_source(name).name == "COMMANDLINE"}
+    from .rl.train import RESUME_FREE
+
     spec = load_randomization(randomize, vessel)
     asked = {"randomize": spec.to_dict() if spec is not None else None,"algo": algo.value, "reward": reward.value, "scenario": scenario, "vessel": str(vessel) if vessel else None,
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
@@ -360,13 +360,18 @@ def train(
         import json as _json
         from dataclasses import replace
 
-        if out is not None or force:
-            raise _input_error("--resume continues the run in its own folder; drop --out and --force")
+        if out is not None or force or config is not None:
+            raise _input_error("--resume continues the run in its own folder with its own config.json; drop --out, "
+                               "--force and --config")
         check_run_folder(resume, resume=True, force=False)
+        from .folders import read_run_config
+
         try:
-            cfg = TrainConfig.from_run(_json.loads((resume / "config.json").read_text()))
-        except (ValueError, TypeError) as exc:
+            cfg = TrainConfig.from_run(read_run_config(resume))
+        except (OSError, ValueError, TypeError) as exc:
             raise _input_error(f"--resume {resume}: config.json is not a valid run config ({exc})") from None
+        # what was typed must agree with the run (the rest of a resume's rule: train() checks it, RESUME_FREE)
+        given = {n for n in asked if n not in RESUME_FREE and ctx.get_parameter_source(n).name == "COMMANDLINE"}
         clash = [n for n in sorted(given) if asked[n] != getattr(cfg, n)]
         if clash:
             n = clash[0]
@@ -377,45 +382,70 @@ def train(
                       max_steps=max_steps if max_steps is not None else cfg.max_steps)
         run_dir = resume
     else:
-        cfg = TrainConfig(episodes=episodes, threads=threads, time_budget=time_budget, max_steps=max_steps, **asked)
-        name = f"{reward.value}-seed{seed}" if algo is Algo.ddpg else f"{algo.value}-{reward.value}-seed{seed}"
+        asked.update(episodes=episodes, threads=threads, time_budget=time_budget, max_steps=max_steps)
+        if config is not None:  # the file, then what was typed over it
+            typed = {n for n in asked if ctx.get_parameter_source(n).name == "COMMANDLINE"}
+            asked = {**_train_config_file(config), **{n: v for n, v in asked.items() if n in typed}}
+        cfg = TrainConfig.from_dict(asked) if config is not None else TrainConfig(**asked)
+        name = (f"{cfg.reward}-seed{cfg.seed}" if cfg.algo == "ddpg"
+                else f"{cfg.algo}-{cfg.reward}-seed{cfg.seed}")
         run_dir = out or Path("runs") / name
         check_run_folder(run_dir, resume=False, force=force)
     from .disturbances import load_scenario
     from .model import load_vessel
 
     load_scenario(cfg.scenario), load_vessel(cfg.vessel), load_vessel(cfg.plant)  # fail fast on bad names/files
-    command = _command("train", episodes=episodes, algo=cfg.algo, reward=cfg.reward, scenario=cfg.scenario,
+    command = _command("train", config=config, episodes=episodes if resume else cfg.episodes, algo=cfg.algo, reward=cfg.reward, scenario=cfg.scenario,
                        vessel=cfg.vessel, plant=cfg.plant, seed=cfg.seed, obs_noise=cfg.obs_noise,
                        batch_size=cfg.batch_size, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                        no_fused_adam=not cfg.fused_adam,
                        eval_every=cfg.eval_every, threads=cfg.threads,
-                       randomize=randomize, time_budget=time_budget, max_steps=max_steps,
+                       randomize=randomize, time_budget=time_budget if resume else cfg.time_budget,
+                       max_steps=max_steps if resume else cfg.max_steps,
                        estimator=None if cfg.estimator == "none" else cfg.estimator,
                        reward_weights=f"'{reward_weights}'" if reward_weights else None,
                        energy_norm=None if cfg.energy_norm == "l2" else cfg.energy_norm,
                        select=None if cfg.select == "error" else cfg.select,
                        out=None if resume else run_dir, resume=resume)
-    with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.completed}/{task.total} episodes"),
-                  TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console) as bar:
-        task = bar.add_task("train", total=cfg.episodes, info="")
+    live = console.is_terminal
+    first = None if resume is None else cfg.episodes  # episodes of this session, counted from the run's start
+    budget_s = 60.0 * cfg.time_budget if cfg.time_budget is not None else None
+    with Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
+                  TextColumn("{task.fields[info]}", markup=False), TimeElapsedColumn(), console=console,
+                  disable=not live) as bar:
+        task = bar.add_task("train", total=1.0, info="")
         window: list[float] = []
         last_eval = [float("nan")]
+        started = [None, time.time()]
 
         def progress(row: dict) -> None:
+            if started[0] is None:
+                started[0] = row["episode"] - 1
+            done = row["episode"] - started[0]
             window.append(row["return"])
             del window[:-20]
-            if row["eval_mean_error"] == row["eval_mean_error"]:
+            evaluated = row["eval_mean_error"] == row["eval_mean_error"]
+            if evaluated:
                 last_eval[0] = row["eval_mean_error"]
-            bar.update(task, advance=1, info=f"steps {row['steps']}  mean return {sum(window) / len(window):.1f}  "
-                                              f"eval error {last_eval[0]:.3f} m")
+            # progress against whichever budget binds: the episodes, or the time budget
+            share = done / cfg.episodes if first is None else done / max(first, 1)
+            budget = f"{done}/{cfg.episodes if first is None else first} episodes"
+            if budget_s is not None:
+                used = time.time() - started[1]
+                if used / budget_s > share:
+                    share, budget = used / budget_s, f"{used / 60:.1f}/{budget_s / 60:g} min"
+            info = (f"{budget}  steps {row['steps']}  mean return {sum(window) / len(window):.1f}  "
+                    f"eval error {last_eval[0]:.3f} m")
+            bar.update(task, completed=min(share, 1.0), info=info)
+            if not live and evaluated:  # piped: one line per evaluation
+                err_console.print(f"episode {row['episode']}: {info}", markup=False, highlight=False, soft_wrap=True)
 
         res = run_train(cfg, run_dir, resume=resume is not None, force=force, command=command, progress=progress)
     state = ("interrupted, checkpoint saved" if res.interrupted
              else f"time budget of {time_budget:g} min reached" if res.time_budget_hit else "done")
     console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; "
                   f"chosen policy's eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}",
-                  markup=False)
+                  markup=False, soft_wrap=True)
     if res.interrupted:
         console.print(f"continue with: asvctl train --resume {res.run_dir} --episodes N", markup=False)
 
@@ -655,6 +685,26 @@ def sweep_train(
                                      rows))
     if res.failed or res.eval_errors:
         raise typer.Exit(1)
+
+
+def _train_config_file(path: Path) -> dict:
+    """TrainConfig fields from ``--config FILE`` (a ``[train]`` table, as a sweep file has, or the fields at the top)."""
+    from dataclasses import fields
+
+    from .fileio import read_table_file
+    from .rl.train import TrainConfig
+
+    data = read_table_file(path, "training config")
+    data = data.get("train", data) if isinstance(data.get("train"), dict) else data
+    names = [f.name for f in fields(TrainConfig)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise _input_error(f"--config {path}: unknown training setting '{unknown[0]}'; use any of {', '.join(names)}")
+    if isinstance(data.get("randomize"), str):  # a spec file or identified:K, as --randomize takes it
+        from .randomize import load_randomization
+
+        data["randomize"] = load_randomization(data["randomize"], data.get("vessel")).to_dict()
+    return dict(data)
 
 
 def _json_option(flag: str, text: Optional[str]):

@@ -52,6 +52,41 @@ def read_json_file(path, what: str, error: type[InputError] = InputError, missin
         raise error(f"{what} {path}: {exc}") from None
 
 
+def read_table_file(path, what: str) -> dict:
+    """A table of settings from a TOML (``.toml``), YAML (``.yaml``/``.yml``) or JSON file (``what`` names it)."""
+    from . import checks
+
+    path = checks.input_file(path, what, "config")
+    suffix = path.suffix.lower()
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise InputError(f"{path} is not a text file; give a TOML, YAML or JSON {what} file") from None
+    try:
+        if suffix == ".toml":
+            import tomllib
+
+            data = tomllib.loads(text)
+        elif suffix in (".yaml", ".yml"):
+            try:
+                import yaml
+            except ImportError:
+                raise InputError(f"YAML {what} files need PyYAML (pip install pyyaml); or write it as TOML") from None
+            data = yaml.safe_load(text)
+        elif suffix == ".json":
+            data = json.loads(text, parse_constant=_no_constant)
+        else:
+            raise InputError(f"{path}: unknown {what} file type '{suffix}'; use .toml, .yaml or .json")
+    except InputError:
+        raise
+    except Exception as exc:  # tomllib, yaml and json each raise their own error type
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"{path} is not valid {suffix[1:].upper()} ({first}); fix the file") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: a {what} file holds a table of settings, not {type(data).__name__}")
+    return data
+
+
 def _no_constant(name: str):
     raise ValueError(f"{name} is not a JSON number; write a finite number")
 

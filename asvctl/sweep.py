@@ -100,35 +100,9 @@ class SweepSpec:
     @classmethod
     def from_file(cls, path: str | Path) -> "SweepSpec":
         """A sweep from a TOML (``.toml``), YAML (``.yaml``/``.yml``) or JSON file."""
-        from . import checks
+        from .fileio import read_table_file
 
-        path = checks.input_file(path, "sweep", "config")
-        suffix = path.suffix.lower()
-        try:
-            text = path.read_text()
-        except UnicodeDecodeError:
-            raise InputError(f"{path} is not a text file; give a TOML, YAML or JSON sweep file") from None
-        try:
-            if suffix == ".toml":
-                import tomllib
-
-                data = tomllib.loads(text)
-            elif suffix in (".yaml", ".yml"):
-                try:
-                    import yaml
-                except ImportError:
-                    raise InputError("YAML sweep files need PyYAML (pip install pyyaml); or write the sweep "
-                                     "as TOML") from None
-                data = yaml.safe_load(text)
-            elif suffix == ".json":
-                data = json.loads(text)
-            else:
-                raise InputError(f"{path}: unknown sweep file type '{suffix}'; use .toml, .yaml or .json")
-        except InputError:
-            raise
-        except Exception as exc:  # tomllib, yaml and json each raise their own error type
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise InputError(f"{path} is not valid {suffix[1:].upper()} ({first}); fix the file") from None
+        data = read_table_file(path, "sweep")
         return cls.from_dict(data, str(path))
 
 
@@ -398,19 +372,15 @@ def _asked_to_stop(stop_file: Path, every_s: float = 0.5) -> Callable[[], bool]:
     return asked
 
 
-#: TrainConfig fields that may differ between a run folder and its sweep entry (budgets and threads)
-_FREE_FIELDS = ("episodes", "threads", "time_budget")
-
-
 def _same_config(run_dir: Path, config: dict) -> None:
     """A run folder the sweep continues must hold the run the sweep asks for."""
-    from .rl.train import TrainConfig
+    from .rl.train import RESUME_FREE, TrainConfig
 
     try:  # fields added to TrainConfig after the run was written take the values runs used then
         have = TrainConfig.from_run(json.loads((run_dir / folders.CONFIG).read_text())).to_dict()
     except (OSError, ValueError, TypeError):
         return  # no readable config yet: train's own resume check decides
-    diff = sorted(k for k in config if k not in _FREE_FIELDS and have.get(k) != config[k])
+    diff = sorted(k for k in config if k not in RESUME_FREE and have.get(k) != config[k])
     if diff:
         k = diff[0]
         raise InputError(f"{run_dir} holds a run with {k} = {have.get(k)!r}, the sweep asks for {config[k]!r}; "

@@ -23,7 +23,7 @@ import json
 import math
 import platform
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable
 
@@ -37,7 +37,12 @@ EVAL_SEEDS = (9001, 9002, 9003)  # held-out evaluation trajectories and disturba
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything that defines a training run.
+    """Everything that defines a training run, in five groups (``cfg.group(name)``, :data:`CONFIG_GROUPS`):
+    *algorithm* (the learner and its hyper-parameters), *reward*, *environment* (what the episodes
+    simulate and what the policy sees), *evaluation* (the held-out runs and the choice of policy.pt)
+    and *budget* (how long, on how many threads). A resume may change the budget only
+    (:data:`RESUME_FREE`); :func:`train` checks it. The file stays flat (``config.json``): the group
+    is each field's metadata.
 
     episodes : number of training episodes (the paper: about 3000)
     algo : ``ddpg`` (the paper's), ``td3`` or ``sac``
@@ -78,39 +83,39 @@ class TrainConfig:
     max_steps : stop after this many env steps whatever the episode count (None: no cap)
     """
 
-    episodes: int = 3000
-    algo: str = "ddpg"
-    reward: str = "paper"
-    scenario: str = "paper"
-    vessel: str | None = None
-    plant: str | None = None
-    obs_noise: float | None = None
-    seed: int = 0
-    history: int = 2
-    integral: bool = True
-    lookahead: float = 0.5
-    learning_rate: float = 1e-3
-    gamma: float = 0.98
-    batch_size: int = 64
-    buffer_size: int = 300_000
-    learning_starts: int = 1000
-    tau: float = 0.005
-    train_freq: int = 4
-    gradient_steps: int = 1
-    fused_adam: bool = True
-    ou_theta: float = 0.2
-    ou_sigma: float = 0.15
-    net: tuple[int, ...] = (300, 300)
-    eval_every: int = 100
-    eval_duration: float = 30.0
-    threads: int = 2
-    max_steps: int | None = None
-    randomize: dict | None = None
-    time_budget: float | None = None
-    estimator: str = "none"
-    reward_weights: dict | None = None
-    energy_norm: str = "l2"
-    select: str = "error"
+    episodes: int = field(default=3000, metadata={"group": "budget"})
+    algo: str = field(default="ddpg", metadata={"group": "algorithm"})
+    reward: str = field(default="paper", metadata={"group": "reward"})
+    scenario: str = field(default="paper", metadata={"group": "environment"})
+    vessel: str | None = field(default=None, metadata={"group": "environment"})
+    plant: str | None = field(default=None, metadata={"group": "environment"})
+    obs_noise: float | None = field(default=None, metadata={"group": "environment"})
+    seed: int = field(default=0, metadata={"group": "algorithm"})
+    history: int = field(default=2, metadata={"group": "environment"})
+    integral: bool = field(default=True, metadata={"group": "environment"})
+    lookahead: float = field(default=0.5, metadata={"group": "reward"})
+    learning_rate: float = field(default=1e-3, metadata={"group": "algorithm"})
+    gamma: float = field(default=0.98, metadata={"group": "algorithm"})
+    batch_size: int = field(default=64, metadata={"group": "algorithm"})
+    buffer_size: int = field(default=300_000, metadata={"group": "algorithm"})
+    learning_starts: int = field(default=1000, metadata={"group": "algorithm"})
+    tau: float = field(default=0.005, metadata={"group": "algorithm"})
+    train_freq: int = field(default=4, metadata={"group": "algorithm"})
+    gradient_steps: int = field(default=1, metadata={"group": "algorithm"})
+    fused_adam: bool = field(default=True, metadata={"group": "algorithm"})
+    ou_theta: float = field(default=0.2, metadata={"group": "algorithm"})
+    ou_sigma: float = field(default=0.15, metadata={"group": "algorithm"})
+    net: tuple[int, ...] = field(default=(300, 300), metadata={"group": "algorithm"})
+    eval_every: int = field(default=100, metadata={"group": "evaluation"})
+    eval_duration: float = field(default=30.0, metadata={"group": "evaluation"})
+    threads: int = field(default=2, metadata={"group": "budget"})
+    max_steps: int | None = field(default=None, metadata={"group": "budget"})
+    randomize: dict | None = field(default=None, metadata={"group": "environment"})
+    time_budget: float | None = field(default=None, metadata={"group": "budget"})
+    estimator: str = field(default="none", metadata={"group": "environment"})
+    reward_weights: dict | None = field(default=None, metadata={"group": "reward"})
+    energy_norm: str = field(default="l2", metadata={"group": "reward"})
+    select: str = field(default="error", metadata={"group": "evaluation"})
 
     def __post_init__(self):
         from .. import checks
@@ -167,6 +172,10 @@ class TrainConfig:
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
+    def group(self, name: str) -> dict[str, Any]:
+        """The fields of one group (:data:`CONFIG_GROUPS`) and their values."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.metadata["group"] == name}
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["net"] = list(self.net)
@@ -215,6 +224,34 @@ def _check_select(select) -> None:
         CONTROLLERS.entry(name)
     except InputError as exc:
         raise refused(exc) from None
+
+
+#: the groups of :class:`TrainConfig`, in order
+CONFIG_GROUPS = ("algorithm", "reward", "environment", "evaluation", "budget")
+#: the fields a resume may change: the budget group; every other field must match the run's config.json
+RESUME_FREE = tuple(f.name for f in fields(TrainConfig) if f.metadata["group"] == "budget")
+
+
+def check_resume(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
+    """The run's own config with ``cfg``'s budget: refuses any other field that differs from ``config.json``."""
+    import dataclasses
+
+    try:
+        have = TrainConfig.from_run(folders.read_run_config(run_dir))
+    except (OSError, ValueError, TypeError) as exc:
+        raise InputError(f"{run_dir}: {folders.CONFIG} is not a valid run config ({exc}); start a new run in "
+                         "another folder", cli_message=f"--resume {run_dir}: {folders.CONFIG} is not a valid run "
+                                                       f"config ({exc}); start a new run with --out") from None
+    for f in fields(TrainConfig):
+        if f.name not in RESUME_FREE and getattr(cfg, f.name) != getattr(have, f.name):
+            flag = f.name.replace("_", "-")
+            raise InputError(f"{f.name} = {getattr(cfg, f.name)!r} contradicts the run being resumed in {run_dir} "
+                             f"({f.name} = {getattr(have, f.name)!r}); a resume changes only "
+                             f"{', '.join(RESUME_FREE)}", argument=f.name,
+                             cli_message=f"--{flag} {getattr(cfg, f.name)} contradicts the run being resumed "
+                                         f"({f.name} = {getattr(have, f.name)}); drop it, or start a new run "
+                                         "with --out")
+    return dataclasses.replace(have, **{k: getattr(cfg, k) for k in RESUME_FREE})
 
 
 #: what runs used before these TrainConfig fields were added (the speed round made 4, 1, True the defaults)
@@ -524,7 +561,7 @@ def check_run_folder(run_dir: str | Path, *, resume: bool, force: bool) -> Path:
 
 def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force: bool = False, command: str = "",
           progress: Callable[[dict[str, Any]], None] | None = None,
-          stop: Callable[[], bool] | None = None) -> TrainResult:
+          stop: Callable[[], bool] | None = None, callbacks: list | None = None) -> TrainResult:
     """Train DDPG on ``asvctl/Tracking-v0`` and write the run folder.
 
     ``progress`` is called after every episode with a dict (episode, steps, return, eval error).
@@ -538,6 +575,12 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force:
     the episode and step counts and the wall time continue from the checkpoint, and
     ``config.json`` records the new total. A folder that already holds a run is refused unless
     ``resume`` or ``force`` (which deletes it first); a second writer of the folder is refused.
+    A resume may change the budget only (:data:`RESUME_FREE`): any other field of ``cfg`` that differs
+    from the run's ``config.json`` is refused here.
+
+    Training is composed of :class:`EpisodeCallback` objects (:func:`default_callbacks`: time budget,
+    evaluation, selection, checkpoint, progress, episode budget); ``callbacks`` adds the caller's own,
+    run after those at every episode end (one returning False ends the run like the budget does).
     """
     import shutil
 
@@ -545,28 +588,222 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force:
 
     run_dir = check_run_folder(run_dir, resume=resume, force=force)
     with folder_lock(run_dir):
+        if resume:  # the rule of what a resume may change, checked here, once (RESUME_FREE)
+            check_resume(cfg, run_dir)
         if force and not resume and run_dir.is_dir():
             shutil.rmtree(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
-        return _train(cfg, run_dir, resume, command, progress, stop)
+        res = _train(cfg, run_dir, resume, command, progress, stop, callbacks or [])
+    if res.steps <= cfg.learning_starts:
+        import warnings
+
+        from ..errors import AsvctlWarning
+
+        warnings.warn(f"the run ended after {res.steps} environment steps, before learning_starts "
+                      f"({cfg.learning_starts}): no gradient step was taken and the policy is the untrained "
+                      "network; train for more episodes or lower learning_starts", AsvctlWarning, stacklevel=2)
+    return res
 
 
 class _StopRequested(Exception):
-    """Raised by the training callback when ``train(stop=...)`` asks for the run to end."""
+    """Raised when ``train(stop=...)`` asks for the run to end (checked before every step)."""
 
 
-def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress, stop) -> TrainResult:
+# ---------------------------------------------------------------- training as composed callbacks
+
+@dataclass
+class RunState:
+    """What the callbacks of one training run share: the counters, the curve, the chosen policy's score.
+
+    A row of ``curve`` is one episode (episode, steps, return, length, wall_s, episode_seed and the
+    held-out eval_mean_error / eval_e_ave where evaluated, NaN elsewhere).
+    """
+
+    cfg: TrainConfig
+    run_dir: Path
+    model: Any
+    env: Any
+    plant: Any
+    selection: "Selection"
+    target: int
+    prior_wall: float = 0.0
+    t0: float = field(default_factory=time.time)
+    episodes: int = 0
+    episode_return: float = 0.0
+    length: int = 0
+    episode_seed: int | None = None
+    budget_hit: bool = False
+    evaluated: bool = False
+    curve: list = field(default_factory=list)
+    best: float = math.inf  # the selection score of policy.pt
+    best_error: float = math.inf  # and its held-out mean error
+
+    def wall(self) -> float:
+        return self.prior_wall + time.time() - self.t0
+
+    def export(self, tag: str, extra: dict[str, Any]) -> None:
+        """``policy.pt`` (tag "") or ``policy_last.pt`` (tag "_last") with the run's metadata."""
+        from .export import export_policy
+
+        export_policy(self.model, self.run_dir / (folders.POLICY if not tag else folders.POLICY_LAST),
+                      policy_meta(self.cfg, self.env, {**self.selection.meta(), **extra}))
+
+    def checkpoint(self) -> None:
+        _write_curve(self.run_dir, self.curve)
+        _plot_curve(self.run_dir, self.curve)
+        _checkpoint(self.model, self.env, self.run_dir, {"episodes": self.episodes,
+                                                         "steps": int(self.model.num_timesteps),
+                                                         "wall_s": self.wall()})
+
+
+class EpisodeCallback:
+    """One concern of a training run, told at the end of every episode (in the order composed).
+
+    ``on_episode(state, row)`` returns False to end the training.
+    """
+
+    def on_episode(self, state: RunState, row: dict[str, Any]) -> bool | None:
+        return None
+
+
+class TimeBudget(EpisodeCallback):
+    """Ends the run after ``cfg.time_budget`` minutes (it is evaluated, checkpointed and exported first)."""
+
+    def on_episode(self, state, row):
+        budget = state.cfg.time_budget
+        if budget is not None and time.time() - state.t0 >= 60.0 * budget:
+            state.budget_hit = True
+
+
+class Evaluation(EpisodeCallback):
+    """The held-out evaluation every ``eval_every`` episodes, at the last episode and when the budget ends."""
+
+    def on_episode(self, state, row):
+        state.evaluated = (state.episodes % state.cfg.eval_every == 0 or state.episodes == state.target
+                           or state.budget_hit)
+        if state.evaluated:
+            ev = evaluate_model(state.model, state.env, state.cfg, state.plant)
+            row.update(ev)
+            logger = state.model.logger
+            logger.record("eval/mean_error_m", ev["eval_mean_error"])
+            logger.record("eval/e_ave_N", ev["eval_e_ave"])
+            logger.record("eval/episodes", state.episodes)
+            logger.dump(state.model.num_timesteps)  # SB3 dumps every 4 episodes itself; evaluations always
+
+
+class SelectPolicy(EpisodeCallback):
+    """``policy.pt`` becomes the evaluated policy when it scores better than the one there (:class:`Selection`)."""
+
+    def on_episode(self, state, row):
+        if row["eval_mean_error"] == row["eval_mean_error"]:
+            self.consider(state, row)
+
+    @staticmethod
+    def consider(state: RunState, ev: dict[str, Any]) -> None:
+        score = state.selection.score(ev)
+        if score < state.best:
+            state.best, state.best_error = score, ev["eval_mean_error"]
+            figures = {"eval_mean_error": ev["eval_mean_error"], "eval_e_ave": ev["eval_e_ave"]}
+            state.export("", {"episodes": state.episodes, "steps": int(state.model.num_timesteps), **figures,
+                              "eval_score": score})
+
+
+class Checkpoint(EpisodeCallback):
+    """Everything --resume needs, after every evaluation but the last (the end of the run writes that one)."""
+
+    def on_episode(self, state, row):
+        if state.evaluated and state.episodes < state.target:
+            state.checkpoint()  # a killed run resumes from here
+
+
+class Progress(EpisodeCallback):
+    """``progress(row)`` of :func:`train`, after the episode's evaluation."""
+
+    def __init__(self, progress: Callable[[dict[str, Any]], None] | None):
+        self.progress = progress
+
+    def on_episode(self, state, row):
+        if self.progress:
+            self.progress(row)
+
+
+class EpisodeBudget(EpisodeCallback):
+    """Ends the run at the target episode count or when the time budget ran out."""
+
+    def on_episode(self, state, row):
+        if state.episodes >= state.target or state.budget_hit:
+            return False
+
+
+def default_callbacks(progress=None) -> list[EpisodeCallback]:
+    """The composition :func:`train` runs, in order (each reads what the ones before it wrote)."""
+    return [TimeBudget(), Evaluation(), SelectPolicy(), Checkpoint(), Progress(progress), EpisodeBudget()]
+
+
+def _episodes_callback(state: RunState, callbacks: list[EpisodeCallback], stop):
+    """The one SB3 callback: counts steps and episodes, asks ``stop``, and runs ``callbacks`` at every episode end."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Episodes(BaseCallback):
+        def _on_training_start(self) -> None:
+            state.episode_seed = state.env.episode_seed  # the first episode, drawn by SB3's reset in learn()
+
+        def _on_step(self) -> bool:
+            if stop is not None and stop():  # the same stop as Ctrl-C, asked for between two steps
+                raise _StopRequested
+            state.episode_return += float(self.locals["rewards"][0])
+            state.length += 1
+            if self.locals["dones"][0]:
+                state.episodes += 1
+                row = {"episode": state.episodes, "steps": int(self.num_timesteps), "return": state.episode_return,
+                       "length": state.length, "wall_s": state.wall(), "episode_seed": state.episode_seed,
+                       "eval_mean_error": math.nan, "eval_e_ave": math.nan}
+                # in the curve before the evaluation: Ctrl-C during it keeps the counter and the curve agreeing
+                state.curve.append(row)
+                state.episode_return, state.length = 0.0, 0
+                state.episode_seed = state.env.episode_seed  # the VecEnv has already reset for the next episode
+                go_on = True
+                for cb in callbacks:
+                    if cb.on_episode(state, row) is False:
+                        go_on = False
+                if not go_on:
+                    return False
+            return state.cfg.max_steps is None or self.num_timesteps < state.cfg.max_steps
+
+    return Episodes()
+
+
+def _new_model(cfg: TrainConfig, monitored):
+    import numpy as np
+    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+
+    from .export import algorithm_class
+
+    kwargs: dict[str, Any] = {}
+    if cfg.algo in ("ddpg", "td3"):  # SAC explores through its own stochastic policy
+        kwargs["action_noise"] = OrnsteinUhlenbeckActionNoise(mean=np.zeros(4), sigma=cfg.ou_sigma * np.ones(4),
+                                                              theta=cfg.ou_theta, dt=1.0)
+    policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net)}
+    if cfg.fused_adam:
+        policy_kwargs["optimizer_kwargs"] = {"fused": True}
+    return algorithm_class(cfg.algo)("MlpPolicy", monitored, learning_rate=cfg.learning_rate,
+                                     buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+                                     batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
+                                     train_freq=(cfg.train_freq, "step"), gradient_steps=cfg.gradient_steps,
+                                     policy_kwargs=policy_kwargs, seed=cfg.seed, device="cpu", verbose=0, **kwargs)
+
+
+def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress, stop,
+           extra: list) -> TrainResult:
     import dataclasses
 
     import pandas as pd
     import torch
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
     from ..fileio import atomic_write_text
     from ..model import load_vessel
-    from .export import algorithm_class, export_policy
+    from .export import algorithm_class
 
     torch.set_num_threads(cfg.threads)  # the training process's own setting (train() is its entry point)
     env = make_env(cfg)
@@ -574,117 +811,45 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     selection = Selection(cfg, env, plant)  # a baseline's held-out runs, once (deterministic: again on resume)
     # SB3 sees the Monitor wrapper (episode stats to monitor.csv); asvctl keeps the TrackingEnv for its streams
     monitored = Monitor(env, str(run_dir / folders.MONITOR), override_existing=not resume)
-    algo = algorithm_class(cfg.algo)
-    curve: list[dict[str, Any]] = []
-    done_episodes, prior_wall = 0, 0.0
-    best, best_error = math.inf, math.inf  # the selection score and held-out error of policy.pt
+    state = RunState(cfg, run_dir, None, env, plant, selection, target=cfg.episodes)
     if resume:
-        model = algo.load(run_dir / folders.MODEL_LAST, env=monitored, device="cpu")
-        counters = _restore(model, env, run_dir)
-        done_episodes, prior_wall = int(counters["episodes"]), float(counters["wall_s"])
+        state.model = algorithm_class(cfg.algo).load(run_dir / folders.MODEL_LAST, env=monitored, device="cpu")
+        counters = _restore(state.model, env, run_dir)
+        state.episodes, state.prior_wall = int(counters["episodes"]), float(counters["wall_s"])
         if (run_dir / folders.CURVE).is_file():  # rows past the checkpoint were lost with the kill
             old = pd.read_parquet(run_dir / folders.CURVE)
-            curve = old[old["episode"] <= done_episodes].to_dict("records")
-        rows = [r for r in curve if r["eval_mean_error"] == r["eval_mean_error"]]
+            state.curve = old[old["episode"] <= state.episodes].to_dict("records")
+        rows = [r for r in state.curve if r["eval_mean_error"] == r["eval_mean_error"]]
         if rows:
             chosen = min(rows, key=selection.score)
-            best, best_error = selection.score(chosen), chosen["eval_mean_error"]
-        cfg = dataclasses.replace(cfg, episodes=done_episodes + cfg.episodes)
+            state.best, state.best_error = selection.score(chosen), chosen["eval_mean_error"]
+        cfg = state.cfg = dataclasses.replace(cfg, episodes=state.episodes + cfg.episodes)
+        state.target = cfg.episodes
     else:
-        kwargs: dict[str, Any] = {}
-        if cfg.algo in ("ddpg", "td3"):  # SAC explores through its own stochastic policy
-            kwargs["action_noise"] = OrnsteinUhlenbeckActionNoise(mean=np.zeros(4), sigma=cfg.ou_sigma * np.ones(4),
-                                                                  theta=cfg.ou_theta, dt=1.0)
-        policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net)}
-        if cfg.fused_adam:
-            policy_kwargs["optimizer_kwargs"] = {"fused": True}
-        model = algo("MlpPolicy", monitored, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
-                     learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
-                     train_freq=(cfg.train_freq, "step"), gradient_steps=cfg.gradient_steps, policy_kwargs=policy_kwargs,
-                     seed=cfg.seed, device="cpu", verbose=0, **kwargs)
+        state.model = _new_model(cfg, monitored)
         env.reset(seed=cfg.seed)
+    model = state.model
     model.set_logger(_sb3_logger(run_dir))
     atomic_write_text(run_dir / folders.CONFIG, json.dumps(cfg.to_dict(), indent=2) + "\n")
-    with open(run_dir / folders.COMMAND, "a") as fh:
-        fh.write((command or "asvctl.rl.train.train(...)") + "\n")
-    atomic_write_text(run_dir / folders.VERSIONS, json.dumps(versions(), indent=2) + "\n")
-    target = cfg.episodes
-    t0 = time.time()
-    state = {"episodes": done_episodes, "return": 0.0, "length": 0, "episode_seed": None, "budget_hit": False}
-
-    def wall() -> float:
-        return prior_wall + time.time() - t0
-
-    def save(tag: str, extra: dict[str, Any]) -> None:
-        export_policy(model, run_dir / (folders.POLICY if not tag else folders.POLICY_LAST), policy_meta(cfg, env, {**selection.meta(), **extra}))
-
-    def consider(ev: dict[str, float], steps: int) -> None:
-        """policy.pt becomes this policy when it scores better than the one there."""
-        nonlocal best, best_error
-        score = selection.score(ev)
-        if score < best:
-            best, best_error = score, ev["eval_mean_error"]
-            save("", {"episodes": state["episodes"], "steps": steps, **ev, "eval_score": score})
-
-    def checkpoint() -> None:
-        _write_curve(run_dir, curve)
-        _plot_curve(run_dir, curve)
-        _checkpoint(model, env, run_dir, {"episodes": state["episodes"], "steps": int(model.num_timesteps),
-                                          "wall_s": wall()})
-
-    class Callback(BaseCallback):
-        def _on_training_start(self) -> None:
-            state["episode_seed"] = env.episode_seed  # the first episode, drawn by SB3's reset in learn()
-
-        def _on_step(self) -> bool:
-            if stop is not None and stop():
-                raise _StopRequested
-            state["return"] += float(self.locals["rewards"][0])
-            state["length"] += 1
-            if self.locals["dones"][0]:
-                state["episodes"] += 1
-                row = {"episode": state["episodes"], "steps": int(self.num_timesteps), "return": state["return"],
-                       "length": state["length"], "wall_s": wall(), "episode_seed": state["episode_seed"],
-                       "eval_mean_error": math.nan, "eval_e_ave": math.nan}
-                # in the curve before the evaluation: Ctrl-C during it keeps the counter and the curve agreeing
-                curve.append(row)
-                if cfg.time_budget is not None and time.time() - t0 >= 60.0 * cfg.time_budget:
-                    state["budget_hit"] = True
-                evaluated = (state["episodes"] % cfg.eval_every == 0 or state["episodes"] == target
-                             or state["budget_hit"])
-                if evaluated:
-                    ev = evaluate_model(model, env, cfg, plant)
-                    row.update(ev)
-                    self.logger.record("eval/mean_error_m", ev["eval_mean_error"])
-                    self.logger.record("eval/e_ave_N", ev["eval_e_ave"])
-                    self.logger.record("eval/episodes", state["episodes"])
-                    self.logger.dump(self.num_timesteps)  # SB3 dumps every 4 episodes itself; evaluations always
-                    consider(ev, int(self.num_timesteps))
-                state["return"], state["length"] = 0.0, 0
-                state["episode_seed"] = env.episode_seed  # the VecEnv has already reset for the next episode
-                if evaluated and state["episodes"] < target:
-                    checkpoint()  # a killed run resumes from here
-                if progress:
-                    progress(row)
-                if state["episodes"] >= target or state["budget_hit"]:
-                    return False
-            return cfg.max_steps is None or self.num_timesteps < cfg.max_steps
-
+    folders.append_command(run_dir, command or "asvctl.rl.train.train(...)")
+    folders.write_versions(run_dir, versions())
+    state.t0 = time.time()
+    callback = _episodes_callback(state, [*default_callbacks(progress), *extra], stop)
     interrupted = False
     try:
-        model.learn(total_timesteps=10 ** 9, callback=Callback(), reset_num_timesteps=not resume)
+        model.learn(total_timesteps=10 ** 9, callback=callback, reset_num_timesteps=not resume)
     except (KeyboardInterrupt, _StopRequested):
         interrupted = True
+    curve = state.curve
     if not interrupted and curve and curve[-1]["eval_mean_error"] != curve[-1]["eval_mean_error"]:
         # stopped by max_steps between evaluations: the final policy is evaluated too
-        ev = evaluate_model(model, env, cfg, plant)
-        curve[-1].update(ev)
-        consider(ev, int(model.num_timesteps))
-    checkpoint()
+        curve[-1].update(evaluate_model(model, env, cfg, plant))
+        SelectPolicy.consider(state, curve[-1])
+    state.checkpoint()
     last = curve[-1] if curve else {}
-    save("_last", {"episodes": state["episodes"], "steps": int(model.num_timesteps),
-                   "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
+    state.export("_last", {"episodes": state.episodes, "steps": int(model.num_timesteps),
+                           "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
     if not (run_dir / folders.POLICY).exists():  # no evaluation happened yet: the last policy is the best we have
-        save("", {"episodes": state["episodes"], "steps": int(model.num_timesteps)})
-    return TrainResult(run_dir, state["episodes"], int(model.num_timesteps), wall(), best_error, interrupted,
-                       state["budget_hit"])
+        state.export("", {"episodes": state.episodes, "steps": int(model.num_timesteps)})
+    return TrainResult(run_dir, state.episodes, int(model.num_timesteps), state.wall(), state.best_error, interrupted,
+                       state.budget_hit)
