@@ -178,6 +178,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
                      plant=plant.to_dict(), vessel=model.to_dict(), duration=duration, dt=dt, estimator=est.name)
     if est.settings():
         meta["estimator_settings"] = est.settings()
+    meta["simulator"] = {"backend": loop.sim.backend, "reason": loop.sim.backend_reason}
     return Log(pd.DataFrame(cols), meta)
 
 

@@ -60,6 +60,9 @@ class VesselParams:
         Commands with ``|f| < dead_band`` [N] produce no thrust (plant only).
     actuation_delay, measurement_delay : int
         Control steps between a command and its thrust, and between a state and its measurement (plant only).
+    effects : tuple of str
+        Specs of plug-in plant effects (:mod:`asvctl.effects`: ``"pkg.mod:Class:key=value"``), simulated in
+        the order given after the built-in ones (plant only).
     length, beam, mass : float
         Hull length [m], beam [m] and dry mass [kg] (documentation; the wind model uses its own areas).
     """
@@ -84,8 +87,14 @@ class VesselParams:
     dead_band: float = 0.0
     actuation_delay: int = 0
     measurement_delay: int = 0
+    effects: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if isinstance(self.effects, list):
+            object.__setattr__(self, "effects", tuple(self.effects))
+        if not isinstance(self.effects, tuple) or not all(isinstance(e, str) and e.strip() for e in self.effects):
+            raise VesselFileError(f"vessel parameter effects must be a list of plant-effect specs (strings), "
+                                  f"got {self.effects!r}")
         for name in ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "f_max", "length", "beam", "mass"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -109,7 +118,7 @@ class VesselParams:
 
     #: the plant effects beyond the linear model of SPEC §3 (and their neutral values)
     EFFECTS = {"thrust_lag": 0.0, "dq11": 0.0, "dq22": 0.0, "dq33": 0.0, "reverse_efficiency": 1.0, "dead_band": 0.0,
-               "actuation_delay": 0, "measurement_delay": 0}
+               "actuation_delay": 0, "measurement_delay": 0, "effects": ()}
 
     @property
     def is_linear(self) -> bool:
@@ -148,8 +157,14 @@ class VesselParams:
     def D(self) -> np.ndarray:
         return np.diag([self.d11, self.d22, self.d33])
 
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
+    def to_dict(self) -> dict[str, Any]:
+        """The parameters as a dict (``effects`` as a list, left out when there are none)."""
+        d = asdict(self)
+        if d["effects"]:
+            d["effects"] = list(d["effects"])
+        else:
+            del d["effects"]
+        return d
 
 
 # ---------------------------------------------------------------------------
@@ -359,6 +374,7 @@ def smooth_action(a, a_prev, alpha: float):
 # ---------------------------------------------------------------------------
 
 _PARAM_KEYS = tuple(fl.name for fl in fields(VesselParams))
+_NUMBER_KEYS = tuple(k for k in _PARAM_KEYS if k != "effects")
 _REQUIRED_KEYS = ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "f_max")
 
 
@@ -387,11 +403,14 @@ def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, A
     unknown = [k for k in doc if k not in _PARAM_KEYS and k not in ("schema", "identification")]
     if unknown:
         raise VesselFileError(f"vessel file {path} has unknown keys {', '.join(unknown)}")
-    bad = [k for k in _PARAM_KEYS if k in doc and (isinstance(doc[k], bool) or not isinstance(doc[k], (int, float)))]
+    bad = [k for k in _NUMBER_KEYS if k in doc and (isinstance(doc[k], bool) or not isinstance(doc[k], (int, float)))]
     if bad:
         raise VesselFileError(f"vessel file {path}: {', '.join(bad)} must be numbers")
+    effects = doc.get("effects", [])
+    if not isinstance(effects, list) or not all(isinstance(e, str) for e in effects):
+        raise VesselFileError(f"vessel file {path}: effects must be a list of plant-effect specs (strings)")
     try:
-        params = VesselParams(**{k: float(doc[k]) for k in _PARAM_KEYS if k in doc})
+        params = VesselParams(**{k: float(doc[k]) for k in _NUMBER_KEYS if k in doc}, effects=tuple(effects))
     except VesselFileError as exc:
         raise VesselFileError(f"vessel file {path}: {exc}") from None
     return params, doc.get("identification")
