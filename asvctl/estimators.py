@@ -52,6 +52,8 @@ class Estimator:
     """
 
     name = "estimator"
+    #: whether :attr:`disturbance` is an estimate (a controller may then take it from here)
+    has_disturbance = False
 
     def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
         """Start on the first measurement ``z0`` (shape (6,)); the estimate at step 0."""
@@ -119,6 +121,8 @@ class KalmanSettings:
 
 class _Kalman(Estimator):
     """What the EKF and the UKF share: the nine-state model, its noise, the measurement update."""
+
+    has_disturbance = True
 
     def __init__(self, settings: KalmanSettings | None = None):
         self._settings = settings or KalmanSettings()

@@ -141,7 +141,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     est = loop.estimator
     _check_trained_estimator(controller, est.name)
     seen = loop.reset(q0, seed)
-    controller.reset(ControlContext(model, trajectory, dt, seed))
+    controller.reset(ControlContext(model, trajectory, dt, seed, disturbance=disturbance_source(est)))
     states = np.empty((steps, 6))
     meas = np.empty((steps, 6))
     seens = np.empty((steps, 6))
@@ -180,6 +180,11 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
         meta["estimator_settings"] = est.settings()
     meta["simulator"] = {"backend": loop.sim.backend, "reason": loop.sim.backend_reason}
     return Log(pd.DataFrame(cols), meta)
+
+
+def disturbance_source(est: Estimator):
+    """What a controller's context offers of the estimator's disturbance estimate (None: it keeps none)."""
+    return (lambda: est.disturbance) if est.has_disturbance else None
 
 
 def _last_step(loop: Loop, command: np.ndarray) -> None:

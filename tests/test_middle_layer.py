@@ -99,3 +99,37 @@ def test_a_policy_whose_metadata_names_no_estimator_warns_behind_a_filter():
         run_tracking(ctrl, make_trajectory("line"), duration=1, estimator="ekf")
     assert any(issubclass(w.category, AsvctlWarning) and "trained on the raw measurements but this run gives it "
                "the ekf estimate" in str(w.message) for w in seen)
+
+
+PUSH = '''
+import numpy as np
+
+from asvctl.effects import PlantEffect
+
+
+class Push(PlantEffect):
+    """A steady 1.5 N push to the north, in the body frame."""
+
+    name = "push"
+
+    def force(self, q, f):
+        return np.stack([1.5 * np.cos(q[2]), -1.5 * np.sin(q[2]), np.zeros_like(q[2])])
+'''
+
+
+def test_the_offset_free_nmpc_can_take_the_estimators_disturbance_estimate(tmp_path):
+    """One estimate, not two: with the EKF's disturbance state the offset-free NMPC removes a steady push."""
+    (tmp_path / "push.py").write_text(PUSH)
+    plant = VesselParams(effects=(f"{tmp_path / 'push.py'}:Push",))
+    err = {}
+    for spec in ("nmpc", "nmpc-offset-free:disturbance_source=estimator"):
+        log = run_tracking(make_controller(spec), make_trajectory("line"), plant=plant, model=VesselParams(),
+                           scenario="calm", seed=1, duration=40, estimator="ekf")
+        err[spec] = metrics(log.data, t_start=20).mean_error
+    assert err["nmpc"] > 0.02 and err["nmpc-offset-free:disturbance_source=estimator"] < 0.002, err
+    from asvctl.errors import InputError
+
+    with pytest.raises(InputError, match="disturbance_source=estimator needs an estimator with a disturbance "
+                                         "estimate in the loop; pass --estimator ekf"):
+        run_tracking(make_controller("nmpc-offset-free:disturbance_source=estimator"), make_trajectory("line"),
+                     duration=1)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -26,12 +26,17 @@ class ControlContext:
         Control period [s] (the simulator's; there is no default, so no controller assumes 0.1 s).
     seed : int
         Seed for any randomness the controller itself uses.
+    disturbance : callable or None
+        ``disturbance()`` is the loop's estimator's body-frame disturbance estimate now [N, N, N m]
+        (None when the estimator keeps none, e.g. ``none``); None when the loop has no estimator. An
+        offset-free controller may use it instead of estimating its own (one estimate, not two).
     """
 
     params: VesselParams
     trajectory: Trajectory
     dt: float
     seed: int = 0
+    disturbance: Callable[[], Any] | None = None
 
 
 class Controller:

@@ -63,6 +63,9 @@ class NMPCSettings:
     offset_free: bool = False
     disturbance_gain: float = 0.05  # per-step gain of the disturbance estimator
     disturbance_max: float = 6.0  # clamp of each estimated force component [N, N, N m]
+    # offset-free: "own" (the NMPC's one-step estimate above) or "estimator" (the loop's estimator's
+    # disturbance state, e.g. --estimator ekf: one estimate, not two)
+    disturbance_source: str = "own"
 
     def __post_init__(self):
         from .. import checks
@@ -95,6 +98,9 @@ class NMPCSettings:
             raise InputError(f"NMPC hessian must be gauss-newton or exact, got '{self.hessian}'")
         if self.qpsol not in ("hpipm", "qrqp"):
             raise InputError(f"unknown NMPC QP solver '{self.qpsol}'; use hpipm or qrqp")
+        if self.disturbance_source not in ("own", "estimator"):
+            raise InputError(f"NMPC setting disturbance_source must be own or estimator, got "
+                             f"'{self.disturbance_source}'")
         if self.compile not in ("auto", "always", "never"):
             raise InputError(f"NMPC compile must be auto, always or never, got '{self.compile}'")
 
@@ -273,6 +279,9 @@ class NMPCController(Controller):
         p = ctx.params
         self._m = np.array([p.m11, p.m22, p.m33])
         self._t_ref = np.arange(N + 1) * ctx.dt
+        if s.offset_free and s.disturbance_source == "estimator" and ctx.disturbance is None:
+            raise InputError("NMPC setting disturbance_source=estimator needs an estimator with a disturbance "
+                             "estimate in the loop; pass --estimator ekf (or ukf)", argument="estimator")
         self.status = ""
 
     # -- control --------------------------------------------------------------
@@ -311,7 +320,10 @@ class NMPCController(Controller):
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         s, N = self.s, self.s.horizon
-        if s.offset_free:
+        if s.offset_free and s.disturbance_source == "estimator":
+            lim = s.disturbance_max
+            self._d = np.clip(np.asarray(self.ctx.disturbance(), dtype=float), -lim, lim)
+        elif s.offset_free:
             self._update_disturbance(q)
         # The measurement arrives wrapped to [-pi, pi); the prediction (warm start, shooting
         # gaps) needs a continuous heading, so unwrap it against the previous step's heading.
