@@ -1,4 +1,4 @@
-"""Wind, waves, current and measurement noise (SPEC §4), bundled as scenarios.
+"""Wind, waves, current and measurement noise (docs/simulator.md), bundled as scenarios.
 
 A :class:`Scenario` is a frozen description; :meth:`Scenario.make` turns it
 into an :class:`Environment` holding the random processes of ``n`` vessels.
@@ -29,7 +29,7 @@ SCENARIO_SCHEMA = "asvctl.scenario/1"
 KNOT = 0.514444  # m/s
 G = 9.81
 
-# Wind model constants (Roboat, SPEC §4)
+# Wind model constants (Roboat, docs/simulator.md)
 RHO_AIR = 1.225  # air density [kg/m^3]
 A_FW = 0.045  # frontal projected area above water [m^2]
 A_LW = 0.09  # lateral projected area above water [m^2]
@@ -248,7 +248,7 @@ class Scenario:
         return Environment(self, n, seed)
 
 
-#: Evaluation-level measurement noise of ``paper``: a LiDAR-SLAM-like estimate (SPEC §4).
+#: Evaluation-level measurement noise of ``paper``: a LiDAR-SLAM-like estimate (docs/simulator.md).
 PAPER_NOISE = (0.02, 0.02, 0.02, 0.02, 0.02, 0.02)
 
 SCENARIOS: dict[str, Scenario] = {

@@ -1,4 +1,4 @@
-"""Least-squares identification of M and D from Parquet logs (SPEC §7, §13).
+"""Least-squares identification of M and D from Parquet logs (docs/identification.md).
 
 Unknowns ``theta = (m11, m22, m33, d11, d22, d33)``, with ``model="quadratic"`` also the
 quadratic drags ``(dq11, dq22, dq33)``, and, when the logs reverse the thrusters enough, the

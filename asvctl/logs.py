@@ -1,4 +1,4 @@
-"""Parquet trajectory logs (SPEC §6): schema, atomic writer, validating reader.
+"""Parquet trajectory logs (docs/conventions.md): schema, atomic writer, validating reader.
 
 One row per control step. File-level metadata is JSON under the Parquet
 key-value key ``asvctl`` (schema ``asvctl.log/1``), readable with plain

@@ -7,7 +7,7 @@ and evaluated with whichever math namespace fits the caller:
 * ``numpy`` on arrays of shape ``(n,)`` (batched simulation),
 * ``casadi`` on ``SX``/``MX`` symbols (the NMPC prediction model).
 
-Model (SPEC §3), with ``q = [x, y, psi, u, v, r]`` and thrust ``f = [f1..f4]``::
+Model (docs/conventions.md), with ``q = [x, y, psi, u, v, r]`` and thrust ``f = [f1..f4]``::
 
     eta_dot = R(psi) nu
     M nu_dot + C(nu) nu_r + D nu_r = B f + tau_env,   nu_r = nu - nu_c
@@ -116,7 +116,7 @@ class VesselParams:
                 raise VesselFileError(f"vessel parameter {name} must be a whole number of control steps in "
                                       f"[0, 50], got {value!r}")
 
-    #: the plant effects beyond the linear model of SPEC §3 (and their neutral values)
+    #: the plant effects beyond the linear model (docs/conventions.md) and their neutral values
     EFFECTS = {"thrust_lag": 0.0, "dq11": 0.0, "dq22": 0.0, "dq33": 0.0, "reverse_efficiency": 1.0, "dead_band": 0.0,
                "actuation_delay": 0, "measurement_delay": 0, "effects": ()}
 

@@ -1,4 +1,4 @@
-"""The policy file (SPEC §9): a self-contained TorchScript module plus its metadata.
+"""The policy file (docs/conventions.md): a self-contained TorchScript module plus its metadata.
 
 ``torch.jit.load(path)(obs)`` returns the four thrusts in newtons. The metadata travels
 in the archive as ``asvctl.json`` (``torch.jit.load(path, _extra_files={"asvctl.json": ""})``):

@@ -1,4 +1,4 @@
-"""Domain randomisation: which plant each training episode simulates (SPEC §13).
+"""Domain randomisation: which plant each training episode simulates (docs/drl.md, "Domain randomisation").
 
 A spec (JSON, ``"schema": "asvctl.randomize/1"``)::
 

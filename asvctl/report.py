@@ -17,7 +17,7 @@ from .errors import InputError
 from .fileio import atomic_output, atomic_write_text
 from .logs import read_log
 
-#: the paper's simulation figures (SPEC §11), shown where our setting matches
+#: the paper's simulation figures (docs/conventions.md, "The paper's numbers"), shown where our setting matches
 PAPER = {
     ("drl", "mean_error"): 0.068, ("nmpc", "mean_error"): 0.146,
     ("drl", "e_ave"): 1.917, ("nmpc", "e_ave"): 2.018,

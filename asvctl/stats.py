@@ -1,4 +1,4 @@
-"""Confidence intervals for summaries across repeats and training seeds: SPEC §13 "Statistics".
+"""Confidence intervals for summaries across repeats and training seeds (docs/results.md).
 
 Intervals are 95 % bootstrap intervals from :func:`scipy.stats.bootstrap` (percentile method,
 seeded), not hand-written resampling. A difference between two controllers is the mean of the

@@ -1,4 +1,4 @@
-"""Reference trajectories with analytic derivatives (SPEC §5).
+"""Reference trajectories with analytic derivatives (docs/conventions.md).
 
 Every family defines its path ``p(t)`` and its first and second time
 derivatives in closed form; the reference state follows from them:

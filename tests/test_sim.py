@@ -34,7 +34,7 @@ def test_pid_tracks_in_calm_water(name):
 
 
 def test_paper_disturbances_cost_about_a_quarter_more_effort():
-    """SPEC §4: the paper's disturbances need about 25 % more control effort than calm water.
+    """docs/simulator.md: the paper's disturbances need about 25 % more control effort than calm water.
 
     pid on the default sinusoid, five disturbance seeds; measured 1.28-1.39x (mean 1.32x).
     """

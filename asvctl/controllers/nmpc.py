@@ -1,4 +1,4 @@
-"""Nonlinear MPC baseline with CasADi (SPEC §8), and an offset-free variant.
+"""Nonlinear MPC baseline with CasADi (docs/nmpc.md), and an offset-free variant.
 
 Formulation (built once per run, solved through one CasADi ``Function``):
 

@@ -1,4 +1,4 @@
-"""The paper's five-term tracking reward (SPEC §9), as small pure functions.
+"""The paper's five-term tracking reward (docs/drl.md), as small pure functions.
 
 With ``e_p = |p - p_d|``, ``e_v = |(u - u_d, v - v_d)|``:
 

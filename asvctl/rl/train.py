@@ -1,4 +1,4 @@
-"""DDPG (or TD3, SAC) training with stable-baselines3 (SPEC §9), run folders, evaluation, export.
+"""DDPG (or TD3, SAC) training with stable-baselines3 (docs/drl.md), run folders, evaluation, export.
 
 A run folder holds::
 
