@@ -233,6 +233,13 @@ def track(
                     vessel=vessel, out=out, command=command, field_log=field_log, estimator=estimator,
                     **options)
     m, meta = res.metrics, res.log.meta
+    if not res.tracks_reference:  # an excitation run follows no reference: no tracking error to show
+        title = f"asvctl track: {controller} ({meta['scenario']['name']}, seed {seed}); follows no reference"
+        heads = [("duration", "[s]"), ("E_ave", "[N]"), ("compute p99", "[ms]")]
+        console.print(_metrics_table(title, heads, [[f"{meta['duration']:g}", f"{m.e_ave:.3f}",
+                                                     f"{m.compute_p99_s * 1e3:.3f}"]]))
+        console.print(f"log written to {out}", markup=False, highlight=False, soft_wrap=True)
+        return
     title = f"asvctl track: {controller} on {trajectory} ({meta['scenario']['name']}, seed {seed})"
     heads = [("duration", "[s]"), ("mean error", "[m]"), ("RMSE", "[m]"), ("heading RMSE", "[rad]"),
              ("E_ave", "[N]"), ("compute p99", "[ms]")]
@@ -280,6 +287,10 @@ def identify(
                                          ("equation error", "")], rows))
     console.print("held-out NRMSE  " + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse.items())
                   + f"   condition number {res.condition_number:.3g}", markup=False, highlight=False)
+    if res.nrmse_after_noise:
+        console.print("held-out NRMSE after the measurement noise  "
+                      + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse_after_noise.items()), markup=False,
+                      highlight=False)
     for note in res.notes:
         if note.startswith("warning:"):
             err_console.print(note, style="yellow", markup=False, highlight=False, soft_wrap=True)
@@ -535,22 +546,26 @@ def _print_compare(res, trajectory: str, repeats: int, out) -> None:
             ("heading RMSE", "[rad]", "heading_rmse", "{:.4f}", 1.0), ("E_ave", "[N]", "e_ave", "{:.3f}", 1.0),
             ("compute median", "[ms]", "compute_median_s", "{:.3f}", 1e3),
             ("compute p99", "[ms]", "compute_p99_s", "{:.3f}", 1e3)]
+    short = _short_names(list(res.summary["controller"]))
     rows = []
     for _, row in res.summary.iterrows():
-        cells = [row["controller"]]
+        cells = [short[row["controller"]]]
         for _, _, key, fmt, scale in cols:
-            ratio = row[key] / first[key] if first[key] else float("nan")
-            cells.append(f"{fmt.format(row[key] * scale)}\n{ratio:.2f}x")
+            cells.append(f"{fmt.format(row[key] * scale)}\n{_ratio(row[key], first[key])}")
         rows.append(cells)
-    title = (f"asvctl compare on {trajectory} ({res.settings['scenario']['name']}, {res.repeats_done} repeats); "
-             f"second line: ratio to {first['controller']}")
+    n = res.repeats_done
+    title = (f"asvctl compare on {trajectory} ({res.settings['scenario']['name']}, {n} repeat{'s' * (n != 1)}); "
+             f"second line: ratio to {short[first['controller']]}")
     console.print(_metrics_table(title, [("controller", "")] + [(n, u) for n, u, *_ in cols], rows))
+    legend = [f"  {k} = {name}" for name, k in short.items() if k != name]
+    if legend:
+        console.print("controllers:\n" + "\n".join(legend), markup=False, highlight=False, soft_wrap=True)
     if res.repeats_done >= 2:
         console.print(_interval_lines(res), markup=False, highlight=False)
     runs = res.runs.groupby("controller", sort=False)
-    failures = [[name, f"{g['max_error'].max():.3f}", f"{100 * g['frac_beyond_half_m'].mean():.1f}",
+    failures = [[short.get(name, name), f"{g['max_error'].max():.3f}", f"{100 * g['frac_beyond_half_m'].mean():.1f}",
                  f"{int(g['left_corridor'].sum())}/{len(g)}"] for name, g in runs]
-    console.print(_metrics_table("failures", [("controller", ""), ("max error", "[m]"),
+    console.print(_metrics_table("failures", [("controller", ""), ("worst run's max error", "[m]"),
                                               ("time beyond 0.5 m", "[%]"), ("left the 1 m corridor", "[runs]")],
                                  failures))
     if res.interrupted:
@@ -777,6 +792,23 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
         files = run_report(sub)
         console.print(f"report written to {files['html']} (and {files['md'].name}, "
                       f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
+
+
+def _short_names(names: list[str], width: int = 18) -> dict[str, str]:
+    """Names as they fit a table column: themselves, or ``[1]``, ``[2]``... with a legend when any is long."""
+    if all(len(n) <= width for n in names):
+        return {n: n for n in names}
+    return {n: (n if len(n) <= width else f"[{k + 1}]") for k, n in enumerate(names)}
+
+
+def _ratio(value: float, base: float) -> str:
+    """``value / base`` as ``1.23x``; two significant figures below 0.1 (never ``0.00x``), ``-`` without a base."""
+    import math
+
+    if not base or not math.isfinite(base) or not math.isfinite(value):
+        return "-"
+    r = value / base
+    return f"{r:.2g}x" if abs(r) < 0.1 else f"{r:.2f}x"
 
 
 def _interval_lines(res) -> str:

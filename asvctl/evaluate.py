@@ -55,6 +55,7 @@ class TrackResult:
     log: Log
     metrics: Metrics
     out: Any
+    tracks_reference: bool = True
 
 
 def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "sinusoid", *,
@@ -101,7 +102,7 @@ def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "
 
         written = to_field_log(log) if field_log else log
         write_log(out, written.data, written.meta)
-    return TrackResult(log, metrics(log.data), out)
+    return TrackResult(log, metrics(log.data), out, getattr(ctrl, "tracks_reference", True))
 
 
 # ---------------------------------------------------------------------------

@@ -100,6 +100,8 @@ class IdentificationResult:
     delay_steps: int = 0
     bias: bool = True
     measured: bool = False
+    #: the held-out NRMSE with the measurement noise (which no model can explain) taken out: the poor-fit test's
+    nrmse_after_noise: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -115,9 +117,16 @@ class IdentificationResult:
                                 for k, (v, se) in self.extra.items()},
             "equation_error_estimates": dict(zip(THETA_NAMES, map(float, self.theta_equation))),
             "validation_nrmse": self.nrmse,
+            "validation_nrmse_after_noise": self.nrmse_after_noise,
             "condition_number": self.condition_number,
             "files": self.files,
             "notes": self.notes,
+            # what the vessel file's numbers are: estimated from the logs, given, or not identifiable here
+            "estimated": [*THETA_NAMES, *self.extra, "actuation_delay"],
+            "assumed": {k: getattr(self.params, k) for k in ("a", "b", "f_max", "length", "beam", "mass")},
+            "assumed_note": "a, b and f_max are the identify options; length, beam and mass are defaults, not measured",
+            "not_identified": ["thrust_lag", "dead_band", "reverse_efficiency", "measurement_delay"],
+            "not_identified_note": "written at their neutral values: this fit does not estimate them",
         }
 
 
@@ -626,13 +635,15 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
                    for i, c in enumerate(CHANNELS)}
     worst = max(model_nrmse, key=lambda c: -1.0 if math.isnan(model_nrmse[c]) else model_nrmse[c])
     if model_nrmse[worst] > POOR_NRMSE:
-        notes.append(f"warning: poor held-out fit ({worst} NRMSE {model_nrmse[worst]:.2f} > {POOR_NRMSE:g} after "
-                     "the measurement noise); the model "
+        notes.append(f"warning: poor held-out fit ({worst} NRMSE after the measurement noise {model_nrmse[worst]:.2f} "
+                     f"> {POOR_NRMSE:g}); the model "
                      "does not explain the data: check the lever arms a and b, the thruster order f1..f4, and "
                      "effects the model lacks (thrust lag, dead band, a current that is not logged); wind and "
                      "waves alone raise it to about 0.3 for a right model (docs/identification.md)")
-    return IdentificationResult(params, np.asarray(x[:6]), np.asarray(se[:6]), np.asarray(x_eq[:6]), nrmse, cond,
-                                method, files, notes, extra, chosen, delay, bias, used_meas)
+    res = IdentificationResult(params, np.asarray(x[:6]), np.asarray(se[:6]), np.asarray(x_eq[:6]), nrmse, cond,
+                               method, files, notes, extra, chosen, delay, bias, used_meas)
+    res.nrmse_after_noise = model_nrmse
+    return res
 
 
 def _check_excitation(y: list[np.ndarray], f_max: float, cond: float) -> None:

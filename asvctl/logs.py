@@ -52,7 +52,8 @@ def to_field_log(log: Log) -> Log:
             d[s] = d[m]
     d = d.drop(columns=[c for c in (*MEAS, *ENV) if c in d])
     meta = {**log.meta, "field_log": True}
-    meta.pop("plant", None)  # what a boat does not know
+    for key in ("plant", "vessel", "plant_file", "vessel_file"):  # what a boat's own log does not know
+        meta.pop(key, None)
     return Log(d, meta, log.path)
 
 

@@ -26,7 +26,7 @@ PAPER = {
 COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}"), ("rmse", "RMSE [m]", 1.0, "{:.4f}"),
            ("heading_rmse", "heading RMSE [rad]", 1.0, "{:.4f}"), ("e_ave", "E_ave [N]", 1.0, "{:.3f}"),
            ("compute_median_s", "compute median [ms]", 1e3, "{:.3f}"), ("compute_p99_s", "compute p99 [ms]", 1e3, "{:.3f}"),
-           ("max_error", "max error [m]", 1.0, "{:.3f}"), ("frac_beyond_half_m", "time beyond 0.5 m [%]", 100.0, "{:.1f}"),
+           ("max_error", "max error, mean over repeats [m]", 1.0, "{:.3f}"), ("frac_beyond_half_m", "time beyond 0.5 m [%]", 100.0, "{:.1f}"),
            ("left_corridor", "runs leaving the 1 m corridor [%]", 100.0, "{:.0f}")]
 
 
@@ -270,7 +270,7 @@ def report(folder: str | Path) -> dict[str, Path]:
     heads = ["controller"] + [label for _, label, _, _ in COLUMNS]
     traj = settings["trajectory_name"]
     sc = settings["scenario"].get("name")
-    title = f"asvctl report: {', '.join(settings['controllers'])} on {traj} ({sc}, {settings['repeats']} repeats)"
+    title = f"asvctl report: {', '.join(settings['controllers'])} on {traj} ({sc}, {settings['repeats']} repeat{'s' * (settings['repeats'] != 1)})"
     vessel_note = settings.get("vessel_file") or "Roboat defaults"
     plant_note = settings.get("plant_file") or vessel_note
     policy_note = settings.get("policy") or "–"

@@ -143,4 +143,4 @@ def test_report_reads_a_folder_written_before_the_failure_metrics(tmp_path):
                                                                                      index=False)
     files = report(tmp_path / "c")
     md = files["md"].read_text()
-    assert "max error [m]" in md and "| pid |" in md and "–" in md.split("| pid |")[1].splitlines()[0]
+    assert "max error, mean over repeats [m]" in md and "| pid |" in md and "–" in md.split("| pid |")[1].splitlines()[0]

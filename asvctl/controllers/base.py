@@ -50,6 +50,8 @@ class Controller:
 
     name: str = "controller"
     status: str = ""
+    #: False for a controller that follows no reference (excitation): no tracking figures are shown for it
+    tracks_reference: bool = True
 
     def reset(self, ctx: ControlContext) -> None:
         self.ctx = ctx

@@ -30,6 +30,7 @@ class ExcitationSettings:
 
 class ExcitationController(Controller):
     name = "excitation"
+    tracks_reference = False  # it drives the thrusters for identification; the trajectory only sets the start
 
     def __init__(self, settings: ExcitationSettings | None = None):
         self.s = settings or ExcitationSettings()
