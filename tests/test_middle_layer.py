@@ -133,3 +133,42 @@ def test_the_offset_free_nmpc_can_take_the_estimators_disturbance_estimate(tmp_p
                                          "estimate in the loop; pass --estimator ekf"):
         run_tracking(make_controller("nmpc-offset-free:disturbance_source=estimator"), make_trajectory("line"),
                      duration=1)
+
+
+def test_cli_defects_found_as_a_new_user(tmp_path):
+    """An excitation run shows no tracking error; long names get a legend; ratios and plurals read right."""
+    from typer.testing import CliRunner
+
+    from asvctl.cli import app
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["track", "--controller", "excitation", "--duration", "3", "--out",
+                              str(tmp_path / "e.parquet")])
+    assert res.exit_code == 0 and "follows no reference" in res.output and "mean error" not in res.output
+    long = "pid:kp=[1.5,1.5,2.5],ki=[0.05,0.05,0.1]"
+    res = runner.invoke(app, ["compare", "pid", long, "--scenario", "calm", "--repeats", "1", "--duration", "3",
+                              "--out", str(tmp_path / "c")], terminal_width=80)
+    assert res.exit_code == 0, res.output
+    assert f"[2] = {long}" in res.output and "(calm, 1 repeat);" in res.output and "0.00x" not in res.output
+    assert "worst run's max error" in res.output
+
+
+def test_a_field_log_and_an_identified_vessel_file_claim_only_what_they_know(tmp_path):
+    from asvctl.evaluate import track
+    from asvctl.identify import identify
+    from asvctl.logs import read_log
+    from asvctl.model import read_vessel_file, save_vessel
+
+    path = tmp_path / "f.parquet"
+    track("excitation", "sinusoid", scenario="paper", duration=120, out=path, field_log=True,
+          plant=VesselParams(m11=14.0))
+    meta = read_log(path).meta
+    assert meta["field_log"] is True and not {"plant", "vessel", "plant_file", "vessel_file"} & set(meta)
+    res = identify([path])
+    save_vessel(tmp_path / "v.json", res.params, res.to_dict())
+    block = read_vessel_file(tmp_path / "v.json")[1]
+    assert {"m11", "d33", "actuation_delay"} <= set(block["estimated"])
+    assert set(block["assumed"]) == {"a", "b", "f_max", "length", "beam", "mass"}
+    assert "thrust_lag" in block["not_identified"] and "dead_band" in block["not_identified"]
+    assert set(block["validation_nrmse_after_noise"]) == set(block["validation_nrmse"]) == {"u", "v", "r"}
+    assert all(block["validation_nrmse_after_noise"][c] <= block["validation_nrmse"][c] for c in "uvr")
