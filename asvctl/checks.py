@@ -26,12 +26,21 @@ def _err(name: str, message: str, kind: type[InputError] = InputError) -> InputE
     return kind(message, argument=name if name.isidentifier() else None)
 
 
+def _short(value) -> str:
+    """``repr(value)``, cut to one readable line."""
+    text = repr(value)
+    return text if len(text) <= 60 and "\n" not in text else text[:57].replace("\n", " ") + "..."
+
+
 def number(name: str, value, *, low: float | None = None, high: float | None = None,
            low_open: bool = False, high_open: bool = False, unit: str = "") -> float:
     """A finite real number within ``[low, high]`` (open ends where asked); ``unit`` follows the numbers."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _err(name, f"{name} must be a number, got {value!r}")
-    v = float(value)
+        raise _err(name, f"{name} must be a number, got {_short(value)}")
+    try:
+        v = float(value)
+    except OverflowError:  # an integer too large for a float
+        raise _err(name, f"{name} must be a finite number, got an integer of {len(str(abs(value)))} digits") from None
     if not math.isfinite(v):
         raise _err(name, f"{name} must be a finite number, got {value!r}")
     u = f" {unit}" if unit else ""
@@ -48,11 +57,11 @@ def integer(name: str, value, *, low: int | None = None, high: int | None = None
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         else:
-            raise _err(name, f"{name} must be a whole number, got {value!r}")
+            raise _err(name, f"{name} must be a whole number, got {_short(value)}")
     if low is not None and value < low:
-        raise _err(name, f"{name} must be at least {low}, got {value}")
+        raise _err(name, f"{name} must be at least {low}, got {_short(value)}")
     if high is not None and value > high:
-        raise _err(name, f"{name} must be at most {high}, got {value}")
+        raise _err(name, f"{name} must be at most {high}, got {_short(value)}")
     return int(value)
 
 
@@ -69,7 +78,7 @@ def duration(value, dt: float, name: str = "duration") -> float | None:
     if v < dt - 1e-12:
         raise _err(name, f"{name} must be at least one control step ({dt:g} s), got {v:g} s")
     if v > DURATION_MAX:
-        raise _err(name, f"{name} must be at most {DURATION_MAX:g} s (one day), got {v:g} s")
+        raise _err(name, f"{name} must be at most {DURATION_MAX:g} s (one day), got {v:.12g} s")
     return v
 
 
@@ -121,3 +130,36 @@ def output_folder(path, name: str = "out") -> Path:
         raise _err(name, f"{name} {p} is a file; give a folder")
     _writable_ancestor(p, name)
     return p
+
+
+def outputs_apart(outputs: dict, inputs: dict) -> None:
+    """Refuse an output that is, contains, or lies inside one of the inputs (symlinks resolved).
+
+    ``outputs`` and ``inputs`` map the option a user typed (``"out"``, ``"vessel"``) to a path, a list
+    of paths or None; an input that is not an existing path (a shipped name, a scenario name) is
+    skipped. The one check every command runs before any work, so that no output ever overwrites or
+    deletes what the command reads.
+    """
+    from .fileio import real_path
+
+    def flag(name: str) -> str:
+        return name if name.isupper() or name.startswith("-") else f"--{name.replace('_', '-')}"
+
+    for oname, out in outputs.items():
+        if out is None:
+            continue
+        o = real_path(out)
+        for iname, items in inputs.items():
+            for item in items if isinstance(items, (list, tuple)) else [items]:
+                if item is None or not Path(str(item)).exists():
+                    continue
+                i = real_path(item)
+                if o == i:
+                    raise _err(oname, f"{flag(oname)} {out} is the input {flag(iname)} {item}: writing it would "
+                                      f"destroy the input; choose another {flag(oname)}")
+                if o in i.parents:
+                    raise _err(oname, f"{flag(oname)} {out} holds the input {flag(iname)} {item}: replacing it "
+                                      f"would delete the input; choose another {flag(oname)}")
+                if i in o.parents:
+                    raise _err(oname, f"{flag(oname)} {out} lies inside the input {flag(iname)} {item}; choose "
+                                      f"another {flag(oname)}")

@@ -215,6 +215,10 @@ def track(
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .evaluate import track as run_track
 
+    from .checks import outputs_apart
+
+    outputs_apart({"out": out}, {"vessel": vessel, "plant": plant, "policy": policy, "nmpc_config": nmpc_config,
+                                 "scenario": scenario})
     solver_name = solver.value if solver is not None else None
     options = _nmpc_options(controller, nmpc_config, horizon, solver_name)
     from .evaluate import takes_policy
@@ -275,6 +279,7 @@ def identify(
     from .model import save_vessel
 
     checks.output_file(out)
+    checks.outputs_apart({"out": out}, {"LOG": list(logs)})
     res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction,
                        model=model.value, bias=bias, max_delay=max_delay, measured=measured.value)
     save_vessel(out, res.params, res.to_dict())
@@ -401,6 +406,10 @@ def train(
         name = (f"{cfg.reward}-seed{cfg.seed}" if cfg.algo == "ddpg"
                 else f"{cfg.algo}-{cfg.reward}-seed{cfg.seed}")
         run_dir = out or Path("runs") / name
+        from .checks import outputs_apart
+
+        outputs_apart({"out": run_dir}, {"vessel": vessel, "plant": plant, "scenario": scenario, "config": config,
+                                         "randomize": randomize})
         check_run_folder(run_dir, resume=False, force=force)
     from .disturbances import load_scenario
     from .model import load_vessel
@@ -499,6 +508,9 @@ def compare(
     if any(takes_policy(c) for c in controllers):
         _one_torch_thread()
     policies = None if not policy else [str(p) for p in policy]
+    from .checks import outputs_apart
+
+    outputs_apart({"out": out}, {"policy": policies, "vessel": vessel, "plant": plant, "scenario": scenario})
     command = _command("compare " + " ".join(controllers), trajectory=" ".join(trajectory), scenario=scenario,
                        repeats=repeats, seed=seed, policy=" ".join(policies) if policies else None, plant=plant,
                        vessel=vessel, duration=duration, out=out, force=force or None,
@@ -676,6 +688,12 @@ def sweep_train(
                 err_console.print(info, markup=False, highlight=False, soft_wrap=True)
             last[0] = info
 
+        from .checks import outputs_apart
+
+        files = [v for k in ("vessel", "plant", "scenario", "randomize") for v in
+                 [spec.base.get(k), *spec.grid.get(k, [])] if isinstance(v, str)]
+        outputs_apart({"out": out}, {"config": config, "a file of the sweep": files,
+                                     "eval-plant": list(spec.evaluation.plants or [])})
         res = sweep(spec, out, address=address, cpus=cpus, force=force, progress=progress, command=command)
     runs = res.runs
     console.print(f"{int((runs.state == 'done').sum())}/{len(runs)} runs done, {len(res.failed)} failed "
@@ -728,22 +746,23 @@ def _json_option(flag: str, text: Optional[str]):
 
     if text is None:
         return None
+    from .fileio import loads_bounded
+
     try:
-        value = _json.loads(text)
-    except ValueError:
-        raise _input_error(f"--{flag} {text!r} is not JSON; write e.g. '{{\"k4\": 0.33}}'") from None
+        value = loads_bounded(text)
+    except ValueError as exc:
+        why = f" ({exc})" if "digits" in str(exc) or "nested" in str(exc) else ""
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        raise _input_error(f"--{flag} {shown!r} is not JSON{why}; write e.g. '{{\"k4\": 0.33}}'") from None
     if not isinstance(value, dict):
         raise _input_error(f"--{flag} must be a JSON object, e.g. '{{\"k4\": 0.33}}'")
     return value
 
 
 def _json_value(text: str):
-    import json as _json
+    from .registry import parse_value  # the one parser of a setting's value
 
-    try:
-        return _json.loads(text)
-    except ValueError:
-        return text
+    return parse_value(text)
 
 
 @app.command()
@@ -765,6 +784,9 @@ def export(
     from .errors import PolicyError
 
     dst = out or Path(src.name).with_suffix(".onnx")
+    from .checks import outputs_apart
+
+    outputs_apart({"out": dst}, {"POLICY": src})
     try:
         export_onnx(src, dst)
     except PolicyError as exc:  # its message, not the --policy wording of track/compare

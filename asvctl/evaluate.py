@@ -328,11 +328,14 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     experiment = Experiment.grid(arms, {traj_name: traj}, plants={"plant": plant_p}, repeats=repeats, seed=seed,
                                  model=model_p, scenario=sc, duration=duration, estimator=estimator)
     with staged_folder(out, replace=force) as stage:
-        def write(key, log) -> None:  # each log as its run finishes
+        sums: dict[str, str] = {}
+
+        def write(key, log) -> None:  # each log as its run finishes, with its checksum for report
             label, _, _, r = key
             log.meta.update(repeat=r, controller_label=label, plant_file=settings["plant_file"],
                             vessel_file=settings["vessel_file"])
-            write_compare_log(stage, label, traj_name, r, log)
+            path, digest = write_compare_log(stage, label, traj_name, r, log)
+            sums[path.name] = digest
 
         result = experiment.run(progress=progress, keep_logs=False, on_log=write)
         runs = result.runs
@@ -342,12 +345,14 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
                 raise CompareInterrupted()
             for arm in arms:  # the unfinished repeat
                 (stage / log_name(arm.label, traj_name, done)).unlink(missing_ok=True)
+                sums.pop(log_name(arm.label, traj_name, done), None)
             runs = runs[runs.repeat < done].reset_index(drop=True)
             settings.update(repeats=done, repeat_seeds=settings["repeat_seeds"][:done], interrupted=True,
                             repeats_asked=repeats)
         runs = runs.drop(columns=["trajectory", "plant"])
         agg, diffs = summarize(runs, seed)
         table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
+        settings["log_sha256"] = sums
         write_compare(stage, table, diffs, settings)
     return CompareResult(runs, agg, Path(out), settings, result.interrupted, settings["repeats"], diffs)
 

@@ -14,14 +14,32 @@ from typing import Any, Iterator
 from .errors import InputError
 
 
+def real_path(path: str | os.PathLike) -> Path:
+    """``path`` absolute with every symlink resolved: an output given as a link writes the link's target,
+    and ``.`` has a name and a parent."""
+    return Path(os.path.realpath(os.fspath(path)))
+
+
+def side_name(path: Path, tag: str) -> Path:
+    """A hidden sibling of ``path`` (``.NAME.TAG``) whose name stays within the 255-byte limit of a file name."""
+    name = path.name
+    if len(f".{name}.{tag}".encode()) > 255:
+        import hashlib
+
+        digest = hashlib.sha1(name.encode()).hexdigest()[:12]
+        name = f"{name.encode()[:120].decode(errors='ignore')}~{digest}"
+    return path.with_name(f".{name}.{tag}")
+
+
 @contextmanager
 def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` only if the block completes.
 
-    A failed write leaves neither a partial ``path`` nor the temporary file.
+    A failed write leaves neither a partial ``path`` nor the temporary file. A symlink at ``path``
+    is followed: its target is written, the link stays.
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    path = real_path(path)
+    tmp = side_name(path, f"{os.getpid()}.tmp")
     try:
         yield tmp
         os.replace(tmp, path)
@@ -44,7 +62,9 @@ def read_json_file(path, what: str, error: type[InputError] = InputError, missin
     if not path.is_file():
         raise error(f"{what} {path} does not exist{missing_hint}")
     try:
-        return json.loads(path.read_text(), parse_constant=_no_constant)
+        return json.loads(path.read_text(), parse_constant=_no_constant, parse_int=bounded_int)
+    except RecursionError:
+        raise error(f"{what} {path} is nested too deeply to be a settings file; fix the file") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         where = f" ({exc.msg} at line {exc.lineno})" if isinstance(exc, json.JSONDecodeError) else " (not UTF-8 text)"
         raise error(f"{what} {path} is not valid JSON{where}") from None
@@ -74,7 +94,7 @@ def read_table_file(path, what: str) -> dict:
                 raise InputError(f"YAML {what} files need PyYAML (pip install pyyaml); or write it as TOML") from None
             data = yaml.safe_load(text)
         elif suffix == ".json":
-            data = json.loads(text, parse_constant=_no_constant)
+            data = loads_bounded(text)
         else:
             raise InputError(f"{path}: unknown {what} file type '{suffix}'; use .toml, .yaml or .json")
     except InputError:
@@ -85,6 +105,27 @@ def read_table_file(path, what: str) -> dict:
     if not isinstance(data, dict):
         raise InputError(f"{path}: a {what} file holds a table of settings, not {type(data).__name__}")
     return data
+
+
+#: the longest integer a settings file or option may hold (digits): beyond it no asvctl setting makes sense,
+#: and Python's float() of it would overflow
+MAX_INT_DIGITS = 18
+
+
+def bounded_int(text: str) -> int:
+    """A JSON integer of at most :data:`MAX_INT_DIGITS` digits; a longer one is a one-line error."""
+    digits = len(text.lstrip("-"))
+    if digits > MAX_INT_DIGITS:
+        raise ValueError(f"an integer of {digits} digits (at most {MAX_INT_DIGITS})")
+    return int(text)
+
+
+def loads_bounded(text: str):
+    """``json.loads`` with bounded integers, no NaN/Infinity and a depth limit (ValueError on each)."""
+    try:
+        return json.loads(text, parse_constant=_no_constant, parse_int=bounded_int)
+    except RecursionError:
+        raise ValueError("nested too deeply") from None
 
 
 def _no_constant(name: str):
@@ -104,9 +145,9 @@ def folder_lock(path: str | os.PathLike) -> Iterator[None]:
     """
     import fcntl
 
-    path = Path(path)
+    path = real_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    lock = path.parent / f".{path.name}.lock"
+    lock = side_name(path, "lock")
     fh = open(lock, "a+")
     try:
         try:
@@ -124,7 +165,14 @@ def folder_lock(path: str | os.PathLike) -> Iterator[None]:
 
 def stale_staging(path: Path) -> list[Path]:
     """Staging folders of ``path`` left by killed writers (call while holding :func:`folder_lock`)."""
-    return sorted([*path.parent.glob(f".{path.name}.old-*"), *path.parent.glob(f".{path.name}.partial-*")])
+    old, partial = side_name(path, "old-"), side_name(path, "partial-")
+    return sorted([*path.parent.glob(glob_escape(old.name) + "*"), *path.parent.glob(glob_escape(partial.name) + "*")])
+
+
+def glob_escape(name: str) -> str:
+    import glob
+
+    return glob.escape(name)
 
 
 @contextmanager
@@ -138,12 +186,12 @@ def staged_folder(path: str | os.PathLike, *, replace: bool = False) -> Iterator
     """
     import shutil
 
-    path = Path(path)
+    path = real_path(path)
     if path.exists() and not path.is_dir():
         raise InputError(f"{path} is a file; give a folder")
     with folder_lock(path):
         for old in stale_staging(path):
-            if old.name.startswith(f".{path.name}.old-") and not path.exists():
+            if old.name.startswith(side_name(path, "old-").name) and not path.exists():
                 os.replace(old, path)  # killed between the two renames: put the complete old folder back
             else:
                 shutil.rmtree(old, ignore_errors=True)
@@ -151,12 +199,12 @@ def staged_folder(path: str | os.PathLike, *, replace: bool = False) -> Iterator
             raise InputError(f"{path} already holds files; pass replace=True to replace it, or choose another folder",
                              cli_message=f"{path} already holds files; pass --force to replace it, "
                                          "or choose another --out")
-        stage = path.parent / f".{path.name}.partial-{os.getpid()}"
+        stage = side_name(path, f"partial-{os.getpid()}")
         stage.mkdir()
         try:
             yield stage
             if path.exists():
-                trash = path.parent / f".{path.name}.old-{os.getpid()}"
+                trash = side_name(path, f"old-{os.getpid()}")
                 os.replace(path, trash)
                 os.replace(stage, path)
                 shutil.rmtree(trash, ignore_errors=True)

@@ -219,27 +219,48 @@ def load_compare(folder: str | Path):
         path = folder / fname
         if not path.is_file():
             raise InputError(f"{folder}: log {fname} is missing{_HINT}")
+        sums = settings.get("log_sha256") or {}
+        if fname in sums and file_sha256(path) != sums[fname]:
+            raise InputError(f"{folder}: log {fname} was changed after the compare wrote it (its SHA-256 differs "
+                             f"from {SETTINGS}'s){_HINT}")
         log = read_log(path, required=["t", "x", "y", "psi", "f1", "f2", "f3", "f4", "x_ref", "y_ref", "psi_ref"])
         row = runs[(runs["controller"] == c) & (runs["repeat"].astype(str) == str(r))]
         if len(row) != 1:
             raise InputError(f"{folder}: {SUMMARY} has {len(row)} rows for {c} repeat {r}, expected 1{_HINT}")
-        got = metrics(log.data).mean_error
-        if not np.isclose(got, float(row["mean_error"].iloc[0]), rtol=1e-9, atol=1e-12):
-            raise InputError(f"{folder}: log {fname} does not match {SUMMARY} (mean error {got:.6g} m vs "
-                             f"{float(row['mean_error'].iloc[0]):.6g} m); the folder is mixed{_HINT}")
+        meta = log.meta
+        seeds = settings.get("repeat_seeds") or []
+        for key, want in (("controller_label", c), ("repeat", r), ("seed", seeds[r] if r < len(seeds) else None)):
+            if key in meta and want is not None and meta[key] != want:
+                raise InputError(f"{folder}: log {fname} says {key} = {meta[key]!r}, the compare ran {want!r}; the "
+                                 f"folder is mixed{_HINT}")
+        got = metrics(log.data).as_dict()
+        for key in SUMMARY_METRICS:  # every figure, recomputed from the log (thrusts, states, compute times)
+            if key in row and not np.isclose(got[key], float(row[key].iloc[0]), rtol=1e-9, atol=1e-12):
+                raise InputError(f"{folder}: log {fname} does not match {SUMMARY} ({key} {got[key]:.6g} vs "
+                                 f"{float(row[key].iloc[0]):.6g}); the folder is mixed{_HINT}")
         logs[(c, r)] = log
     if len(runs) != len(expected):
         raise InputError(f"{folder}: {SUMMARY} has {len(runs)} runs but settings name {len(expected)}{_HINT}")
     return settings, summary, logs
 
 
-def write_compare_log(stage: Path, controller: str, trajectory: str, repeat: int, log) -> Path:
-    """One run's log into a compare folder (as the run finishes); its path."""
+def write_compare_log(stage: Path, controller: str, trajectory: str, repeat: int, log) -> tuple[Path, str]:
+    """One run's log into a compare folder (as the run finishes); its path and SHA-256."""
     from .logs import write_log
 
     path = Path(stage) / log_name(controller, trajectory, repeat)
     write_log(path, log.data, log.meta)
-    return path
+    return path, file_sha256(path)
+
+
+def file_sha256(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def write_compare(stage: Path, table, differences, settings: dict) -> None:

@@ -27,9 +27,14 @@ def _handler(signum, frame) -> None:
 
 
 def install() -> None:
-    """Install the handler (main thread only; elsewhere signals cannot be handled anyway)."""
+    """Install the handler for SIGINT and SIGTERM (main thread only; elsewhere signals cannot be handled).
+
+    SIGTERM (``kill``, a scheduler ending a job) is handled like Ctrl-C: the finished work is kept, locks and
+    staging folders are removed on the way out.
+    """
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _handler)
+        signal.signal(signal.SIGTERM, _handler)
 
 
 class protected:

@@ -131,10 +131,15 @@ def read_log(path: str | os.PathLike, required: Iterable[str] = REQUIRED, allow_
     raw = (table.schema.metadata or {}).get(META_KEY)
     meta: dict[str, Any] = {}
     if raw is not None:
+        from .fileio import loads_bounded
+
         try:
-            meta = json.loads(raw)
-        except json.JSONDecodeError:
+            meta = loads_bounded(raw)
+        except (ValueError, UnicodeDecodeError):
             raise LogFormatError(f"{path}: the 'asvctl' metadata block is not valid JSON") from None
+        if not isinstance(meta, dict):
+            raise LogFormatError(f"{path}: the 'asvctl' metadata block is a {type(meta).__name__}, not a table; "
+                                 "rewrite the log with asvctl")
         if meta.get("schema") != LOG_SCHEMA:
             raise LogFormatError(f"{path}: metadata schema {meta.get('schema')!r} is not {LOG_SCHEMA}")
     df = table.to_pandas()

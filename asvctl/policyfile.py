@@ -52,8 +52,10 @@ def load_policy(path: str | os.PathLike):
     except Exception as exc:  # torch raises RuntimeError/ValueError variants for non-archives
         raise PolicyError(f"{path} is not a TorchScript policy ({type(exc).__name__}); "
                           "pass a .pt file written by `asvctl train`") from None
+    from .fileio import loads_bounded
+
     try:
-        meta = json.loads(extra[META_NAME] or "{}")
+        meta = loads_bounded(extra[META_NAME] or "{}")
     except ValueError:  # not JSON, or not UTF-8 (a damaged archive)
         meta = {}
     if not isinstance(meta, dict) or meta.get("schema") != POLICY_SCHEMA:

@@ -50,15 +50,16 @@ class Entry:
 def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     """``"sinusoid:amplitude=1.5,wavelength=6"`` -> ``("sinusoid", {"amplitude": 1.5, "wavelength": 6})``.
 
-    The name part may itself be ``module:Class``; settings follow the last ``:`` that is
-    followed by ``key=value`` pairs.
+    The name part may itself be ``module:Class``; settings follow the first ``:`` that is
+    followed by ``key=`` (so a value may hold ``:`` or braces).
     """
     spec = str(spec).strip()
     name, params = spec, ""
-    if ":" in spec:
-        head, tail = spec.rsplit(":", 1)
-        if "=" in tail:
-            name, params = head, tail
+    # settings start after the first ':' that is followed by key= (a value may itself hold ':' or '{')
+    for m in re.finditer(":", spec):
+        if re.match(r"\s*[A-Za-z_][A-Za-z0-9_]*\s*=", spec[m.end():]):
+            name, params = spec[:m.start()], spec[m.end():]
+            break
     if not name:
         raise InputError(f"'{spec}' names nothing; write NAME or NAME:key=value,...")
     options: dict[str, Any] = {}
@@ -69,7 +70,7 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
             raise InputError(f"'{item}' in '{spec}' is not key=value (e.g. {name}:speed=0.3)")
         if key in options:
             raise InputError(f"'{key}' is given twice in '{spec}'")
-        options[key] = _value(text.strip())
+        options[key] = parse_value(text.strip())
     return name, options
 
 
@@ -95,10 +96,16 @@ def split_top_level(text: str, keep_empty: bool = False) -> list[str]:
     return [p for p in parts if p.strip()]
 
 
-def _value(text: str) -> Any:
+def parse_value(text: str) -> Any:
+    """A setting's value: JSON (bounded integers, limited depth), else the plain string."""
+    from .fileio import loads_bounded
+
     try:
-        return json.loads(text)
-    except ValueError:
+        return loads_bounded(text)
+    except ValueError as exc:
+        if "digits" in str(exc) or "nested" in str(exc):
+            shown = text if len(text) <= 40 else text[:37] + "..."
+            raise InputError(f"setting value {shown}: {exc}") from None
         return text
 
 

@@ -27,6 +27,21 @@ class ExcitationSettings:
     min_hold: int = 5  # steps (prbs)
     max_hold: int = 40
 
+    def __post_init__(self):
+        from .. import checks
+
+        if self.signal not in ("multisine", "prbs"):
+            raise InputError(f"unknown excitation signal '{self.signal}'; use multisine or prbs")
+        checks.number("excitation setting level", self.level, low=0.0, low_open=True, high=1.0)
+        checks.number("excitation setting f_low", self.f_low, low=0.0, low_open=True, high=5.0, unit="Hz")
+        checks.number("excitation setting f_high", self.f_high, low=0.0, low_open=True, high=5.0, unit="Hz")
+        if self.f_high <= self.f_low:
+            raise InputError(f"excitation setting f_high ({self.f_high:g} Hz) must be above f_low "
+                             f"({self.f_low:g} Hz)")
+        checks.integer("excitation setting components", self.components, low=1, high=1000)
+        checks.integer("excitation setting min_hold", self.min_hold, low=1, high=10 ** 6)
+        checks.integer("excitation setting max_hold", self.max_hold, low=self.min_hold, high=10 ** 6)
+
 
 class ExcitationController(Controller):
     name = "excitation"

@@ -28,6 +28,19 @@ class PIDGains:
     kv: tuple[float, float, float] = (2.0, 2.0, 3.0)  # 1/s: velocity error -> acceleration
     i_max: float = 0.5  # clamp of each integral state [m or rad * s]
 
+    def __post_init__(self):
+        from .. import checks
+        from ..errors import InputError
+
+        for name in ("kp", "ki", "kv"):
+            value = getattr(self, name)
+            if not isinstance(value, (tuple, list)) or len(value) != 3:
+                raise InputError(f"pid setting {name} must be three numbers (surge, sway, yaw), got "
+                                 f"{checks._short(value)}; e.g. pid:{name}=[1,1,2]")
+            object.__setattr__(self, name, tuple(checks.number(f"pid setting {name}", v, low=0.0, high=1e6)
+                                                 for v in value))
+        object.__setattr__(self, "i_max", checks.number("pid setting i_max", self.i_max, low=0.0, high=1e6))
+
 
 class PIDController(Controller):
     name = "pid"

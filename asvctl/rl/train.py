@@ -221,7 +221,7 @@ def _check_select(select) -> None:
         raise InputError(f"select {shown} would need a policy file; name a model-based baseline such as vs:nmpc",
                          argument="select")
     try:
-        CONTROLLERS.entry(name)
+        CONTROLLERS.make(select[3:])  # its settings too: a bad baseline is refused before any folder is touched
     except InputError as exc:
         raise refused(exc) from None
 
@@ -242,6 +242,7 @@ def check_resume(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
         raise InputError(f"{run_dir}: {folders.CONFIG} is not a valid run config ({exc}); start a new run in "
                          "another folder", cli_message=f"--resume {run_dir}: {folders.CONFIG} is not a valid run "
                                                        f"config ({exc}); start a new run with --out") from None
+    _check_checkpoint(have, run_dir)
     for f in fields(TrainConfig):
         if f.name not in RESUME_FREE and getattr(cfg, f.name) != getattr(have, f.name):
             flag = f.name.replace("_", "-")
@@ -252,6 +253,45 @@ def check_resume(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
                                          f"({f.name} = {getattr(have, f.name)}); drop it, or start a new run "
                                          "with --out")
     return dataclasses.replace(have, **{k: getattr(cfg, k) for k in RESUME_FREE})
+
+
+def _check_checkpoint(cfg: TrainConfig, run_dir: Path) -> None:
+    """The checkpoint must be the run ``config.json`` describes: an edited config.json, or a damaged or foreign
+    checkpoint file, is refused before anything is written (each file of the checkpoint is read here)."""
+    import pickle
+    import zipfile
+
+    def damaged(name: str, why: str) -> InputError:
+        return InputError(f"{run_dir}: the checkpoint's {name} is damaged ({why}); the run cannot be resumed: start "
+                          "a new run, or restore the file")
+
+    try:
+        with zipfile.ZipFile(run_dir / folders.MODEL_LAST) as z:
+            data = json.loads(z.read("data"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise damaged(folders.MODEL_LAST, type(exc).__name__) from None
+    saved = {"learning_rate": data.get("learning_rate"), "gamma": data.get("gamma"),
+             "batch_size": data.get("batch_size"), "tau": data.get("tau"), "buffer_size": data.get("buffer_size"),
+             "learning_starts": data.get("learning_starts"), "gradient_steps": data.get("gradient_steps"),
+             "net": tuple((data.get("policy_kwargs") or {}).get("net_arch") or ())}
+    for name, value in saved.items():
+        if value is not None and value != () and value != getattr(cfg, name):
+            raise InputError(f"{run_dir}: {folders.CONFIG} says {name} = {getattr(cfg, name)!r} but the checkpoint "
+                             f"was trained with {value!r}; {folders.CONFIG} was edited: restore it (a resume keeps the "
+                             "run's settings), or start a new run")
+    try:
+        with np.load(run_dir / folders.REPLAY) as z:
+            int(z["pos"]), bool(z["full"])
+    except (OSError, KeyError, ValueError, EOFError) as exc:
+        raise damaged(folders.REPLAY, type(exc).__name__) from None
+    try:
+        rng = pickle.loads((run_dir / folders.RNG_STATE).read_bytes())
+        if not isinstance(rng, dict) or not {"env", "numpy", "torch", "noise"} <= set(rng):
+            raise ValueError("not a table of the four random streams")
+    except Exception as exc:  # unpickling garbage raises any of several types
+        raise damaged(folders.RNG_STATE, type(exc).__name__) from None
+    if folders.read_counters(run_dir) is None:
+        raise damaged(folders.CHECKPOINT, "no episode counter")
 
 
 #: what runs used before these TrainConfig fields were added (the speed round made 4, 1, True the defaults)

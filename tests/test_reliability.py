@@ -1,0 +1,206 @@
+"""Reliability by class: nothing a user gave or made is lost, every bad input is refused before work starts.
+
+Each class is a table over every command or file kind it applies to, so a new option is covered by
+adding a row: bounded integers and nesting depth in every file and option kind; an output that is,
+holds, or lies inside an input, for every command that writes; settings of the built-in controllers;
+edited compare folders and run folders; SIGTERM handled like Ctrl-C (faults from outside, a real kill).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from asvctl.cli import run
+
+BIG = "1" * 400
+VESSEL = {"schema": "asvctl.vessel/1", "m11": 12, "m22": 24, "m33": 1.5, "d11": 6, "d22": 8, "d33": 1.35, "a": 0.45,
+          "b": 0.9, "f_max": 6}
+
+
+def _files(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+@pytest.fixture
+def work(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "big-vessel.json").write_text(json.dumps(VESSEL).replace('"m11": 12', f'"m11": {BIG}'))
+    (tmp_path / "big-scenario.json").write_text('{"wind": {"speed": ' + BIG + "}}")
+    (tmp_path / "big-nmpc.json").write_text('{"horizon": ' + BIG + "}")
+    (tmp_path / "big-rand.json").write_text('{"scale": {"m11": [1, ' + BIG + "]}}")
+    (tmp_path / "deep.json").write_text("[" * 100000 + "]" * 100000)
+    (tmp_path / "v.json").write_text(json.dumps(VESSEL))
+    return tmp_path
+
+
+def _one_line(code: int, err: str, message: str) -> None:
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], err
+    assert "Traceback" not in err
+
+
+O = ["--out", "o.parquet"]
+NUMBERS = [  # every file kind and every option kind, a 400-digit integer and 100 000 levels of nesting
+    (["track", "--vessel", "big-vessel.json", *O], "an integer of 400 digits (at most 18)"),
+    (["track", "--scenario", "big-scenario.json", *O], "an integer of 400 digits (at most 18)"),
+    (["track", "--controller", "nmpc", "--nmpc-config", "big-nmpc.json", *O], "an integer of 400 digits"),
+    (["train", "--randomize", "big-rand.json", "--out", "r"], "an integer of 400 digits"),
+    (["track", "--scenario", "deep.json", *O], "nested too deeply"),
+    (["track", "--vessel", "deep.json", *O], "nested too deeply"),
+    (["track", "--controller", f"pid:kp={BIG}", *O], "an integer of 400 digits (at most 18)"),
+    (["track", "--trajectory", f"line:speed={BIG}", *O], "an integer of 400 digits (at most 18)"),
+    (["train", "--reward-weights", '{"k4": ' + BIG + "}", "--out", "r"], "an integer of 400 digits"),
+    (["compare", "pid", "--repeats", BIG, "--out", "c"], "--repeats must be at most 1000, got 1111"),
+    (["track", "--duration", "86400.0000001", *O], "at most 86400 s (one day), got 86400.0000001 s"),
+]
+
+
+@pytest.mark.parametrize("argv, message", NUMBERS, ids=[" ".join(a)[:60] for a, _ in NUMBERS])
+def test_numbers_are_bounded_everywhere(work, capsys, argv, message):
+    before = _files(work)
+    code = run(argv)
+    _one_line(code, capsys.readouterr().err, message)
+    assert _files(work) == before
+
+
+SETTINGS = [  # the built-in controllers' settings, checked before any run
+    ("pid:kp=[1,2]", "pid setting kp must be three numbers (surge, sway, yaw)"),
+    ("pid:i_max=-1", "pid setting i_max must be >= 0, got -1"),
+    ('pid:kp={"a":1}', "pid setting kp must be three numbers"),
+    ("pid:kv=[1,1,nan]", "pid setting kv must be three numbers (surge, sway, yaw), got '[1,1,nan]'"),
+    ("pid:kv=[1,1,1e400]", "pid setting kv must be a finite number, got inf"),
+    ("excitation:f_low=0", "excitation setting f_low must be > 0 Hz, got 0 Hz"),
+    ("excitation:f_low=0.4,f_high=0.2", "f_high (0.2 Hz) must be above f_low (0.4 Hz)"),
+    ("excitation:max_hold=1", "excitation setting max_hold must be at least 5"),
+    ("nmpc-offset-free:disturbance_source=magic", "disturbance_source must be own or estimator"),
+]
+
+
+@pytest.mark.parametrize("spec, message", SETTINGS, ids=[s for s, _ in SETTINGS])
+def test_controller_settings_are_checked_before_any_run(work, capsys, spec, message):
+    code = run(["track", "--controller", spec, *O])
+    _one_line(code, capsys.readouterr().err, message)
+    assert not Path("o.parquet").exists()
+
+
+def _make_inputs(root: Path) -> None:
+    assert run(["track", "--controller", "excitation", "--duration", "5", "--out", "log.parquet"]) == 0
+    (root / "inside").mkdir()
+    (root / "inside" / "v.json").write_text(json.dumps(VESSEL))
+    from asvctl.controllers.policy import shipped_policy_path
+
+    (root / "inside" / "policy.pt").write_bytes(shipped_policy_path("default").read_bytes())  # a run folder
+
+
+OUT_IS_INPUT = [  # every command that writes, with an output that is, holds, or lies in one of its inputs
+    (["identify", "log.parquet", "--out", "log.parquet"], "is the input LOG log.parquet"),
+    (["track", "--vessel", "v.json", "--out", "v.json"], "is the input --vessel v.json"),
+    (["track", "--plant", "v.json", "--out", "v.json"], "is the input --plant v.json"),
+    (["compare", "pid", "--vessel", "inside/v.json", "--out", "inside", "--force"], "holds the input --vessel"),
+    (["compare", "drl", "--policy", "inside", "--out", "inside/c"], "lies inside the input --policy inside"),
+    (["train", "--vessel", "inside/v.json", "--out", "inside", "--force"], "holds the input --vessel"),
+    (["export", "robust", "--onnx", "--out", str(Path(__file__).parents[1] / "asvctl" / "data" /
+                                                  "robust-policy.pt")], "is the input POLICY"),
+]
+
+
+@pytest.mark.parametrize("argv, message", OUT_IS_INPUT, ids=[" ".join(a)[:50] for a, _ in OUT_IS_INPUT])
+def test_no_output_ever_overwrites_or_deletes_an_input(work, capsys, argv, message):
+    _make_inputs(work)
+    capsys.readouterr()
+    before = {p: p.read_bytes() for p in work.rglob("*") if p.is_file()}
+    code = run(argv)
+    _one_line(code, capsys.readouterr().err, message)
+    assert {p: p.read_bytes() for p in work.rglob("*") if p.is_file()} == before
+
+
+def test_an_output_given_as_a_symlink_writes_its_target(work):
+    (work / "link.parquet").symlink_to(work / "target.parquet")
+    assert run(["track", "--duration", "2", "--out", "link.parquet"]) == 0
+    assert (work / "link.parquet").is_symlink() and (work / "target.parquet").is_file()
+
+
+def test_force_replaces_a_run_only_after_every_setting_is_checked(work, capsys):
+    assert run(["train", "--episodes", "2", "--eval-every", "2", "--out", "r"]) == 0
+    before = _files(work / "r")
+    capsys.readouterr()
+    code = run(["train", "--episodes", "2", "--out", "r", "--force", "--select", "vs:pid:kp=abc"])
+    _one_line(code, capsys.readouterr().err, "pid setting kp must be three numbers")
+    assert _files(work / "r") == before
+
+
+def test_report_refuses_an_edited_log_and_a_resume_refuses_an_edited_config(work, capsys):
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    assert run(["compare", "pid", "--repeats", "2", "--duration", "3", "--out", "c"]) == 0
+    log = work / "c" / "pid-sinusoid-1.parquet"
+    table = pq.read_table(log)
+    d = table.to_pandas()
+    d["f1"] *= 3  # thrusts tripled, metadata kept
+    pq.write_table(pa.Table.from_pandas(d, preserve_index=False).replace_schema_metadata(table.schema.metadata), log)
+    capsys.readouterr()
+    _one_line(run(["report", "c"]), capsys.readouterr().err, "was changed after the compare wrote it")
+    assert not (work / "c" / "report.html").exists()
+
+    assert run(["train", "--episodes", "2", "--eval-every", "2", "--out", "r"]) == 0
+    cfg = json.loads((work / "r" / "config.json").read_text())
+    (work / "r" / "config.json").write_text(json.dumps({**cfg, "net": [8, 8]}))
+    capsys.readouterr()
+    _one_line(run(["train", "--resume", "r", "--episodes", "1"]), capsys.readouterr().err,
+              "config.json says net = (8, 8) but the checkpoint was trained with (300, 300)")
+    (work / "r" / "config.json").write_text(json.dumps(cfg))
+    for name, garbage in (("rng_state.pkl", b"garbage"), ("replay.npz", b"garbage"), ("model_last.zip", b"x")):
+        keep = (work / "r" / name).read_bytes()
+        (work / "r" / name).write_bytes(garbage)
+        capsys.readouterr()
+        _one_line(run(["train", "--resume", "r", "--episodes", "1"]), capsys.readouterr().err,
+                  f"the checkpoint's {name} is damaged")
+        (work / "r" / name).write_bytes(keep)
+
+
+CLI = [sys.executable, "-m", "asvctl"]
+
+
+def _wait_for(pattern: str, root: Path, timeout: float = 120) -> None:
+    deadline = time.time() + timeout
+    while not list(root.glob(pattern)):
+        assert time.time() < deadline, f"{pattern} never appeared"
+        time.sleep(0.05)
+
+
+def test_sigterm_during_compare_keeps_the_finished_repeats_and_leaves_no_lock(tmp_path):
+    out = tmp_path / "cmp"
+    proc = subprocess.Popen([*CLI, "compare", "pid", "--duration", "3", "--repeats", "1000", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _wait_for(".cmp.partial-*/pid-sinusoid-2.parquet", tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, text
+    from asvctl.folders import load_compare
+
+    settings, _, logs = load_compare(out)
+    assert settings["interrupted"] is True and len(logs) == settings["repeats"] >= 2
+    assert not list(tmp_path.glob(".cmp.*"))  # no staging folder, no lock
+
+
+def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path):
+    run_dir = tmp_path / "r"
+    proc = subprocess.Popen([*CLI, "train", "--episodes", "100000", "--eval-every", "2", "--out", str(run_dir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _wait_for("r/checkpoint.json", tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, text
+    assert "interrupted, checkpoint saved" in " ".join(text.split())
+    assert (run_dir / "policy_last.pt").is_file() and not list(tmp_path.glob(".r.lock"))
