@@ -26,7 +26,7 @@ def _err(name: str, message: str, kind: type[InputError] = InputError) -> InputE
     return kind(message, argument=name if name.isidentifier() else None)
 
 
-def _short(value) -> str:
+def short_repr(value) -> str:
     """``repr(value)``, cut to one readable line."""
     text = repr(value)
     return text if len(text) <= 60 and "\n" not in text else text[:57].replace("\n", " ") + "..."
@@ -36,7 +36,7 @@ def number(name: str, value, *, low: float | None = None, high: float | None = N
            low_open: bool = False, high_open: bool = False, unit: str = "") -> float:
     """A finite real number within ``[low, high]`` (open ends where asked); ``unit`` follows the numbers."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _err(name, f"{name} must be a number, got {_short(value)}")
+        raise _err(name, f"{name} must be a number, got {short_repr(value)}")
     try:
         v = float(value)
     except OverflowError:  # an integer too large for a float
@@ -57,11 +57,11 @@ def integer(name: str, value, *, low: int | None = None, high: int | None = None
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         else:
-            raise _err(name, f"{name} must be a whole number, got {_short(value)}")
+            raise _err(name, f"{name} must be a whole number, got {short_repr(value)}")
     if low is not None and value < low:
-        raise _err(name, f"{name} must be at least {low}, got {_short(value)}")
+        raise _err(name, f"{name} must be at least {low}, got {short_repr(value)}")
     if high is not None and value > high:
-        raise _err(name, f"{name} must be at most {high}, got {_short(value)}")
+        raise _err(name, f"{name} must be at most {high}, got {short_repr(value)}")
     return int(value)
 
 

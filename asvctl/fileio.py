@@ -74,9 +74,11 @@ def read_json_file(path, what: str, error: type[InputError] = InputError, missin
 
 def read_table_file(path, what: str) -> dict:
     """A table of settings from a TOML (``.toml``), YAML (``.yaml``/``.yml``) or JSON file (``what`` names it)."""
-    from . import checks
-
-    path = checks.input_file(path, what, "config")
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"--config {path} is a folder; give the {what} file itself", argument="config")
+    if not path.is_file():
+        raise InputError(f"--config {path}: {what} file does not exist", argument="config")
     suffix = path.suffix.lower()
     try:
         text = path.read_text()
@@ -107,9 +109,9 @@ def read_table_file(path, what: str) -> dict:
     return data
 
 
-#: the longest integer a settings file or option may hold (digits): beyond it no asvctl setting makes sense,
-#: and Python's float() of it would overflow
-MAX_INT_DIGITS = 18
+#: the longest integer a settings file or option may hold (digits): 2**64 - 1 (a 64-bit seed) has 20; beyond
+#: that no asvctl setting makes sense, and far beyond it Python's float() of it overflows
+MAX_INT_DIGITS = 20
 
 
 def bounded_int(text: str) -> int:
@@ -120,9 +122,12 @@ def bounded_int(text: str) -> int:
     return int(text)
 
 
-def loads_bounded(text: str):
-    """``json.loads`` with bounded integers, no NaN/Infinity and a depth limit (ValueError on each)."""
+def loads_bounded(text: str, allow_nan: bool = False):
+    """``json.loads`` with bounded integers and a depth limit, and no NaN/Infinity unless ``allow_nan`` (the
+    metadata asvctl writes itself may hold NaN: an evaluation that did not happen); ValueError on each."""
     try:
+        if allow_nan:
+            return json.loads(text, parse_int=bounded_int)
         return json.loads(text, parse_constant=_no_constant, parse_int=bounded_int)
     except RecursionError:
         raise ValueError("nested too deeply") from None

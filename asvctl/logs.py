@@ -134,7 +134,7 @@ def read_log(path: str | os.PathLike, required: Iterable[str] = REQUIRED, allow_
         from .fileio import loads_bounded
 
         try:
-            meta = loads_bounded(raw)
+            meta = loads_bounded(raw, allow_nan=True)
         except (ValueError, UnicodeDecodeError):
             raise LogFormatError(f"{path}: the 'asvctl' metadata block is not valid JSON") from None
         if not isinstance(meta, dict):

@@ -55,7 +55,7 @@ def load_policy(path: str | os.PathLike):
     from .fileio import loads_bounded
 
     try:
-        meta = loads_bounded(extra[META_NAME] or "{}")
+        meta = loads_bounded(extra[META_NAME] or "{}", allow_nan=True)
     except ValueError:  # not JSON, or not UTF-8 (a damaged archive)
         meta = {}
     if not isinstance(meta, dict) or meta.get("schema") != POLICY_SCHEMA:

@@ -60,6 +60,11 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
         if re.match(r"\s*[A-Za-z_][A-Za-z0-9_]*\s*=", spec[m.end():]):
             name, params = spec[:m.start()], spec[m.end():]
             break
+    else:  # no ':key=': settings after the last ':' with an '=' (to say which item is not key=value)
+        if ":" in spec:
+            head, tail = spec.rsplit(":", 1)
+            if "=" in tail:
+                name, params = head, tail
     if not name:
         raise InputError(f"'{spec}' names nothing; write NAME or NAME:key=value,...")
     options: dict[str, Any] = {}

@@ -50,7 +50,7 @@ CASES = [
     (["track", "--duration", "0.01", *O], "--duration must be at least one control step (0.1 s), got 0.01 s"),
     (["track", "--duration", "nan", *O], "--duration must be a finite number, got nan"),
     (["track", "--duration", "inf", *O], "--duration must be a finite number, got inf"),
-    (["track", "--duration", "1e9", *O], "--duration must be at most 86400 s (one day), got 1e+09 s"),
+    (["track", "--duration", "1e9", *O], "--duration must be at most 86400 s (one day), got 1000000000 s"),
     (["track", "--duration", "-3", *O], "--duration must be > 0 s, got -3 s"),
     (["track", "--duration", "abc", *O], "Invalid value for '--duration'"),
     (["track", "--seed", "-1", *O], "--seed must be at least 0, got -1"),

@@ -66,7 +66,13 @@ def test_report_refuses_mixed_folders(tmp_path):
     # a log from another compare under the same name: metrics disagree with the summary
     shutil.copy(other / "pid-sinusoid-1.parquet", out / "pid-sinusoid-1.parquet")
     res = runner.invoke(app, ["report", str(out)])
-    assert res.exit_code == 2 and "does not match summary.parquet" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "pid-sinusoid-1.parquet was changed after the compare wrote it" in " ".join(
+        res.output.split())
+    # a folder from before the checksums: the log's own metadata and figures give it away
+    settings = json.loads((out / "settings.json").read_text())
+    (out / "settings.json").write_text(json.dumps({k: v for k, v in settings.items() if k != "log_sha256"}))
+    res = runner.invoke(app, ["report", str(out)])
+    assert res.exit_code == 2 and "log pid-sinusoid-1.parquet says seed" in " ".join(res.output.split())
     shutil.copy(other / "pid-sinusoid-1.parquet", out / "pid-sinusoid-1.parquet")
     # an extra log that no settings name
     shutil.copy(other / "nmpc-sinusoid-2.parquet", out / "nmpc-sinusoid-9.parquet")

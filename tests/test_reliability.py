@@ -50,14 +50,14 @@ def _one_line(code: int, err: str, message: str) -> None:
 
 O = ["--out", "o.parquet"]
 NUMBERS = [  # every file kind and every option kind, a 400-digit integer and 100 000 levels of nesting
-    (["track", "--vessel", "big-vessel.json", *O], "an integer of 400 digits (at most 18)"),
-    (["track", "--scenario", "big-scenario.json", *O], "an integer of 400 digits (at most 18)"),
+    (["track", "--vessel", "big-vessel.json", *O], "an integer of 400 digits (at most 20)"),
+    (["track", "--scenario", "big-scenario.json", *O], "an integer of 400 digits (at most 20)"),
     (["track", "--controller", "nmpc", "--nmpc-config", "big-nmpc.json", *O], "an integer of 400 digits"),
     (["train", "--randomize", "big-rand.json", "--out", "r"], "an integer of 400 digits"),
     (["track", "--scenario", "deep.json", *O], "nested too deeply"),
     (["track", "--vessel", "deep.json", *O], "nested too deeply"),
-    (["track", "--controller", f"pid:kp={BIG}", *O], "an integer of 400 digits (at most 18)"),
-    (["track", "--trajectory", f"line:speed={BIG}", *O], "an integer of 400 digits (at most 18)"),
+    (["track", "--controller", f"pid:kp={BIG}", *O], "an integer of 400 digits (at most 20)"),
+    (["track", "--trajectory", f"line:speed={BIG}", *O], "an integer of 400 digits (at most 20)"),
     (["train", "--reward-weights", '{"k4": ' + BIG + "}", "--out", "r"], "an integer of 400 digits"),
     (["compare", "pid", "--repeats", BIG, "--out", "c"], "--repeats must be at most 1000, got 1111"),
     (["track", "--duration", "86400.0000001", *O], "at most 86400 s (one day), got 86400.0000001 s"),

@@ -36,7 +36,7 @@ class PIDGains:
             value = getattr(self, name)
             if not isinstance(value, (tuple, list)) or len(value) != 3:
                 raise InputError(f"pid setting {name} must be three numbers (surge, sway, yaw), got "
-                                 f"{checks._short(value)}; e.g. pid:{name}=[1,1,2]")
+                                 f"{checks.short_repr(value)}; e.g. pid:{name}=[1,1,2]")
             object.__setattr__(self, name, tuple(checks.number(f"pid setting {name}", v, low=0.0, high=1e6)
                                                  for v in value))
         object.__setattr__(self, "i_max", checks.number("pid setting i_max", self.i_max, low=0.0, high=1e6))
