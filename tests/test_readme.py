@@ -39,8 +39,16 @@ def test_the_readme_names_the_five_stages_in_order():
     assert first["track"] < first["identify"] < first["train"] < first["compare"] < first["report"]
 
 
-def test_every_readme_command_runs_as_written(tmp_path):
+def test_every_readme_command_runs_as_written(tmp_path, monkeypatch):
+    """Every command, in order, in one fresh folder. ``asvctl ...`` lines run in this process through the
+    console script's own entry point (``asvctl.cli.run``: the same program without a new interpreter per
+    line, the suite's longest test otherwise); the shell expands globs as it would; ``python -c`` lines
+    run as a subprocess. Long: it is the README end to end, a sweep on Ray included."""
+    import glob
     import os
+    import shlex
+
+    from asvctl.cli import run
 
     exe = Path(sys.executable).parent / "asvctl"
     assert exe.is_file(), "the console script is installed with the package"
@@ -48,10 +56,26 @@ def test_every_readme_command_runs_as_written(tmp_path):
     env = {**os.environ, "PATH": f"{exe.parent}{os.pathsep}{os.environ.get('PATH', '')}"}  # the venv's asvctl/python
     cmds = readme_commands(with_env=True)
     assert any(c.startswith("PYTHONPATH=examples asvctl compare") for c in cmds)
+    monkeypatch.chdir(tmp_path)
     for cmd in cmds:
         for long, short in SHORTER.items():
             cmd = cmd.replace(long, short)
-        proc = subprocess.run(cmd, shell=True, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
-        assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+        if cmd.startswith("python -c"):
+            proc = subprocess.run(cmd, shell=True, cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                                  env=env)
+            assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+            continue
+        words = shlex.split(cmd)
+        with monkeypatch.context() as m:
+            while "=" in words[0]:  # VAR=value before the command: PYTHONPATH extends the import path
+                key, _, value = words.pop(0).partition("=")
+                m.setenv(key, value)
+                if key == "PYTHONPATH":
+                    m.syspath_prepend(str(tmp_path / value))
+            assert words[0] == "asvctl"
+            argv = [x for w in words[1:] for x in (sorted(glob.glob(w)) if any(c in w for c in "*?[") and
+                                                   glob.glob(w) else [w])]
+            code = run(argv)
+        assert code == 0, cmd
     assert (tmp_path / "out" / "cmp" / "report.html").is_file()
     assert (tmp_path / "out" / "compare" / "report.html").is_file()
