@@ -865,14 +865,18 @@ def _command(name: str, **options) -> str:
 
 
 def _nmpc_options(controller: str, config: Optional[Path], horizon: Optional[int], solver: Optional[str]) -> dict:
-    """NMPC settings from --nmpc-config and the --horizon/--solver overrides (empty for other controllers)."""
+    """NMPC settings from --nmpc-config and the --horizon/--solver overrides, for a controller whose settings are
+    NMPC settings (the built-in NMPCs, or a plug-in that takes them); empty otherwise."""
+    from .controllers import CONTROLLERS
+    from .controllers.nmpc import NMPCSettings
+    from .registry import parse_spec
+
     overrides = {k: v for k, v in (("horizon", horizon), ("solver", solver)) if v is not None}
-    if not controller.startswith("nmpc"):
+    settings_cls = CONTROLLERS.entry(parse_spec(controller)[0]).settings
+    if not (isinstance(settings_cls, type) and issubclass(settings_cls, NMPCSettings)):
         if overrides or config is not None:
             raise _input_error(f"--nmpc-config, --horizon and --solver apply to nmpc controllers, not '{controller}'")
         return {}
-    from .controllers.nmpc import NMPCSettings
-
     settings = NMPCSettings.from_file(config, **overrides) if config is not None else NMPCSettings(**overrides)
     return {"settings": settings}
 

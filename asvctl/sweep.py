@@ -228,9 +228,11 @@ def check_evaluation(ev: Evaluation) -> None:
         make_trajectory(t)
     for p in ev.plants:
         load_vessel(p)
+    from .evaluate import takes_policy
+
     for b in ev.baselines:
-        if b == "drl":
-            raise InputError("drl is what the sweep trains; name other baselines (nmpc, pid, ...)",
+        if takes_policy(b):  # the sweep's policies take that seat; a baseline needs no policy file
+            raise InputError(f"{b} is what the sweep trains; name other baselines (nmpc, pid, ...)",
                              argument="baseline")
         make_controller(b)
 
@@ -395,7 +397,7 @@ def evaluate_item(sweep_dir: str, trajectory: str, plant: str | None, name: str,
 
     torch.set_num_threads(1)
     out = Path(sweep_dir) / folders.EVAL_DIR / name
-    res = compare(["drl", *ev["baselines"]], trajectory, scenario=ev["scenario"], repeats=ev["repeats"],
+    res = compare(["drl", *ev["baselines"]], trajectory,  # the sweep's own policies in drl's seat scenario=ev["scenario"], repeats=ev["repeats"],
                   seed=ev["seed"], policy=Path(sweep_dir), plant=plant, out_dir=out, duration=ev["duration"],
                   force=True, command=command, estimator=ev.get("estimator", "none"))
     return {"evaluation": name, "controllers": len(res.settings["controllers"])}

@@ -217,7 +217,11 @@ def _check_select(select) -> None:
         name = parse_spec(select[3:])[0]
     except InputError as exc:
         raise refused(exc) from None
-    if name == "drl":
+    try:
+        entry = CONTROLLERS.entry(name)
+    except InputError as exc:
+        raise refused(exc) from None
+    if entry.settings is not None and any(f.name == "policy" for f in fields(entry.settings)):
         raise InputError(f"select {shown} would need a policy file; name a model-based baseline such as vs:nmpc",
                          argument="select")
     try:
