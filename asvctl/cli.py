@@ -806,11 +806,18 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
         files = report_run(folder)
         console.print(f"run report written to {files['html']}", markup=False)
         return
-    if (folder / "sweep.json").is_file():
+    from .folders import is_sweep_folder
+
+    if is_sweep_folder(folder):
         files = report_sweep(folder)
         console.print(f"sweep report written to {files['html']} (and {files['md'].name}, "
                       f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
-    for sub in compare_folders(folder):
+    from .folders import load_compare
+
+    subs = compare_folders(folder)
+    for sub in subs:  # every folder checked before any report is written: a broken one leaves the others as they were
+        load_compare(sub)
+    for sub in subs:
         files = run_report(sub)
         console.print(f"report written to {files['html']} (and {files['md'].name}, "
                       f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)

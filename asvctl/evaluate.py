@@ -90,6 +90,9 @@ def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "
     else:
         ctrl = make_controller(controller, **controller_options)
     traj = make_trajectory(trajectory, seed=seed)
+    from .trajectories import run_length
+
+    run_length(traj, duration, DT)
     sc = load_scenario(scenario)
     plant_p, model_p = resolve_vessels(plant, vessel)
     log = run_tracking(ctrl, traj, plant=plant_p, model=model_p, scenario=sc, seed=seed, duration=duration,
@@ -294,6 +297,9 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     sc = load_scenario(scenario)
     plant_p, model_p = resolve_vessels(plant, vessel)
     traj = make_trajectory(trajectory, seed=seed)
+    from .trajectories import run_length
+
+    run_length(traj, duration, DT)  # before any run: a trajectory's implied length is checked too
     traj_name = trajectory if isinstance(trajectory, str) else traj.family or type(traj).__name__
 
     arms: list[Arm] = []

@@ -132,7 +132,9 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     model = model or plant
     scenario = load_scenario(scenario)
     checks.seed(seed)
-    duration = trajectory.default_duration if duration is None else checks.duration(duration, dt)
+    from .trajectories import run_length
+
+    duration = run_length(trajectory, duration, dt)
     steps = int(round(duration / dt))
     t = np.arange(steps) * dt
     ref = trajectory(t)

@@ -68,18 +68,28 @@ def check_meta(meta: dict[str, Any], path, *, f_max: float, dt: float) -> ObsCon
     """The observation settings of a policy, after checking its metadata against the run (vessel f_max, dt)."""
     obs = meta.get("observation", {})
     try:
-        cfg = ObsConfig(history=int(obs["history"]), integral=bool(obs["integral"]),
-                        integral_tau=float(obs["integral_tau"]))
-    except (KeyError, TypeError, ValueError):
-        raise PolicyError(f"{path}: metadata lacks the observation settings (history, integral)") from None
+        history, tau = obs["history"], float(obs["integral_tau"])
+        if isinstance(history, bool) or not isinstance(history, int) or not 1 <= history <= 100:
+            raise ValueError("history")
+        if not 0 < tau < 1e6:
+            raise ValueError("integral_tau")
+        cfg = ObsConfig(history=history, integral=bool(obs["integral"]), integral_tau=tau)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise PolicyError(f"{path}: metadata lacks valid observation settings (history: 1 to 100 frames, integral, "
+                          "integral_tau); export the policy with `asvctl train`") from None
     if obs.get("layout") != cfg.layout():
         raise PolicyError(f"{path}: observation layout {obs.get('layout')} does not match this asvctl's "
                           f"{cfg.layout()}; retrain the policy with this version")
-    trained = float(meta.get("f_max", float("nan")))
+    try:
+        trained = float(meta.get("f_max", float("nan")))
+        step = float(meta.get("dt", dt))
+    except (TypeError, ValueError):
+        raise PolicyError(f"{path}: metadata f_max or dt is not a number; export the policy with `asvctl train`") \
+            from None
     if not abs(trained - f_max) <= 1e-9:
         raise PolicyError(f"{path}: trained for f_max = {trained:g} N but the vessel model has "
                           f"f_max = {f_max:g} N; use a policy trained for this vessel")
-    if abs(float(meta.get("dt", dt)) - dt) > 1e-12:
+    if not abs(step - dt) <= 1e-12:
         raise PolicyError(f"{path}: trained at dt = {meta['dt']} s, the run uses {dt} s")
     return cfg
 

@@ -84,13 +84,19 @@ class Randomization:
                 checked[name] = (lo, hi)
             out[part] = checked
         spec = cls(out["scale"], out["set"], str(d.get("source", source)), float(nominal))
-        for corner in (0, 1):  # a range that reaches outside what a plant can be is refused here, not mid-training
-            try:
-                spec._apply(VesselParams(), {k: v[corner] for k, v in spec.scale.items()},
-                            {k: v[corner] for k, v in spec.set.items()})
-            except VesselFileError as exc:
-                raise InputError(f"{source}: {exc}") from None
+        spec.check(VesselParams())
         return spec
+
+    def check(self, base: VesselParams) -> None:
+        """Refuse a range that reaches outside what a plant around ``base`` can be (both corners of every
+        range), here rather than mid-training: e.g. a dead band above this vessel's f_max."""
+        for corner in (0, 1):
+            try:
+                self._apply(base, {k: v[corner] for k, v in self.scale.items()},
+                            {k: v[corner] for k, v in self.set.items()})
+            except VesselFileError as exc:
+                raise InputError(f"{self.source}: {exc} (a corner of the randomisation around this vessel)",
+                                 argument="randomize") from None
 
     def _apply(self, base: VesselParams, scales: dict[str, float], values: dict[str, float]) -> VesselParams:
         changes = {k: getattr(base, k) * s for k, s in scales.items()}

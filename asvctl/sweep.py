@@ -115,6 +115,10 @@ class Run:
     config: dict  # TrainConfig.to_dict()
 
 
+#: the most runs one sweep may have (a grid beyond it is a typo, not a study)
+MAX_RUNS = 10_000
+
+
 def parse_seeds(values) -> list[int]:
     """Seeds from ``0-4``, ``0,2,7`` or several such values (their range is checked with the run's config)."""
     out: list[int] = []
@@ -127,6 +131,9 @@ def parse_seeds(values) -> list[int]:
                 first, last = 0, -1
             if last < first:
                 raise InputError(f"seeds '{v}' is not a seed list; write e.g. 0-4 or 0,2,7", argument="seeds")
+            if last - first + len(out) >= MAX_RUNS:
+                raise InputError(f"seeds '{v}' names {last - first + 1 + len(out)} runs; a sweep has at most "
+                                 f"{MAX_RUNS}", argument="seeds")
             out += range(first, last + 1)
     return out
 

@@ -197,9 +197,27 @@ def _check_numbers(traj: Trajectory, name: str) -> None:
     for key, value in asdict(traj).items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise InputError(f"trajectory '{name}': {key} must be a finite number, got {value!r}")
-    for key in ("speed", "wavelength", "radius"):
-        if hasattr(traj, key) and not getattr(traj, key) > 0:
-            raise InputError(f"trajectory '{name}': {key} must be > 0, got {getattr(traj, key)!r}")
+    # lengths and speeds a vessel can follow: a speed of 1e-200 m/s divides by zero, 1e6 m/s is not a boat
+    for key, low, high, unit in (("speed", 1e-4, 100.0, "m/s"), ("wavelength", 1e-3, 1e6, "m"),
+                                 ("radius", 1e-3, 1e6, "m"), ("amplitude", 0.0, 1e6, "m")):
+        if hasattr(traj, key) and not low <= getattr(traj, key) <= high:
+            raise InputError(f"trajectory '{name}': {key} must be in [{low:g}, {high:g}] {unit}, got "
+                             f"{getattr(traj, key)!r}")
+
+
+def run_length(traj: Trajectory, duration: float | None, dt: float) -> float:
+    """The seconds a run of ``traj`` lasts: ``duration`` checked, or the trajectory's default, which must be one
+    a run may be too (a day at most: ``c-curve:speed=1e-4`` implies a 26-hour half circle)."""
+    from . import checks
+
+    if duration is not None:
+        return checks.duration(duration, dt)
+    implied = traj.default_duration
+    if not (math.isfinite(implied) and dt <= implied <= checks.DURATION_MAX):
+        raise InputError(f"trajectory '{traj.family or type(traj).__name__}' implies a {implied:.3g} s run (its "
+                         f"default duration), more than {checks.DURATION_MAX:g} s; give --duration or a faster "
+                         "speed", argument="duration")
+    return implied
 
 
 def trajectory_from_dict(d: dict[str, Any]) -> Trajectory:

@@ -110,7 +110,7 @@ def test_trajectory_specs_set_the_family_parameters():
     assert make_trajectory("sinusoid:amplitude=1.5,wavelength=6") == Sinusoid(amplitude=1.5, wavelength=6.0)
     t = np.arange(0, 60, 0.1)
     assert np.abs(make_trajectory("sinusoid:amplitude=1.5")(t)[:, 1]).max() == pytest.approx(1.5, abs=1e-3)
-    with pytest.raises(InputError, match=r"^trajectory 'sinusoid': speed must be > 0, got -1.0$"):
+    with pytest.raises(InputError, match=r"^trajectory 'sinusoid': speed must be in \[0.0001, 100\] m/s, got -1.0$"):
         make_trajectory("sinusoid:speed=-1")
     with pytest.raises(InputError, match=r"^'amplitude' in 'sinusoid:amplitude,speed=1' is not key=value \(e.g. sinusoid:speed=0.3\)$"):
         make_trajectory("sinusoid:amplitude,speed=1")

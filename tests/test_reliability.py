@@ -204,3 +204,39 @@ def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path):
     assert proc.returncode == 0, text
     assert "interrupted, checkpoint saved" in " ".join(text.split())
     assert (run_dir / "policy_last.pt").is_file() and not list(tmp_path.glob(".r.lock"))
+
+
+LATE = [  # what used to be found only after work had started (or never): refused first
+    (["track", "--trajectory", "c-curve:speed=0.0001", *O], "implies a 9.42e+04 s run (its default duration)"),
+    (["track", "--trajectory", "line:speed=1e-200", *O], "speed must be in [0.0001, 100] m/s, got 1e-200"),
+    (["compare", "pid", "-t", "c-curve:speed=0.0001", "--out", "c"], "implies a 9.42e+04 s run"),
+    (["sweep", "train", "--seeds", "0-999999999", "--out", "sw"], "names 1000000000 runs; a sweep has at most 10000"),
+]
+
+
+@pytest.mark.parametrize("argv, message", LATE, ids=[" ".join(a)[:50] for a in [x for x, _ in LATE]])
+def test_derived_quantities_are_checked_before_any_work(work, capsys, argv, message):
+    before = _files(work)
+    _one_line(run(argv), capsys.readouterr().err, message)
+    assert _files(work) == before
+
+
+def test_a_randomisation_the_vessel_cannot_have_is_refused_before_force_deletes(work, capsys):
+    (work / "rand.json").write_text(json.dumps({"set": {"dead_band": [0.0, 5.0]}}))  # > this vessel's f_max 3 N
+    (work / "small.json").write_text(json.dumps({**VESSEL, "f_max": 3}))
+    assert run(["train", "--episodes", "2", "--eval-every", "2", "--out", "r"]) == 0
+    before = _files(work / "r")
+    capsys.readouterr()
+    code = run(["train", "--episodes", "2", "--vessel", "small.json", "--randomize", "rand.json", "--out", "r",
+                "--force"])
+    _one_line(code, capsys.readouterr().err, "dead_band must be in [0, 3] N, got 5.0 (a corner of the randomisation")
+    assert _files(work / "r") == before
+
+
+def test_report_checks_every_folder_before_it_writes_any(work, capsys):
+    for name in ("a", "b"):
+        assert run(["compare", "pid", "--repeats", "1", "--duration", "2", "--out", f"out/{name}"]) == 0
+    (work / "out" / "b" / "summary.parquet").write_bytes(b"broken")
+    capsys.readouterr()
+    _one_line(run(["report", "out"]), capsys.readouterr().err, "summary.parquet is damaged")
+    assert not (work / "out" / "a" / "report.html").exists()

@@ -125,6 +125,8 @@ class TrackingEnv(gym.Env):
         self.render_mode = render_mode
         self._path: list[tuple[float, float]] = []
         self.params = vessel if isinstance(vessel, VesselParams) else load_vessel(vessel)
+        if self.randomize is not None:
+            self.randomize.check(self.params)
         sc = load_scenario(scenario)
         self.scenario = sc if obs_noise is None else sc.with_noise(obs_noise)
         self.trajectory_spec = trajectory

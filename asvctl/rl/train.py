@@ -635,6 +635,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force:
         if resume:  # the rule of what a resume may change, checked here, once (RESUME_FREE)
             check_resume(cfg, run_dir)
         if force and not resume and run_dir.is_dir():
+            _preflight(cfg)  # everything that can fail before training, before the old run is deleted
             shutil.rmtree(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         res = _train(cfg, run_dir, resume, command, progress, stop, callbacks or [])
@@ -647,6 +648,24 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force:
                       f"({cfg.learning_starts}): no gradient step was taken and the policy is the untrained "
                       "network; train for more episodes or lower learning_starts", AsvctlWarning, stacklevel=2)
     return res
+
+
+def _preflight(cfg: TrainConfig) -> None:
+    """Build what a run builds before its first step: the environment (vessel, scenario, estimator,
+    randomisation, with the plants the randomisation draws for the evaluation and a few for training), the
+    evaluation plant and the selection's baseline. Raises what the run would raise, before anything is deleted."""
+    from ..controllers import make_controller
+    from ..model import load_vessel
+
+    env = make_env(cfg)
+    load_vessel(cfg.plant)
+    if env.randomize is not None:
+        env.randomize.evaluation_plants(env.params)
+        rng = np.random.default_rng(cfg.seed)
+        for _ in range(8):
+            env.randomize.draw(rng, env.params)
+    if cfg.select != "error":
+        make_controller(cfg.select.split(":", 1)[1])
 
 
 class _StopRequested(Exception):
