@@ -28,6 +28,7 @@ import pandas as pd
 
 from .controllers import ControlContext, Controller
 from .disturbances import Scenario, load_scenario
+from .errors import InputError
 from .estimators import Estimator, make_estimator
 from .logs import ENV, EST, MEAS, REF, STATE, THRUST, Log, make_meta
 from .model import VesselParams, saturate
@@ -151,18 +152,21 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     env = np.empty((steps, 5))
     ctime = np.empty(steps)
     status: list[str] = []
-    for k in range(steps):
-        states[k] = loop.state
-        meas[k] = loop.measurement
-        seens[k] = seen
-        tic = time.perf_counter()
-        f = controller.act(float(t[k]), seen)
-        ctime[k] = time.perf_counter() - tic
-        status.append(controller.status)
-        seen = loop.step(f) if k + 1 < steps else _last_step(loop, f)
-        thrust[k] = loop.thrust
-        env[k, :3] = loop.tau_env
-        env[k, 3:] = loop.current_body
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is one error below, not NumPy warnings
+        for k in range(steps):
+            states[k] = loop.state
+            if not np.isfinite(states[k]).all():
+                raise SimulationDiverged(k, dt, controller)
+            meas[k] = loop.measurement
+            seens[k] = seen
+            tic = time.perf_counter()
+            f = controller.act(float(t[k]), seen)
+            ctime[k] = time.perf_counter() - tic
+            status.append(controller.status)
+            seen = loop.step(f) if k + 1 < steps else _last_step(loop, f)
+            thrust[k] = loop.thrust
+            env[k, :3] = loop.tau_env
+            env[k, 3:] = loop.current_body
     cols: dict[str, Any] = {"t": t}
     cols.update(zip(STATE, states.T))
     cols.update(zip(THRUST, thrust.T))
@@ -182,6 +186,17 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
         meta["estimator_settings"] = est.settings()
     meta["simulator"] = {"backend": loop.sim.backend, "reason": loop.sim.backend_reason}
     return Log(pd.DataFrame(cols), meta)
+
+
+class SimulationDiverged(InputError):
+    """The plant's state became infinite or NaN: the run's settings, not asvctl, are at fault (one line)."""
+
+    def __init__(self, step: int, dt: float, controller):
+        name = getattr(controller, "name", type(controller).__name__)
+        super().__init__(f"the simulation diverged at t = {step * dt:.1f} s (step {step}): the state became "
+                         f"infinite under the {name} controller; likely causes: its gains (too high for this "
+                         "vessel), the plant's parameters (masses or drag near zero, a huge lag), or a scenario far "
+                         "beyond the vessel's thrust; check them and run again")
 
 
 def disturbance_source(est: Estimator):

@@ -228,7 +228,7 @@ def check_evaluation(ev: Evaluation) -> None:
     if not ev.trajectories:
         raise InputError("name at least one evaluation trajectory", argument="trajectory")
     checks.integer("repeats", ev.repeats, low=1, high=1000)
-    checks.seed(ev.seed)
+    checks.seed(ev.seed, "eval_seed")
     make_estimator(ev.estimator)
     load_scenario(ev.scenario)
     for t in ev.trajectories:

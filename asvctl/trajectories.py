@@ -146,7 +146,7 @@ class RandomSinusoid:
 def _draw_sinusoid(settings: RandomSinusoid) -> Sinusoid:
     from . import checks
 
-    checks.seed(settings.seed)
+    checks.seed(settings.seed, "random-sinusoid setting seed")
     return random_sinusoid(np.random.default_rng(np.random.SeedSequence([settings.seed, 0x7A])))
 
 

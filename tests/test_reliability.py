@@ -240,3 +240,13 @@ def test_report_checks_every_folder_before_it_writes_any(work, capsys):
     capsys.readouterr()
     _one_line(run(["report", "out"]), capsys.readouterr().err, "summary.parquet is damaged")
     assert not (work / "out" / "a" / "report.html").exists()
+
+
+def test_messages_name_the_right_thing(work, capsys):
+    """A diverging run is one line naming the step and the likely causes; a setting's own name, not --seed."""
+    (work / "tiny.json").write_text(json.dumps({**VESSEL, "m11": 1e-6}))
+    _one_line(run(["track", "--plant", "tiny.json", "--duration", "10", *O]), capsys.readouterr().err,
+              "the simulation diverged at t = 0.3 s (step 3)")
+    assert not Path("o.parquet").exists()
+    _one_line(run(["track", "--trajectory", "random-sinusoid:seed=-1", *O]), capsys.readouterr().err,
+              "random-sinusoid setting seed must be at least 0, got -1")
