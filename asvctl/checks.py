@@ -143,7 +143,7 @@ def outputs_apart(outputs: dict, inputs: dict) -> None:
     from .fileio import real_path
 
     def flag(name: str) -> str:
-        return name if name.isupper() or name.startswith("-") else f"--{name.replace('_', '-')}"
+        return name if name.isupper() or name.startswith("-") or " " in name else f"--{name.replace('_', '-')}"
 
     for oname, out in outputs.items():
         if out is None:
@@ -151,7 +151,7 @@ def outputs_apart(outputs: dict, inputs: dict) -> None:
         o = real_path(out)
         for iname, items in inputs.items():
             for item in items if isinstance(items, (list, tuple)) else [items]:
-                if item is None or not Path(str(item)).exists():
+                if item is None or not str(item).strip() or not Path(str(item)).exists():
                     continue
                 i = real_path(item)
                 if o == i:
@@ -163,3 +163,21 @@ def outputs_apart(outputs: dict, inputs: dict) -> None:
                 if i in o.parents:
                     raise _err(oname, f"{flag(oname)} {out} lies inside the input {flag(iname)} {item}; choose "
                                       f"another {flag(oname)}")
+
+
+def plugin_files(*specs, vessels=()) -> list[str]:
+    """The files of plug-ins the command will import: ``.py`` files named by specs (controllers, estimators,
+    trajectories) and by the ``effects`` of the vessel files given (inputs a command must not overwrite)."""
+    from .registry import spec_file
+
+    out = [f for f in map(spec_file, specs) if f]
+    for v in vessels:
+        if v is None or not Path(str(v)).is_file():
+            continue
+        try:
+            from .model import read_vessel_file
+
+            out += [f for f in map(spec_file, read_vessel_file(v)[0].effects) if f]
+        except InputError:
+            pass  # the vessel file's own check says what is wrong with it
+    return out

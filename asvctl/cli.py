@@ -215,10 +215,11 @@ def track(
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .evaluate import track as run_track
 
-    from .checks import outputs_apart
+    from .checks import outputs_apart, plugin_files
 
     outputs_apart({"out": out}, {"vessel": vessel, "plant": plant, "policy": policy, "nmpc_config": nmpc_config,
-                                 "scenario": scenario})
+                                 "scenario": scenario,
+                                 "plug-in file": plugin_files(controller, estimator, trajectory, vessels=(vessel, plant))})
     solver_name = solver.value if solver is not None else None
     options = _nmpc_options(controller, nmpc_config, horizon, solver_name)
     from .evaluate import takes_policy
@@ -402,14 +403,24 @@ def train(
         if config is not None:  # the file, then what was typed over it
             typed = {n for n in asked if ctx.get_parameter_source(n).name == "COMMANDLINE"}
             asked = {**_train_config_file(config), **{n: v for n, v in asked.items() if n in typed}}
-        cfg = TrainConfig.from_dict(asked) if config is not None else TrainConfig(**asked)
+        if config is not None:
+            from .errors import InputError
+
+            try:
+                cfg = TrainConfig.from_dict(asked)
+            except InputError as exc:  # a value from the file: name the file's key, not a flag
+                raise InputError(f"--config {config}: {exc}") from None
+        else:
+            cfg = TrainConfig(**asked)
         name = (f"{cfg.reward}-seed{cfg.seed}" if cfg.algo == "ddpg"
                 else f"{cfg.algo}-{cfg.reward}-seed{cfg.seed}")
         run_dir = out or Path("runs") / name
-        from .checks import outputs_apart
+        from .checks import outputs_apart, plugin_files
 
         outputs_apart({"out": run_dir}, {"vessel": vessel, "plant": plant, "scenario": scenario, "config": config,
-                                         "randomize": randomize})
+                                         "randomize": randomize,
+                                         "plug-in file": plugin_files(cfg.estimator, cfg.select[3:] if cfg.select !=
+                                                                 "error" else None, vessels=(cfg.vessel, cfg.plant))})
         check_run_folder(run_dir, resume=False, force=force)
     from .disturbances import load_scenario
     from .model import load_vessel
@@ -468,6 +479,7 @@ def train(
                   markup=False, soft_wrap=True)
     if res.interrupted:
         console.print(f"continue with: asvctl train --resume {res.run_dir} --episodes N", markup=False)
+        raise typer.Exit(130)  # a checkpoint is kept; the exit says the run did not finish
 
 
 @app.command(cls=ListOptionsCommand)
@@ -508,9 +520,10 @@ def compare(
     if any(takes_policy(c) for c in controllers):
         _one_torch_thread()
     policies = None if not policy else [str(p) for p in policy]
-    from .checks import outputs_apart
+    from .checks import outputs_apart, plugin_files
 
-    outputs_apart({"out": out}, {"policy": policies, "vessel": vessel, "plant": plant, "scenario": scenario})
+    outputs_apart({"out": out}, {"policy": policies, "vessel": vessel, "plant": plant, "scenario": scenario,
+                                 "plug-in file": plugin_files(*controllers, *trajectory, estimator, vessels=(vessel, plant))})
     command = _command("compare " + " ".join(controllers), trajectory=" ".join(trajectory), scenario=scenario,
                        repeats=repeats, seed=seed, policy=" ".join(policies) if policies else None, plant=plant,
                        vessel=vessel, duration=duration, out=out, force=force or None,
@@ -549,6 +562,8 @@ def compare(
         _print_compare(res, name, repeats, res.out_dir)
     if several:
         console.print(f"one compare folder per trajectory under {out} (summary.csv: all of them)", markup=False)
+    if any(res.interrupted for _, res in results):
+        raise typer.Exit(130)  # the finished repeats are kept; the exit says the run did not finish
 
 
 def _print_compare(res, trajectory: str, repeats: int, out) -> None:

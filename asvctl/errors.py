@@ -59,3 +59,8 @@ class IdentificationError(AsvctlError, RuntimeError):
 class PolicyError(InputError):
     """A policy file that is missing, unreadable or does not match the vessel/observation."""
 
+
+
+class PluginError(InputError):
+    """A user's plug-in (controller, estimator, plant effect) raised or returned something unusable: the
+    plug-in's fault, said in one line (exit 2), not an asvctl internal error."""

@@ -194,6 +194,12 @@ def staged_folder(path: str | os.PathLike, *, replace: bool = False) -> Iterator
     path = real_path(path)
     if path.exists() and not path.is_dir():
         raise InputError(f"{path} is a file; give a folder")
+    here = real_path(os.getcwd())
+    if path == here or path in here.parents:
+        raise InputError(f"{path} is the folder you are working in (or holds it): it is replaced as a whole when "
+                         "complete; give a new subfolder, e.g. out/compare", argument="out_dir",
+                         cli_message=f"--out {path} is the folder you are working in (or holds it): it is replaced "
+                                     "as a whole when complete; give a new subfolder, e.g. --out out/compare")
     with folder_lock(path):
         for old in stale_staging(path):
             if old.name.startswith(side_name(path, "old-").name) and not path.exists():

@@ -30,6 +30,7 @@ and lowers that.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -146,6 +147,12 @@ def load_pieces(paths: Sequence[str | Path], validation_fraction: float, measure
     ``measured``: ``auto`` takes ``u_meas, v_meas, r_meas`` in place of ``u, v, r`` where a log has
     them (a simulated log's measurement, what a boat logs), ``yes`` requires them, ``no`` ignores them.
     """
+    seen: dict[Path, str] = {}
+    for p in paths:  # the same log twice would count its rows twice and shrink the standard errors
+        key = Path(os.path.realpath(os.fspath(p)))
+        if key in seen:
+            raise InputError(f"log {p} is given twice (also as {seen[key]}); give each log once", argument="logs")
+        seen[key] = str(p)
     est, val, files, notes = [], [], [], []
     used_meas = False
     have_current = []

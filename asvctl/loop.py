@@ -28,7 +28,7 @@ import pandas as pd
 
 from .controllers import ControlContext, Controller
 from .disturbances import Scenario, load_scenario
-from .errors import InputError
+from .errors import AsvctlError, InputError, PluginError
 from .estimators import Estimator, make_estimator
 from .logs import ENV, EST, MEAS, REF, STATE, THRUST, Log, make_meta
 from .model import VesselParams, saturate
@@ -70,6 +70,9 @@ class Loop:
         self.thrust = np.zeros(4)
         self.measurement = self.sim.measure()[0]
         self.estimate = self.estimator.reset(self.model, self.dt, self.measurement)
+        if np.shape(self.estimate) != (6,):
+            raise PluginError(f"the estimator '{self.estimator.name}' returned shape {np.shape(self.estimate)}, not "
+                              "the 6 states x, y, psi, u, v, r; fix the plug-in")
         return self.estimate
 
     def step(self, command: np.ndarray) -> np.ndarray:
@@ -143,8 +146,6 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     loop = Loop(plant, model, scenario, estimator, dt)
     est = loop.estimator
     _check_trained_estimator(controller, est.name)
-    seen = loop.reset(q0, seed)
-    controller.reset(ControlContext(model, trajectory, dt, seed, disturbance=disturbance_source(est)))
     states = np.empty((steps, 6))
     meas = np.empty((steps, 6))
     seens = np.empty((steps, 6))
@@ -152,21 +153,51 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     env = np.empty((steps, 5))
     ctime = np.empty(steps)
     status: list[str] = []
+    try:
+        seen = loop.reset(q0, seed)
+        controller.reset(ControlContext(model, trajectory, dt, seed, disturbance=disturbance_source(est)))
+        _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, status, seen, dt)
+    except (AsvctlError, KeyboardInterrupt):
+        raise
+    except Exception as exc:  # a plug-in's own exception is the plug-in's error, in one line
+        blame = blame_plugin(exc, [("controller", controller), ("estimator", est), *(("plant effect", e) for e in
+                                                                                loop.sim.plugins)])
+        if blame is None:
+            raise
+        raise blame from None
+    return _log(loop, controller, trajectory, scenario, seed, duration, dt, plant, model, t, ref, states, meas,
+                seens, thrust, env, ctime, status)
+
+
+def _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, status, seen, dt) -> None:
+    """The loop of :func:`run_tracking`, writing into its arrays."""
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is one error below, not NumPy warnings
         for k in range(steps):
             states[k] = loop.state
             if not np.isfinite(states[k]).all():
                 raise SimulationDiverged(k, dt, controller)
             meas[k] = loop.measurement
+            if not np.isfinite(seen).all():
+                raise PluginError(f"the estimator '{loop.estimator.name}' gave a non-finite estimate at step {k}; "
+                                  "fix the estimator (or its settings)")
             seens[k] = seen
             tic = time.perf_counter()
             f = controller.act(float(t[k]), seen)
             ctime[k] = time.perf_counter() - tic
+            if k == 0 and np.shape(f) != (4,):
+                raise PluginError(f"the controller '{getattr(controller, 'name', controller)}' returned shape "
+                                  f"{np.shape(f)}, not the 4 thrusts f1..f4; fix the controller")
             status.append(controller.status)
             seen = loop.step(f) if k + 1 < steps else _last_step(loop, f)
             thrust[k] = loop.thrust
             env[k, :3] = loop.tau_env
             env[k, 3:] = loop.current_body
+
+
+def _log(loop, controller, trajectory, scenario, seed, duration, dt, plant, model, t, ref, states, meas, seens, thrust,
+         env, ctime, status) -> Log:
+    """The log of a finished run: columns and metadata."""
+    est = loop.estimator
     cols: dict[str, Any] = {"t": t}
     cols.update(zip(STATE, states.T))
     cols.update(zip(THRUST, thrust.T))
@@ -202,6 +233,30 @@ class SimulationDiverged(InputError):
 def disturbance_source(est: Estimator):
     """What a controller's context offers of the estimator's disturbance estimate (None: it keeps none)."""
     return (lambda: est.disturbance) if est.has_disturbance else None
+
+
+def blame_plugin(exc: Exception, parts: list) -> PluginError | None:
+    """A one-line error naming the plug-in (not asvctl's own code) whose file raised ``exc``; None otherwise."""
+    import os
+    import sys
+    import traceback
+
+    files = {}
+    for kind, obj in parts:
+        module = type(obj).__module__
+        if module.split(".")[0] == "asvctl":
+            continue
+        path = getattr(sys.modules.get(module), "__file__", None)
+        if path:
+            files[os.path.realpath(path)] = (kind, getattr(obj, "name", "") or type(obj).__name__)
+    for frame in reversed(traceback.extract_tb(exc.__traceback__)):
+        hit = files.get(os.path.realpath(frame.filename))
+        if hit:
+            kind, name = hit
+            first = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            return PluginError(f"the {kind} '{name}' raised {first} (in {frame.name}, {os.path.basename(frame.filename)} "
+                               f"line {frame.lineno}); fix the plug-in")
+    return None
 
 
 def _last_step(loop: Loop, command: np.ndarray) -> None:

@@ -409,11 +409,21 @@ def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, A
     effects = doc.get("effects", [])
     if not isinstance(effects, list) or not all(isinstance(e, str) for e in effects):
         raise VesselFileError(f"vessel file {path}: effects must be a list of plant-effect specs (strings)")
+    effects = [_beside(path, e) for e in effects]
     try:
         params = VesselParams(**{k: float(doc[k]) for k in _NUMBER_KEYS if k in doc}, effects=tuple(effects))
     except VesselFileError as exc:
         raise VesselFileError(f"vessel file {path}: {exc}") from None
     return params, doc.get("identification")
+
+
+def _beside(vessel_file: Path, spec: str) -> str:
+    """An effect spec whose ``file.py`` is relative, made relative to the vessel file's folder (so a vessel file
+    works from any working folder)."""
+    module, sep, rest = spec.partition(":")
+    if module.endswith(".py") and not Path(module).is_absolute():
+        return str(Path(vessel_file).parent / module) + sep + rest
+    return spec
 
 
 def load_vessel(path: str | os.PathLike | None) -> VesselParams:

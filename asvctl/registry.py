@@ -162,6 +162,9 @@ def import_object(target: str, what: str):
             module = importlib.import_module(module_name)
     except InputError:
         raise
+    except SyntaxError as exc:
+        raise InputError(f"{what} file {module_name} does not compile (SyntaxError at line {exc.lineno}: {exc.msg}); "
+                         "fix the file") from None
     except (ImportError, ValueError, TypeError) as exc:  # ValueError/TypeError: an empty or relative module name
         raise InputError(f"cannot import {module_name} for {what} '{target}' ({exc}); "
                          "install the package or add its folder to PYTHONPATH") from None
@@ -220,9 +223,37 @@ class Registry:
         if entry.settings is None:
             try:
                 return entry.factory(**parsed)
+            except InputError:
+                raise
             except TypeError as exc:
                 raise InputError(f"{self.kind} '{name}': bad settings {parsed} ({exc})") from None
+            except Exception as exc:
+                if name in self._builtin:
+                    raise
+                raise InputError(f"{self.kind} '{name}' failed to build: {type(exc).__name__}: {exc}".splitlines()[0]
+                                 + "; fix the plug-in") from None
         base = parsed.pop("settings", None)
         if base is not None and not isinstance(base, entry.settings):
             raise InputError(f"{self.kind} '{name}': settings must be a {entry.settings.__name__}")
-        return entry.factory(build_settings(entry.settings, parsed, f"{self.kind} '{name}'", base))
+        settings = build_settings(entry.settings, parsed, f"{self.kind} '{name}'", base)
+        if name in self._builtin:
+            return entry.factory(settings)
+        try:  # a plug-in's own constructor failing is the plug-in's error, said in one line
+            return entry.factory(settings)
+        except InputError:
+            raise
+        except Exception as exc:
+            raise InputError(f"{self.kind} '{name}' failed to build: {type(exc).__name__}: {exc}".splitlines()[0]
+                             + "; fix the plug-in") from None
+
+
+def spec_file(spec) -> str | None:
+    """The user's file a spec names (``path/to/file.py:Class:k=v`` -> ``path/to/file.py``), None for others."""
+    if not isinstance(spec, str) or not spec.strip():
+        return None
+    try:
+        name = parse_spec(spec)[0]
+    except InputError:
+        return None
+    module, _, _ = name.partition(":")
+    return module if module.endswith(".py") else None

@@ -284,6 +284,11 @@ class Simulator:
         self._commands: list[np.ndarray] = []  # actuation delay line
         self._past: list[np.ndarray] = []  # measurement delay line (true states)
 
+    @property
+    def plugins(self) -> list:
+        """The plug-in plant effects this simulator runs (:mod:`asvctl.effects`)."""
+        return list(self._plugins)
+
     # -- state -------------------------------------------------------------
     @property
     def state(self) -> np.ndarray:
@@ -355,7 +360,13 @@ class Simulator:
             if self._actuator:
                 f = actuate(f, p)
             for effect in self._plugin_thrust:
-                f = np.asarray(effect.actuate(f), dtype=float).reshape(self.n, 4)
+                out = np.asarray(effect.actuate(f), dtype=float)
+                if out.shape != (self.n, 4):
+                    from .errors import PluginError
+
+                    raise PluginError(f"plant effect '{effect.name}': actuate returned shape {out.shape}, not the "
+                                      f"({self.n}, 4) thrusts it was given; fix the plug-in")
+                f = out
         if self._past:
             self._past.append(self.state)
             self._past.pop(0)
@@ -403,7 +414,15 @@ class Simulator:
         q = self._q.T
         tau_env, current = ((0.0, 0.0, 0.0), None) if self._calm else self._disturbances(q)
         if self._plugin_force:  # plug-in forces, held over the step like the wind and the waves
-            extra = sum(np.asarray(e.force(q, fn.T), dtype=float).reshape(3, self.n) for e in self._plugin_force)
+            extra = np.zeros((3, self.n))
+            for e in self._plugin_force:
+                out = np.asarray(e.force(q, fn.T), dtype=float)
+                if out.shape != (3, self.n):
+                    from .errors import PluginError
+
+                    raise PluginError(f"plant effect '{e.name}': force returned shape {out.shape}, not (3, {self.n}) "
+                                      "(X, Y, N per vessel); fix the plug-in")
+                extra = extra + out
             tau_env = extra if self._calm else tau_env + extra
             if self._calm:
                 self.tau_env = np.ascontiguousarray(extra.T)

@@ -229,6 +229,9 @@ def check_evaluation(ev: Evaluation) -> None:
         raise InputError("name at least one evaluation trajectory", argument="trajectory")
     checks.integer("repeats", ev.repeats, low=1, high=1000)
     checks.seed(ev.seed, "eval_seed")
+    from .sim import DT
+
+    checks.duration(ev.duration, DT)
     make_estimator(ev.estimator)
     load_scenario(ev.scenario)
     for t in ev.trajectories:

@@ -134,7 +134,7 @@ def test_sigint_during_compare_keeps_the_finished_repeats_and_says_so(tmp_path):
     _wait_for(".cmp.partial-*/nmpc-sinusoid-5.parquet", tmp_path)  # and the NMPC is busy
     proc.send_signal(signal.SIGINT)
     text, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 0, text
+    assert proc.returncode == 130, text  # kept what finished; the exit says it did not finish
     settings, summary, logs = load_compare(out)
     kept = settings["repeats"]
     assert settings["interrupted"] is True and 2 <= kept < 1000

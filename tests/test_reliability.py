@@ -186,7 +186,7 @@ def test_sigterm_during_compare_keeps_the_finished_repeats_and_leaves_no_lock(tm
     _wait_for(".cmp.partial-*/pid-sinusoid-2.parquet", tmp_path)
     proc.send_signal(signal.SIGTERM)
     text, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 0, text
+    assert proc.returncode == 130, text  # the finished repeats kept; the exit code says it did not finish
     from asvctl.folders import load_compare
 
     settings, _, logs = load_compare(out)
@@ -201,7 +201,7 @@ def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path):
     _wait_for("r/checkpoint.json", tmp_path)
     proc.send_signal(signal.SIGTERM)
     text, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 0, text
+    assert proc.returncode == 130, text
     assert "interrupted, checkpoint saved" in " ".join(text.split())
     assert (run_dir / "policy_last.pt").is_file() and not list(tmp_path.glob(".r.lock"))
 
@@ -250,3 +250,81 @@ def test_messages_name_the_right_thing(work, capsys):
     assert not Path("o.parquet").exists()
     _one_line(run(["track", "--trajectory", "random-sinusoid:seed=-1", *O]), capsys.readouterr().err,
               "random-sinusoid setting seed must be at least 0, got -1")
+
+
+PLUGINS = '''
+import numpy as np
+
+from asvctl.controllers import Controller
+from asvctl.effects import PlantEffect
+from asvctl.estimators import Estimator
+
+
+class Boom(Estimator):
+    name = "boom"
+
+    def reset(self, model, dt, z0):
+        return np.asarray(z0, float)
+
+    def update(self, z, f):
+        raise RuntimeError("boom in update")
+
+
+class Short(Estimator):
+    name = "short"
+
+    def reset(self, model, dt, z0):
+        return np.zeros(3)
+
+    def update(self, z, f):
+        return np.zeros(3)
+
+
+class Broken(Estimator):
+    def __init__(self):
+        raise KeyError("x")
+
+
+class ThreeThrusts(Controller):
+    name = "three"
+
+    def act(self, t, q):
+        return np.zeros(3)
+
+
+class BadForce(PlantEffect):
+    name = "bad-force"
+
+    def force(self, q, f):
+        return np.zeros(2)
+'''
+
+PLUGIN_CASES = [  # a user's plug-in that raises or returns the wrong shape: its fault, one line, exit 2
+    (["track", "--estimator", "p/plug.py:Boom", *O], "the estimator 'boom' raised RuntimeError: boom in update (in "
+                                                      "update, plug.py line"),
+    (["track", "--estimator", "p/plug.py:Short", *O], "the estimator 'short' returned shape (3,), not the 6 states"),
+    (["track", "--estimator", "p/plug.py:Broken", *O], "estimator 'p/plug.py:Broken' failed to build: KeyError"),
+    (["track", "--estimator", "p/syntax.py:X", *O], "does not compile (SyntaxError at line 1"),
+    (["track", "--controller", "p/plug.py:ThreeThrusts", *O], "the controller 'three' returned shape (3,), not the 4"),
+    (["track", "--plant", "badforce.json", *O], "plant effect 'bad-force': force returned shape (2,), not (3, 1)"),
+    (["train", "--estimator", "p/plug.py:Boom", "--episodes", "2", "--out", "r"], "the estimator 'boom' raised"),
+    (["track", "--estimator", "p/plug.py:Boom", "--out", "p/plug.py"], "is the input plug-in file p/plug.py"),
+    (["compare", "pid", "--estimator", "p/plug.py:Short", "--out", "p", "--force"], "holds the input plug-in file"),
+    (["track", "--plant", "badforce.json", "--out", "p/plug.py"], "is the input plug-in file p/plug.py"),
+    (["compare", "pid", "--out", "."], "is the folder you are working in (or holds it)"),
+    (["identify", "log.parquet", "log.parquet", "--out", "v2.json"], "log log.parquet is given twice"),
+]
+
+
+@pytest.mark.parametrize("argv, message", PLUGIN_CASES, ids=[" ".join(a)[:50] for a, _ in PLUGIN_CASES])
+def test_a_users_plug_in_fault_is_one_line_and_leaves_nothing(work, capsys, argv, message):
+    (work / "p").mkdir()
+    (work / "p" / "plug.py").write_text(PLUGINS)
+    (work / "p" / "syntax.py").write_text("def broken(:\n")
+    (work / "badforce.json").write_text(json.dumps({**VESSEL, "effects": ["p/plug.py:BadForce"]}))
+    assert run(["track", "--controller", "excitation", "--duration", "5", "--out", "log.parquet"]) == 0
+    capsys.readouterr()
+    before = {p: p.read_bytes() for p in work.rglob("*") if p.is_file()}
+    _one_line(run(argv), capsys.readouterr().err, message)
+    assert {p: p.read_bytes() for p in work.rglob("*") if p.is_file()} == before
+    assert not (work / "r").exists()  # no half-made run folder to block the next try

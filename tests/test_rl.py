@@ -178,7 +178,7 @@ def test_ctrl_c_leaves_a_usable_checkpoint(tmp_path):
     assert (run / "checkpoint.json").exists(), "no checkpoint within 120 s"
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 0, out
+    assert proc.returncode == 130, out  # checkpoint kept; the exit says it did not finish
     assert "interrupted, checkpoint saved" in " ".join(out.split())
     for name in ("model_last.zip", "policy.pt", "policy_last.pt", "learning_curve.parquet"):
         assert (run / name).is_file(), name

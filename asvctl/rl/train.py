@@ -634,11 +634,18 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force:
     with folder_lock(run_dir):
         if resume:  # the rule of what a resume may change, checked here, once (RESUME_FREE)
             check_resume(cfg, run_dir)
+        else:
+            _preflight(cfg)  # everything that can fail before training, before a folder is made or deleted
         if force and not resume and run_dir.is_dir():
-            _preflight(cfg)  # everything that can fail before training, before the old run is deleted
             shutil.rmtree(run_dir)
+        new = not resume and not run_dir.exists()
         run_dir.mkdir(parents=True, exist_ok=True)
-        res = _train(cfg, run_dir, resume, command, progress, stop, callbacks or [])
+        try:
+            res = _train(cfg, run_dir, resume, command, progress, stop, callbacks or [])
+        except Exception:
+            if new and not (run_dir / folders.CHECKPOINT).exists():  # nothing resumable: no half-made run left
+                shutil.rmtree(run_dir, ignore_errors=True)
+            raise
     if res.steps <= cfg.learning_starts:
         import warnings
 
@@ -657,8 +664,21 @@ def _preflight(cfg: TrainConfig) -> None:
     from ..controllers import make_controller
     from ..model import load_vessel
 
+    from ..errors import AsvctlError
+    from ..loop import blame_plugin
+
     env = make_env(cfg)
     load_vessel(cfg.plant)
+    try:  # one step of the loop: the estimator's and the plant effects' own code runs once
+        env.reset(seed=cfg.seed)
+        env.step(np.zeros(4, dtype=np.float32))
+    except (AsvctlError, KeyboardInterrupt):
+        raise
+    except Exception as exc:
+        blame = blame_plugin(exc, [("estimator", env.estimator), *(("plant effect", e) for e in env.loop.sim.plugins)])
+        if blame is None:
+            raise
+        raise blame from None
     if env.randomize is not None:
         env.randomize.evaluation_plants(env.params)
         rng = np.random.default_rng(cfg.seed)
