@@ -164,20 +164,3 @@ def outputs_apart(outputs: dict, inputs: dict) -> None:
                     raise _err(oname, f"{flag(oname)} {out} lies inside the input {flag(iname)} {item}; choose "
                                       f"another {flag(oname)}")
 
-
-def plugin_files(*specs, vessels=()) -> list[str]:
-    """The files of plug-ins the command will import: ``.py`` files named by specs (controllers, estimators,
-    trajectories) and by the ``effects`` of the vessel files given (inputs a command must not overwrite)."""
-    from .registry import spec_file
-
-    out = [f for f in map(spec_file, specs) if f]
-    for v in vessels:
-        if v is None or not Path(str(v)).is_file():
-            continue
-        try:
-            from .model import read_vessel_file
-
-            out += [f for f in map(spec_file, read_vessel_file(v)[0].effects) if f]
-        except InputError:
-            pass  # the vessel file's own check says what is wrong with it
-    return out

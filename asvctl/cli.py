@@ -215,7 +215,7 @@ def track(
     """Run one controller on one reference trajectory in the simulator and log it to Parquet."""
     from .evaluate import track as run_track
 
-    from .checks import outputs_apart, plugin_files
+    from .checks import outputs_apart
 
     outputs_apart({"out": out}, {"vessel": vessel, "plant": plant, "policy": policy, "nmpc_config": nmpc_config,
                                  "scenario": scenario,
@@ -415,7 +415,7 @@ def train(
         name = (f"{cfg.reward}-seed{cfg.seed}" if cfg.algo == "ddpg"
                 else f"{cfg.algo}-{cfg.reward}-seed{cfg.seed}")
         run_dir = out or Path("runs") / name
-        from .checks import outputs_apart, plugin_files
+        from .checks import outputs_apart
 
         outputs_apart({"out": run_dir}, {"vessel": vessel, "plant": plant, "scenario": scenario, "config": config,
                                          "randomize": randomize,
@@ -520,7 +520,7 @@ def compare(
     if any(takes_policy(c) for c in controllers):
         _one_torch_thread()
     policies = None if not policy else [str(p) for p in policy]
-    from .checks import outputs_apart, plugin_files
+    from .checks import outputs_apart
 
     outputs_apart({"out": out}, {"policy": policies, "vessel": vessel, "plant": plant, "scenario": scenario,
                                  "plug-in file": plugin_files(*controllers, *trajectory, estimator, vessels=(vessel, plant))})
@@ -753,6 +753,24 @@ def _train_config_file(path: Path) -> dict:
 
         data["randomize"] = load_randomization(data["randomize"], data.get("vessel")).to_dict()
     return dict(data)
+
+
+def plugin_files(*specs, vessels=()) -> list[str]:
+    """The files of plug-ins the command will import: ``.py`` files named by specs (controllers, estimators,
+    trajectories) and by the ``effects`` of the vessel files given (inputs a command must not overwrite)."""
+    from .errors import InputError
+    from .model import read_vessel_file
+    from .registry import spec_file
+
+    out = [f for f in map(spec_file, specs) if f]
+    for v in vessels:
+        if v is None or not Path(str(v)).is_file():
+            continue
+        try:
+            out += [f for f in map(spec_file, read_vessel_file(v)[0].effects) if f]
+        except InputError:
+            pass  # the vessel file's own check says what is wrong with it
+    return out
 
 
 def _json_option(flag: str, text: Optional[str]):

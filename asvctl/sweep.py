@@ -407,7 +407,8 @@ def evaluate_item(sweep_dir: str, trajectory: str, plant: str | None, name: str,
 
     torch.set_num_threads(1)
     out = Path(sweep_dir) / folders.EVAL_DIR / name
-    res = compare(["drl", *ev["baselines"]], trajectory,  # the sweep's own policies in drl's seat scenario=ev["scenario"], repeats=ev["repeats"],
+    # the sweep's own policies take drl's seat
+    res = compare(["drl", *ev["baselines"]], trajectory, scenario=ev["scenario"], repeats=ev["repeats"],
                   seed=ev["seed"], policy=Path(sweep_dir), plant=plant, out_dir=out, duration=ev["duration"],
                   force=True, command=command, estimator=ev.get("estimator", "none"))
     return {"evaluation": name, "controllers": len(res.settings["controllers"])}
