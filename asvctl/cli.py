@@ -374,7 +374,6 @@ def train(
              "gradient_steps": gradient_steps, "fused_adam": fused_adam, "select": select,
              "energy_norm": energy_norm.value}
     if resume is not None:
-        import json as _json
         from dataclasses import replace
 
         if out is not None or force or config is not None:
@@ -775,8 +774,6 @@ def plugin_files(*specs, vessels=()) -> list[str]:
 
 def _json_option(flag: str, text: Optional[str]):
     """A JSON object given on the command line (None when not given)."""
-    import json as _json
-
     if text is None:
         return None
     from .fileio import loads_bounded

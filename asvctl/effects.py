@@ -23,14 +23,12 @@ registered once through the entry-point group ``asvctl.effects``. Two stages:
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from .errors import InputError
-from .registry import Entry, Registry
+from .registry import Registry, subclass_entry
 
 #: the simulator backends (:class:`asvctl.sim.Simulator`)
 BACKENDS = ("float", "numpy", "compiled")
@@ -102,17 +100,9 @@ class PlantEffect:
         return cls.actuate is not PlantEffect.actuate
 
 
-def _entry_from_object(name: str, obj: Any) -> Entry:
-    if not (isinstance(obj, type) and issubclass(obj, PlantEffect)):
-        raise InputError(f"plant effect '{name}' is {obj!r}, not a subclass of asvctl.effects.PlantEffect")
-    settings = getattr(obj, "Settings", None)
-    if settings is not None and dataclasses.is_dataclass(settings):
-        return Entry(name, obj, settings)
-    return Entry(name, lambda **kw: obj(**kw) if kw else obj())
-
-
 #: plug-in plant effects by name (entry-point group ``asvctl.effects``; ``module:Class`` on the spot)
-EFFECTS = Registry("plant effect", "asvctl.effects", _entry_from_object)
+EFFECTS = Registry("plant effect", "asvctl.effects",
+                   subclass_entry(PlantEffect, "plant effect", "asvctl.effects.PlantEffect"))
 
 
 def make_effects(specs) -> list[PlantEffect]:

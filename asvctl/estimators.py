@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import InputError
 from .model import VesselParams, wrap_angle
-from .registry import Entry, Registry
+from .registry import Registry, subclass_entry
 
 #: the disturbance force level of the defaults [N]: the paper scenario's wave force std, the wind's
 #: mean side force and the current's drag on a 0.9 m hull (what the EKF derived from the scenario before)
@@ -232,17 +232,8 @@ class UKF(_Kalman):
         return self._correct(x, P, z)
 
 
-def _entry_from_object(name: str, obj: Any) -> Entry:
-    """A plug-in estimator: an :class:`Estimator` subclass (its ``Settings`` dataclass, if any, holds the options)."""
-    if not (isinstance(obj, type) and issubclass(obj, Estimator)):
-        raise InputError(f"estimator '{name}' is {obj!r}, not a subclass of asvctl.estimators.Estimator")
-    settings = getattr(obj, "Settings", None)
-    if settings is not None and dataclasses.is_dataclass(settings):
-        return Entry(name, obj, settings)
-    return Entry(name, obj)
-
-
-ESTIMATORS = Registry("estimator", "asvctl.estimators", _entry_from_object)
+ESTIMATORS = Registry("estimator", "asvctl.estimators",
+                      subclass_entry(Estimator, "estimator", "asvctl.estimators.Estimator"))
 ESTIMATORS.register("none", PassThrough, None, "the measurement itself (the paper's setting)")
 ESTIMATORS.register("ekf", EKF, KalmanSettings, "extended Kalman filter with a disturbance state")
 ESTIMATORS.register("ukf", UKF, KalmanSettings, "unscented Kalman filter on the same model and state")

@@ -19,6 +19,7 @@ from .disturbances import Scenario, load_scenario
 from .errors import InputError
 from .experiment import Arm, Experiment, repeat_seed
 from .folders import file_part, log_name
+from .logs import Log
 from .loop import run_tracking
 from .metrics import INTERVAL_METRICS, SUMMARY_METRICS, Metrics, metrics, summarize
 from .model import VesselParams

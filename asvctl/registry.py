@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import importlib.util
-import json
 import re
 import sys
 from dataclasses import dataclass
@@ -172,6 +171,20 @@ def import_object(target: str, what: str):
         return getattr(module, attr)
     except AttributeError:
         raise InputError(f"{module_name} has no '{attr}' (for {what} '{target}')") from None
+
+
+def subclass_entry(base: type, what: str, shown: str) -> Callable[[str, Any], Entry]:
+    """The ``entry_from_object`` of a registry whose plug-ins subclass ``base`` (``shown``: its public name);
+    a ``Settings`` dataclass on the class, if any, holds its options."""
+    def entry(name: str, obj: Any) -> Entry:
+        if not (isinstance(obj, type) and issubclass(obj, base)):
+            raise InputError(f"{what} '{name}' is {obj!r}, not a subclass of {shown}")
+        settings = getattr(obj, "Settings", None)
+        if settings is not None and dataclasses.is_dataclass(settings):
+            return Entry(name, obj, settings)
+        return Entry(name, obj)
+
+    return entry
 
 
 class Registry:

@@ -8,24 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 from ..errors import InputError
-from ..registry import Entry, Registry
+from ..registry import Registry, subclass_entry
 from .base import ControlContext, Controller
 
 
-def _entry_from_object(name: str, obj: Any) -> Entry:
-    """A plug-in controller: a :class:`Controller` subclass (its ``Settings`` dataclass, if any, holds the options)."""
-    if not (isinstance(obj, type) and issubclass(obj, Controller)):
-        raise InputError(f"controller '{name}' is {obj!r}, not a subclass of asvctl.controllers.Controller")
-    settings = getattr(obj, "Settings", None)
-    if settings is not None and dataclasses.is_dataclass(settings):
-        return Entry(name, obj, settings)
-    return Entry(name, obj)
-
-
-CONTROLLERS = Registry("controller", "asvctl.controllers", _entry_from_object)
+CONTROLLERS = Registry("controller", "asvctl.controllers",
+                       subclass_entry(Controller, "controller", "asvctl.controllers.Controller"))
 
 
 def make_controller(spec: str, **options) -> Controller:

@@ -1,20 +1,5 @@
-"""DDPG (or TD3, SAC) training with stable-baselines3 (docs/drl.md), run folders, evaluation, export.
-
-A run folder holds::
-
-    config.json            the resolved TrainConfig
-    command.txt            the command line (one line per start or resume)
-    versions.json          every package that shapes the result, and the git commit of a checkout
-    learning_curve.parquet one row per episode (steps, return, length, eval error where evaluated)
-    learning_curve.png     return and evaluation error over the episodes
-    monitor.csv            SB3's Monitor: reward, length and time of every episode
-    logs/part<K>/          SB3's logger for the K-th start (progress.csv; TensorBoard events
-                           when tensorboard is installed: ``tensorboard --logdir runs/``)
-    policy.pt              best policy by the held-out evaluation (``select``; TorchScript, thrust in N)
-    policy_last.pt         the last policy
-    model_last.zip, replay.npz, rng_state.pkl, checkpoint.json
-                           the checkpoint for --resume (written at every evaluation and at the end;
-                           the replay buffer's filled part only; the random streams; the counters)
+"""DDPG (or TD3, SAC) training with stable-baselines3 (docs/drl.md): configuration, composed callbacks, the
+held-out evaluation and selection, checkpoints and export. The run folder's layout is :mod:`asvctl.folders`'s.
 """
 
 from __future__ import annotations
