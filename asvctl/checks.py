@@ -58,6 +58,8 @@ def integer(name: str, value, *, low: int | None = None, high: int | None = None
             value = int(value)
         else:
             raise _err(name, f"{name} must be a whole number, got {short_repr(value)}")
+    if abs(value) >= 10 ** 20:
+        raise _err(name, f"{name} must be a whole number of at most 20 digits, got {short_repr(value)}")
     if low is not None and value < low:
         raise _err(name, f"{name} must be at least {low}, got {short_repr(value)}")
     if high is not None and value > high:
@@ -119,6 +121,8 @@ def output_file(path, name: str = "out") -> Path:
         raise _err(name, f"{name} {p} is a folder; give a file name, e.g. {p / 'out.parquet'}")
     if p.name in ("", ".", ".."):
         raise _err(name, f"{name} {p}: give a file name")
+    if p.exists() and not p.is_file():  # a device, a FIFO, a socket: replacing it would break the system
+        raise _err(name, f"{name} {p} is not a regular file (a device, FIFO or socket); give a file name")
     _writable_ancestor(p, name)
     return p
 

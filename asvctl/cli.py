@@ -553,9 +553,9 @@ def compare(
                 results = list(many.results.items())
             else:
                 results = [(trajectory[0], run_compare(controllers, trajectory[0], out_dir=out, **options))]
-    except CompareInterrupted:
-        err_console.print(f"interrupted before the first repeat finished: nothing kept, {out} left as it was",
-                          markup=False, highlight=False, soft_wrap=True)
+    except CompareInterrupted as exc:
+        why = exc.args[0] if exc.args else "interrupted before the first repeat finished: nothing kept"
+        err_console.print(f"{why}, {out} left as it was", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
     for name, res in results:
         _print_compare(res, name, repeats, res.out_dir)
@@ -707,7 +707,13 @@ def sweep_train(
         files = [v for k in ("vessel", "plant", "scenario", "randomize") for v in
                  [spec.base.get(k), *spec.grid.get(k, [])] if isinstance(v, str)]
         outputs_apart({"out": out}, {"config": config, "a file of the sweep": files,
-                                     "eval-plant": list(spec.evaluation.plants or [])})
+                                     "eval-plant": list(spec.evaluation.plants or []),
+                                     "plug-in file": plugin_files(*spec.evaluation.baselines, spec.evaluation.estimator,
+                                                                  *spec.evaluation.trajectories,
+                                                                  *[v for k in ("estimator", "select") for v in
+                                                                    [spec.base.get(k), *spec.grid.get(k, [])]
+                                                                    if isinstance(v, str)],
+                                                                  vessels=files)})
         res = sweep(spec, out, address=address, cpus=cpus, force=force, progress=progress, command=command)
     runs = res.runs
     console.print(f"{int((runs.state == 'done').sum())}/{len(runs)} runs done, {len(res.failed)} failed "
@@ -781,7 +787,7 @@ def _json_option(flag: str, text: Optional[str]):
     try:
         value = loads_bounded(text)
     except ValueError as exc:
-        why = f" ({exc})" if "digits" in str(exc) or "nested" in str(exc) else ""
+        why = f" ({exc})" if any(w in str(exc) for w in ("digits", "nested", "twice")) else ""
         shown = text if len(text) <= 40 else text[:37] + "..."
         raise _input_error(f"--{flag} {shown!r} is not JSON{why}; write e.g. '{{\"k4\": 0.33}}'") from None
     if not isinstance(value, dict):
@@ -810,6 +816,8 @@ def export(
 
     if not onnx:
         raise _input_error("say which format to write: --onnx")
+    if not str(policy).strip() or str(policy) == ".":
+        raise _input_error("name the policy to export: a .pt file or a shipped name (default, paper, simple, robust)")
     src = shipped_policy_path(str(policy)) if str(policy) in SHIPPED and not policy.exists() else policy
     from .errors import PolicyError
 

@@ -350,6 +350,9 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
         if result.interrupted:
             if done == 0:
                 raise CompareInterrupted()
+            if force and out.is_dir() and any(out.iterdir()):  # --force replaces only with a complete compare
+                raise CompareInterrupted(f"interrupted after {done} of {repeats} repeats: --force replaces a "
+                                         "folder only with a complete compare, so the new repeats were dropped")
             for arm in arms:  # the unfinished repeat
                 (stage / log_name(arm.label, traj_name, done)).unlink(missing_ok=True)
                 sums.pop(log_name(arm.label, traj_name, done), None)

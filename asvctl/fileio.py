@@ -62,7 +62,8 @@ def read_json_file(path, what: str, error: type[InputError] = InputError, missin
     if not path.is_file():
         raise error(f"{what} {path} does not exist{missing_hint}")
     try:
-        return json.loads(path.read_text(), parse_constant=_no_constant, parse_int=bounded_int)
+        return json.loads(path.read_text(), parse_constant=_no_constant, parse_int=bounded_int,
+                          object_pairs_hook=_no_duplicates)
     except RecursionError:
         raise error(f"{what} {path} is nested too deeply to be a settings file; fix the file") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -128,9 +129,19 @@ def loads_bounded(text: str, allow_nan: bool = False):
     try:
         if allow_nan:
             return json.loads(text, parse_int=bounded_int)
-        return json.loads(text, parse_constant=_no_constant, parse_int=bounded_int)
+        return json.loads(text, parse_constant=_no_constant, parse_int=bounded_int, object_pairs_hook=_no_duplicates)
     except RecursionError:
         raise ValueError("nested too deeply") from None
+
+
+def _no_duplicates(pairs):
+    """A JSON object, refusing a key given twice (the second would silently win)."""
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"the key {k!r} is given twice")
+        out[k] = v
+    return out
 
 
 def _no_constant(name: str):

@@ -69,10 +69,7 @@ class Loop:
         self.sim.reset(q0, seed)
         self.thrust = np.zeros(4)
         self.measurement = self.sim.measure()[0]
-        self.estimate = self.estimator.reset(self.model, self.dt, self.measurement)
-        if np.shape(self.estimate) != (6,):
-            raise PluginError(f"the estimator '{self.estimator.name}' returned shape {np.shape(self.estimate)}, not "
-                              "the 6 states x, y, psi, u, v, r; fix the plug-in")
+        self.estimate = _checked(self.estimator, self.estimator.reset(self.model, self.dt, self.measurement))
         return self.estimate
 
     def step(self, command: np.ndarray) -> np.ndarray:
@@ -80,8 +77,11 @@ class Loop:
         self.thrust = saturate(command, self.plant.f_max)
         self.sim.step(self.thrust)
         self.measurement = self.sim.measure()[0]
-        self.estimate = self.estimator.update(self.measurement, self.thrust)
-        return self.estimate
+        est = self.estimator.update(self.measurement, self.thrust)
+        if type(est) is not np.ndarray or est.shape != (6,) or est.dtype != np.float64:
+            est = _checked(self.estimator, est)  # a plug-in's estimate: made a float array, or refused
+        self.estimate = est
+        return est
 
     @property
     def state(self) -> np.ndarray:
@@ -97,6 +97,23 @@ class Loop:
     def current_body(self) -> np.ndarray:
         """Body-frame current of the last step (valid until the next step)."""
         return self.sim.current_body[0]
+
+
+def _checked(estimator, est) -> np.ndarray:
+    """An estimate as six floats, or a one-line error naming the estimator that gave something else."""
+    name = getattr(estimator, "name", type(estimator).__name__)
+    try:
+        out = np.asarray(est)
+        if out.dtype.kind not in "iuf":
+            raise TypeError(out.dtype)
+        out = out.astype(float)
+    except (TypeError, ValueError):
+        raise PluginError(f"the estimator '{name}' returned {type(est).__name__} {str(est)[:40]!r}, not the 6 states "
+                          "x, y, psi, u, v, r as real numbers; fix the plug-in") from None
+    if out.shape != (6,):
+        raise PluginError(f"the estimator '{name}' returned shape {out.shape}, not the 6 states x, y, psi, u, v, r; "
+                          "fix the plug-in")
+    return out
 
 
 def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: VesselParams | None = None,
@@ -159,7 +176,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
         _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, status, seen, dt)
     except (AsvctlError, KeyboardInterrupt):
         raise
-    except Exception as exc:  # a plug-in's own exception is the plug-in's error, in one line
+    except (Exception, SystemExit) as exc:  # a plug-in's own exception is the plug-in's error, in one line
         blame = blame_plugin(exc, [("controller", controller), ("estimator", est), *(("plant effect", e) for e in
                                                                                 loop.sim.plugins)])
         if blame is None:
@@ -253,7 +270,8 @@ def blame_plugin(exc: Exception, parts: list) -> PluginError | None:
         hit = files.get(os.path.realpath(frame.filename))
         if hit:
             kind, name = hit
-            first = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            first = (f"SystemExit({exc.code!r}) (a plug-in must not end the program)" if isinstance(exc, SystemExit)
+                     else f"{type(exc).__name__}: {exc}".splitlines()[0])
             return PluginError(f"the {kind} '{name}' raised {first} (in {frame.name}, {os.path.basename(frame.filename)} "
                                f"line {frame.lineno}); fix the plug-in")
     return None

@@ -161,6 +161,9 @@ def import_object(target: str, what: str):
             module = importlib.import_module(module_name)
     except InputError:
         raise
+    except SystemExit as exc:
+        raise InputError(f"{what} '{target}' called sys.exit({exc.code!r}) while being imported; a plug-in must not "
+                         "end the program: fix it") from None
     except SyntaxError as exc:
         raise InputError(f"{what} file {module_name} does not compile (SyntaxError at line {exc.lineno}: {exc.msg}); "
                          "fix the file") from None
@@ -255,7 +258,7 @@ class Registry:
             return entry.factory(settings)
         except InputError:
             raise
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:
             raise InputError(f"{self.kind} '{name}' failed to build: {type(exc).__name__}: {exc}".splitlines()[0]
                              + "; fix the plug-in") from None
 
@@ -268,5 +271,13 @@ def spec_file(spec) -> str | None:
         name = parse_spec(spec)[0]
     except InputError:
         return None
-    module, _, _ = name.partition(":")
-    return module if module.endswith(".py") else None
+    module, sep, _ = name.partition(":")
+    if module.endswith(".py"):
+        return module
+    if not sep or not module:
+        return None
+    try:  # package.module:Class: the file it imports from (found without running it, unless a parent package)
+        found = importlib.util.find_spec(module)
+    except (ImportError, ValueError, AttributeError):
+        return None
+    return found.origin if found is not None and found.origin and found.origin.endswith(".py") else None

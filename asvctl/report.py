@@ -212,8 +212,18 @@ def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, **kwargs):
     return fig, fig.subplots(nrows, ncols, **kwargs)
 
 
+def _own(path: Path) -> Path:
+    """An output of the report in its folder: refused when it is a symlink (it could point at a log or out of
+    the folder: writing through it would destroy what it points at)."""
+    if path.is_symlink():
+        raise InputError(f"{path} is a symlink; the report writes its own files there: remove the link and run "
+                         "report again")
+    return path
+
+
 def _save(fig, path: Path) -> Path:
     """The figure as PNG (embedded in the HTML) and SVG beside it."""
+    _own(path), _own(path.with_suffix(".svg"))
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -357,6 +367,7 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
 def _write_pages(folder: Path, title: str, notes: list[str], heads: list[str], rows: list[list[str]],
                  figs: dict[str, Path]) -> dict[str, Path]:
     """``report.md`` and a self-contained ``report.html`` (images embedded, captions from :data:`CAPTIONS`)."""
+    _own(folder / "report.md"), _own(folder / "report.html")
     md = [f"# {title}", ""] + [f"- {n}" for n in notes] + ["", "| " + " | ".join(heads) + " |",
                                                            "|" + "---|" * len(heads)]
     md += ["| " + " | ".join(row) + " |" for row in rows]

@@ -59,7 +59,7 @@ NUMBERS = [  # every file kind and every option kind, a 400-digit integer and 10
     (["track", "--controller", f"pid:kp={BIG}", *O], "an integer of 400 digits (at most 20)"),
     (["track", "--trajectory", f"line:speed={BIG}", *O], "an integer of 400 digits (at most 20)"),
     (["train", "--reward-weights", '{"k4": ' + BIG + "}", "--out", "r"], "an integer of 400 digits"),
-    (["compare", "pid", "--repeats", BIG, "--out", "c"], "--repeats must be at most 1000, got 1111"),
+    (["compare", "pid", "--repeats", BIG, "--out", "c"], "--repeats must be a whole number of at most 20 digits"),
     (["track", "--duration", "86400.0000001", *O], "at most 86400 s (one day), got 86400.0000001 s"),
 ]
 
@@ -328,3 +328,53 @@ def test_a_users_plug_in_fault_is_one_line_and_leaves_nothing(work, capsys, argv
     _one_line(run(argv), capsys.readouterr().err, message)
     assert {p: p.read_bytes() for p in work.rglob("*") if p.is_file()} == before
     assert not (work / "r").exists()  # no half-made run folder to block the next try
+
+
+SECOND_TRIAL = [  # found by a second new-user trial: each destroyed something or ended in exit 1
+    (["track", "--duration", "1", "--out", "/dev/null"], "--out /dev/null is not a regular file"),
+    (["export", "", "--onnx"], "name the policy to export"),
+    (["train", "--reward-weights", '{"k4":1,"k4":2}', "--out", "r"], "the key 'k4' is given twice"),
+    (["train", "--max-steps", "99999999999999999999999", "--out", "r"], "at most 20 digits"),
+    (["train", "--obs-noise", "1e308", "--out", "r"], "--obs-noise must be <= 10, got 1e+308"),
+    (["track", "--estimator", "p/more.py:Nothing", *O], "the estimator 'nothing' returned NoneType"),
+    (["track", "--estimator", "p/more.py:Leaves", *O], "the estimator 'leaves' raised SystemExit(3)"),
+]
+
+
+@pytest.mark.parametrize("argv, message", SECOND_TRIAL, ids=[" ".join(a)[:50] for a, _ in SECOND_TRIAL])
+def test_second_trial_cases(work, capsys, argv, message):
+    (work / "p").mkdir()
+    (work / "p" / "more.py").write_text(
+        "import sys\nimport numpy as np\nfrom asvctl.estimators import Estimator\n\n\n"
+        "class Nothing(Estimator):\n    name = 'nothing'\n\n    def reset(self, model, dt, z0):\n"
+        "        return None\n\n    def update(self, z, f):\n        return None\n\n\n"
+        "class Leaves(Estimator):\n    name = 'leaves'\n\n    def reset(self, model, dt, z0):\n"
+        "        return np.asarray(z0, float)\n\n    def update(self, z, f):\n        sys.exit(3)\n")
+    before = _files(work)
+    _one_line(run(argv), capsys.readouterr().err, message)
+    assert _files(work) == before
+
+
+def test_report_never_writes_through_a_symlink_and_force_keeps_a_complete_folder(work, capsys):
+    assert run(["compare", "pid", "--repeats", "1", "--duration", "2", "--out", "c"]) == 0
+    log = work / "c" / "pid-sinusoid-0.parquet"
+    keep = log.read_bytes()
+    (work / "c" / "report.md").symlink_to(log)
+    capsys.readouterr()
+    _one_line(run(["report", "c"]), capsys.readouterr().err, "report.md is a symlink")
+    assert log.read_bytes() == keep
+
+
+def test_an_interrupted_compare_with_force_keeps_the_complete_old_folder(tmp_path):
+    out = tmp_path / "cmp"
+    assert subprocess.run([*CLI, "compare", "pid", "--duration", "3", "--repeats", "2", "--out", str(out)],
+                          capture_output=True).returncode == 0
+    old = json.loads((out / "settings.json").read_text())
+    proc = subprocess.Popen([*CLI, "compare", "pid", "--duration", "3", "--repeats", "1000", "--out", str(out),
+                             "--force"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _wait_for(".cmp.partial-*/pid-sinusoid-2.parquet", tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "--force replaces a folder only with a complete compare" in " ".join(text.split())
+    assert json.loads((out / "settings.json").read_text()) == old
+    assert not list(tmp_path.glob(".cmp.*"))

@@ -322,7 +322,14 @@ class NMPCController(Controller):
         s, N = self.s, self.s.horizon
         if s.offset_free and s.disturbance_source == "estimator":
             lim = s.disturbance_max
-            self._d = np.clip(np.asarray(self.ctx.disturbance(), dtype=float), -lim, lim)
+            try:
+                d = np.asarray(self.ctx.disturbance(), dtype=float).reshape(3)
+            except (TypeError, ValueError):
+                from ..errors import PluginError
+
+                raise PluginError("the estimator's disturbance estimate is not three numbers (X, Y, N); fix the "
+                                  "estimator") from None
+            self._d = np.clip(d, -lim, lim)
         elif s.offset_free:
             self._update_disturbance(q)
         # The measurement arrives wrapped to [-pi, pi); the prediction (warm start, shooting

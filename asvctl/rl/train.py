@@ -115,21 +115,24 @@ class TrainConfig:
             raise InputError(f"unknown reward '{self.reward}'; use one of {', '.join(REWARDS)}", argument="reward")
         if not isinstance(self.scenario, str):
             raise InputError(f"scenario must be a name or a file path, got {self.scenario!r}")
+        for name in ("vessel", "plant"):
+            if getattr(self, name) is not None and not isinstance(getattr(self, name), str):
+                raise InputError(f"{name} must be a vessel file path, got {getattr(self, name)!r}", argument=name)
         checks.seed(self.seed)
         for name, low, high in (("episodes", 1, 10 ** 7), ("history", 1, 100), ("batch_size", 1, 1 << 16),
                                 ("buffer_size", 1, 10 ** 8), ("learning_starts", 0, None), ("eval_every", 1, None),
                                 ("threads", 1, 1024), ("train_freq", 1, 10 ** 6), ("gradient_steps", 1, 10 ** 6)):
             checks.integer(name, getattr(self, name), low=low, high=high)
         if self.max_steps is not None:
-            checks.integer("max_steps", self.max_steps, low=1)
+            checks.integer("max_steps", self.max_steps, low=1, high=10 ** 12)
         if self.obs_noise is not None:
-            checks.number("obs_noise", self.obs_noise, low=0.0)
-        checks.number("learning_rate", self.learning_rate, low=0.0, low_open=True, high=1.0)
+            checks.number("obs_noise", self.obs_noise, low=0.0, high=10.0)
+        checks.number("learning_rate", self.learning_rate, low=1e-12, high=1.0)
         checks.number("gamma", self.gamma, low=0.0, low_open=True, high=1.0)
         checks.number("tau", self.tau, low=0.0, low_open=True, high=1.0)
-        checks.number("ou_theta", self.ou_theta, low=0.0)
-        checks.number("ou_sigma", self.ou_sigma, low=0.0)
-        checks.number("lookahead", self.lookahead, low=0.0)
+        checks.number("ou_theta", self.ou_theta, low=0.0, high=100.0)
+        checks.number("ou_sigma", self.ou_sigma, low=0.0, high=100.0)
+        checks.number("lookahead", self.lookahead, low=0.0, high=100.0, unit="m")
         checks.number("eval_duration", self.eval_duration, low=0.1, high=checks.DURATION_MAX)
         if not self.net or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096
                                    for n in self.net):
@@ -627,7 +630,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, force:
         run_dir.mkdir(parents=True, exist_ok=True)
         try:
             res = _train(cfg, run_dir, resume, command, progress, stop, callbacks or [])
-        except Exception:
+        except BaseException:  # an error, or a stop before the first checkpoint
             if new and not (run_dir / folders.CHECKPOINT).exists():  # nothing resumable: no half-made run left
                 shutil.rmtree(run_dir, ignore_errors=True)
             raise
