@@ -26,7 +26,7 @@ from rich.text import Text
 
 from .errors import AsvctlError
 from .estimators import ESTIMATOR_NAMES
-from .registry import split_top_level
+from .registry import parse_value, split_top_level
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="rich",
                   help="Trajectory-tracking control of small autonomous surface vessels.")
@@ -666,7 +666,7 @@ def sweep_train(
         key, eq, text = item.partition("=")
         if not eq or not key:
             raise _input_error(f"--set {item}: write FIELD=VALUE or FIELD=V1,V2")
-        values = [_json_value(v) for v in split_top_level(text, keep_empty=True)]
+        values = [parse_value(v) for v in split_top_level(text, keep_empty=True)]
         if len(values) == 1:
             base[key] = values[0]
         else:
@@ -793,12 +793,6 @@ def _json_option(flag: str, text: Optional[str]):
     if not isinstance(value, dict):
         raise _input_error(f"--{flag} must be a JSON object, e.g. '{{\"k4\": 0.33}}'")
     return value
-
-
-def _json_value(text: str):
-    from .registry import parse_value  # the one parser of a setting's value
-
-    return parse_value(text)
 
 
 @app.command()

@@ -132,7 +132,7 @@ class _Kalman(Estimator):
         self._fn = self._function(model.linear(), dt)
         std = np.asarray(s.noise_std, dtype=float)
         self._R = np.diag(np.maximum(std, 1e-4) ** 2)
-        level = s.force_level + 0.0
+        level = s.force_level
         walk = np.r_[np.zeros(3), s.vel_walk, s.dist_walk * level * np.array([1.0, 1.0, 0.5])]
         self._Q = np.diag((walk * math.sqrt(dt)) ** 2 + 1e-12)
         self._x = np.r_[np.asarray(z0, dtype=float), np.zeros(3)]
@@ -258,7 +258,3 @@ def make_estimator(spec: str | Estimator | None = None, **options) -> Estimator:
                          argument="estimator")
     return est
 
-
-def estimator_label(est: Estimator, spec=None) -> str:
-    """What logs and policy metadata call an estimator: the spec as given, else the object's name."""
-    return spec if isinstance(spec, str) else est.name

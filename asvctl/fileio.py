@@ -181,14 +181,10 @@ def folder_lock(path: str | os.PathLike) -> Iterator[None]:
 
 def stale_staging(path: Path) -> list[Path]:
     """Staging folders of ``path`` left by killed writers (call while holding :func:`folder_lock`)."""
-    old, partial = side_name(path, "old-"), side_name(path, "partial-")
-    return sorted([*path.parent.glob(glob_escape(old.name) + "*"), *path.parent.glob(glob_escape(partial.name) + "*")])
-
-
-def glob_escape(name: str) -> str:
     import glob
 
-    return glob.escape(name)
+    old, partial = side_name(path, "old-"), side_name(path, "partial-")
+    return sorted([*path.parent.glob(glob.escape(old.name) + "*"), *path.parent.glob(glob.escape(partial.name) + "*")])
 
 
 @contextmanager

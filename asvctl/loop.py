@@ -20,6 +20,7 @@ One meaning for each quantity of the loop:
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -72,9 +73,13 @@ class Loop:
         self.estimate = _checked(self.estimator, self.estimator.reset(self.model, self.dt, self.measurement))
         return self.estimate
 
-    def step(self, command: np.ndarray) -> np.ndarray:
-        """Apply ``command`` [N] for one control period; the estimate at the next step."""
-        self.thrust = saturate(command, self.plant.f_max)
+    def step(self, command: np.ndarray, within_limits: bool = False) -> np.ndarray:
+        """Apply ``command`` [N] for one control period; the estimate at the next step.
+
+        ``within_limits``: the caller knows ``|command| <= the plant's f_max`` (the env's scaled action on a
+        plant at least as strong as the model), so the saturation, a no-op then, is skipped on the hot path.
+        """
+        self.thrust = command if within_limits else saturate(command, self.plant.f_max)
         self.sim.step(self.thrust)
         self.measurement = self.sim.measure()[0]
         est = self.estimator.update(self.measurement, self.thrust)
@@ -191,12 +196,12 @@ def _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, st
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is one error below, not NumPy warnings
         for k in range(steps):
             states[k] = loop.state
-            if not np.isfinite(states[k]).all():
-                raise SimulationDiverged(k, dt, controller)
-            meas[k] = loop.measurement
-            if not np.isfinite(seen).all():
+            if not math.isfinite(states[k].sum() + seen.sum()):  # one test per step; which one, only when it fails
+                if not np.isfinite(states[k]).all():
+                    raise SimulationDiverged(k, dt, controller)
                 raise PluginError(f"the estimator '{loop.estimator.name}' gave a non-finite estimate at step {k}; "
                                   "fix the estimator (or its settings)")
+            meas[k] = loop.measurement
             seens[k] = seen
             tic = time.perf_counter()
             f = controller.act(float(t[k]), seen)

@@ -30,7 +30,7 @@ COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}"), ("rmse", "RMSE [m]",
            ("left_corridor", "runs leaving the 1 m corridor [%]", 100.0, "{:.0f}")]
 
 
-from .folders import COMPARE_SCHEMA, DIFFERENCES, SUMMARY_CSV, compare_folders, is_run_folder, load_compare, run_rows  # noqa: E402,F401
+from .folders import COMPARE_SCHEMA, DIFFERENCES, REPORT_HTML, REPORT_MD, SUMMARY_CSV, compare_folders, is_run_folder, load_compare, run_rows  # noqa: E402,F401
 
 
 def _group_colors(settings) -> tuple[dict[str, str], dict[str, str]]:
@@ -367,13 +367,13 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
 def _write_pages(folder: Path, title: str, notes: list[str], heads: list[str], rows: list[list[str]],
                  figs: dict[str, Path]) -> dict[str, Path]:
     """``report.md`` and a self-contained ``report.html`` (images embedded, captions from :data:`CAPTIONS`)."""
-    _own(folder / "report.md"), _own(folder / "report.html")
+    md_path, html_path = _own(folder / REPORT_MD), _own(folder / REPORT_HTML)
     md = [f"# {title}", ""] + [f"- {n}" for n in notes] + ["", "| " + " | ".join(heads) + " |",
                                                            "|" + "---|" * len(heads)]
     md += ["| " + " | ".join(row) + " |" for row in rows]
     md += [""] + [f"![{k}]({p.name})\n\n*{CAPTIONS.get(k, k)}* ([SVG]({p.with_suffix('.svg').name}))\n"
                   for k, p in figs.items()] + [""]
-    atomic_write_text(folder / "report.md", "\n".join(md))
+    atomic_write_text(md_path, "\n".join(md))
     imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
                      f"<figcaption>{html.escape(CAPTIONS.get(k, k))}</figcaption></figure>" for k, p in figs.items())
     trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in row) + "</tr>" for row in rows)
@@ -394,8 +394,8 @@ td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</
 }});</script>
 </body></html>
 """
-    atomic_write_text(folder / "report.html", page)
-    return {"html": folder / "report.html", "md": folder / "report.md", **figs}
+    atomic_write_text(html_path, page)
+    return {"html": html_path, "md": md_path, **figs}
 
 
 def report_run(folder: str | Path) -> dict[str, Path]:

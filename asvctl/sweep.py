@@ -622,13 +622,8 @@ def _runs_table(out: Path, runs: list[Run], results: dict[str, dict]):
     for r in runs:
         run_dir = out / folders.RUNS_DIR / r.run_id
         state, done = run_state(run_dir)
-        rec: dict = {}
-        if (run_dir / RUN_MARKER).is_file():
-            try:
-                rec = json.loads((run_dir / RUN_MARKER).read_text())
-            except ValueError:
-                rec = {}
-        elif results.get(r.run_id, {}).get("state") == "failed":
+        rec = folders.read_marker(run_dir)
+        if not (run_dir / RUN_MARKER).is_file() and results.get(r.run_id, {}).get("state") == "failed":
             rec, state = results[r.run_id], "failed"
         rows.append({"run_id": r.run_id, "group": r.group, "seed": r.config["seed"],
                      "state": "interrupted" if state == "resume" else state,
@@ -646,19 +641,19 @@ def collect(out: str | Path):
     out = Path(out)
     sums, diffs = [], []
     for folder in sorted((out / folders.EVAL_DIR).iterdir()) if (out / folders.EVAL_DIR).is_dir() else []:
-        if folder.name.startswith(".") or not (folder / folders.SUMMARY).is_file():
+        if folder.name.startswith("."):
             continue
-        s = pd.read_parquet(folder / folders.SUMMARY)
-        s = s[s["repeat"].astype(str).isin(("aggregate", "pooled"))].copy()
+        s, d = folders.read_summaries(folder)
+        if s is None:
+            continue
         s.insert(0, "evaluation", folder.name)
         sums.append(s)
-        if (folder / folders.DIFFERENCES).is_file():
-            d = pd.read_csv(folder / folders.DIFFERENCES)
+        if d is not None:
             d.insert(0, "evaluation", folder.name)
             diffs.append(d)
     summary = pd.concat(sums, ignore_index=True) if sums else pd.DataFrame()
     differences = pd.concat(diffs, ignore_index=True) if diffs else pd.DataFrame()
-    for name, table in (("summary.csv", summary), ("differences.csv", differences)):
+    for name, table in ((folders.SUMMARY_CSV, summary), (folders.DIFFERENCES, differences)):
         with atomic_output(out / name) as tmp:
             table.to_csv(tmp, index=False)
     return summary, differences

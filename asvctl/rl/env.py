@@ -181,7 +181,8 @@ class TrackingEnv(gym.Env):
 
     def step(self, action):
         a = saturate(np.asarray(action, dtype=float), 1.0)
-        seen = self.loop.step(a * self.params.f_max)  # the model's f_max scales, the plant's saturates
+        # the model's f_max scales, the plant's saturates (a no-op, skipped, when the plant is at least as strong)
+        seen = self.loop.step(a * self.params.f_max, self.params.f_max <= self.plant.f_max)
         f = self.loop.thrust
         self._k += 1
         qd = self._ref[self._k] if self._k < len(self._ref) else self.traj(self._k * self.dt)
@@ -191,8 +192,9 @@ class TrackingEnv(gym.Env):
         self._f_prev = f
         obs = self._obs(seen, qd, a)
         truncated = self._k >= self.episode_steps and not out
-        info = {**terms, "t": self._k * self.dt, "thrust_abs_sum": float(np.abs(f).sum()),
-                "heading_error": float(wrap_angle(q[2] - qd[2]))}
+        f1, f2, f3, f4 = f.tolist()  # Python floats: the step is training's hot path
+        info = {**terms, "t": self._k * self.dt, "thrust_abs_sum": abs(f1) + abs(f2) + abs(f3) + abs(f4),
+                "heading_error": wrap_angle(float(q[2] - qd[2]))}
         return obs, float(r), bool(out), bool(truncated), info
 
     def render(self):
