@@ -90,7 +90,9 @@ def input_file(path, what: str, name: str, error: type[InputError] = InputError)
     if p.is_dir():
         raise _err(name, f"{name} {p} is a folder; give the {what} file itself", error)
     if not p.is_file():
-        raise _err(name, f"{name} {p}: {what} file does not exist", error)
+        from .fileio import not_a_file
+
+        raise _err(name, f"{name} {p}: {what} file {not_a_file(p)}", error)
     if not os.access(p, os.R_OK):
         raise _err(name, f"{name} {p}: {what} file is not readable", error)
     return p

@@ -926,6 +926,22 @@ def _input_error(msg: str):
     return InputError(msg)
 
 
+def _empty_value(argv: list[str]) -> str | None:
+    """An empty word on the command line (``--vessel ''``, ``--out=``, ``identify ''``) is a mistake, never a path:
+    pathlib would read it as the current folder."""
+    for k, word in enumerate(argv):
+        if word == "--":
+            return None
+        if word.startswith("--") and word.endswith("=") and len(word) > 3:
+            return f"{word[:-1]} got an empty value; give a value or leave the option out"
+        if word == "":
+            before = argv[k - 1] if k else ""
+            if before.startswith("-") and "=" not in before:
+                return f"{before} got an empty value; give a value or leave the option out"
+            return "an empty argument ('') on the command line; give a file name or leave it out"
+    return None
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code; usage errors, too, are one line on stderr."""
     try:  # typer >= 0.20 carries its own click; older ones use click's classes
@@ -951,6 +967,10 @@ def run(argv: list[str] | None = None) -> int:
         else:
             shown(message, category, filename, lineno, file, line)
 
+    empty = _empty_value(sys.argv[1:] if argv is None else argv)
+    if empty:
+        _error(empty)
+        return 2
     warnings.showwarning = one_line
     try:
         rv = app(args=argv, prog_name="asvctl", standalone_mode=False)

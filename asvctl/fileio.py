@@ -54,13 +54,29 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text)
 
 
+def not_a_file(path: Path) -> str:
+    """Why ``path``, which is not a regular file, cannot be read as one: "does not exist" or what it is instead."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return "does not exist"
+    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a device"),
+                       (stat.S_ISBLK, "a device")):
+        if test(mode):
+            return f"is {kind}, not a file"
+    return "is not a regular file"
+
+
 def read_json_file(path, what: str, error: type[InputError] = InputError, missing_hint: str = "") -> Any:
     """Parse the JSON file ``path``; a missing or malformed file raises ``error`` naming ``what`` it should be."""
     path = Path(path)
     if path.is_dir():
         raise error(f"{what} {path} is a folder; give the file itself")
     if not path.is_file():
-        raise error(f"{what} {path} does not exist{missing_hint}")
+        why = not_a_file(path)
+        raise error(f"{what} {path} {why}{missing_hint if why == 'does not exist' else ''}")
     try:
         return json.loads(path.read_text(), parse_constant=_no_constant, parse_int=bounded_int,
                           object_pairs_hook=_no_duplicates)
@@ -79,7 +95,7 @@ def read_table_file(path, what: str) -> dict:
     if path.is_dir():
         raise InputError(f"--config {path} is a folder; give the {what} file itself", argument="config")
     if not path.is_file():
-        raise InputError(f"--config {path}: {what} file does not exist", argument="config")
+        raise InputError(f"--config {path}: {what} file {not_a_file(path)}", argument="config")
     suffix = path.suffix.lower()
     try:
         text = path.read_text()

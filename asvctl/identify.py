@@ -161,7 +161,14 @@ def load_pieces(paths: Sequence[str | Path], validation_fraction: float, measure
         log = read_log(path, required=IDENTIFY_REQUIRED, allow_nan=True)
         df = log.data
         if len(df) > 1:
-            intervals[str(path)] = float(np.median(np.diff(df["t"].to_numpy(float))))
+            steps = np.diff(df["t"].to_numpy(float))
+            intervals[str(path)] = h = float(np.median(steps))
+            # a few gaps split a log into segments; a jittered clock would split it into nothing
+            off = int(np.count_nonzero((steps > 1.5 * h) | (steps < 0.5 * h)))
+            if off > max(5, 0.02 * steps.size):
+                raise InputError(f"{path}: its time column t is irregular ({off} of {steps.size} steps differ from "
+                                 f"the median {h:g} s by more than half); identification needs one sample interval: "
+                                 "resample the log onto a uniform grid first", argument="logs")
         cols = [*IDENTIFY_REQUIRED] + [c for c in ("current_u", "current_v") if c in df]
         nan = df[cols].isna().any(axis=1).to_numpy()
         if nan.any():

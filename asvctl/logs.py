@@ -123,7 +123,9 @@ def read_log(path: str | os.PathLike, required: Iterable[str] = REQUIRED, allow_
     if path.is_dir():
         raise LogFormatError(f"log file {path} is a folder; pass the Parquet files in it (e.g. {path}/*.parquet)")
     if not path.is_file():
-        raise LogFormatError(f"log file {path} does not exist")
+        from .fileio import not_a_file
+
+        raise LogFormatError(f"log file {path} {not_a_file(path)}")
     try:
         table = pq.read_table(path)
     except Exception as exc:  # pyarrow raises several types for a non-Parquet file

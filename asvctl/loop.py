@@ -30,6 +30,7 @@ import pandas as pd
 from .controllers import ControlContext, Controller
 from .disturbances import Scenario, load_scenario
 from .errors import AsvctlError, InputError, PluginError
+from .registry import label
 from .estimators import Estimator, make_estimator
 from .logs import ENV, EST, MEAS, REF, STATE, THRUST, Log, make_meta
 from .model import VesselParams, saturate
@@ -106,7 +107,7 @@ class Loop:
 
 def _checked(estimator, est) -> np.ndarray:
     """An estimate as six floats, or a one-line error naming the estimator that gave something else."""
-    name = getattr(estimator, "name", type(estimator).__name__)
+    name = label(estimator)
     try:
         out = np.asarray(est)
         if out.dtype.kind not in "iuf":
@@ -207,7 +208,7 @@ def _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, st
             f = controller.act(float(t[k]), seen)
             ctime[k] = time.perf_counter() - tic
             if k == 0 and np.shape(f) != (4,):
-                raise PluginError(f"the controller '{getattr(controller, 'name', controller)}' returned shape "
+                raise PluginError(f"the controller '{label(controller)}' returned shape "
                                   f"{np.shape(f)}, not the 4 thrusts f1..f4; fix the controller")
             status.append(controller.status)
             seen = loop.step(f) if k + 1 < steps else _last_step(loop, f)
@@ -245,7 +246,7 @@ class SimulationDiverged(InputError):
     """The plant's state became infinite or NaN: the run's settings, not asvctl, are at fault (one line)."""
 
     def __init__(self, step: int, dt: float, controller):
-        name = getattr(controller, "name", type(controller).__name__)
+        name = label(controller)
         super().__init__(f"the simulation diverged at t = {step * dt:.1f} s (step {step}): the state became "
                          f"infinite under the {name} controller; likely causes: its gains (too high for this "
                          "vessel), the plant's parameters (masses or drag near zero, a huge lag), or a scenario far "
@@ -270,7 +271,7 @@ def blame_plugin(exc: Exception, parts: list) -> PluginError | None:
             continue
         path = getattr(sys.modules.get(module), "__file__", None)
         if path:
-            files[os.path.realpath(path)] = (kind, getattr(obj, "name", "") or type(obj).__name__)
+            files[os.path.realpath(path)] = (kind, label(obj))
     for frame in reversed(traceback.extract_tb(exc.__traceback__)):
         hit = files.get(os.path.realpath(frame.filename))
         if hit:

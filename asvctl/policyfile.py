@@ -43,8 +43,11 @@ def load_policy(path: str | os.PathLike):
     if path.is_dir():
         raise PolicyError(f"policy file {path} is a folder; pass the policy.pt inside it (e.g. {path}/policy.pt)")
     if not path.is_file():
-        raise PolicyError(f"policy file {path} does not exist; pass a file written by `asvctl train`",
-                          cli_message=f"policy file {path} does not exist; pass --policy with a file written by "
+        from .fileio import not_a_file
+
+        why = not_a_file(path)
+        raise PolicyError(f"policy file {path} {why}; pass a file written by `asvctl train`",
+                          cli_message=f"policy file {path} {why}; pass --policy with a file written by "
                                       "`asvctl train`")
     extra = {META_NAME: ""}
     try:

@@ -149,7 +149,9 @@ def import_object(target: str, what: str):
         if module_name.endswith(".py"):
             path = Path(module_name)
             if not path.is_file():
-                raise InputError(f"{what} file {path} does not exist")
+                from .fileio import not_a_file
+
+                raise InputError(f"{what} file {path} {not_a_file(path)}")
             key = f"asvctl_user_{re.sub(r'[^A-Za-z0-9_]', '_', str(path.resolve()))}"
             module = sys.modules.get(key)
             if module is None:
@@ -261,6 +263,20 @@ class Registry:
         except (Exception, SystemExit) as exc:
             raise InputError(f"{self.kind} '{name}' failed to build: {type(exc).__name__}: {exc}".splitlines()[0]
                              + "; fix the plug-in") from None
+
+
+def label(obj) -> str:
+    """How a user names this plug-in object: ``module:Class``, ``file.py:Class`` for one loaded from a file, the
+    registered name for asvctl's own."""
+    import os
+
+    module = type(obj).__module__
+    if module.split(".")[0] == "asvctl":
+        return str(getattr(obj, "name", "") or type(obj).__name__)
+    if module.startswith("asvctl_user_"):
+        path = getattr(sys.modules.get(module), "__file__", None) or module
+        module = os.path.basename(path)
+    return f"{module}:{type(obj).__name__}"
 
 
 def spec_file(spec) -> str | None:

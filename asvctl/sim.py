@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from .disturbances import SCENARIOS, Environment, Scenario
+from .registry import label
 from .model import (CASADI_PARAM_NAMES, VesselParams, actuate, casadi_params_vector, rk4, saturate, thrust_to_tau,
                     to_body)
 
@@ -364,7 +365,7 @@ class Simulator:
                 if out.shape != (self.n, 4):
                     from .errors import PluginError
 
-                    raise PluginError(f"plant effect '{effect.name}': actuate returned shape {out.shape}, not the "
+                    raise PluginError(f"plant effect '{label(effect)}': actuate returned shape {out.shape}, not the "
                                       f"({self.n}, 4) thrusts it was given; fix the plug-in")
                 f = out
         if self._past:
@@ -420,7 +421,7 @@ class Simulator:
                 if out.shape != (3, self.n):
                     from .errors import PluginError
 
-                    raise PluginError(f"plant effect '{e.name}': force returned shape {out.shape}, not (3, {self.n}) "
+                    raise PluginError(f"plant effect '{label(e)}': force returned shape {out.shape}, not (3, {self.n}) "
                                       "(X, Y, N per vessel); fix the plug-in")
                 extra = extra + out
             tau_env = extra if self._calm else tau_env + extra

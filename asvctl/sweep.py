@@ -38,7 +38,7 @@ from typing import Any, Callable
 
 from .errors import AsvctlError, InputError
 
-from . import folders
+from . import folders, reaper
 from .folders import RUN_MARKER, STOP_FILE, finished_policies, run_state
 
 SCHEMA = folders.SWEEP_SCHEMA
@@ -432,6 +432,8 @@ class SweepResult:
 
 
 def _connect(address: str | None, cpus: int | None):
+    """Start a local Ray (``address`` None, with a watchdog that takes it down if the driver is killed) or join
+    one; (ray, watchdog process or None)."""
     import logging
 
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
@@ -444,13 +446,16 @@ def _connect(address: str | None, cpus: int | None):
         kwargs.update(address="local", num_cpus=cpus or os.cpu_count() or 1)
     else:
         kwargs["address"] = address
+    # a local Ray's processes are this driver's children: a kill -9 of the driver must not leave them running
+    watchdog = reaper.start() if address is None else None
     try:
         ray.init(**kwargs)
     except Exception as exc:  # ConnectionError and Ray's own errors for a cluster that is not there
+        reaper.stop(watchdog)
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise InputError(f"cannot start or join Ray ({first}); check --address, or leave it out for a local Ray",
                          argument="address") from None
-    return ray
+    return ray, watchdog
 
 
 def sweep(spec: SweepSpec, out_dir: str | Path, *, address: str | None = None, cpus: int | None = None,
@@ -479,11 +484,12 @@ def sweep(spec: SweepSpec, out_dir: str | Path, *, address: str | None = None, c
         with open(out / folders.COMMAND, "a") as fh:
             fh.write((command or "asvctl.sweep.sweep(...)") + "\n")
         atomic_write_text(out / folders.VERSIONS, json.dumps(versions(), indent=2) + "\n")
-        ray = _connect(address, cpus)
+        ray, watchdog = _connect(address, cpus)
         try:
             return _drive(ray, spec, runs, out, progress, command or "asvctl sweep")
         finally:
             ray.shutdown()
+            reaper.stop(watchdog)
 
 
 def _drive(ray, spec: SweepSpec, runs: list[Run], out: Path, progress, command: str) -> SweepResult:

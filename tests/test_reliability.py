@@ -300,14 +300,14 @@ class BadForce(PlantEffect):
 '''
 
 PLUGIN_CASES = [  # a user's plug-in that raises or returns the wrong shape: its fault, one line, exit 2
-    (["track", "--estimator", "p/plug.py:Boom", *O], "the estimator 'boom' raised RuntimeError: boom in update (in "
+    (["track", "--estimator", "p/plug.py:Boom", *O], "the estimator 'plug.py:Boom' raised RuntimeError: boom in update (in "
                                                       "update, plug.py line"),
-    (["track", "--estimator", "p/plug.py:Short", *O], "the estimator 'short' returned shape (3,), not the 6 states"),
+    (["track", "--estimator", "p/plug.py:Short", *O], "the estimator 'plug.py:Short' returned shape (3,), not the 6 states"),
     (["track", "--estimator", "p/plug.py:Broken", *O], "estimator 'p/plug.py:Broken' failed to build: KeyError"),
     (["track", "--estimator", "p/syntax.py:X", *O], "does not compile (SyntaxError at line 1"),
-    (["track", "--controller", "p/plug.py:ThreeThrusts", *O], "the controller 'three' returned shape (3,), not the 4"),
-    (["track", "--plant", "badforce.json", *O], "plant effect 'bad-force': force returned shape (2,), not (3, 1)"),
-    (["train", "--estimator", "p/plug.py:Boom", "--episodes", "2", "--out", "r"], "the estimator 'boom' raised"),
+    (["track", "--controller", "p/plug.py:ThreeThrusts", *O], "the controller 'plug.py:ThreeThrusts' returned shape (3,), not the 4"),
+    (["track", "--plant", "badforce.json", *O], "plant effect 'plug.py:BadForce': force returned shape (2,), not (3, 1)"),
+    (["train", "--estimator", "p/plug.py:Boom", "--episodes", "2", "--out", "r"], "the estimator 'plug.py:Boom' raised"),
     (["track", "--estimator", "p/plug.py:Boom", "--out", "p/plug.py"], "is the input plug-in file p/plug.py"),
     (["compare", "pid", "--estimator", "p/plug.py:Short", "--out", "p", "--force"], "holds the input plug-in file"),
     (["track", "--plant", "badforce.json", "--out", "p/plug.py"], "is the input plug-in file p/plug.py"),
@@ -332,12 +332,12 @@ def test_a_users_plug_in_fault_is_one_line_and_leaves_nothing(work, capsys, argv
 
 SECOND_TRIAL = [  # found by a second new-user trial: each destroyed something or ended in exit 1
     (["track", "--duration", "1", "--out", "/dev/null"], "--out /dev/null is not a regular file"),
-    (["export", "", "--onnx"], "name the policy to export"),
+    (["export", "", "--onnx"], "an empty argument ('') on the command line"),
     (["train", "--reward-weights", '{"k4":1,"k4":2}', "--out", "r"], "the key 'k4' is given twice"),
     (["train", "--max-steps", "99999999999999999999999", "--out", "r"], "at most 20 digits"),
     (["train", "--obs-noise", "1e308", "--out", "r"], "--obs-noise must be <= 10, got 1e+308"),
-    (["track", "--estimator", "p/more.py:Nothing", *O], "the estimator 'nothing' returned NoneType"),
-    (["track", "--estimator", "p/more.py:Leaves", *O], "the estimator 'leaves' raised SystemExit(3)"),
+    (["track", "--estimator", "p/more.py:Nothing", *O], "the estimator 'more.py:Nothing' returned NoneType"),
+    (["track", "--estimator", "p/more.py:Leaves", *O], "the estimator 'more.py:Leaves' raised SystemExit(3)"),
 ]
 
 
@@ -350,6 +350,26 @@ def test_second_trial_cases(work, capsys, argv, message):
         "        return None\n\n    def update(self, z, f):\n        return None\n\n\n"
         "class Leaves(Estimator):\n    name = 'leaves'\n\n    def reset(self, model, dt, z0):\n"
         "        return np.asarray(z0, float)\n\n    def update(self, z, f):\n        sys.exit(3)\n")
+    before = _files(work)
+    _one_line(run(argv), capsys.readouterr().err, message)
+    assert _files(work) == before
+
+
+NOT_FILES = [  # an input that is a FIFO, or an empty word that pathlib would read as the working folder
+    (["identify", "fifo.parquet", "--out", "v.json"], "log file fifo.parquet is a FIFO, not a file"),
+    (["track", "--vessel", "fifo.json", *O], "vessel file fifo.json is a FIFO, not a file"),
+    (["track", "--policy", "fifo.pt", "--controller", "drl", *O], "policy file fifo.pt is a FIFO, not a file"),
+    (["track", "--vessel", "", *O], "--vessel got an empty value; give a value or leave the option out"),
+    (["track", "--out="], "--out got an empty value; give a value or leave the option out"),
+    (["identify", ""], "an empty argument ('') on the command line; give a file name or leave it out"),
+    (["compare", "pid", "-o", ""], "-o got an empty value"),
+]
+
+
+@pytest.mark.parametrize("argv, message", NOT_FILES, ids=[" ".join(a)[:50] for a, _ in NOT_FILES])
+def test_a_fifo_or_an_empty_word_is_named_for_what_it_is(work, capsys, argv, message):
+    for name in ("fifo.parquet", "fifo.json", "fifo.pt"):
+        os.mkfifo(work / name)
     before = _files(work)
     _one_line(run(argv), capsys.readouterr().err, message)
     assert _files(work) == before
@@ -378,3 +398,25 @@ def test_an_interrupted_compare_with_force_keeps_the_complete_old_folder(tmp_pat
     assert proc.returncode == 130 and "--force replaces a folder only with a complete compare" in " ".join(text.split())
     assert json.loads((out / "settings.json").read_text()) == old
     assert not list(tmp_path.glob(".cmp.*"))
+
+
+def test_a_jittered_clock_is_named_not_called_too_little_data(work, capsys):
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    assert run(["track", "--controller", "excitation", "--duration", "60", "--out", "exc.parquet"]) == 0
+    table = pq.read_table("exc.parquet")
+    df = table.to_pandas()
+    df["t"] = np.sort(df["t"].to_numpy() + np.random.default_rng(0).uniform(-0.04, 0.04, len(df)))
+    pq.write_table(pa.Table.from_pandas(df, preserve_index=False).replace_schema_metadata(table.schema.metadata),
+                   "jit.parquet")
+    capsys.readouterr()
+    _one_line(run(["identify", "jit.parquet", "--out", "id.json"]), capsys.readouterr().err,
+              "jit.parquet: its time column t is irregular (")
+    assert not (work / "id.json").exists()
+    gaps = df.copy()  # a few dropouts are segments, not an irregular clock
+    gaps["t"] = np.arange(len(df)) * 0.1 + np.where(np.arange(len(df)) >= 300, 2.0, 0.0)
+    pq.write_table(pa.Table.from_pandas(gaps, preserve_index=False).replace_schema_metadata(table.schema.metadata),
+                   "gap.parquet")
+    assert run(["identify", "gap.parquet", "--out", "id.json"]) == 0

@@ -155,7 +155,7 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
 def ray_cluster():
     """A one-CPU Ray head started with `ray start`, as a lab's cluster would be; its address.
 
-    `ray start --block` in a session of its own, stopped by signalling that process group: `ray stop`
+    `ray start --block` in a session of its own, stopped by killing that process group: `ray stop`
     would stop every Ray on the machine, a user's running sweep included.
     """
     with socket.socket() as s:
@@ -175,13 +175,59 @@ def ray_cluster():
                 assert head.poll() is None and time.time() < deadline, "ray start --head did not come up"
                 time.sleep(0.5)
         yield f"127.0.0.1:{port}"
-    finally:
-        os.killpg(head.pid, signal.SIGTERM)
-        try:
-            head.wait(60)
-        except subprocess.TimeoutExpired:
-            os.killpg(head.pid, signal.SIGKILL)
-            head.wait()
+    finally:  # the whole group at once: a test cluster's graceful stop takes half a minute
+        os.killpg(head.pid, signal.SIGKILL)
+        head.wait()
+
+
+def _processes() -> dict[int, tuple[int, str]]:
+    """pid -> (parent pid, state) from ps, independent of asvctl's own /proc reader."""
+    out = subprocess.run(["ps", "-eo", "pid=,ppid=,stat="], capture_output=True, text=True, check=True).stdout
+    return {int(p): (int(pp), st) for p, pp, st in (line.split()[:3] for line in out.splitlines() if line.strip())}
+
+
+def process_tree(pid: int) -> set[int]:
+    table = _processes()
+    found, todo = set(), [pid]
+    while todo:
+        parent = todo.pop()
+        for child, (pp, _) in table.items():
+            if pp == parent and child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def alive(pids: set[int]) -> set[int]:
+    table = _processes()
+    return {p for p in pids if p in table and not table[p][1].startswith("Z")}
+
+
+def test_the_watchdog_kills_what_a_killed_process_started(tmp_path):
+    """kill -9 of a parent: its children (and theirs) are gone within seconds; a live parent's are left alone."""
+    script = ("import subprocess, sys, time\n"
+              "from asvctl import reaper\n"
+              "w = reaper.start()\n"
+              "kids = [subprocess.Popen(['sleep', '300']) for _ in range(2)]\n"
+              "kids.append(subprocess.Popen([sys.executable, '-c', "
+              "'import subprocess; subprocess.Popen([\"sleep\", \"300\"]).wait()']))\n"
+              "print('up', flush=True)\n"
+              "time.sleep(300)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert parent.stdout.readline().strip() == "up"
+    deadline = time.time() + 10
+    while time.time() < deadline and len(process_tree(parent.pid)) < 5:  # watchdog, 3 children, 1 grandchild
+        time.sleep(0.1)
+    tree = process_tree(parent.pid)
+    assert len(tree) == 5, tree
+    time.sleep(1.2)  # the parent lives: nothing is killed
+    assert alive(tree) == tree
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    deadline = time.time() + 5
+    while time.time() < deadline and alive(tree):
+        time.sleep(0.1)
+    assert not alive(tree), alive(tree)
 
 
 SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "8", "--eval-every", "2", "--set", "eval_duration=3",
@@ -217,8 +263,16 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
     assert finished, "no run finished in time"
     stamps = {r: (out / "runs" / r / "policy.pt").stat().st_mtime_ns for r in finished}
     starts = {r: (out / "runs" / r / "command.txt").read_text() for r in finished}
-    os.kill(proc.pid, signal.SIGKILL)  # the driver only: Ray's own processes see it die
+    deadline = time.time() + 60  # a run may have been done already: wait for the local Ray to be up
+    while time.time() < deadline and len(ray_processes := process_tree(proc.pid)) < 4:
+        time.sleep(0.25)
+    assert len(ray_processes) >= 4, ray_processes  # the local Ray's GCS, raylet, workers and the watchdog
+    os.kill(proc.pid, signal.SIGKILL)  # the driver only
     proc.wait()
+    deadline = time.time() + 10  # its watchdog takes the local Ray down within seconds, not Ray's 60-120 s
+    while time.time() < deadline and alive(ray_processes):
+        time.sleep(0.25)
+    assert not alive(ray_processes), alive(ray_processes)
     with ray_cluster() as address:  # the rerun joins a running cluster: --address
         res = asvctl(*SWEEP3, "--out", str(out), "--address", address, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
