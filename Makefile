@@ -14,7 +14,7 @@ $(PY):
 $(STAMP): $(PY) pyproject.toml constraints.txt
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q --no-compile -c constraints.txt -e '.[test]'
-	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null  # byte-compiled on every core: pip does it on one
+	-$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null  # on every core (pip compiles on one); a file that does not compile is left as pip leaves it
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -51,6 +51,7 @@ from .controllers.nmpc import SOLVERS  # noqa: E402  (the library tuples the cho
 from .identify import MEASURED, METHODS, MODELS  # noqa: E402
 from .rl.export import ALGORITHMS  # noqa: E402
 from .rl.reward import ENERGY_NORMS, REWARDS  # noqa: E402
+from .metrics import CRITERIA  # noqa: E402
 
 Reward = _choices("Reward", REWARDS)
 EnergyNorm = _choices("EnergyNorm", ENERGY_NORMS)
@@ -178,7 +179,7 @@ def _metrics_table(title: str, heads: list[tuple[str, str]], rows: list[list[str
     table = Table(title=Text(title), title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
     for i, (name, unit) in enumerate(heads):
         table.add_column(Text(name + ("\n" + unit if unit else "")), justify="left" if i == 0 else "right",
-                         overflow="fold")
+                         overflow="fold", no_wrap=i == 0)  # names are shortened (a legend below), never cut
     for row in rows:
         table.add_row(*(Text(c) for c in row))
     return table
@@ -510,8 +511,11 @@ def compare(
                                                         "complete.")),
     estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H(EST_HELP + " The same for every "
                                                                                   "controller.")),
+    criterion: str = typer.Option("mean_error", help=H("What the verdict ranks by, lower is better: "
+                                                       + ", ".join(CRITERIA) + ".")),
 ) -> None:
-    """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics."""
+    """Run controllers side by side on one trajectory with the same disturbances; tabulate the metrics and say
+    which to deploy."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .evaluate import CompareInterrupted, compare as run_compare, compare_many, takes_policy
@@ -526,7 +530,8 @@ def compare(
     command = _command("compare " + " ".join(controllers), trajectory=" ".join(trajectory), scenario=scenario,
                        repeats=repeats, seed=seed, policy=" ".join(policies) if policies else None, plant=plant,
                        vessel=vessel, duration=duration, out=out, force=force or None,
-                       estimator=None if estimator == "none" else estimator)
+                       estimator=None if estimator == "none" else estimator,
+                       criterion=None if criterion == "mean_error" else criterion)
     live = console.is_terminal
     several = len(trajectory) > 1
     try:
@@ -547,7 +552,7 @@ def compare(
 
             options = dict(scenario=scenario, repeats=repeats, seed=seed, policy=policies, plant=plant, vessel=vessel,
                            duration=duration, force=force, progress=progress, command=command,
-                           estimator=estimator)
+                           estimator=estimator, criterion=criterion)
             if several:
                 many = compare_many(controllers, trajectory, out_dir=out, **options)
                 results = list(many.results.items())
@@ -566,18 +571,18 @@ def compare(
 
 
 def _print_compare(res, trajectory: str, repeats: int, out) -> None:
-    """The metrics table, the intervals and the failures of one compare."""
+    """The metrics table, the intervals, the failures and the verdict of one compare."""
     first = res.summary.iloc[0]
     cols = [("mean error", "[m]", "mean_error", "{:.4f}", 1.0), ("RMSE", "[m]", "rmse", "{:.4f}", 1.0),
-            ("heading RMSE", "[rad]", "heading_rmse", "{:.4f}", 1.0), ("E_ave", "[N]", "e_ave", "{:.3f}", 1.0),
-            ("compute median", "[ms]", "compute_median_s", "{:.3f}", 1e3),
-            ("compute p99", "[ms]", "compute_p99_s", "{:.3f}", 1e3)]
+            ("heading RMSE", "[rad]", "heading_rmse", "{:.4f}", 1.0),
+            ("mean thrust", "[N]", "mean_thrust", "{:.3f}", 1.0), ("E_ave", "[√N]", "e_ave", "{:.3f}", 1.0),
+            ("thrust rate", "[N/step]", "thrust_rate", "{:.3f}", 1.0), ("power", "[N^1.5]", "power", "{:.2f}", 1.0)]
     short = _short_names(list(res.summary["controller"]))
     rows = []
     for _, row in res.summary.iterrows():
         cells = [short[row["controller"]]]
         for _, _, key, fmt, scale in cols:
-            cells.append(f"{fmt.format(row[key] * scale)}\n{_ratio(row[key], first[key])}")
+            cells.append(f"{fmt.format(row[key] * scale)}\n{_ratio(row[key], first[key])}" if key in row else "-")
         rows.append(cells)
     n = res.repeats_done
     title = (f"asvctl compare on {trajectory} ({res.settings['scenario']['name']}, {n} repeat{'s' * (n != 1)}); "
@@ -590,10 +595,16 @@ def _print_compare(res, trajectory: str, repeats: int, out) -> None:
         console.print(_interval_lines(res), markup=False, highlight=False)
     runs = res.runs.groupby("controller", sort=False)
     failures = [[short.get(name, name), f"{g['max_error'].max():.3f}", f"{100 * g['frac_beyond_half_m'].mean():.1f}",
-                 f"{int(g['left_corridor'].sum())}/{len(g)}"] for name, g in runs]
-    console.print(_metrics_table("failures", [("controller", ""), ("worst run's max error", "[m]"),
-                                              ("time beyond 0.5 m", "[%]"), ("left the 1 m corridor", "[runs]")],
-                                 failures))
+                 f"{int(g['left_corridor'].sum())}/{len(g)}",
+                 f"{int(g['chatter'].sum())}/{len(g)}" if "chatter" in g else "-",
+                 f"{1e3 * g['compute_median_s'].median():.3f}", f"{1e3 * g['compute_p99_s'].max():.3f}"]
+                for name, g in runs]
+    console.print(_metrics_table("failures and compute", [("controller", ""), ("worst max error", "[m]"),
+                                                          ("beyond 0.5 m", "[%]"), ("left 1 m corridor", "[runs]"),
+                                                          ("thrust chatter", "[runs]"), ("compute median", "[ms]"),
+                                                          ("compute p99", "[ms]")], failures))
+    if res.verdict:
+        console.print(res.verdict.text(short), markup=False, highlight=False)
     if res.interrupted:
         console.print(f"interrupted: kept the {res.repeats_done} of {repeats} repeats that finished for every "
                       f"controller in {out} (summary over those)", markup=False)
@@ -873,22 +884,29 @@ def _ratio(value: float, base: float) -> str:
 
 
 def _interval_lines(res) -> str:
-    """Mean error and E_ave with 95 % bootstrap intervals, and each group minus the first."""
-    n = res.repeats_done
+    """Mean error and mean thrust with their 95 % intervals (n and method named), and each group minus the first."""
     pooled = (res.summary["repeat"] == "pooled").any()
-    lines = [f"95 % bootstrap intervals over {n} repeats"
-             + (" (pooled rows: over the seeds' means)" if pooled else "") + " (asvctl.stats):"]
+    first = res.summary.iloc[0]
+    method = first.get("ci_method", "Student t")
+    lines = [f"95 % {method} intervals, n = {res.repeats_done} repeats"
+             + (" (pooled rows: n = training seeds, over the seeds' means)" if pooled else "") + " (asvctl.stats):"]
     for _, row in res.summary.iterrows():
-        tag = f" ({int(row['members'])} seeds x {n} repeats)" if row.get("repeat") == "pooled" else ""
-        lines.append(f"  {row['controller']}{tag}: mean error {row['mean_error']:.4f} [{row['mean_error_ci_low']:.4f}, "
-                     f"{row['mean_error_ci_high']:.4f}] m, E_ave {row['e_ave']:.3f} [{row['e_ave_ci_low']:.3f}, "
-                     f"{row['e_ave_ci_high']:.3f}] N")
+        tag = f" (n = {int(row['members'])} seeds x {res.repeats_done} repeats)" if row.get("repeat") == "pooled" else ""
+        text = (f"  {row['controller']}{tag}: mean error {row['mean_error']:.4f} [{row['mean_error_ci_low']:.4f}, "
+                f"{row['mean_error_ci_high']:.4f}] m")
+        if "mean_thrust_ci_low" in row:
+            text += (f", mean thrust {row['mean_thrust']:.3f} [{row['mean_thrust_ci_low']:.3f}, "
+                     f"{row['mean_thrust_ci_high']:.3f}] N")
+        lines.append(text)
+    names = {"mean_error": ("mean error", "m"), "mean_thrust": ("mean thrust", "N")}
     for _, d in res.differences.iterrows():
-        unit = "m" if d["metric"] == "mean_error" else "N"
+        if d["metric"] not in names:
+            continue
+        name, unit = names[d["metric"]]
         verdict = "excludes 0" if d["excludes_zero"] else "includes 0"
-        name = {"mean_error": "mean error", "e_ave": "E_ave"}[d["metric"]]
+        basis = f"; {d['ci_method']}, n = {int(d['ci_n'])}" if "ci_n" in d and d["ci_n"] == d["ci_n"] else ""
         lines.append(f"  {d['controller']} - {d['minus']}, {name}: {d['mean_difference']:+.4f} "
-                     f"[{d['ci_low']:+.4f}, {d['ci_high']:+.4f}] {unit} ({verdict})")
+                     f"[{d['ci_low']:+.4f}, {d['ci_high']:+.4f}] {unit} ({verdict}{basis})")
     return "\n".join(lines)
 
 

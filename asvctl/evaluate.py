@@ -21,7 +21,7 @@ from .experiment import Arm, Experiment, repeat_seed
 from .folders import file_part, log_name
 from .logs import Log
 from .loop import run_tracking
-from .metrics import INTERVAL_METRICS, SUMMARY_METRICS, Metrics, metrics, summarize
+from .metrics import INTERVAL_METRICS, SUMMARY_METRICS, Metrics, check_criterion, log_metrics, metrics, summarize, verdict
 from .model import VesselParams
 from .sim import DT
 from .trajectories import Trajectory
@@ -106,7 +106,7 @@ def track(controller: str | Controller = "pid", trajectory: str | Trajectory = "
 
         written = to_field_log(log) if field_log else log
         write_log(out, written.data, written.meta)
-    return TrackResult(log, metrics(log.data), out, getattr(ctrl, "tracks_reference", True))
+    return TrackResult(log, log_metrics(log), out, getattr(ctrl, "tracks_reference", True))
 
 
 # ---------------------------------------------------------------------------
@@ -133,6 +133,7 @@ class CompareResult:
     interrupted: bool = False
     repeats_done: int = 0
     differences: pd.DataFrame | None = None
+    verdict: Any = None  # :class:`asvctl.metrics.Verdict` by settings["criterion"]; None for one controller
 
 
 class CompareInterrupted(KeyboardInterrupt):
@@ -257,7 +258,7 @@ def policy_specs(controllers: list[str], policy=None) -> list[ArmSpec]:
 def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, scenario: str | Scenario = "paper",
             repeats: int = 3, seed: int = 0, policy=None, vessel=None, plant=None, out_dir="out/compare",
             duration: float | None = None, force: bool = False, progress=None, command: str | None = None,
-            estimator: str = "none") -> CompareResult:
+            estimator: str = "none", criterion: str = "mean_error") -> CompareResult:
     """Run ``controllers`` side by side on ``trajectory`` under common random numbers (``asvctl compare``).
 
     ``controllers`` are names, specs (``"pid:kp=[1,1,2]"``, ``"pkg.mod:Class"``) or
@@ -265,12 +266,13 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     ``vessel`` is the model every controller is given, ``plant`` the simulated vessel (the
     vessel when None); ``policy`` the policy of every controller with a policy setting (``drl``;
     or several: see :func:`resolve_policies` and :func:`policy_specs`); ``estimator`` (a name or
-    spec: ``none``, ``ekf``, ``ukf``) the state estimator every controller sees the vessel through.
+    spec: ``none``, ``ekf``, ``ukf``) the state estimator every controller sees the vessel through;
+    ``criterion`` (a metric, lower is better) what the verdict ranks by (:func:`asvctl.metrics.verdict`).
 
     Writes ``<controller>-<trajectory>-<repeat>.parquet`` for every run, ``summary.parquet`` and
     ``summary.csv`` (one row per run, then one ``aggregate`` row per controller: the mean over
-    repeats, with 95 % bootstrap intervals of the mean error and E_ave), ``differences.csv``
-    (each controller minus the first, paired by repeat, with 95 % bootstrap intervals; see
+    repeats, with 95 % Student t intervals of the mean error, thrust, E_ave, thrust rate and power),
+    ``differences.csv`` (each controller minus the first, paired by repeat, with 95 % t intervals; see
     :mod:`asvctl.stats`) and ``settings.json`` (:mod:`asvctl.folders`). The folder is a unit: it is
     built under a temporary name and moved to ``out_dir`` when complete; an existing non-empty
     ``out_dir`` is refused unless ``force`` (then replaced at the end), and a second writer of the
@@ -293,6 +295,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     checks.integer("repeats", repeats, low=1, high=1000)
     checks.seed(seed)
     checks.duration(duration, DT)
+    check_criterion(criterion)
     est_name = make_estimator(estimator).name
     out = checks.output_folder(out_dir, "out_dir")
     sc = load_scenario(scenario)
@@ -331,7 +334,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
                 "policy_controllers": list(paths),
                 "groups": {a.label: a.group or a.label for a in arms},
                 "controller_settings": {n: c.settings() for n, c in built.items()}, "command": command,
-                "estimator": estimator if isinstance(estimator, str) else est_name}
+                "estimator": estimator if isinstance(estimator, str) else est_name, "criterion": criterion}
     experiment = Experiment.grid(arms, {traj_name: traj}, plants={"plant": plant_p}, repeats=repeats, seed=seed,
                                  model=model_p, scenario=sc, duration=duration, estimator=estimator)
     with staged_folder(out, replace=force) as stage:
@@ -364,7 +367,8 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
         table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
         settings["log_sha256"] = sums
         write_compare(stage, table, diffs, settings)
-    return CompareResult(runs, agg, Path(out), settings, result.interrupted, settings["repeats"], diffs)
+    return CompareResult(runs, agg, Path(out), settings, result.interrupted, settings["repeats"], diffs,
+                         verdict(runs, criterion))
 
 
 @dataclass

@@ -108,7 +108,7 @@ class Experiment:
         result too. ``progress(row)`` is called after each run with its row and ``done`` / ``total`` counts.
         """
         from .loop import run_tracking
-        from .metrics import metrics
+        from .metrics import log_metrics
 
         sc = load_scenario(self.scenario)
         rows: list[dict] = []
@@ -123,7 +123,7 @@ class Experiment:
                                        seed=case.seed, duration=self.duration, dt=self.dt, estimator=self.estimator)
                     row = {"trajectory": case.trajectory_name, "plant": case.plant_name, "controller": arm.label,
                            "group": arm.group or arm.label, "repeat": case.repeat, "seed": case.seed,
-                           **metrics(log.data).as_dict()}
+                           **log_metrics(log).as_dict()}
                     key = (arm.label, case.trajectory_name, case.plant_name, case.repeat)
                     if on_log is not None:
                         on_log(key, log)

@@ -191,7 +191,7 @@ def load_compare(folder: str | Path):
     import pandas as pd
 
     from .logs import read_log
-    from .metrics import SUMMARY_METRICS, metrics
+    from .metrics import SUMMARY_METRICS, log_metrics
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -233,7 +233,7 @@ def load_compare(folder: str | Path):
             if key in meta and want is not None and meta[key] != want:
                 raise InputError(f"{folder}: log {fname} says {key} = {meta[key]!r}, the compare ran {want!r}; the "
                                  f"folder is mixed{_HINT}")
-        got = metrics(log.data).as_dict()
+        got = log_metrics(log).as_dict()
         for key in SUMMARY_METRICS:  # every figure, recomputed from the log (thrusts, states, compute times)
             if key in row and not np.isclose(got[key], float(row[key].iloc[0]), rtol=1e-9, atol=1e-12):
                 raise InputError(f"{folder}: log {fname} does not match {SUMMARY} ({key} {got[key]:.6g} vs "

@@ -16,6 +16,13 @@ from .model import wrap_angle
 
 #: the corridor a run must stay in (the training episodes end beyond it too)
 CORRIDOR_M = 1.0
+#: thrust content above this frequency is not tracking: the trajectories' own content lies below 0.1 Hz
+#: (docs/metrics.md)
+CHATTER_HZ = 0.2
+#: a run chatters when the RMS of its thrusts' content above CHATTER_HZ exceeds this share of f_max
+CHATTER_SHARE = 0.25
+#: the Roboat's f_max [N], for a log that does not say its plant's
+DEFAULT_F_MAX = 6.0
 
 
 @dataclass(frozen=True)
@@ -25,12 +32,20 @@ class Metrics:
     mean_error : mean of e_p(t) = |p - p_d| [m] (the paper's average tracking error)
     rmse : sqrt(mean e_p^2) [m]
     heading_rmse : sqrt(mean wrap(psi - psi_d)^2) [rad]
-    e_ave : sqrt(mean_t sum_i |f_i|) [N] (the paper's energy figure)
+    e_ave : sqrt(mean_t sum_i |f_i|) [sqrt(N)] (the paper's energy figure: the square root of the mean thrust,
+        which halves relative differences)
     compute_median_s, compute_p99_s : controller time per step [s]
     max_error : max of e_p(t) [m]
     frac_beyond_half_m : fraction of the time with e_p > 0.5 m
     left_corridor : 1.0 when the run left the 1 m corridor (e_p > 1 m at some time), else 0.0
         (a float, so the mean over runs is the failure rate)
+    mean_thrust : mean_t sum_i |f_i| [N] (what E_ave is the square root of)
+    thrust_rate : mean over steps of sum_i |f_i(k) - f_i(k-1)| [N per step] (wear, noise, chatter)
+    power : mean_t sum_i |f_i|^(3/2) [N^1.5] (a power proxy: momentum theory gives P ~ T^(3/2))
+    hf_thrust : RMS of the thrusts' content above CHATTER_HZ, mean over the thrusters [N]: what the thrusters
+        do beyond following the trajectory (answering noise, waves, or a limit cycle)
+    chatter : 1.0 when hf_thrust exceeds CHATTER_SHARE x f_max, else 0.0 (the mean over runs is the share of
+        chattering runs)
     """
 
     mean_error: float
@@ -42,29 +57,58 @@ class Metrics:
     max_error: float = 0.0
     frac_beyond_half_m: float = 0.0
     left_corridor: float = 0.0
+    mean_thrust: float = 0.0
+    thrust_rate: float = 0.0
+    power: float = 0.0
+    hf_thrust: float = 0.0
+    chatter: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return dict(self.__dict__)
 
 
-def metrics(df: pd.DataFrame, t_start: float = 0.0) -> Metrics:
-    """Metrics of a tracking log (rows with ``t >= t_start``)."""
+def log_metrics(log, t_start: float = 0.0) -> Metrics:
+    """:func:`metrics` of a :class:`asvctl.logs.Log`, its chatter judged against its plant's f_max."""
+    plant = (log.meta or {}).get("plant")
+    f_max = plant.get("f_max") if isinstance(plant, dict) else None
+    return metrics(log.data, t_start, float(f_max) if isinstance(f_max, (int, float)) else DEFAULT_F_MAX)
+
+
+def metrics(df: pd.DataFrame, t_start: float = 0.0, f_max: float = DEFAULT_F_MAX) -> Metrics:
+    """Metrics of a tracking log's table (rows with ``t >= t_start``); ``f_max`` is the plant's, for the chatter
+    flag."""
     d = df[df["t"] >= t_start - 1e-9]
     ep = np.hypot(d["x"] - d["x_ref"], d["y"] - d["y_ref"]).to_numpy()
     eh = wrap_angle((d["psi"] - d["psi_ref"]).to_numpy())
     f = d[THRUST].to_numpy()
     ct = d["compute_time_s"].to_numpy() if "compute_time_s" in d else np.zeros(len(d))
+    dt = float(np.median(np.diff(d["t"].to_numpy()))) if len(d) > 1 else 0.1
+    absf = np.abs(f)
+    hf = hf_thrust(f, dt)
     return Metrics(float(ep.mean()), float(np.sqrt((ep ** 2).mean())), float(np.sqrt((eh ** 2).mean())),
-                   float(np.sqrt(np.abs(f).sum(1).mean())), float(np.median(ct)), float(np.percentile(ct, 99)),
-                   float(ep.max()), float((ep > 0.5).mean()), float(ep.max() > CORRIDOR_M))
+                   float(np.sqrt(absf.sum(1).mean())), float(np.median(ct)), float(np.percentile(ct, 99)),
+                   float(ep.max()), float((ep > 0.5).mean()), float(ep.max() > CORRIDOR_M),
+                   float(absf.sum(1).mean()), float(np.abs(np.diff(f, axis=0)).sum(1).mean()) if len(f) > 1 else 0.0,
+                   float((absf ** 1.5).sum(1).mean()), hf, float(hf > CHATTER_SHARE * f_max))
+
+
+def hf_thrust(f: np.ndarray, dt: float) -> float:
+    """RMS of the thrusts' content above :data:`CHATTER_HZ` (FFT high-pass), mean over the thrusters [N]."""
+    f = np.asarray(f, dtype=float)
+    if len(f) < 8 or dt <= 0:
+        return 0.0
+    spec = np.fft.rfft(f - f.mean(axis=0), axis=0)
+    spec[np.fft.rfftfreq(len(f), dt) <= CHATTER_HZ] = 0.0
+    high = np.fft.irfft(spec, n=len(f), axis=0)
+    return float(np.sqrt((high ** 2).mean(axis=0)).mean())
 
 
 SUMMARY_METRICS = ("mean_error", "rmse", "heading_rmse", "e_ave", "compute_median_s", "compute_p99_s", "max_error",
-                   "frac_beyond_half_m", "left_corridor")
+                   "frac_beyond_half_m", "left_corridor", "mean_thrust", "thrust_rate", "power", "hf_thrust", "chatter")
 
 
 #: the metrics whose means carry an interval in compare summaries
-INTERVAL_METRICS = ("mean_error", "e_ave")
+INTERVAL_METRICS = ("mean_error", "e_ave", "mean_thrust", "thrust_rate", "power")
 
 
 def group_samples(runs: pd.DataFrame, group: str, key: str) -> np.ndarray:
@@ -96,6 +140,8 @@ def summarize(runs: pd.DataFrame, seed: int = 0) -> tuple[pd.DataFrame, pd.DataF
         cis = [mean_interval(runs.loc[runs.controller == c, key], seed) for c in agg.controller]
         agg[f"{key}_ci_low"] = [ci.low for ci in cis]
         agg[f"{key}_ci_high"] = [ci.high for ci in cis]
+    agg["ci_n"] = [ci.n for ci in cis]  # every interval of a row rests on the same n and method
+    agg["ci_method"] = [ci.method for ci in cis]
     order = list(dict.fromkeys(runs.group))
     pooled = []
     for g in order:
@@ -107,6 +153,7 @@ def summarize(runs: pd.DataFrame, seed: int = 0) -> tuple[pd.DataFrame, pd.DataF
         for key in INTERVAL_METRICS:
             ci = pooled_interval(group_samples(runs, g, key), seed)
             row[f"{key}_ci_low"], row[f"{key}_ci_high"] = ci.low, ci.high
+        row["ci_n"], row["ci_method"] = ci.n, f"{ci.method} over the seeds' means"
         pooled.append(row)
     if pooled:
         agg = pd.concat([agg, pd.DataFrame(pooled)], ignore_index=True)
@@ -118,7 +165,83 @@ def summarize(runs: pd.DataFrame, seed: int = 0) -> tuple[pd.DataFrame, pd.DataF
             d = group_difference(a, b, seed)
             rows.append({"controller": g, "minus": first, "metric": key, "mean_difference": d.mean,
                          "ci_low": d.low, "ci_high": d.high, "excludes_zero": d.excludes_zero,
-                         "repeats": a.shape[1], "seeds": max(a.shape[0], b.shape[0])})
+                         "repeats": a.shape[1], "seeds": max(a.shape[0], b.shape[0]), "ci_n": d.n,
+                         "ci_method": "paired t" if d.method == "Student t" else d.method})
     cols = ["controller", "minus", "metric", "mean_difference", "ci_low", "ci_high", "excludes_zero", "repeats",
-            "seeds"]
+            "seeds", "ci_n", "ci_method"]
     return agg, pd.DataFrame(rows, columns=cols)
+
+
+#: criteria a verdict may rank by (lower is better for each); ``compare --criterion``
+CRITERIA = ("mean_error", "rmse", "max_error", "mean_thrust", "e_ave", "thrust_rate", "power", "heading_rmse")
+#: the two axes of the Pareto front: tracking against effort
+PARETO_AXES = ("mean_error", "mean_thrust")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Which controller (or group of training seeds) to deploy by ``criterion``, and which it cannot be told from.
+
+    best : the lowest mean of ``criterion``
+    ties : the others whose paired difference to ``best`` has a 95 % interval that includes 0
+    pareto : the non-dominated ones in (mean error, mean thrust): none other is at least as good on both
+    n, method : what the intervals rest on
+    """
+
+    criterion: str
+    best: str
+    ties: tuple[str, ...]
+    pareto: tuple[str, ...]
+    n: int
+    method: str
+
+    def as_dict(self) -> dict:
+        return {"criterion": self.criterion, "best": self.best, "ties": list(self.ties), "pareto": list(self.pareto),
+                "n": self.n, "method": self.method}
+
+    def text(self, short: dict | None = None) -> str:
+        name = (lambda c: (short or {}).get(c, c))
+        lines = [f"verdict by {self.criterion.replace('_', ' ')} (lower is better): deploy {name(self.best)}"]
+        if self.ties:
+            lines.append(f"  cannot be told apart from it ({self.method} interval of the paired difference includes "
+                         f"0, n = {self.n}): {', '.join(name(t) for t in self.ties)}")
+        else:
+            lines.append(f"  every other controller is worse ({self.method} interval of the paired difference "
+                         f"excludes 0, n = {self.n})")
+        lines.append(f"  Pareto front of mean error vs mean thrust: {', '.join(name(p) for p in self.pareto)}")
+        return "\n".join(lines)
+
+
+def check_criterion(criterion: str) -> str:
+    from .errors import InputError
+
+    if criterion not in CRITERIA:
+        raise InputError(f"unknown criterion '{criterion}'; use one of {', '.join(CRITERIA)}", argument="criterion")
+    return criterion
+
+
+def verdict(runs: pd.DataFrame, criterion: str = "mean_error") -> Verdict | None:
+    """The verdict over a compare's per-run rows (groups of training seeds pooled); None for one controller."""
+    from .stats import group_difference
+
+    check_criterion(criterion)
+    if "group" not in runs:
+        runs = runs.assign(group=runs.controller)
+    groups = list(dict.fromkeys(runs.group))
+    if len(groups) < 2 or criterion not in runs:
+        return None
+    means = {g: float(runs.loc[runs.group == g, criterion].mean()) for g in groups}
+    best = min(groups, key=lambda g: means[g])
+    ties, n, method = [], 0, ""
+    for g in groups:
+        if g == best:
+            continue
+        d = group_difference(group_samples(runs, g, criterion), group_samples(runs, best, criterion))
+        n, method = d.n, d.method
+        if not d.excludes_zero:
+            ties.append(g)
+    axes = [a for a in PARETO_AXES if a in runs]
+    point = {g: [float(runs.loc[runs.group == g, a].mean()) for a in axes] for g in groups}
+    pareto = [g for g in groups if not any(all(q <= p for q, p in zip(point[h], point[g])) and point[h] != point[g]
+                                           for h in groups if h != g)]
+    return Verdict(criterion, best, tuple(ties), tuple(pareto), n, method)

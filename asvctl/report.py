@@ -24,7 +24,9 @@ PAPER = {
     ("drl", "compute_median_s"): 100e-6, ("nmpc", "compute_median_s"): 1e-3,
 }
 COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}"), ("rmse", "RMSE [m]", 1.0, "{:.4f}"),
-           ("heading_rmse", "heading RMSE [rad]", 1.0, "{:.4f}"), ("e_ave", "E_ave [N]", 1.0, "{:.3f}"),
+           ("heading_rmse", "heading RMSE [rad]", 1.0, "{:.4f}"), ("mean_thrust", "mean thrust [N]", 1.0, "{:.3f}"),
+           ("e_ave", "E_ave [√N]", 1.0, "{:.3f}"), ("thrust_rate", "thrust rate [N/step]", 1.0, "{:.3f}"),
+           ("power", "power proxy [N^1.5]", 1.0, "{:.2f}"), ("chatter", "runs with thrust chatter [%]", 100.0, "{:.0f}"),
            ("compute_median_s", "compute median [ms]", 1e3, "{:.3f}"), ("compute_p99_s", "compute p99 [ms]", 1e3, "{:.3f}"),
            ("max_error", "max error, mean over repeats [m]", 1.0, "{:.3f}"), ("frac_beyond_half_m", "time beyond 0.5 m [%]", 100.0, "{:.1f}"),
            ("left_corridor", "runs leaving the 1 m corridor [%]", 100.0, "{:.0f}")]
@@ -56,8 +58,11 @@ CAPTIONS = {
                 "each evaluation (bottom, log scale).",
     "learning_curves": "Held-out mean error over training per group: each seed (thin), the mean over seeds (bold), "
                        "the min-max band across seeds.",
-    "metrics": "Mean error and E_ave per controller with their 95 % bootstrap intervals (hatched: several training "
-               "seeds pooled; the interval is over the seeds' means).",
+    "metrics": "Mean error and mean thrust per controller with their 95 % Student t intervals (n = the repeats; "
+               "hatched: several training seeds pooled, n = the seeds, over the seeds' means).",
+    "pareto": "Tracking against effort: every repeat as a dot, each controller's mean with its 95 % Student t "
+              "interval on both axes; the line joins the Pareto front (no other controller is better on both). "
+              "Down and left is better.",
 }
 
 
@@ -176,7 +181,51 @@ def _figures(settings, summary, logs, out: Path) -> dict[str, Path]:
     return {"repeats": _repeats_figure(settings, logs, out), "states": _states_figure(settings, logs, out),
             "thrust": _thrust_figure(settings, logs, out), "disturbances": _disturbance_figure(settings, logs, out),
             "compute": _compute_figure(settings, logs, out),
-            "metrics": _interval_bars(summary, out / "metrics.png", colors)}
+            "metrics": _interval_bars(summary, out / "metrics.png", colors),
+            "pareto": _pareto_figure(settings, summary, out / "pareto.png", colors)}
+
+
+def per_run_rows(summary) -> pd.DataFrame:
+    """The summary's one-row-per-run part (its aggregate and pooled rows dropped), repeats as integers."""
+    runs = summary[~summary["repeat"].astype(str).isin(("aggregate", "pooled"))].copy()
+    runs["repeat"] = runs["repeat"].astype(int)
+    if "group" not in runs:
+        runs["group"] = runs["controller"]
+    return runs
+
+
+def _pareto_figure(settings, summary, path: Path, colors: dict[str, str]) -> Path:
+    """Mean error vs mean thrust: each repeat a dot, each controller's (group's) mean with t intervals, the front."""
+    from .metrics import PARETO_AXES, verdict
+    from .stats import pooled_interval
+
+    from .metrics import group_samples
+
+    runs = per_run_rows(summary)
+    xkey, ykey = PARETO_AXES[1], PARETO_AXES[0]
+    fig, ax = _subplots(figsize=(7, 5))
+    if xkey not in runs:  # a folder from before the thrust metrics
+        ax.text(0.5, 0.5, "no mean thrust in this folder's summary: rerun compare", ha="center", transform=ax.transAxes)
+        return _save(fig, path)
+    groups = list(dict.fromkeys(runs.group))
+    means = {}
+    for g in groups:
+        member = runs[runs.group == g]
+        color = colors.get(g, colors.get(member.controller.iloc[0], "C0"))
+        ax.scatter(member[xkey], member[ykey], s=12, alpha=0.35, color=color)
+        cx, cy = (pooled_interval(group_samples(runs, g, k)) for k in (xkey, ykey))
+        ex = None if cx.low != cx.low else [[cx.mean - cx.low], [cx.high - cx.mean]]
+        ey = None if cy.low != cy.low else [[cy.mean - cy.low], [cy.high - cy.mean]]
+        ax.errorbar([cx.mean], [cy.mean], xerr=ex, yerr=ey, fmt="o", ms=7, capsize=4, color=color, label=g)
+        means[g] = (cx.mean, cy.mean)
+    v = verdict(runs, settings.get("criterion", "mean_error"))
+    if v is not None and len(v.pareto) > 1:
+        front = sorted(means[g] for g in v.pareto)
+        ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=1, label="Pareto front")
+    ax.set(xlabel="mean thrust sum_i |f_i| [N]", ylabel="mean error [m]",
+           title="error vs effort: repeats (dots), means with 95 % t intervals")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
 
 
 def _interval_bars(summary, path: Path, colors: dict[str, str] | None = None, title: str = "") -> Path:
@@ -184,7 +233,8 @@ def _interval_bars(summary, path: Path, colors: dict[str, str] | None = None, ti
     rows = summary[summary["repeat"].astype(str).isin(("aggregate", "pooled"))]
     names = [str(c) for c in rows.controller]
     fig, axes = _subplots(1, 2, figsize=(max(9, 0.7 * len(names) + 4), 4.2))
-    for ax, (key, label, unit) in zip(axes, (("mean_error", "mean error", "[m]"), ("e_ave", "E_ave", "[N]"))):
+    second = ("mean_thrust", "mean thrust", "[N]") if "mean_thrust" in rows else ("e_ave", "E_ave", "[√N]")
+    for ax, (key, label, unit) in zip(axes, (("mean_error", "mean error", "[m]"), second)):
         mean = rows[key].to_numpy(dtype=float)
         if f"{key}_ci_low" in rows:
             low = np.nan_to_num(mean - rows[f"{key}_ci_low"].to_numpy(dtype=float))
@@ -200,7 +250,7 @@ def _interval_bars(summary, path: Path, colors: dict[str, str] | None = None, ti
         tilt = len(names) > 4 or sum(len(n) for n in names) > 40
         ax.set_xticks(range(len(names)), names, rotation=30 if tilt else 0, ha="right" if tilt else "center",
                       fontsize=8)
-        ax.set(ylabel=f"{label} {unit}", title=f"{label}: mean, 95 % interval{title}")
+        ax.set(ylabel=f"{label} {unit}", title=f"{label}: mean, 95 % t interval{title}")
     return _save(fig, path)
 
 
@@ -233,26 +283,46 @@ def _save(fig, path: Path) -> Path:
 
 
 def _interval_notes(folder: Path, summary) -> list[str]:
-    """The 95 % bootstrap intervals of the summary and differences.csv, as report notes (when present)."""
+    """The 95 % intervals of the summary and differences.csv, with their n and method, as report notes."""
     agg = summary[summary["repeat"] == "aggregate"]
     if "mean_error_ci_low" not in agg or agg["mean_error_ci_low"].isna().all():
         return []
+    method = agg["ci_method"].iloc[0] if "ci_method" in agg else "bootstrap (percentile; an older folder)"
+    n = f", n = {int(agg['ci_n'].iloc[0])} repeats" if "ci_n" in agg else ""
     parts = [f"{r.controller} {r.mean_error:.4f} [{r.mean_error_ci_low:.4f}, {r.mean_error_ci_high:.4f}] m"
              for r in agg.itertuples()]
-    notes = ["Mean error with its 95 % bootstrap interval over the repeats (scipy.stats.bootstrap): "
+    notes = [f"Mean error with its 95 % {method} interval over the repeats{n} (asvctl.stats): "
              + "; ".join(parts) + "."]
     dpath = folder / DIFFERENCES
     if dpath.is_file():
         d = pd.read_csv(dpath)
         for r in d[d.metric == "mean_error"].itertuples():
             verdict = "excludes zero" if r.excludes_zero else "includes zero: no difference shown at 95 %"
+            basis = f"; {r.ci_method}, n = {int(r.ci_n)}" if hasattr(r, "ci_n") else ""
             notes.append(f"{r.controller} minus {r.minus}, mean error: {r.mean_difference:+.4f} "
-                         f"[{r.ci_low:+.4f}, {r.ci_high:+.4f}] m, paired by repeat ({verdict}).")
+                         f"[{r.ci_low:+.4f}, {r.ci_high:+.4f}] m, paired by repeat ({verdict}{basis}).")
     return notes
 
 
+def _verdict_note(settings, summary) -> list[str]:
+    from .metrics import verdict
+
+    v = verdict(per_run_rows(summary), settings.get("criterion", "mean_error"))
+    return [] if v is None else [" ".join(v.text().split("\n  ")).replace("\n", " ") + "."]
+
+
 def _paper_matches(settings) -> bool:
-    return settings["trajectory_name"] == "sinusoid" and settings["scenario"].get("name") == "paper"
+    """The paper's rows belong beside the paper's setting only: its sinusoid, its disturbances, the Roboat as both
+    plant and model (no vessel file), and a run no longer than the paper's."""
+    from .model import VesselParams
+    from .trajectories import make_trajectory
+
+    default = VesselParams().to_dict()
+    return (settings["trajectory_name"] == "sinusoid"
+            and settings["trajectory"] == make_trajectory("sinusoid").to_dict()
+            and settings["scenario"].get("name") == "paper"
+            and not settings.get("plant_file") and not settings.get("vessel_file")
+            and settings.get("plant", default) == default and settings.get("vessel", default) == default)
 
 
 def _tables(settings, summary):
@@ -286,18 +356,22 @@ def report(folder: str | Path) -> dict[str, Path]:
     policy_note = settings.get("policy") or "–"
     notes = [f"Plant (simulated vessel): {plant_note}. Model given to the controllers: {vessel_note}. Policy: {policy_note}. Base seed {settings['seed']}; every controller of a "
              "repeat faced the same wind, wave, current and noise draws.",
-             "Mean error = mean of |p - p_d| over the run; E_ave = sqrt(mean_t sum_i |f_i|), whose unit is "
-             "sqrt(N): the paper reports it as 'N', and so do these tables; compute = controller wall time per "
-             "step on this machine.",
+             "Mean error = mean of |p - p_d| over the run; mean thrust = mean_t sum_i |f_i| [N]; E_ave = "
+             "sqrt(mean thrust), the paper's energy figure, whose unit is sqrt(N) (the paper writes 'N'); thrust "
+             "rate = mean sum_i |f_i(k) - f_i(k-1)| per step; power proxy = mean sum_i |f_i|^1.5 (momentum "
+             "theory); chatter = more than a quarter of the thrusts' variation power above 1 Hz (docs/metrics.md); "
+             "compute = controller wall time per step on this machine.",
              f"State estimator: {settings.get('estimator', 'none')} (the same for every controller)."]
     notes += _interval_notes(folder, summary)
+    notes += _verdict_note(settings, summary)
     if paper_rows:
         notes.append("Rows marked 'paper:' are the published simulation figures (Wang et al.: sinusoid with wind, "
-                     "waves and current; compute times measured on the vessel's computer), shown because the "
-                     "setting matches; see docs/results.md for how the settings differ in detail.")
+                     "waves and current, the Roboat as plant and model; compute times measured on the vessel's "
+                     "computer), shown because plant, model, scenario and trajectory are the paper's; see "
+                     "docs/results.md for how the settings differ in detail.")
     else:
-        notes.append("The paper reports simulation figures only for the sinusoid under disturbances, so none are "
-                     "shown beside this setting.")
+        notes.append("The paper reports simulation figures only for its sinusoid under its disturbances with the "
+                     "Roboat as plant and model, so none are shown beside this setting.")
     return _write_pages(folder, title, notes, heads, [[name, *cells] for name, cells in rows + paper_rows], figs)
 
 
@@ -338,8 +412,9 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
     figs = {"learning_curves": _learning_curves(runs, folder / "learning_curves.png")}
     summary_file = folder / SUMMARY_CSV
     notes = [f"{len(runs)} of {len(record['runs'])} runs finished ({RUN_MARKER} in each run folder).",
-             "Intervals: 95 % bootstrap (scipy.stats.bootstrap, percentile); a pooled row's interval is over its "
-             "training seeds' means (each seed's mean over the repeats), a single controller's over the repeats."]
+             "Intervals: 95 % Student t (asvctl.stats); a pooled row's interval is over its training seeds' means "
+             "(n = the seeds; each seed's mean over the repeats), a single controller's over the repeats (n = the "
+             "repeats); two pooled groups differ by Welch's interval."]
     md_rows = []
     if summary_file.is_file() and summary_file.stat().st_size > 1:
         summary = pd.read_csv(summary_file)

@@ -78,15 +78,16 @@ def test_settings_record_the_run(folder):
 def test_report_writes_figures_html_and_markdown(folder):
     res = runner.invoke(app, ["report", str(folder)])
     assert res.exit_code == 0, res.output
-    figures = ("repeats", "states", "thrust", "disturbances", "compute", "metrics")  # the paper's set, and ours
+    figures = ("repeats", "states", "thrust", "disturbances", "compute", "metrics", "pareto")  # the paper's, and ours
     for name in [f"{f}.{ext}" for f in figures for ext in ("png", "svg")] + ["report.html", "report.md"]:
         assert (folder / name).stat().st_size > 1000, name
     page = (folder / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 6 and "src=\"repeats.png\"" not in page
-    assert page.count("<figcaption>") == 6 and "T1-T3" in page and "+-f_max" in page
-    assert "sqrt(N): the paper reports it as &#x27;N&#x27;" in page
+    assert page.count("data:image/png;base64,") == 7 and "src=\"repeats.png\"" not in page
+    assert page.count("<figcaption>") == 7 and "T1-T3" in page and "+-f_max" in page and "Pareto front" in page
+    assert "whose unit is sqrt(N) (the paper writes &#x27;N&#x27;)" in page
     md = (folder / "report.md").read_text()
     assert "| paper: nmpc | 0.1460 |" in md and "| pid |" in md
+    assert "verdict by mean error (lower is better): deploy " in md and "Pareto front of mean error vs mean thrust" in md
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
@@ -96,7 +97,7 @@ def test_report_html_loads_all_images_in_headless_chromium(folder, tmp_path):
                           "--disable-background-networking", "--disable-component-update", "--disable-sync",
                           f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000", "--dump-dom",
                           (folder / "report.html").as_uri()], capture_output=True, text=True, timeout=120)
-    assert 'data-images-loaded="true"' in dom.stdout and 'data-image-count="6"' in dom.stdout, dom.stderr[-2000:]
+    assert 'data-images-loaded="true"' in dom.stdout and 'data-image-count="7"' in dom.stdout, dom.stderr[-2000:]
 
 
 @pytest.mark.parametrize("args, message", [

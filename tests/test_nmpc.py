@@ -60,7 +60,7 @@ def test_the_gauss_newton_hessian_is_the_cost_as_squared_residuals():
     rng = np.random.default_rng(1)
     ref = rng.normal(size=(6, N + 1))
     p = np.concatenate([ref.T.ravel(), np.zeros(3), casadi_params_vector(VesselParams()),
-                        [20.0, 2.0, 1.0, 0.2, 0.005, 0.05, 5.0]])
+                        [20.0, 2.0, 1.0, 0.2, 0.005, 0.05, 5.0, 0.0]])  # r_l1 = 0: a sum of squares
     w = np.zeros(NS * N + NX)
     for k in range(N + 1):  # on the reference, with zero thrusts: every residual vanishes
         w[NS * k:NS * k + 6] = ref[:, k]
@@ -154,3 +154,19 @@ def test_track_cli_logs_status_and_compute_time(tmp_path):
     log = read_log(out)
     assert (log.data["solver_status"] == "ok").all() and (log.data["compute_time_s"] > 0).all()
     assert log.meta["controller"]["name"] == "nmpc-offset-free" and log.meta["controller"]["settings"]["horizon"] == 20
+
+
+def test_the_l1_thrust_weight_trades_tracking_for_the_metrics_effort():
+    """r_l1 prices sum_i |f_i|, the mean thrust E_ave is the root of: a larger weight spends less and tracks worse,
+    and the smoothed |f| is within L1_EPS of the true one."""
+    from asvctl.controllers.nmpc import L1_EPS
+
+    figures = []
+    for w in (0.0, 0.1):
+        log = run_tracking(make_controller(f"nmpc-offset-free:r_l1={w}"), SIN, scenario="paper", seed=3, duration=30.0)
+        figures.append(metrics(log.data, t_start=5.0))
+    plain, priced = figures
+    assert priced.mean_thrust < 0.97 * plain.mean_thrust
+    assert priced.mean_error > plain.mean_error
+    f = np.linspace(-3, 3, 61)
+    assert np.max(np.sqrt(f ** 2 + L1_EPS ** 2) - np.abs(f)) <= L1_EPS

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from scipy.stats import bootstrap
+from scipy.stats import ttest_1samp
 from typer.testing import CliRunner
 
 from asvctl.cli import app
@@ -127,9 +127,9 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
         row = pooled.loc[f"drl[{group}]"]
         assert row["members"] == 2
         assert row["mean_error"] == pytest.approx(np.mean(per_seed), rel=1e-12)
-        ci = bootstrap((np.array(per_seed),), np.mean, n_resamples=2000, method="percentile",
-                       random_state=np.random.default_rng(1)).confidence_interval
-        assert (row["mean_error_ci_low"], row["mean_error_ci_high"]) == pytest.approx((ci.low, ci.high), rel=1e-12)
+        ci = ttest_1samp(per_seed, 0.0).confidence_interval(0.95)  # over the 2 seeds' means
+        assert (row["mean_error_ci_low"], row["mean_error_ci_high"]) == pytest.approx((ci.low, ci.high), rel=1e-9)
+        assert row["ci_n"] == 2
     diffs = pd.read_csv(out / "differences.csv")
     assert set(zip(diffs.controller, diffs.minus)) == {("drl[reward-simple]", "drl[reward-paper]"),
                                                        ("pid", "drl[reward-paper]")}

@@ -7,7 +7,9 @@ Formulation (built once per run, solved through one CasADi ``Function``):
   so the prediction model is the simulator's own dynamics,
 * ``|f_i| <= f_max`` as simple bounds,
 * cost ``sum_k q_pos |p_k - p_d,k|^2 + q_psi 2 (1 - cos(psi_k - psi_d,k))
-  + q_vel ((u_k - u_d,k)^2 + v_k^2) + q_r (r_k - r_d,k)^2 + r_thrust |f_k|^2 + r_rate |f_k - f_k-1|^2``
+  + q_vel ((u_k - u_d,k)^2 + v_k^2) + q_r (r_k - r_d,k)^2 + r_thrust |f_k|^2 + r_rate |f_k - f_k-1|^2
+  + r_l1 sum_i sqrt(f_i^2 + eps^2)`` (the last: the metric's own effort term, sum_i |f_i|, smoothed by
+  ``L1_EPS`` so the Newton-type solvers see a smooth problem; 0 by default)
   with the stage terms on states weighted by ``q_terminal`` at k = N,
 * warm start by shifting the last solution (primal and, for interior-point solvers, dual).
 
@@ -39,6 +41,7 @@ from ..model import casadi_params_vector, casadi_rk4_step, rk4, saturate, thrust
 from .base import ControlContext, Controller
 
 SOLVERS = ("fatrop", "sqp-rti", "ipopt")
+L1_EPS = 0.05  # [N]: sqrt(f^2 + eps^2) differs from |f| by at most eps, and by < 1 % of |f| above 0.35 N
 NX, NS = 10, 14  # stage state (vessel state + previous thrust), stage size (state + thrust)
 
 
@@ -55,6 +58,7 @@ class NMPCSettings:
     r_thrust: float = 0.005
     r_rate: float = 0.05
     q_terminal: float = 5.0
+    r_l1: float = 0.0  # weight of sum_i |f_i| (the mean thrust and E_ave's own term), smoothed by L1_EPS
     max_iter: int = 30  # interior-point iterations per step (fatrop / ipopt)
     tol: float = 1e-6
     qpsol: str = "hpipm"  # QP solver of sqp-rti: hpipm (Riccati, structure-exploiting) or qrqp
@@ -122,34 +126,37 @@ def _shift(v: np.ndarray, block: int) -> np.ndarray:
     return np.concatenate([v[block:], v[-block:]])
 
 
-FORMULATION_VERSION = "3"  # bump when _nlp changes, so cached compiled libraries are rebuilt
+FORMULATION_VERSION = "4"  # bump when _nlp changes, so cached compiled libraries are rebuilt
 
 
 def _nlp(N: int, dt: float) -> dict:
     """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
 
-    Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), vessel (8), weights (7)]``; the vessel
+    Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), vessel (8), weights (8)]``; the vessel
     and the weights are parameters, so one compiled library serves every vessel and tuning.
     """
     import casadi as ca
 
     step = casadi_rk4_step(None, dt, parametric=True)
     x, u, r = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("r", 6)
-    d, th, wq = ca.SX.sym("d", 3), ca.SX.sym("th", 8), ca.SX.sym("wq", 7)
+    d, th, wq = ca.SX.sym("d", 3), ca.SX.sym("th", 8), ca.SX.sym("wq", 8)
     dyn = ca.Function("dyn", [x, u, d, th], [ca.vertcat(step(x[:6], u, d, ca.DM.zeros(2), th), u)])
     track = (wq[0] * ((x[0] - r[0]) ** 2 + (x[1] - r[1]) ** 2) + wq[1] * 2 * (1 - ca.cos(x[2] - r[2]))
              + wq[2] * ((x[3] - r[3]) ** 2 + (x[4] - r[4]) ** 2) + wq[3] * (x[5] - r[5]) ** 2)
-    stage = ca.Function("stage", [x, u, r, wq], [track + wq[4] * ca.sumsqr(u) + wq[5] * ca.sumsqr(u - x[6:10])])
+    smooth_abs = ca.sqrt(u ** 2 + L1_EPS ** 2)
+    stage = ca.Function("stage", [x, u, r, wq], [track + wq[4] * ca.sumsqr(u) + wq[5] * ca.sumsqr(u - x[6:10])
+                                                 + wq[7] * ca.sum1(smooth_abs)])
     term = ca.Function("term", [x, r, wq], [wq[6] * track])
     # the same cost as a sum of squared residuals, J = |R|^2 (2 (1 - cos e) = (2 sin(e / 2))^2), for the
     # Gauss-Newton Hessian 2 J_R' J_R: no second derivatives, positive semi-definite by construction
     sq = ca.sqrt
     res = ca.vertcat(sq(wq[0]) * (x[0] - r[0]), sq(wq[0]) * (x[1] - r[1]), sq(wq[1]) * 2 * ca.sin((x[2] - r[2]) / 2),
                      sq(wq[2]) * (x[3] - r[3]), sq(wq[2]) * (x[4] - r[4]), sq(wq[3]) * (x[5] - r[5]))
-    stage_res = ca.Function("stage_res", [x, u, r, wq], [ca.vertcat(res, sq(wq[4]) * u, sq(wq[5]) * (u - x[6:10]))])
+    stage_res = ca.Function("stage_res", [x, u, r, wq], [ca.vertcat(res, sq(wq[4]) * u, sq(wq[5]) * (u - x[6:10]),
+                                                                     sq(wq[7]) * smooth_abs ** 0.5)])
     term_res = ca.Function("term_res", [x, r, wq], [sq(wq[6]) * res])
     W = ca.MX.sym("w", NS * N + NX)
-    P = ca.MX.sym("p", 6 * (N + 1) + 3 + 8 + 7)
+    P = ca.MX.sym("p", 6 * (N + 1) + 3 + 8 + 8)
     o = 6 * (N + 1)
     ref, dd, TH, WQ = ca.reshape(P[:o], 6, N + 1), P[o:o + 3], P[o + 3:o + 11], P[o + 11:]
     Wm = ca.reshape(W[:NS * N], NS, N)
@@ -267,7 +274,7 @@ class NMPCController(Controller):
             self._ubx[NS * k + NX:NS * (k + 1)] = p.f_max
         s = self.s
         self._fixed = np.concatenate([casadi_params_vector(p), [s.q_pos, s.q_psi, s.q_vel, s.q_r,
-                                                                 s.r_thrust, s.r_rate, s.q_terminal]])
+                                                                 s.r_thrust, s.r_rate, s.q_terminal, s.r_l1]])
         self._w = None
         self._lam_x = np.zeros(self._nw)
         self._lam_g = np.zeros(NX * N)

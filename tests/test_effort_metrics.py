@@ -1,0 +1,61 @@
+"""The effort figures (mean thrust, thrust rate, power proxy, high-frequency thrust and the chatter flag) against
+hand-computed values, and the verdict and its Pareto front on constructed runs."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from asvctl.errors import InputError
+from asvctl.metrics import metrics, verdict
+
+
+def _log(f: np.ndarray, dt: float = 0.1) -> pd.DataFrame:
+    n = len(f)
+    t = np.arange(n) * dt
+    zeros = np.zeros(n)
+    cols = {"t": t, "x": zeros, "y": zeros, "psi": zeros, "x_ref": zeros + 0.01, "y_ref": zeros, "psi_ref": zeros}
+    return pd.DataFrame({**cols, **{f"f{i + 1}": f[:, i] for i in range(4)}})
+
+
+def test_mean_thrust_rate_and_power_by_hand():
+    f = np.array([[1.0, -2.0, 0.0, 0.5], [2.0, -2.0, 1.0, -0.5], [0.0, 0.0, 1.0, 0.5]])
+    m = metrics(_log(f))
+    assert m.mean_thrust == pytest.approx(np.mean([3.5, 5.5, 1.5]))
+    assert m.e_ave == pytest.approx(np.sqrt(m.mean_thrust))
+    assert m.thrust_rate == pytest.approx(np.mean([1 + 0 + 1 + 1, 2 + 2 + 0 + 1]))
+    power = [1 + 2 ** 1.5 + 0 + 0.5 ** 1.5, 2 ** 1.5 + 2 ** 1.5 + 1 + 0.5 ** 1.5, 0 + 0 + 1 + 0.5 ** 1.5]
+    assert m.power == pytest.approx(np.mean(power))
+
+
+def test_tracking_thrust_is_not_chatter_and_a_limit_cycle_is():
+    t = np.arange(600) * 0.1  # 60 s: 3 periods at 0.05 Hz, 24 at 0.4 Hz (whole periods: no leakage)
+    slow = np.tile((3.0 * np.sin(2 * np.pi * 0.05 * t))[:, None], (1, 4))
+    m = metrics(_log(slow))
+    assert m.hf_thrust == pytest.approx(0.0, abs=1e-9) and m.chatter == 0.0
+    cycle = slow + np.tile((2.5 * np.sin(2 * np.pi * 0.4 * t))[:, None], (1, 4))
+    m = metrics(_log(cycle))
+    assert m.hf_thrust == pytest.approx(2.5 / np.sqrt(2), rel=1e-9)  # a sinusoid's RMS
+    assert m.chatter == 1.0  # 1.77 N > 0.25 x 6 N
+    assert metrics(_log(cycle), f_max=50.0).chatter == 0.0  # the same swing on a boat with 50 N thrusters
+
+
+def _runs(table: dict[str, list[tuple[float, float]]]) -> pd.DataFrame:
+    rows = [{"controller": c, "group": c, "repeat": r, "mean_error": e, "mean_thrust": f}
+            for c, values in table.items() for r, (e, f) in enumerate(values)]
+    return pd.DataFrame(rows)
+
+
+def test_the_verdict_names_the_best_its_ties_and_the_pareto_front():
+    runs = _runs({"a": [(1.0, 5.0), (1.2, 5.1), (1.1, 4.9), (1.3, 5.0)],   # accurate, expensive
+                  "b": [(1.05, 3.0), (1.16, 3.1), (1.13, 2.9), (1.28, 3.0)],  # as accurate (paired), cheaper
+                  "c": [(2.0, 4.0), (2.2, 4.1), (2.1, 3.9), (2.3, 4.0)],   # worse on both than b
+                  "d": [(3.0, 1.0), (3.2, 1.1), (3.1, 0.9), (3.3, 1.0)]})  # the cheapest
+    v = verdict(runs, "mean_error")
+    assert v.best == "a" and v.ties == ("b",) and (v.n, v.method) == (4, "Student t")
+    assert v.pareto == ("a", "b", "d")  # c is dominated by b
+    cheap = verdict(runs, "mean_thrust")
+    assert cheap.best == "d" and cheap.ties == ()
+    assert "deploy a" in v.text() and "cannot be told apart from it" in v.text()
+    with pytest.raises(InputError, match="unknown criterion 'speed'; use one of mean_error"):
+        verdict(runs, "speed")
+    assert verdict(runs[runs.controller == "a"]) is None  # one controller: nothing to choose
