@@ -150,7 +150,7 @@ def test_cli_defects_found_as_a_new_user(tmp_path):
                               "--out", str(tmp_path / "c")], terminal_width=80)
     assert res.exit_code == 0, res.output
     assert f"[2] = {long}" in res.output and "(calm, 1 repeat);" in res.output and "0.00x" not in res.output
-    assert "worst max error" in res.output and "thrust chatter" in res.output
+    assert "failures and compute" in res.output and "chatter" in res.output and "verdict by mean error" in res.output
 
 
 def test_a_field_log_and_an_identified_vessel_file_claim_only_what_they_know(tmp_path):
