@@ -532,6 +532,16 @@ def compare(
                        vessel=vessel, duration=duration, out=out, force=force or None,
                        estimator=None if estimator == "none" else estimator,
                        criterion=None if criterion == "mean_error" else criterion)
+    from .experiment import SELECTION_SEED_BASE
+
+    if seed >= SELECTION_SEED_BASE:
+        import warnings
+
+        from .errors import AsvctlWarning
+
+        warnings.warn(f"--seed {seed} is a selection seed (from {SELECTION_SEED_BASE}: the sweep's evaluation and "
+                      "tune choose on these repeats); the report flags it: report with a seed below "
+                      f"{SELECTION_SEED_BASE}", AsvctlWarning, stacklevel=1)
     live = console.is_terminal
     several = len(trajectory) > 1
     try:
@@ -642,7 +652,8 @@ def sweep_train(
     baseline: Optional[list[str]] = typer.Option(None, help=H("Controllers compared beside the policies "
                                                               "(default: nmpc; none for none).")),
     repeats: Optional[int] = typer.Option(None, help=H("Repeats of each comparison (default: 3).")),
-    eval_seed: Optional[int] = typer.Option(None, help=H("Base seed of the comparisons' repeats (default: 1).")),
+    eval_seed: Optional[int] = typer.Option(None, help=H("Base seed of the comparisons' repeats (default: 1000001, "
+                                                         "a selection seed: never the reports' repeats).")),
     duration: Optional[float] = typer.Option(None, help=H("Seconds per comparison run [s] (default: the "
                                                           "trajectory's own).")),
     estimator: Optional[list[str]] = typer.Option(None, autocompletion=_complete_estimators, help=H("Estimators to train with (an axis): "

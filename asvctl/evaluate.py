@@ -17,7 +17,7 @@ import pandas as pd
 from .controllers import ControlContext, Controller
 from .disturbances import Scenario, load_scenario
 from .errors import InputError
-from .experiment import Arm, Experiment, repeat_seed
+from .experiment import Arm, Experiment, repeat_seed, seed_purpose
 from .folders import file_part, log_name
 from .logs import Log
 from .loop import run_tracking
@@ -326,7 +326,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     paths = {a.label: str(c.path) for a in arms if (c := a.controller) is not None and getattr(c, "path", None)}
     settings = {"schema": "asvctl.compare/1", "controllers": list(built), "trajectory": traj.to_dict(),
                 "trajectory_name": traj_name, "scenario": sc.to_dict(), "repeats": repeats, "seed": seed,
-                "repeat_seeds": [repeat_seed(seed, r) for r in range(repeats)],
+                "repeat_seeds": [repeat_seed(seed, r) for r in range(repeats)], "seed_purpose": seed_purpose(seed),
                 "plant": plant_p.to_dict(), "vessel": model_p.to_dict(),
                 "plant_file": _vessel_file(plant if plant is not None else vessel), "vessel_file": _vessel_file(vessel),
                 "policy": next(iter(paths.values())) if len(paths) == 1 else None,

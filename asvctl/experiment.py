@@ -25,6 +25,17 @@ from .sim import DT
 from .trajectories import Trajectory
 
 
+#: base seeds from here on are *selection* seeds (the sweep's evaluation, tune): below it, *reporting* seeds
+#: (compare's --seed, the docs' tables). Disjoint ranges by construction, recorded in every compare folder,
+#: so a number chosen on one set is never reported on it (docs/statistics.md)
+SELECTION_SEED_BASE = 1_000_000
+
+
+def seed_purpose(seed: int) -> str:
+    """``"selection"`` or ``"reporting"``: what a base seed's repeats are for."""
+    return "selection" if seed >= SELECTION_SEED_BASE else "reporting"
+
+
 def repeat_seed(seed: int, repeat: int) -> int:
     """The disturbance/noise seed of one repeat; every controller of the repeat gets the same one."""
     return int(np.random.SeedSequence([seed, repeat]).generate_state(1)[0])

@@ -362,6 +362,10 @@ def report(folder: str | Path) -> dict[str, Path]:
              "theory); chatter = more than a quarter of the thrusts' variation power above 1 Hz (docs/metrics.md); "
              "compute = controller wall time per step on this machine.",
              f"State estimator: {settings.get('estimator', 'none')} (the same for every controller)."]
+    if settings.get("seed_purpose") == "selection":
+        notes.append(f"SELECTION SEEDS: base seed {settings['seed']} is in the selection range (from 1000000: the "
+                     "sweep's evaluation and tune choose on these repeats). Numbers chosen on them are not results: "
+                     "report with a base seed below 1000000.")
     notes += _interval_notes(folder, summary)
     notes += _verdict_note(settings, summary)
     if paper_rows:

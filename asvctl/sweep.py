@@ -54,7 +54,7 @@ class Evaluation:
     plants: tuple[str | None, ...] = (None,)
     scenario: str = "paper"
     repeats: int = 3
-    seed: int = 1
+    seed: int = 1_000_001  # a selection seed (asvctl.experiment.SELECTION_SEED_BASE): never the reports' repeats
     baselines: tuple[str, ...] = ("nmpc",)
     duration: float | None = None
     estimator: str = "none"

@@ -59,3 +59,20 @@ def test_the_verdict_names_the_best_its_ties_and_the_pareto_front():
     with pytest.raises(InputError, match="unknown criterion 'speed'; use one of mean_error"):
         verdict(runs, "speed")
     assert verdict(runs[runs.controller == "a"]) is None  # one controller: nothing to choose
+
+
+def test_selection_and_reporting_seeds_are_disjoint_and_a_selection_compare_is_flagged(tmp_path):
+    from asvctl.evaluate import compare
+    from asvctl.experiment import SELECTION_SEED_BASE, seed_purpose
+    from asvctl.report import report
+    from asvctl.sweep import Evaluation
+
+    assert seed_purpose(Evaluation().seed) == "selection"  # the sweep chooses on its own repeats by default
+    assert seed_purpose(0) == seed_purpose(SELECTION_SEED_BASE - 1) == "reporting"
+    res = compare(["pid", "nmpc"], "line", scenario="paper", repeats=2, duration=3, seed=SELECTION_SEED_BASE + 1,
+                  out_dir=tmp_path / "sel")
+    assert res.settings["seed_purpose"] == "selection"
+    assert "SELECTION SEEDS: base seed 1000001" in report(tmp_path / "sel")["md"].read_text()
+    res = compare(["pid"], "line", scenario="paper", repeats=2, duration=3, seed=4, out_dir=tmp_path / "rep")
+    assert res.settings["seed_purpose"] == "reporting"
+    assert "SELECTION SEEDS" not in report(tmp_path / "rep")["md"].read_text()
