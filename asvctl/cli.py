@@ -817,6 +817,73 @@ def _json_option(flag: str, text: Optional[str]):
     return value
 
 
+@app.command(cls=ListOptionsCommand)
+@_one_line_errors
+def tune(
+    controller: str = typer.Argument(..., autocompletion=_complete_controllers,
+                                     help=H("The controller to tune: nmpc, nmpc-offset-free, pid, or any with settings "
+                                            "(fixed settings as NAME:key=value).")),
+    space: Optional[list[str]] = typer.Option(None, help=H("Searched settings NAME=LOW:HIGH[:log] (kp[0]=0.1:5 for "
+                                                           "an element); default: the controller's own space.")),
+    trajectory: list[str] = typer.Option(["sinusoid"], "--trajectory", "-t", autocompletion=_complete_trajectories,
+                                         help=H("Trajectories every trial runs.")),
+    scenario: str = typer.Option("paper", "--scenario", "-s", autocompletion=_complete_scenarios,
+                                 help=H("calm | paper | river | FILE.json")),
+    repeats: int = typer.Option(3, help=H("Repeats per trajectory of every trial.")),
+    seed: int = typer.Option(2_000_001, help=H("Base seed of the trials' repeats: a selection seed (from 1000000), "
+                                               "never a report's.")),
+    duration: Optional[float] = typer.Option(None, help=H("Seconds per run [s] (default: the trajectory's own).")),
+    estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H(EST_HELP)),
+    criterion: str = typer.Option("error", help=H("error | mean_thrust | e_ave | thrust_rate | power | "
+                                                  "balanced:CONTROLLER (max of the error and thrust ratios to it).")),
+    trials: int = typer.Option(20, help=H("Settings tried.")),
+    plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated (true) vessel.")),
+    vessel: Optional[Path] = typer.Option(None, help=H("Vessel file of the model the controller is given.")),
+    policy: Optional[str] = typer.Option(None, help=H("Policy of a reference (balanced:drl) or of the tuned "
+                                                      "controller.")),
+    out: Path = typer.Option(..., "--out", "-o", help=H("Tune folder (rerun the same command to continue it).")),
+    address: Optional[str] = typer.Option(None, help=H("Ray cluster address (default: a local Ray).")),
+    cpus: Optional[int] = typer.Option(None, help=H("CPUs of the local Ray (default: all).")),
+    force: bool = typer.Option(False, "--force", help=H("Start the tune folder over.")),
+) -> None:
+    """Search a controller's settings on selection seeds (Ray Tune, Optuna's sampler); the best as a settings file."""
+    from .checks import outputs_apart
+    from .tune import TuneSpec, check as check_tune, default_space, parse_param, tune as run_tune
+
+    outputs_apart({"out": out}, {"vessel": vessel, "plant": plant, "scenario": scenario, "policy": policy,
+                                 "plug-in file": plugin_files(controller, *trajectory, estimator,
+                                                              vessels=(vessel, plant))})
+    params = tuple(parse_param(t) for t in space) if space else default_space(controller)
+    spec = TuneSpec(controller, params, tuple(trajectory), scenario, repeats, seed, duration, estimator, criterion,
+                    trials, None if plant is None else str(plant), None if vessel is None else str(vessel), policy)
+    command = _command(f"tune {controller}", space=" ".join(space) if space else None,
+                       trajectory=" ".join(trajectory), scenario=scenario, repeats=repeats, seed=seed,
+                       duration=duration, estimator=None if estimator == "none" else estimator, criterion=criterion,
+                       trials=trials, plant=plant, vessel=vessel, policy=policy, out=out, address=address, cpus=cpus)
+    check_tune(spec)  # every bad input is one line before the progress line
+    err_console.print(f"tune {controller}: {trials} trials x {len(trajectory)} trajectories x {repeats} repeats on "
+                      f"{'a local Ray' if address is None else address} ...", markup=False, highlight=False)
+    res = run_tune(spec, out, address=address, cpus=cpus, force=force, command=command)
+    if len(res.trials):
+        top = res.trials.sort_values("score").head(5)
+        settings = [c for c in top.columns if c.startswith("setting.")]
+        rows = [[f"{r['score']:.4f}", f"{r['mean_error']:.4f}", f"{r['mean_thrust']:.3f}",
+                 ", ".join(f"{c[8:]}={r[c]:.4g}" for c in settings)] for _, r in top.iterrows()]
+        console.print(_metrics_table(f"best of {len(res.trials)} trials ({criterion}, selection seed {seed})",
+                                     [("score", ""), ("mean error", "[m]"), ("mean thrust", "[N]"), ("settings", "")],
+                                     rows))
+        name = controller.split(":")[0]
+        console.print(f"best settings in {out / 'best.json'}: use {name}:config={out / 'best.json'}",
+                      markup=False, highlight=False, soft_wrap=True)
+    for e in res.timing.get("errors", []):
+        err_console.print(f"failed trial: {e}", markup=False, highlight=False, soft_wrap=True)
+    if res.interrupted:
+        console.print(f"interrupted: rerun the same command to continue {out}", markup=False)
+        raise typer.Exit(130)
+    if res.timing.get("errors"):
+        raise typer.Exit(1)
+
+
 @app.command()
 @_one_line_errors
 def export(

@@ -253,6 +253,9 @@ class Registry:
         base = parsed.pop("settings", None)
         if base is not None and not isinstance(base, entry.settings):
             raise InputError(f"{self.kind} '{name}': settings must be a {entry.settings.__name__}")
+        own = {f.name for f in dataclasses.fields(entry.settings)}
+        if "config" in parsed and "config" not in own:  # NAME:config=FILE|PRESET: settings from a file, then the spec's
+            parsed = {**settings_file(parsed.pop("config"), name, self.kind), **parsed}
         settings = build_settings(entry.settings, parsed, f"{self.kind} '{name}'", base)
         if name in self._builtin:
             return entry.factory(settings)
@@ -263,6 +266,40 @@ class Registry:
         except (Exception, SystemExit) as exc:
             raise InputError(f"{self.kind} '{name}' failed to build: {type(exc).__name__}: {exc}".splitlines()[0]
                              + "; fix the plug-in") from None
+
+
+#: where the shipped presets lie: ``NAME-PRESET.json`` (``nmpc-offset-free:config=tuned``)
+PRESETS = Path(__file__).resolve().parent / "data" / "presets"
+SETTINGS_SCHEMA = "asvctl.settings/1"
+
+
+def presets(name: str) -> list[str]:
+    """The shipped presets of ``name``."""
+    return sorted(p.stem[len(name) + 1:] for p in PRESETS.glob(f"{name}-*.json"))
+
+
+def settings_file(ref, name: str, kind: str = "controller") -> dict[str, Any]:
+    """The settings a ``config=`` value names: a JSON file of settings (flat, or ``asvctl.settings/1`` as
+    ``asvctl tune`` writes it), or a shipped preset of ``name``."""
+    from .fileio import read_json_file
+
+    path = Path(str(ref))
+    if not path.is_file():
+        shipped = PRESETS / f"{name}-{ref}.json"
+        if not shipped.is_file():
+            known = ", ".join(presets(name)) or "none"
+            raise InputError(f"{kind} '{name}': config={ref} is neither a settings file nor a preset of {name} "
+                             f"(presets: {known}); pass a file written by `asvctl tune` or a preset's name")
+        path = shipped
+    doc = read_json_file(path, f"settings file of {kind} '{name}'")
+    if isinstance(doc, dict) and doc.get("schema") == SETTINGS_SCHEMA:
+        if doc.get("controller") not in (None, name):
+            raise InputError(f"{path} holds settings of {kind} '{doc.get('controller')}', not of '{name}'; "
+                             f"pass it to {doc.get('controller')}")
+        doc = doc.get("settings")
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: a settings file must hold a JSON object of settings")
+    return doc
 
 
 def label(obj) -> str:

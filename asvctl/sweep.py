@@ -431,7 +431,7 @@ class SweepResult:
         return list(self.runs.loc[self.runs.state == "failed", "run_id"])
 
 
-def _connect(address: str | None, cpus: int | None):
+def connect_ray(address: str | None, cpus: int | None):
     """Start a local Ray (``address`` None, with a watchdog that takes it down if the driver is killed) or join
     one; (ray, watchdog process or None)."""
     import logging
@@ -484,7 +484,7 @@ def sweep(spec: SweepSpec, out_dir: str | Path, *, address: str | None = None, c
         with open(out / folders.COMMAND, "a") as fh:
             fh.write((command or "asvctl.sweep.sweep(...)") + "\n")
         atomic_write_text(out / folders.VERSIONS, json.dumps(versions(), indent=2) + "\n")
-        ray, watchdog = _connect(address, cpus)
+        ray, watchdog = connect_ray(address, cpus)
         try:
             return _drive(ray, spec, runs, out, progress, command or "asvctl sweep")
         finally:

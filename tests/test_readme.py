@@ -1,7 +1,7 @@
 """The README is executable: every `asvctl` command in its code blocks runs as written in a fresh folder.
 
 The README says which budgets the suite shortens (``--episodes 600`` -> 2, ``--duration 600`` -> 60,
-``--seeds 0-4`` -> 0);
+``--seeds 0-4`` -> 0, ``--trials 40`` -> 1 trial of one 5 s repeat, ``--repeats 10`` -> 2 of 5 s);
 nothing else is changed. ``make demo`` and ``make test`` are what CI and the fresh-clone check run.
 """
 
@@ -13,7 +13,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SHORTER = {"--episodes 600": "--episodes 2", "--duration 600": "--duration 60", "--seeds 0-4": "--seeds 0"}
+SHORTER = {"--episodes 600": "--episodes 2", "--duration 600": "--duration 60", "--seeds 0-4": "--seeds 0",
+           "--trials 40": "--trials 1 --repeats 1 --duration 5", "--repeats 10": "--repeats 2 --duration 5"}
 
 
 def readme_commands(with_env: bool = False) -> list[str]:

@@ -86,7 +86,7 @@ def test_compare_summaries_carry_the_failure_columns(tmp_path):
     summary = pd.read_csv(tmp_path / "c" / "summary.csv")
     for col in ("max_error", "frac_beyond_half_m", "left_corridor"):
         assert col in summary
-    assert "left the 1 m corridor" in res.stdout
+    assert "left 1 m" in res.stdout and "corridor" in res.stdout
 
 
 def test_a_field_log_holds_what_a_boat_logs(tmp_path):

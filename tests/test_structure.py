@@ -113,7 +113,7 @@ LAYERS = [
     {"asvctl.experiment"},
     {"asvctl.rl.env", "asvctl.rl.reward", "asvctl.rl.export"},
     {"asvctl.rl.train", "asvctl.evaluate", "asvctl.identify", "asvctl.report"},
-    {"asvctl.sweep"},
+    {"asvctl.sweep", "asvctl.tune"},
     {"asvctl.cli", "asvctl.__main__"},
 ]
 

@@ -110,7 +110,11 @@ class NMPCSettings:
 
     @classmethod
     def from_file(cls, path: str | Path, **overrides) -> "NMPCSettings":
+        from ..registry import SETTINGS_SCHEMA
+
         doc = read_json_file(path, "NMPC settings file")
+        if isinstance(doc, dict) and doc.get("schema") == SETTINGS_SCHEMA:  # written by asvctl tune
+            doc = doc.get("settings")
         if not isinstance(doc, dict):
             raise InputError(f"NMPC settings file {path}: must be a JSON object of settings")
         names = {f.name for f in fields(cls)}
