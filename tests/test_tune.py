@@ -82,4 +82,4 @@ def test_a_preset_is_a_settings_file_shipped_with_asvctl(tmp_path):
             assert (list(got[key]) if isinstance(got[key], tuple) else got[key]) == value, key
     with pytest.raises(InputError, match="config=best is neither a settings file nor a preset of pid"):
         make_controller("pid:config=best")
-    assert make_controller("pid:config=tuned,kp=[1,1,1]").settings()["kp"] == [1.0, 1.0, 1.0]  # the spec wins
+    assert make_controller("pid:config=tuned,kp=[1,1,1]").settings()["kp"] == (1.0, 1.0, 1.0)  # the spec wins
