@@ -30,8 +30,8 @@ from .registry import parse_value, split_top_level
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="rich",
                   help="Trajectory-tracking control of small autonomous surface vessels.")
-console = Console()
-err_console = Console(stderr=True)
+console = Console(emoji=False)  # a user's ":b:" stays text
+err_console = Console(stderr=True, emoji=False)
 
 #: library argument names whose flag is not ``--`` + the name with dashes
 FLAGS = {"out_dir": "--out", "run_dir": "--out", "validation_fraction": "--validation-fraction"}
@@ -784,12 +784,13 @@ def _train_config_file(path: Path) -> dict:
 
 def plugin_files(*specs, vessels=()) -> list[str]:
     """The files of plug-ins the command will import: ``.py`` files named by specs (controllers, estimators,
-    trajectories) and by the ``effects`` of the vessel files given (inputs a command must not overwrite)."""
+    trajectories), their settings files (``NAME:config=FILE``) and the ``effects`` of the vessel files given
+    (inputs a command must not overwrite)."""
     from .errors import InputError
     from .model import read_vessel_file
-    from .registry import spec_file
+    from .registry import spec_file, spec_settings_file
 
-    out = [f for f in map(spec_file, specs) if f]
+    out = [f for f in map(spec_file, specs) if f] + [f for f in map(spec_settings_file, specs) if f]
     for v in vessels:
         if v is None or not Path(str(v)).is_file():
             continue
@@ -848,7 +849,7 @@ def tune(
 ) -> None:
     """Search a controller's settings on selection seeds (Ray Tune, Optuna's sampler); the best as a settings file."""
     from .checks import outputs_apart
-    from .tune import TuneSpec, check as check_tune, default_space, parse_param, tune as run_tune
+    from .tune import TuneSpec, default_space, parse_param, tune as run_tune
 
     outputs_apart({"out": out}, {"vessel": vessel, "plant": plant, "scenario": scenario, "policy": policy,
                                  "plug-in file": plugin_files(controller, *trajectory, estimator,
@@ -860,10 +861,13 @@ def tune(
                        trajectory=" ".join(trajectory), scenario=scenario, repeats=repeats, seed=seed,
                        duration=duration, estimator=None if estimator == "none" else estimator, criterion=criterion,
                        trials=trials, plant=plant, vessel=vessel, policy=policy, out=out, address=address, cpus=cpus)
-    check_tune(spec)  # every bad input is one line before the progress line
-    err_console.print(f"tune {controller}: {trials} trials x {len(trajectory)} trajectories x {repeats} repeats on "
-                      f"{'a local Ray' if address is None else address} ...", markup=False, highlight=False)
-    res = run_tune(spec, out, address=address, cpus=cpus, force=force, command=command)
+    def started(row: dict) -> None:  # after every check: a bad input is one line, nothing before it
+        if row.get("phase") == "start":
+            err_console.print(f"tune {controller}: {trials} trials x {len(trajectory)} trajectories x {repeats} "
+                              f"repeats on {'a local Ray' if address is None else address} ...", markup=False,
+                              highlight=False)
+
+    res = run_tune(spec, out, address=address, cpus=cpus, force=force, command=command, progress=started)
     if len(res.trials):
         top = res.trials.sort_values("score").head(5)
         settings = [c for c in top.columns if c.startswith("setting.")]

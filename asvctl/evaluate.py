@@ -327,6 +327,7 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
     settings = {"schema": "asvctl.compare/1", "controllers": list(built), "trajectory": traj.to_dict(),
                 "trajectory_name": traj_name, "scenario": sc.to_dict(), "repeats": repeats, "seed": seed,
                 "repeat_seeds": [repeat_seed(seed, r) for r in range(repeats)], "seed_purpose": seed_purpose(seed),
+                "duration": duration,
                 "plant": plant_p.to_dict(), "vessel": model_p.to_dict(),
                 "plant_file": _vessel_file(plant if plant is not None else vessel), "vessel_file": _vessel_file(vessel),
                 "policy": next(iter(paths.values())) if len(paths) == 1 else None,

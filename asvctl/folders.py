@@ -103,6 +103,8 @@ SETTINGS = "settings.json"
 SUMMARY = "summary.parquet"
 SUMMARY_CSV = "summary.csv"
 DIFFERENCES = "differences.csv"
+MANIFEST = "sha256.json"  # SHA-256 of the files below, written last by a compare
+MANIFEST_FILES = (SETTINGS, SUMMARY, SUMMARY_CSV, DIFFERENCES)
 REPORT_HTML = "report.html"
 REPORT_MD = "report.md"
 
@@ -197,6 +199,7 @@ def load_compare(folder: str | Path):
     if not folder.is_dir():
         raise InputError(f"{folder} is not a folder; pass the --out folder of `asvctl compare`")
     settings = read_compare_settings(folder)
+    _check_manifest(folder, settings)
     spath = folder / SUMMARY
     if not spath.is_file():
         raise InputError(f"{folder}: {SUMMARY} is missing (the compare did not finish){_HINT}")
@@ -277,6 +280,27 @@ def write_compare(stage: Path, table, differences, settings: dict) -> None:
                          (SETTINGS, lambda p: p.write_text(json.dumps(settings, indent=2, default=str)))):
         with atomic_output(stage / name) as tmp:
             writer(tmp)
+    # last: the checksums of what report reads besides the logs (settings.json names the logs' own)
+    sums = {name: file_sha256(stage / name) for name in MANIFEST_FILES}
+    with atomic_output(stage / MANIFEST) as tmp:
+        tmp.write_text(json.dumps(sums, indent=2) + "\n")
+
+
+def _check_manifest(folder: Path, settings: dict) -> None:
+    """The summaries and settings are as the compare wrote them (``sha256.json``); refused otherwise."""
+    path = folder / MANIFEST
+    if not path.is_file():
+        if "seed_purpose" in settings:  # written by a compare that writes the manifest: it was removed
+            raise InputError(f"{folder}: {MANIFEST} is missing, so its summaries cannot be checked{_HINT}")
+        return  # a folder from before the manifest: its logs are still checked one by one
+    try:
+        sums = json.loads(path.read_text())
+    except ValueError:
+        raise InputError(f"{folder}: {MANIFEST} is damaged{_HINT}") from None
+    for name in MANIFEST_FILES:
+        if name in sums and (not (folder / name).is_file() or file_sha256(folder / name) != sums[name]):
+            raise InputError(f"{folder}: {name} was changed after the compare wrote it (its SHA-256 differs from "
+                             f"{MANIFEST}'s){_HINT}")
 
 
 def read_summaries(folder: Path):

@@ -174,6 +174,10 @@ def summarize(runs: pd.DataFrame, seed: int = 0) -> tuple[pd.DataFrame, pd.DataF
 
 #: criteria a verdict may rank by (lower is better for each); ``compare --criterion``
 CRITERIA = ("mean_error", "rmse", "max_error", "mean_thrust", "e_ave", "thrust_rate", "power", "heading_rmse")
+#: how the criteria read in a sentence
+CRITERION_NAMES = {"mean_error": "mean error", "rmse": "RMSE", "max_error": "max error", "mean_thrust": "mean thrust",
+                   "e_ave": "E_ave", "thrust_rate": "thrust rate", "power": "power proxy",
+                   "heading_rmse": "heading RMSE"}
 #: the two axes of the Pareto front: tracking against effort
 PARETO_AXES = ("mean_error", "mean_thrust")
 
@@ -199,17 +203,24 @@ class Verdict:
         return {"criterion": self.criterion, "best": self.best, "ties": list(self.ties), "pareto": list(self.pareto),
                 "n": self.n, "method": self.method}
 
-    def text(self, short: dict | None = None) -> str:
+    def lines(self, short: dict | None = None) -> list[str]:
         name = (lambda c: (short or {}).get(c, c))
-        lines = [f"verdict by {self.criterion.replace('_', ' ')} (lower is better): deploy {name(self.best)}"]
-        if self.ties:
+        lines = [f"verdict by {CRITERION_NAMES.get(self.criterion, self.criterion)} (lower is better): deploy "
+                 f"{name(self.best)}"]
+        if self.n < 2:
+            lines.append("  one repeat: no interval, so no controller can be told apart from it; run --repeats 2 "
+                         "or more (10 cost about a second each per controller)")
+        elif self.ties:
             lines.append(f"  cannot be told apart from it ({self.method} interval of the paired difference includes "
                          f"0, n = {self.n}): {', '.join(name(t) for t in self.ties)}")
         else:
             lines.append(f"  every other controller is worse ({self.method} interval of the paired difference "
                          f"excludes 0, n = {self.n})")
         lines.append(f"  Pareto front of mean error vs mean thrust: {', '.join(name(p) for p in self.pareto)}")
-        return "\n".join(lines)
+        return lines
+
+    def text(self, short: dict | None = None) -> str:
+        return "\n".join(self.lines(short))
 
 
 def check_criterion(criterion: str) -> str:

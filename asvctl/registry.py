@@ -316,6 +316,17 @@ def label(obj) -> str:
     return f"{module}:{type(obj).__name__}"
 
 
+def spec_settings_file(spec) -> str | None:
+    """The settings file a spec reads (``NAME:config=FILE``), None when it names none or a shipped preset."""
+    if not isinstance(spec, str) or not spec.strip():
+        return None
+    try:
+        value = parse_spec(spec)[1].get("config")
+    except InputError:
+        return None
+    return str(value) if isinstance(value, str) and Path(value).exists() else None
+
+
 def spec_file(spec) -> str | None:
     """The user's file a spec names (``path/to/file.py:Class:k=v`` -> ``path/to/file.py``), None for others."""
     if not isinstance(spec, str) or not spec.strip():

@@ -45,7 +45,7 @@ def _group_colors(settings) -> tuple[dict[str, str], dict[str, str]]:
 
 #: what each figure shows (the report's captions)
 CAPTIONS = {
-    "repeats": "Per repeat T1-T3 (each its own wind, wave, current and noise draw, the same for every controller): "
+    "repeats": "Per repeat (T1, T2, ...; at most three shown) (each its own wind, wave, current and noise draw, the same for every controller): "
                "the paths with the reference (top; the inset zooms on a 0.4 m window at mid-run), and the "
                "position error |p - p_d| over time (bottom). Several seeds of one policy share a colour.",
     "states": "Heading and body velocities against their references (repeat 0; one controller per group).",
@@ -308,7 +308,7 @@ def _verdict_note(settings, summary) -> list[str]:
     from .metrics import verdict
 
     v = verdict(per_run_rows(summary), settings.get("criterion", "mean_error"))
-    return [] if v is None else [" ".join(v.text().split("\n  ")).replace("\n", " ") + "."]
+    return [] if v is None else [line.strip() + "." for line in v.lines()]
 
 
 def _paper_matches(settings) -> bool:
@@ -322,6 +322,7 @@ def _paper_matches(settings) -> bool:
             and settings["trajectory"] == make_trajectory("sinusoid").to_dict()
             and settings["scenario"].get("name") == "paper"
             and not settings.get("plant_file") and not settings.get("vessel_file")
+            and settings.get("duration") is None and "seed_purpose" in settings  # the paper's 60 s, a known length
             and settings.get("plant", default) == default and settings.get("vessel", default) == default)
 
 
@@ -362,6 +363,9 @@ def report(folder: str | Path) -> dict[str, Path]:
              "theory); chatter = more than a quarter of the thrusts' variation power above 1 Hz (docs/metrics.md); "
              "compute = controller wall time per step on this machine.",
              f"State estimator: {settings.get('estimator', 'none')} (the same for every controller)."]
+    if settings.get("interrupted"):
+        notes.append(f"INTERRUPTED: {settings['repeats']} of the {settings.get('repeats_asked', '?')} repeats asked "
+                     "for finished; the figures are over those.")
     if settings.get("seed_purpose") == "selection":
         notes.append(f"SELECTION SEEDS: base seed {settings['seed']} is in the selection range (from 1000000: the "
                      "sweep's evaluation and tune choose on these repeats). Numbers chosen on them are not results: "

@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -129,7 +130,10 @@ class TuneSpec:
 def default_space(controller: str) -> tuple[Param, ...]:
     from .registry import parse_spec
 
+    from .controllers import CONTROLLERS
+
     name = parse_spec(controller)[0]
+    CONTROLLERS.entry(name)  # an unknown controller is named as such
     if name not in DEFAULT_SPACES:
         raise InputError(f"no default search space for '{name}'; give one with --space NAME=LOW:HIGH[:log] "
                          f"(defaults exist for {', '.join(DEFAULT_SPACES)})", argument="space")
@@ -188,7 +192,7 @@ def check(spec: TuneSpec) -> None:
     for f in (spec.plant, spec.vessel):
         if f is not None:
             load_vessel(f)
-    if spec.criterion not in CRITERIA and not spec.criterion.startswith("balanced:"):
+    if spec.criterion not in CRITERIA and not (spec.criterion.startswith("balanced:") and spec.reference):
         raise InputError(f"unknown criterion '{spec.criterion}'; use one of {', '.join(CRITERIA)} or "
                          "balanced:CONTROLLER (e.g. balanced:drl)", argument="criterion")
     if spec.reference is not None:
@@ -200,6 +204,7 @@ def check(spec: TuneSpec) -> None:
     entry = CONTROLLERS.entry(name)
     if entry.settings is None:
         raise InputError(f"controller '{name}' has no settings to tune", argument="controller")
+    make_controller(spec.controller)  # its fixed settings (NAME:key=value) are valid before any is searched
     fields_ = entry.settings.__dataclass_fields__
     base = entry.settings()
     seen = set()
@@ -323,6 +328,8 @@ def tune(spec: TuneSpec, out_dir: str | Path, *, address: str | None = None, cpu
     record = json.loads(json.dumps({"schema": SCHEMA, "spec": spec.to_dict()}))  # as the file holds it
     with folder_lock(out):
         _prepare(out, record, force)
+        if progress is not None:  # everything checked: the work starts
+            progress({"phase": "start", "done": 0, "total": spec.trials})
         with open(out / "command.txt", "a") as fh:
             fh.write((command or "asvctl.tune.tune(...)") + "\n")
         reference = None
@@ -404,10 +411,14 @@ def _search(ray, spec: TuneSpec, out: Path, reference, progress) -> TuneResult:
             m = res.metrics or {}
             if "score" not in m:
                 continue
-            rows.append({**{f"setting.{k}": v for k, v in (res.config or {}).items()},
+            number = re.match(r"asvctl_trial_[0-9a-f]+_(\d+)_", Path(str(res.path)).name)  # NAME_ID_N_settings
+            rows.append({"trial": int(number.group(1)) if number else len(rows) + 1,
+                         **{f"setting.{k}": v for k, v in (res.config or {}).items()},
                          **{k: m[k] for k in ("score", "mean_error", "mean_thrust", "e_ave", "thrust_rate", "power",
                                               "max_error") if k in m}})
     trials = pd.DataFrame(rows)
+    if len(trials):
+        trials = trials.sort_values("trial", kind="stable").reset_index(drop=True)  # Ray's order is not stable
     from .fileio import atomic_output, atomic_write_text
 
     with atomic_output(out / "trials.csv") as tmp:

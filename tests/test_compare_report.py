@@ -83,10 +83,16 @@ def test_report_writes_figures_html_and_markdown(folder):
         assert (folder / name).stat().st_size > 1000, name
     page = (folder / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 7 and "src=\"repeats.png\"" not in page
-    assert page.count("<figcaption>") == 7 and "T1-T3" in page and "+-f_max" in page and "Pareto front" in page
+    assert page.count("<figcaption>") == 7 and "T1, T2" in page and "+-f_max" in page and "Pareto front" in page
     assert "whose unit is sqrt(N) (the paper writes &#x27;N&#x27;)" in page
     md = (folder / "report.md").read_text()
-    assert "| paper: nmpc | 0.1460 |" in md and "| pid |" in md
+    assert "| paper: nmpc" not in md and "| pid |" in md  # a 15 s run is not the paper's 60 s
+    from asvctl.folders import load_compare
+    from asvctl.report import _tables
+
+    settings, summary, _ = load_compare(folder)
+    assert _tables({**settings, "duration": None}, summary)[1][0][0] == "paper: nmpc"  # the paper's length: shown
+    assert _tables({**settings, "duration": None, "plant_file": "boat.json"}, summary)[1] == []
     assert "verdict by mean error (lower is better): deploy " in md and "Pareto front of mean error vs mean thrust" in md
 
 
@@ -142,6 +148,11 @@ def test_report_reads_a_folder_written_before_the_failure_metrics(tmp_path):
     s = pd.read_parquet(tmp_path / "c" / "summary.parquet")
     s.drop(columns=["max_error", "frac_beyond_half_m", "left_corridor"]).to_parquet(tmp_path / "c" / "summary.parquet",
                                                                                      index=False)
+    # as such a folder was written: no checksums of its summaries, no seed purpose
+    (tmp_path / "c" / "sha256.json").unlink()
+    settings = json.loads((tmp_path / "c" / "settings.json").read_text())
+    del settings["seed_purpose"]
+    (tmp_path / "c" / "settings.json").write_text(json.dumps(settings))
     files = report(tmp_path / "c")
     md = files["md"].read_text()
     assert "max error, mean over repeats [m]" in md and "| pid |" in md and "–" in md.split("| pid |")[1].splitlines()[0]

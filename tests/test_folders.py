@@ -71,6 +71,9 @@ def test_report_refuses_mixed_folders(tmp_path):
     # a folder from before the checksums: the log's own metadata and figures give it away
     settings = json.loads((out / "settings.json").read_text())
     (out / "settings.json").write_text(json.dumps({k: v for k, v in settings.items() if k != "log_sha256"}))
+    (out / "sha256.json").unlink()  # the checksums gone too: the logs' own metadata still tells
+    settings = {k: v for k, v in settings.items() if k not in ("log_sha256", "seed_purpose")}
+    (out / "settings.json").write_text(json.dumps(settings))
     res = runner.invoke(app, ["report", str(out)])
     assert res.exit_code == 2 and "log pid-sinusoid-1.parquet says seed" in " ".join(res.output.split())
     shutil.copy(other / "pid-sinusoid-1.parquet", out / "pid-sinusoid-1.parquet")

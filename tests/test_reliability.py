@@ -238,7 +238,7 @@ def test_report_checks_every_folder_before_it_writes_any(work, capsys):
         assert run(["compare", "pid", "--repeats", "1", "--duration", "2", "--out", f"out/{name}"]) == 0
     (work / "out" / "b" / "summary.parquet").write_bytes(b"broken")
     capsys.readouterr()
-    _one_line(run(["report", "out"]), capsys.readouterr().err, "summary.parquet is damaged")
+    _one_line(run(["report", "out"]), capsys.readouterr().err, "summary.parquet was changed after the compare wrote it")
     assert not (work / "out" / "a" / "report.html").exists()
 
 
@@ -373,6 +373,25 @@ def test_a_fifo_or_an_empty_word_is_named_for_what_it_is(work, capsys, argv, mes
     before = _files(work)
     _one_line(run(argv), capsys.readouterr().err, message)
     assert _files(work) == before
+
+
+@pytest.mark.parametrize("name, edit", [
+    ("summary.csv", lambda t: t.replace("pid,", "nmpc,", 1)),
+    ("settings.json", lambda t: t.replace('"seed": 0', '"seed": 7')),
+    ("settings.json", lambda t: t.replace('"criterion": "mean_error"', '"criterion": "mean_thrust"')),
+    ("differences.csv", lambda t: t + "\n"),
+])
+def test_report_refuses_an_edited_summary_or_settings(work, capsys, name, edit):
+    assert run(["compare", "pid", "nmpc", "--repeats", "2", "--duration", "2", "--out", "c"]) == 0
+    path = work / "c" / name
+    text = path.read_text()
+    assert edit(text) != text
+    path.write_text(edit(text))
+    capsys.readouterr()
+    _one_line(run(["report", "c"]), capsys.readouterr().err, f"{name} was changed after the compare wrote it")
+    (work / "c" / "sha256.json").unlink()  # and with the checksums removed as well
+    _one_line(run(["report", "c"]), capsys.readouterr().err, "sha256.json is missing")
+    assert not (work / "c" / "report.html").exists()
 
 
 def test_report_never_writes_through_a_symlink_and_force_keeps_a_complete_folder(work, capsys):
