@@ -11,6 +11,7 @@ SLOW_FIRST = ("test_readme.py::test_every_readme_command_runs_as_written",
               "test_sweep.py::test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish",
               "test_sweep.py::test_killing_the_driver_and_rerunning_trains_no_run_twice",
               "test_identify.py::test_intervals_cover_the_truth_under_the_paper_disturbances",
+              "test_tune.py::test_a_tune_writes_its_best_trial_which_compare_reproduces_and_a_rerun_resumes",
               "test_sim_to_real.py::test_time_budget_stops_training_cleanly",
               "test_sim_to_real.py::test_randomised_training_records_the_spec_and_evaluates_perturbed_plants",
               "test_rl.py::test_ctrl_c_leaves_a_usable_checkpoint")
