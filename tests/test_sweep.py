@@ -94,6 +94,7 @@ def test_bad_sweeps_are_one_line_and_start_nothing(tmp_path, args, message):
 
 
 def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_path):
+    """Long for a reason (about 30 s): the 2 x 2 smoke grid on a real local Ray beside another Ray, then a rerun."""
     import shutil
 
     out = tmp_path / "sw"
@@ -235,6 +236,8 @@ SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "8", "--eval-every",
 
 
 def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
+    """Long for a reason (about 40 s): three sweep drivers and a cluster, each a Ray start, and real training
+    to a checkpoint between the faults."""
     out = tmp_path / "sw"
     # Ctrl-C first: the driver asks its runs to stop, which checkpoint, and says how to continue
     proc = subprocess.Popen([sys.executable, "-m", "asvctl", *SWEEP3, "--out", str(out)], cwd=tmp_path,
