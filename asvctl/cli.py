@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import os
+import math
 import sys
 from pathlib import Path
 from typing import Callable, Optional
@@ -380,6 +381,8 @@ def train(
         if out is not None or force or config is not None:
             raise _input_error("--resume continues the run in its own folder with its own config.json; drop --out, "
                                "--force and --config")
+        if Path(resume).exists() and not Path(resume).is_dir():
+            raise _input_error(f"--resume {resume} is a file; give the run folder written by `asvctl train`")
         check_run_folder(resume, resume=True, force=False)
         from .folders import read_run_config
 
@@ -474,9 +477,10 @@ def train(
         res = run_train(cfg, run_dir, resume=resume is not None, force=force, command=command, progress=progress)
     state = ("interrupted, checkpoint saved" if res.interrupted
              else f"time budget of {time_budget:g} min reached" if res.time_budget_hit else "done")
-    console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; "
-                  f"chosen policy's eval error {res.best_eval_error:.4f} m; policy {res.run_dir / 'policy.pt'}",
-                  markup=False, soft_wrap=True)
+    chosen = (f"chosen policy's eval error {res.best_eval_error:.4f} m" if math.isfinite(res.best_eval_error)
+              else "no evaluation yet: the policy is the last network")
+    console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; {chosen}; "
+                  f"policy {res.run_dir / 'policy.pt'}", markup=False, soft_wrap=True)
     if res.interrupted:
         console.print(f"continue with: asvctl train --resume {res.run_dir} --episodes N", markup=False)
         raise typer.Exit(130)  # a checkpoint is kept; the exit says the run did not finish
