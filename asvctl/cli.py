@@ -759,9 +759,20 @@ def sweep_train(
             rows.append([str(r["evaluation"]), str(r["controller"]), f"{r['mean_error']:.4f}\n"
                          f"{r['mean_error_ci_low']:.4f}-{r['mean_error_ci_high']:.4f}",
                          f"{r['e_ave']:.3f}\n{r['e_ave_ci_low']:.3f}-{r['e_ave_ci_high']:.3f}"])
-        console.print(_metrics_table("sweep: mean (95 % interval below) across seeds x repeats",
-                                     [("evaluation", ""), ("group", ""), ("mean error", "[m]"), ("E_ave", "[N]")],
+        console.print(_metrics_table("sweep: mean (95 % Student t interval below; pooled rows: n = seeds) across "
+                                     "seeds x repeats",
+                                     [("evaluation", ""), ("group", ""), ("mean error", "[m]"), ("E_ave", "[√N]")],
                                      rows))
+        diffs = res.differences
+        if diffs is not None and not diffs.empty:  # each group minus the first, as the README says
+            lines = ["differences (each group minus the first; 95 % interval, its method and n):"]
+            for _, d in diffs[diffs.metric.isin(("mean_error", "mean_thrust"))].iterrows():
+                unit = "m" if d["metric"] == "mean_error" else "N"
+                basis = f"{d['ci_method']}, n = {int(d['ci_n'])}" if "ci_n" in d and d["ci_n"] == d["ci_n"] else ""
+                lines.append(f"  {d['evaluation']}: {d['controller']} - {d['minus']}, {d['metric'].replace('_', ' ')}: "
+                             f"{d['mean_difference']:+.4f} [{d['ci_low']:+.4f}, {d['ci_high']:+.4f}] {unit} "
+                             f"({'excludes 0' if d['excludes_zero'] else 'includes 0'}; {basis})")
+            console.print("\n".join(lines), markup=False, highlight=False)
     if res.failed or res.eval_errors:
         raise typer.Exit(1)
 

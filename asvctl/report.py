@@ -390,12 +390,13 @@ def _learning_curves(runs: list[dict], path: Path) -> Path:
     for i, g in enumerate(groups):
         curves = [r["curve"] for r in runs if r["group"] == g]
         for c in curves:
-            ax.plot(c.episode, c.eval_mean_error, color=f"C{i}", lw=0.6, alpha=0.5)
+            ax.plot(c.episode, c.eval_mean_error, color=f"C{i}", lw=0.6, alpha=0.5, marker=".", ms=3)
         episodes = sorted(set.intersection(*(set(c.episode) for c in curves)))
         if episodes:
             table = np.array([c.set_index("episode").loc[episodes, "eval_mean_error"].to_numpy() for c in curves])
             ax.fill_between(episodes, table.min(axis=0), table.max(axis=0), color=f"C{i}", alpha=0.15)
-            ax.plot(episodes, table.mean(axis=0), color=f"C{i}", lw=2, label=f"{g or 'all'} ({len(curves)} seeds)")
+            ax.plot(episodes, table.mean(axis=0), color=f"C{i}", lw=2, marker="o", ms=4,  # one evaluation: a dot
+                    label=f"{g or 'all'} ({len(curves)} seeds)")
     ax.set(xlabel="training episode", ylabel="held-out mean error [m]", yscale="log",
            title="learning curves: each seed (thin), mean over seeds (bold), min-max band")
     ax.legend(fontsize=8)
@@ -418,6 +419,7 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
     if not runs:
         raise InputError(f"{folder}: no finished run to report; rerun the sweep to the end first")
     figs = {"learning_curves": _learning_curves(runs, folder / "learning_curves.png")}
+    captions: dict[str, str] = {}
     summary_file = folder / SUMMARY_CSV
     notes = [f"{len(runs)} of {len(record['runs'])} runs finished ({RUN_MARKER} in each run folder).",
              "Intervals: 95 % Student t (asvctl.stats); a pooled row's interval is over its training seeds' means "
@@ -430,6 +432,9 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
             pooled_groups = set(table.group[table.repeat == "pooled"])  # their seeds are in the pooled row
             shown = table[(table.repeat == "pooled") | ~table.group.isin(pooled_groups)]
             figs[f"bars_{ev}"] = _interval_bars(shown, folder / f"bars_{ev}.png", title=f" ({ev})")
+            captions[f"bars_{ev}"] = (f"Evaluation {ev}: mean error and effort per group with 95 % Student t intervals "
+                                      "(hatched: a group of training seeds, its interval over the seeds' means, "
+                                      "n = seeds; a baseline's over the repeats).")
             for r in shown.itertuples():
                 md_rows.append([ev, str(r.controller), str(int(r.members)), f"{r.mean_error:.4f}",
                                 f"[{r.mean_error_ci_low:.4f}, {r.mean_error_ci_high:.4f}]", f"{r.e_ave:.3f}",
@@ -442,31 +447,59 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
             notes.append(f"{r.evaluation}: {r.controller} minus {r.minus}, {r.metric}: {r.mean_difference:+.4f} "
                          f"[{r.ci_low:+.4f}, {r.ci_high:+.4f}] {unit} "
                          f"({'excludes zero' if r.excludes_zero else 'includes zero'}).")
-    heads = ["evaluation", "group", "seeds", "mean error [m]", "95 % CI [m]", "E_ave [N]", "95 % CI [N]"]
+    heads = ["evaluation", "group", "seeds", "mean error [m]", "95 % CI [m]", "E_ave [√N]", "95 % CI [√N]"]
     title = f"asvctl sweep report: {folder.name} ({len(runs)} runs)"
-    return _write_pages(folder, title, notes, heads, md_rows, figs)
+    if record.get("ray_address"):
+        notes.append(f"Ray: {record['ray_address']}.")
+    links = []  # each evaluation's own compare report, written now if it is missing
+    from .folders import EVAL_DIR, RUNS_CSV, SUMMARY
+
+    for ev_dir in sorted(p for p in (folder / EVAL_DIR).glob("*") if (p / SUMMARY).is_file()):
+        if not (ev_dir / REPORT_HTML).is_file():
+            report(ev_dir)
+        links.append((f"evaluation {ev_dir.name}: its compare report (verdict, Pareto front, every figure)",
+                      f"{EVAL_DIR}/{ev_dir.name}/{REPORT_HTML}"))
+    tables = []
+    if (folder / RUNS_CSV).is_file():
+        table = pd.read_csv(folder / RUNS_CSV)
+        failed = table[table.state == "failed"] if "state" in table else table.iloc[0:0]
+        rows = [[str(r.run_id), str(getattr(r, "error", "") or "")] for r in failed.itertuples()]
+        tables.append(("Failed runs (rerun the same command to retry them)", ["run", "error"],
+                       rows or [["none", "every run finished"]]))
+    return _write_pages(folder, title, notes, heads, md_rows, figs, captions=captions, links=links, tables=tables)
 
 
 def _write_pages(folder: Path, title: str, notes: list[str], heads: list[str], rows: list[list[str]],
-                 figs: dict[str, Path]) -> dict[str, Path]:
-    """``report.md`` and a self-contained ``report.html`` (images embedded, captions from :data:`CAPTIONS`)."""
+                 figs: dict[str, Path], captions: dict[str, str] | None = None, links: list | None = None,
+                 tables: list | None = None) -> dict[str, Path]:
+    """``report.md`` and a self-contained ``report.html`` (images embedded, captions from :data:`CAPTIONS` and
+    ``captions``; ``links``: (text, relative path); ``tables``: (title, heads, rows) after the main one)."""
     md_path, html_path = _own(folder / REPORT_MD), _own(folder / REPORT_HTML)
-    md = [f"# {title}", ""] + [f"- {n}" for n in notes] + ["", "| " + " | ".join(heads) + " |",
-                                                           "|" + "---|" * len(heads)]
+    caption = {**CAPTIONS, **(captions or {})}
+    md = [f"# {title}", ""] + [f"- {n}" for n in notes] + [f"- [{t}]({href})" for t, href in links or []]
+    md += ["", "| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     md += ["| " + " | ".join(row) + " |" for row in rows]
-    md += [""] + [f"![{k}]({p.name})\n\n*{CAPTIONS.get(k, k)}* ([SVG]({p.with_suffix('.svg').name}))\n"
+    for t, h, r in tables or []:
+        md += ["", f"**{t}**", "", "| " + " | ".join(h) + " |", "|" + "---|" * len(h)]
+        md += ["| " + " | ".join(x.replace("|", "/") for x in row) + " |" for row in r]
+    md += [""] + [f"![{k}]({p.name})\n\n*{caption.get(k, k)}* ([SVG]({p.with_suffix('.svg').name}))\n"
                   for k, p in figs.items()] + [""]
     atomic_write_text(md_path, "\n".join(md))
     imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
-                     f"<figcaption>{html.escape(CAPTIONS.get(k, k))}</figcaption></figure>" for k, p in figs.items())
+                     f"<figcaption>{html.escape(caption.get(k, k))}</figcaption></figure>" for k, p in figs.items())
     trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in row) + "</tr>" for row in rows)
+    notes = [*notes]
+    link_items = "".join(f'<li><a href="{html.escape(href)}">{html.escape(t)}</a></li>' for t, href in links or [])
+    for t, h, r in tables or []:
+        trs += ("</table>\n<h3>" + html.escape(t) + "</h3>\n<table><tr>" + "".join(f"<th>{html.escape(x)}</th>" for x in h)
+                + "</tr>" + "".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in row) + "</tr>" for row in r))
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}}
 table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:4px 8px;text-align:right}}
 td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</style></head>
 <body><h1>{html.escape(title)}</h1>
-<ul>{''.join(f'<li>{html.escape(n)}</li>' for n in notes)}</ul>
+<ul>{''.join(f'<li>{html.escape(n)}</li>' for n in notes)}{link_items}</ul>
 <table><tr>{''.join(f'<th>{html.escape(h)}</th>' for h in heads)}</tr>
 {trs}</table>
 {imgs}

@@ -476,7 +476,8 @@ def sweep(spec: SweepSpec, out_dir: str | Path, *, address: str | None = None, c
     check_address(address)
     out = checks.output_folder(out_dir, "out_dir")
     record = {"schema": SCHEMA, "spec": spec.to_dict(),
-              "runs": [{"run_id": r.run_id, "group": r.group, "config": r.config} for r in runs]}
+              "runs": [{"run_id": r.run_id, "group": r.group, "config": r.config} for r in runs],
+              "ray_address": address or "local (started by the driver)"}  # the latest session's
     with folder_lock(out):
         _prepare_folder(out, record, force)
         from .fileio import atomic_write_text

@@ -106,6 +106,8 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
         elapsed = time.time() - t0
     assert res.returncode == 0, res.stderr
     assert elapsed < 180  # the 2 x 2 smoke target, Ray start-up included
+    assert "differences (each group minus the first" in res.stdout and "Welch t, n = 4" in res.stdout
+    assert json.loads((out / "sweep.json").read_text())["ray_address"].startswith("local")
     assert json.loads((out / "timing.json").read_text())["cpus"] == os.cpu_count()  # not the other Ray's 1 CPU
     runs = pd.read_csv(out / "runs.csv").set_index("run_id")
     assert set(runs.state) == {"done"} and len(runs) == 4
@@ -150,6 +152,13 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
     for r in ("reward-paper_seed-0", "reward-paper_seed-1"):  # finished runs were not trained again
         assert (out / "runs" / r / "policy.pt").stat().st_mtime_ns == stamps[r]
         assert len((out / "runs" / r / "command.txt").read_text().splitlines()) == 1
+    # the sweep's report: a caption per figure, each evaluation's own report linked, the failed run listed
+    rep = runner.invoke(app, ["report", str(out)])
+    assert rep.exit_code == 0, rep.output
+    md = (out / "report.md").read_text()
+    assert "(eval/sinusoid/report.html)" in md and (out / "eval" / "sinusoid" / "report.html").is_file()
+    assert "*Evaluation sinusoid: mean error and effort per group" in md
+    assert "| reward-simple_seed-1 | InputError: " in md and "Ray: local" in md
 
 
 @contextlib.contextmanager
