@@ -14,7 +14,6 @@ m11..d33 uniformly within K standard errors of a vessel file's identification.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path

@@ -15,7 +15,6 @@ import pandas as pd
 
 from .errors import InputError
 from .fileio import atomic_output, atomic_write_text
-from .logs import read_log
 
 #: the paper's simulation figures (docs/conventions.md, "The paper's numbers"), shown where our setting matches
 PAPER = {

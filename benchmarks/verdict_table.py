@@ -1,6 +1,9 @@
 """The shipped policy against the baselines at their best, with intervals that cover (numbers for docs/results.md).
 
-    python benchmarks/verdict_table.py [--repeats 10] [--seed 1]
+    python benchmarks/verdict_table.py [--repeats 10] [--seed 1] [--policy SWEEP_OR_FILE] [--json NAME]
+
+``--policy sweeps/energy6`` pools the four training seeds of the default policy's recipe (the sweep of
+docs/results.md) into one `drl` group: its intervals are then over the seeds' means (n = 4).
 
 Every controller behind the EKF (the shipped default policy was trained behind it), on the three
 trajectories under `paper`, the sinusoid under `calm`, and the sinusoid on the river plant under
@@ -31,14 +34,17 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--policy", default=None, help="policy file, run folder or sweep folder (default: the shipped one)")
+    ap.add_argument("--json", default="verdict_table.json", help="file name under benchmarks/results/")
     args = ap.parse_args()
-    out: dict = {"repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "settings": {}}
+    out: dict = {"repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policy": args.policy or "default",
+                 "settings": {}}
     t0 = time.time()
     with tempfile.TemporaryDirectory() as tmp:
         for traj, scenario, plant in SETTINGS:
             key = f"{traj}/{scenario}" + ("/river-plant" if plant else "")
             res = compare(CONTROLLERS, traj, scenario=scenario, plant=plant, repeats=args.repeats, seed=args.seed,
-                          out_dir=Path(tmp) / key.replace("/", "_"), estimator="ekf")
+                          out_dir=Path(tmp) / key.replace("/", "_"), estimator="ekf", policy=args.policy)
             s = res.summary.set_index("controller")
             d = res.differences.set_index(["controller", "metric"])
             rows = {}
@@ -53,11 +59,14 @@ def main() -> None:
                         dd = d.loc[(c, k)]
                         row[f"{k}_minus_drl"] = [float(dd.mean_difference), float(dd.ci_low), float(dd.ci_high)]
                 rows[c] = row
-            out["settings"][key] = {"controllers": rows, "verdict": res.verdict.as_dict(),
-                                    "ci": f"95 % Student t, n = {args.repeats} repeats (paired t for differences)"}
+            ci_n = int(s.loc["drl", "ci_n"])
+            out["settings"][key] = {"controllers": rows, "verdict": res.verdict.as_dict(), "drl_ci_n": ci_n,
+                                    "drl_ci_method": str(s.loc["drl", "ci_method"]),
+                                    "ci": f"95 % Student t, n = {args.repeats} repeats (paired t for differences)"
+                                          + (f"; drl pooled over {ci_n} training seeds" if args.policy else "")}
             print(f"{key}: {time.time() - t0:.0f} s", flush=True)
     out["wall_s"] = time.time() - t0
-    path = ROOT / "benchmarks" / "results" / "verdict_table.json"
+    path = ROOT / "benchmarks" / "results" / args.json
     path.parent.mkdir(exist_ok=True)
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(f"\n95 % Student t intervals, n = {args.repeats} repeats, EKF in front of every controller, base seed "

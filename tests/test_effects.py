@@ -7,13 +7,12 @@ import math
 import textwrap
 
 import numpy as np
-import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from asvctl.cli import app
 from asvctl.disturbances import load_scenario
-from asvctl.effects import BUILTIN, PlantEffect, unsupported
+from asvctl.effects import BUILTIN, unsupported
 from asvctl.errors import InputError
 from asvctl.model import VesselParams
 from asvctl.sim import Simulator

@@ -6,7 +6,7 @@ from typer.testing import CliRunner
 
 from asvctl.cli import app
 from asvctl.controllers import make_controller
-from asvctl.disturbances import Scenario, Wind, load_scenario
+from asvctl.disturbances import Scenario, Wind
 from asvctl.estimators import EKF, make_estimator
 from asvctl.evaluate import compare, run_tracking
 from asvctl.logs import EST, MEAS, STATE

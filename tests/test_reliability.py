@@ -139,7 +139,6 @@ def test_force_replaces_a_run_only_after_every_setting_is_checked(work, capsys):
 
 
 def test_report_refuses_an_edited_log_and_a_resume_refuses_an_edited_config(work, capsys):
-    import pandas as pd
     import pyarrow as pa
     import pyarrow.parquet as pq
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from asvctl.disturbances import SCENARIOS, Current, Scenario
+from asvctl.disturbances import SCENARIOS, Scenario
 from asvctl.errors import InputError
 from asvctl.evaluate import metrics, run_tracking
 from asvctl.logs import read_log
