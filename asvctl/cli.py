@@ -337,6 +337,9 @@ def train(
                                                          "of the --vessel file's identification).")),
     time_budget: Optional[float] = typer.Option(None, help=H("Stop cleanly after this many minutes [min] "
                                                              "(evaluate, checkpoint, export).")),
+    until_plateau: bool = typer.Option(False, "--until-plateau", help=H("Also stop cleanly once the held-out error "
+                                                                        "has stopped falling (the slope of the last 8 "
+                                                                        "evaluations, its 95 % interval not below 0).")),
     max_steps: Optional[int] = typer.Option(None, help=H("Stop after this many environment steps in all "
                                                          "(a step budget, e.g. to match another run).")),
     estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H("State estimator the policy sees the "
@@ -362,7 +365,7 @@ def train(
     """Train a tracking policy (DDPG by default) and export it as TorchScript (run folder: config, curve, policies)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .rl.train import TrainConfig, check_run_folder, train as run_train
+    from .rl.train import TrainConfig, check_run_folder, train as run_train, trend_text
 
     from .randomize import load_randomization
 
@@ -398,11 +401,12 @@ def train(
             shown = randomize if n == "randomize" else asked[n]
             raise _input_error(f"--{n.replace('_', '-')} {shown} contradicts the run being resumed "
                                f"({n} = {getattr(cfg, n)}); drop it, or start a new run with --out")
-        cfg = replace(cfg, episodes=episodes, threads=threads, time_budget=time_budget,
+        cfg = replace(cfg, episodes=episodes, threads=threads, time_budget=time_budget, until_plateau=until_plateau,
                       max_steps=max_steps if max_steps is not None else cfg.max_steps)
         run_dir = resume
     else:
-        asked.update(episodes=episodes, threads=threads, time_budget=time_budget, max_steps=max_steps)
+        asked.update(episodes=episodes, threads=threads, time_budget=time_budget, max_steps=max_steps,
+                     until_plateau=until_plateau)
         if config is not None:  # the file, then what was typed over it
             typed = {n for n in asked if ctx.get_parameter_source(n).name == "COMMANDLINE"}
             asked = {**_train_config_file(config), **{n: v for n, v in asked.items() if n in typed}}
@@ -435,6 +439,7 @@ def train(
                        no_fused_adam=not cfg.fused_adam,
                        eval_every=cfg.eval_every, threads=cfg.threads,
                        randomize=randomize, time_budget=time_budget if resume else cfg.time_budget,
+                       until_plateau=cfg.until_plateau or None,
                        max_steps=max_steps if resume else cfg.max_steps,
                        estimator=None if cfg.estimator == "none" else cfg.estimator,
                        reward_weights=f"'{reward_weights}'" if reward_weights else None,
@@ -471,16 +476,21 @@ def train(
             info = (f"{budget}  steps {row['steps']}  mean return {sum(window) / len(window):.1f}  "
                     f"eval error {last_eval[0]:.3f} m")
             bar.update(task, completed=min(share, 1.0), info=info)
-            if not live and evaluated:  # piped: one line per evaluation
-                err_console.print(f"episode {row['episode']}: {info}", markup=False, highlight=False, soft_wrap=True)
+            if not live and evaluated:  # piped: one line per evaluation, with the held-out curve's trend
+                err_console.print(f"episode {row['episode']}: {info}; {trend_text(row.get('trend'))}", markup=False,
+                                  highlight=False, soft_wrap=True)
 
         res = run_train(cfg, run_dir, resume=resume is not None, force=force, command=command, progress=progress)
     state = ("interrupted, checkpoint saved" if res.interrupted
-             else f"time budget of {time_budget:g} min reached" if res.time_budget_hit else "done")
+             else f"time budget of {time_budget:g} min reached" if res.time_budget_hit
+             else "the held-out error stopped falling (--until-plateau)" if res.plateau_hit else "done")
     chosen = (f"chosen policy's eval error {res.best_eval_error:.4f} m" if math.isfinite(res.best_eval_error)
               else "no evaluation yet: the policy is the last network")
     console.print(f"{state}: {res.episodes} episodes, {res.steps} steps, {res.wall_s:.0f} s; {chosen}; "
                   f"policy {res.run_dir / 'policy.pt'}", markup=False, soft_wrap=True)
+    console.print(trend_text(res.trend) + ("" if res.trend is None or not res.trend["improving"] else
+                                           "; train longer (--resume RUN --episodes N) or use --until-plateau"),
+                  markup=False, soft_wrap=True)
     if res.interrupted:
         console.print(f"continue with: asvctl train --resume {res.run_dir} --episodes N", markup=False)
         raise typer.Exit(130)  # a checkpoint is kept; the exit says the run did not finish

@@ -151,4 +151,30 @@ def load_randomization(spec: str | Path | dict | Randomization | None, vessel=No
             scale[n] = (max(1.0 - rel, 0.05), 1.0 + rel)
         return Randomization(scale, {}, f"identified:{k:g} ({vessel})")
     data = read_json_file(Path(text), "randomisation spec", InputError)
-    return Randomization.from_dict(data, source=text)
+    spec = Randomization.from_dict(data, source=text)
+    if vessel is not None:
+        overridden(spec, vessel)
+    return spec
+
+
+def overridden(spec: Randomization, vessel) -> list[str]:
+    """Warn (and return the lines) where ``spec``'s ``set`` ranges leave out the value the vessel file holds for
+    an effect: those episodes simulate another boat than the one identified (a spec written around the Roboat,
+    applied to an identified vessel, replaces what identification found)."""
+    import warnings
+
+    from .errors import AsvctlWarning
+    from .model import load_vessel
+
+    params = load_vessel(vessel)
+    lines = []
+    for name, (lo, hi) in spec.set.items():
+        value = getattr(params, name, None)
+        if isinstance(value, (int, float)) and not lo <= value <= hi:
+            share = 1.0 - spec.nominal_fraction
+            lines.append(f"--randomize {spec.source}: set {name} in [{lo:g}, {hi:g}] leaves out the vessel file's "
+                         f"{name} = {value:g}: {share:.0%} of the episodes simulate another boat than {vessel}; "
+                         f"centre the range on {value:g} (or scale it) to randomise around the identified boat")
+    for line in lines:
+        warnings.warn(line, AsvctlWarning, stacklevel=2)
+    return lines

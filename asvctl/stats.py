@@ -121,3 +121,22 @@ def group_difference(a, b, seed: int = 0) -> Interval:
         return pooled_interval(a - b, seed)
     d = welch_difference(a.mean(axis=1), b.mean(axis=1))
     return Interval(float(a.mean() - b.mean()), d.low, d.high, d.n, d.method)
+
+
+def slope_interval(x, y) -> Interval:
+    """Least-squares slope of ``y`` on ``x`` with its 95 % t interval (n - 2 degrees of freedom); ``mean`` is the
+    slope. NaN bounds for fewer than 3 points."""
+    from scipy.stats import t
+
+    x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
+    n = int(x.size)
+    if n < 2 or np.ptp(x) == 0:
+        return Interval(math.nan, math.nan, math.nan, n, "OLS slope, t")
+    xc = x - x.mean()
+    slope = float((xc * (y - y.mean())).sum() / (xc ** 2).sum())
+    if n < 3:
+        return Interval(slope, math.nan, math.nan, n, "OLS slope, t")
+    resid = y - y.mean() - slope * xc
+    se = math.sqrt(float((resid ** 2).sum()) / (n - 2) / float((xc ** 2).sum()))
+    half = float(t.ppf(0.5 + CONFIDENCE / 2, n - 2) * se)
+    return Interval(slope, slope - half, slope + half, n, "OLS slope, t")

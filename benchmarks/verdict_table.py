@@ -47,6 +47,9 @@ def main() -> None:
                           out_dir=Path(tmp) / key.replace("/", "_"), estimator="ekf", policy=args.policy)
             s = res.summary.set_index("controller")
             d = res.differences.set_index(["controller", "metric"])
+            drl = res.settings["groups"][res.settings["controllers"][0]]  # "drl", or the sweep's group of seeds
+            s = s.rename(index={drl: "drl"})
+            d = d.rename(index={drl: "drl"}, level="controller")
             rows = {}
             for c in CONTROLLERS:
                 r = s.loc[c]

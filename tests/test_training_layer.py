@@ -23,9 +23,9 @@ def test_every_field_has_one_group_and_only_the_budget_may_change_on_resume():
     cfg = TrainConfig()
     grouped = [name for g in CONFIG_GROUPS for name in cfg.group(g)]
     assert sorted(grouped) == sorted(f.name for f in fields(TrainConfig))  # each field in exactly one group
-    assert set(RESUME_FREE) == {"episodes", "threads", "time_budget", "max_steps"}
+    assert set(RESUME_FREE) == {"episodes", "threads", "time_budget", "max_steps", "until_plateau"}
     assert [type(c).__name__ for c in default_callbacks()] == ["TimeBudget", "Evaluation", "SelectPolicy",
-                                                                "Checkpoint", "Progress", "EpisodeBudget"]
+                                                                "Plateau", "Checkpoint", "Progress", "EpisodeBudget"]
 
 
 def test_train_itself_refuses_a_resume_that_changes_the_run(tmp_path):

@@ -53,6 +53,8 @@ class TrainConfig:
     randomize : domain randomisation spec (:mod:`asvctl.randomize`, resolved to a dict): each episode
         simulates a plant drawn around the vessel; the evaluation then also runs two fixed perturbed plants
     time_budget : stop cleanly (evaluate, checkpoint, export) after this many minutes of training
+    until_plateau : also stop (cleanly) once the held-out error has stopped falling: the slope of the last
+        PLATEAU_WINDOW evaluations has a 95 % interval that includes 0 or lies above it (:func:`learning_trend`)
     energy_norm : the reward's energy term over ``sum f_i^2`` (``l2``, the paper's) or ``sum |f_i|``
         (``l1``, the sum that E_ave averages; :mod:`asvctl.rl.reward`)
     select : which evaluated policy becomes ``policy.pt`` (:class:`Selection`): ``error`` (the lowest
@@ -97,6 +99,7 @@ class TrainConfig:
     max_steps: int | None = field(default=None, metadata={"group": "budget"})
     randomize: dict | None = field(default=None, metadata={"group": "environment"})
     time_budget: float | None = field(default=None, metadata={"group": "budget"})
+    until_plateau: bool = field(default=False, metadata={"group": "budget"})
     estimator: str = field(default="none", metadata={"group": "environment"})
     reward_weights: dict | None = field(default=None, metadata={"group": "reward"})
     energy_norm: str = field(default="l2", metadata={"group": "reward"})
@@ -570,6 +573,8 @@ class TrainResult:
     best_eval_error: float
     interrupted: bool
     time_budget_hit: bool = False
+    trend: dict | None = None  # learning_trend at the end: still improving, or a plateau
+    plateau_hit: bool = False  # ended by until_plateau
 
 
 def check_run_folder(run_dir: str | Path, *, resume: bool, force: bool) -> Path:
@@ -708,6 +713,8 @@ class RunState:
     curve: list = field(default_factory=list)
     best: float = math.inf  # the selection score of policy.pt
     best_error: float = math.inf  # and its held-out mean error
+    trend: dict | None = None  # the held-out curve's trend (learning_trend), after each evaluation
+    plateau_hit: bool = False
 
     def wall(self) -> float:
         return self.prior_wall + time.time() - self.t0
@@ -787,6 +794,50 @@ class Checkpoint(EpisodeCallback):
             state.checkpoint()  # a killed run resumes from here
 
 
+#: the evaluations the learning trend is fitted over
+PLATEAU_WINDOW = 8
+
+
+def learning_trend(curve: list[dict[str, Any]], window: int = PLATEAU_WINDOW) -> dict[str, Any] | None:
+    """The held-out error's trend over the last ``window`` evaluations: its least-squares slope per 100
+    episodes with the 95 % t interval, and whether it is still falling (the interval below 0). None with
+    fewer than 4 evaluations."""
+    from ..stats import slope_interval
+
+    points = [(r["episode"], r["eval_mean_error"]) for r in curve
+              if r.get("eval_mean_error") is not None and r["eval_mean_error"] == r["eval_mean_error"]
+              and math.isfinite(r["eval_mean_error"])][-window:]
+    if len(points) < 4:
+        return None
+    ci = slope_interval([e for e, _ in points], [m for _, m in points])
+    return {"slope_m_per_100": 100 * ci.mean, "low": 100 * ci.low, "high": 100 * ci.high, "evaluations": len(points),
+            "improving": bool(ci.high < 0), "full_window": len(points) >= window}
+
+
+def trend_text(trend: dict[str, Any] | None) -> str:
+    """The trend as a sentence for the CLI and the run's report."""
+    if trend is None:
+        return "trend: fewer than 4 evaluations yet"
+    mm = f"{1e3 * trend['slope_m_per_100']:+.2f} mm per 100 episodes [{1e3 * trend['low']:+.2f}, " \
+         f"{1e3 * trend['high']:+.2f}] over the last {trend['evaluations']} evaluations"
+    return ("still improving: " if trend["improving"] else "plateau (the slope's interval includes 0 or is above it): ") + mm
+
+
+class Plateau(EpisodeCallback):
+    """The held-out curve's trend after every evaluation (``row["trend"]``); with ``until_plateau`` it ends the
+    run once a full window of evaluations has stopped falling."""
+
+    def on_episode(self, state, row):
+        if not state.evaluated:
+            return None
+        state.trend = learning_trend(state.curve)  # the episode's row is in the curve already
+        if state.cfg.until_plateau and state.trend is not None and state.trend["full_window"] \
+                and not state.trend["improving"]:
+            state.plateau_hit = True
+            return False
+        return None
+
+
 class Progress(EpisodeCallback):
     """``progress(row)`` of :func:`train`, after the episode's evaluation."""
 
@@ -794,8 +845,8 @@ class Progress(EpisodeCallback):
         self.progress = progress
 
     def on_episode(self, state, row):
-        if self.progress:
-            self.progress(row)
+        if self.progress:  # an evaluated episode also carries the held-out curve's trend (not in the curve file)
+            self.progress({**row, "trend": state.trend} if state.evaluated else row)
 
 
 class EpisodeBudget(EpisodeCallback):
@@ -808,7 +859,7 @@ class EpisodeBudget(EpisodeCallback):
 
 def default_callbacks(progress=None) -> list[EpisodeCallback]:
     """The composition :func:`train` runs, in order (each reads what the ones before it wrote)."""
-    return [TimeBudget(), Evaluation(), SelectPolicy(), Checkpoint(), Progress(progress), EpisodeBudget()]
+    return [TimeBudget(), Evaluation(), SelectPolicy(), Plateau(), Checkpoint(), Progress(progress), EpisodeBudget()]
 
 
 def _episodes_callback(state: RunState, callbacks: list[EpisodeCallback], stop):
@@ -923,4 +974,4 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     if not (run_dir / folders.POLICY).exists():  # no evaluation happened yet: the last policy is the best we have
         state.export("", {"episodes": state.episodes, "steps": int(model.num_timesteps)})
     return TrainResult(run_dir, state.episodes, int(model.num_timesteps), state.wall(), state.best_error, interrupted,
-                       state.budget_hit)
+                       state.budget_hit, learning_trend(state.curve), state.plateau_hit)
