@@ -621,12 +621,14 @@ def _print_compare(res, trajectory: str, repeats: int, out) -> None:
     failures = [[short.get(name, name), f"{g['max_error'].max():.3f}", f"{100 * g['frac_beyond_half_m'].mean():.1f}",
                  f"{int(g['left_corridor'].sum())}/{len(g)}",
                  f"{int(g['chatter'].sum())}/{len(g)}" if "chatter" in g else "-",
-                 f"{1e3 * g['compute_median_s'].median():.3f}", f"{1e3 * g['compute_p99_s'].max():.3f}"]
+                 f"{1e3 * g['compute_median_s'].mean():.3f}", f"{1e3 * g['compute_p99_s'].mean():.3f}"]
                 for name, g in runs]
     console.print(_metrics_table("failures and compute", [("controller", ""), ("worst max error", "[m]"),
                                                           ("beyond 0.5 m", "[%]"), ("left 1 m corridor", "[runs]"),
                                                           ("thrust chatter", "[runs]"), ("compute median", "[ms]"),
                                                           ("compute p99", "[ms]")], failures))
+    console.print("compute: each run's median and 99th percentile, mean over the repeats (as summary.csv)",
+                  markup=False, highlight=False)
     if res.verdict:
         console.print(res.verdict.text(short), markup=False, highlight=False)
     if res.interrupted:

@@ -244,7 +244,52 @@ def load_compare(folder: str | Path):
         logs[(c, r)] = log
     if len(runs) != len(expected):
         raise InputError(f"{folder}: {SUMMARY} has {len(runs)} runs but settings name {len(expected)}{_HINT}")
+    _check_derived(folder, summary, runs)
     return settings, summary, logs
+
+
+def _check_derived(folder: Path, summary, runs) -> None:
+    """summary.csv holds what summary.parquet holds, and differences.csv is what the runs give (recomputed): a
+    file edited together with its checksum is still refused."""
+    import numpy as np
+    import pandas as pd
+
+    from .metrics import SUMMARY_METRICS, summarize
+
+    def disagree(name: str, why: str) -> InputError:
+        return InputError(f"{folder}: {name} disagrees with the runs ({why}); the folder was edited{_HINT}")
+
+    if (folder / SUMMARY_CSV).is_file():
+        csv = pd.read_csv(folder / SUMMARY_CSV)
+        if len(csv) != len(summary) or list(csv.columns) != list(summary.columns):
+            raise disagree(SUMMARY_CSV, f"{len(csv)} rows and {len(csv.columns)} columns against {SUMMARY}'s "
+                                        f"{len(summary)} and {len(summary.columns)}")
+        for col in summary.columns:
+            a, b = summary[col], csv[col]
+            if pd.api.types.is_numeric_dtype(a) and pd.api.types.is_numeric_dtype(b):
+                same = np.isclose(a.to_numpy(float), b.to_numpy(float), rtol=1e-9, atol=1e-12, equal_nan=True)
+            else:
+                same = (a.astype(str).to_numpy() == b.astype(str).to_numpy()) | (a.isna() & b.isna()).to_numpy()
+            if not same.all():
+                raise disagree(SUMMARY_CSV, f"column {col} differs from {SUMMARY}")
+    complete = set(SUMMARY_METRICS) <= set(runs.columns)  # a folder from before a metric: not recomputable
+    if complete and (folder / DIFFERENCES).is_file() and (folder / DIFFERENCES).stat().st_size > 1:
+        try:
+            have = pd.read_csv(folder / DIFFERENCES)
+        except (ValueError, pd.errors.ParserError):
+            raise disagree(DIFFERENCES, "not a readable table") from None
+        rows = runs.copy()
+        rows["repeat"] = rows["repeat"].astype(int)
+        _, want = summarize(rows)
+        key = ["controller", "minus", "metric"]
+        if len(have) != len(want) or not set(key) <= set(have.columns):
+            raise disagree(DIFFERENCES, f"{len(have)} rows, the runs give {len(want)}")
+        merged = want.merge(have, on=key, how="left", suffixes=("", "_file"))
+        for col in ("mean_difference", "ci_low", "ci_high"):
+            if col + "_file" not in merged or not np.isclose(merged[col].to_numpy(float),
+                                                            merged[col + "_file"].to_numpy(float), rtol=1e-9,
+                                                            atol=1e-12, equal_nan=True).all():
+                raise disagree(DIFFERENCES, f"its {col} is not what the runs give")
 
 
 def write_compare_log(stage: Path, controller: str, trajectory: str, repeat: int, log) -> tuple[Path, str]:

@@ -284,21 +284,31 @@ def settings_file(ref, name: str, kind: str = "controller") -> dict[str, Any]:
     from .fileio import read_json_file
 
     path = Path(str(ref))
+    shipped = PRESETS / f"{name}-{ref}.json"
+    if path.is_dir():
+        raise InputError(f"{kind} '{name}': config={ref} is a folder; give a settings file (e.g. the best.json "
+                         "`asvctl tune` writes) or a preset's name")
+    if path.is_file() and shipped.is_file() and "/" not in str(ref):
+        raise InputError(f"{kind} '{name}': config={ref} names both a file here and the shipped preset {ref}; write "
+                         f"config=./{ref} for the file, or rename it")
     if not path.is_file():
-        shipped = PRESETS / f"{name}-{ref}.json"
         if not shipped.is_file():
             known = ", ".join(presets(name)) or "none"
             raise InputError(f"{kind} '{name}': config={ref} is neither a settings file nor a preset of {name} "
                              f"(presets: {known}); pass a file written by `asvctl tune` or a preset's name")
         path = shipped
-    doc = read_json_file(path, f"settings file of {kind} '{name}'")
+    try:
+        doc = read_json_file(path, f"settings file of {kind} '{name}'")
+    except InputError as exc:
+        raise InputError(f"{exc}; fix it, or pass a file written by `asvctl tune`") from None
     if isinstance(doc, dict) and doc.get("schema") == SETTINGS_SCHEMA:
         if doc.get("controller") not in (None, name):
             raise InputError(f"{path} holds settings of {kind} '{doc.get('controller')}', not of '{name}'; "
                              f"pass it to {doc.get('controller')}")
         doc = doc.get("settings")
     if not isinstance(doc, dict):
-        raise InputError(f"{path}: a settings file must hold a JSON object of settings")
+        raise InputError(f"{kind} '{name}': {path} must hold a JSON object of settings (e.g. {{\"kp\": [1, 1, 2]}}, "
+                         "or the best.json `asvctl tune` writes)")
     return doc
 
 

@@ -60,7 +60,7 @@ CAPTIONS = {
     "metrics": "Mean error and mean thrust per controller with their 95 % Student t intervals (n = the repeats; "
                "hatched: several training seeds pooled, n = the seeds, over the seeds' means).",
     "pareto": "Tracking against effort: every repeat as a dot, each controller's mean with its 95 % Student t "
-              "interval on both axes; the line joins the Pareto front (no other controller is better on both). "
+              "interval on both axes (n = the repeats; a group of seeds: n = the seeds; none with one repeat); the line joins the Pareto front (no other controller is better on both). "
               "Down and left is better.",
 }
 
@@ -359,7 +359,7 @@ def report(folder: str | Path) -> dict[str, Path]:
              "Mean error = mean of |p - p_d| over the run; mean thrust = mean_t sum_i |f_i| [N]; E_ave = "
              "sqrt(mean thrust), the paper's energy figure, whose unit is sqrt(N) (the paper writes 'N'); thrust "
              "rate = mean sum_i |f_i(k) - f_i(k-1)| per step; power proxy = mean sum_i |f_i|^1.5 (momentum "
-             "theory); chatter = more than a quarter of the thrusts' variation power above 1 Hz (docs/metrics.md); "
+             "theory); chatter = the thrusts' RMS above 0.2 Hz over a quarter of f_max (docs/metrics.md); "
              "compute = controller wall time per step on this machine.",
              f"State estimator: {settings.get('estimator', 'none')} (the same for every controller)."]
     if settings.get("interrupted"):

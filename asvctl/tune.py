@@ -90,7 +90,9 @@ def parse_param(text: str) -> Param:
         low, high = float(parts[0]), float(parts[1])
     except ValueError:
         raise InputError(f"--space {text}: LOW and HIGH must be numbers", argument="space") from None
-    if not (math.isfinite(low) and math.isfinite(high)) or not low < high:
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise InputError(f"--space {text}: LOW and HIGH must be finite numbers", argument="space")
+    if not low < high:
         raise InputError(f"--space {text}: the range is empty or inverted ({parts[0]} to {parts[1]}); give "
                          "LOW < HIGH", argument="space")
     log = len(parts) == 3
@@ -283,6 +285,10 @@ class TuneResult:
     timing: dict = field(default_factory=dict)
 
 
+def spec_trials(record: dict):
+    return record["spec"].get("trials")
+
+
 def _prepare(out: Path, record: dict, force: bool) -> None:
     import shutil
 
@@ -297,6 +303,10 @@ def _prepare(out: Path, record: dict, force: bool) -> None:
         if old.get("spec") != record["spec"]:
             keys = sorted(k for k in set(old.get("spec", {})) | set(record["spec"])
                           if old.get("spec", {}).get(k) != record["spec"].get(k))
+            if keys == ["trials"]:
+                raise InputError(f"{out} holds a tune of {old['spec'].get('trials')} trials, not {spec_trials(record)}: "
+                                 "a tune's budget is fixed when it starts; rerun it with the same --trials to continue "
+                                 "it, or pass --force to start over with the new budget", argument="out")
             raise InputError(f"{out} holds a different tune (its {', '.join(keys)} differ); rerun the same command "
                              "to continue it, pass --force to start over, or choose another --out", argument="out")
     elif out.exists() and any(out.iterdir()):
@@ -440,7 +450,15 @@ def _search(ray, spec: TuneSpec, out: Path, reference, progress) -> TuneResult:
                                "reference": reference, "criterion": spec.criterion,
                                "note": "chosen on selection seeds: report it with a base seed below 1000000"}}
         atomic_write_text(out / "best.json", json.dumps(best, indent=2) + "\n")
-    timing = {"wall_s": time.time() - t0, "cpus": cpus, "trials": int(len(trials)), "errors": errors}
+    session = {"wall_s": time.time() - t0, "cpus": cpus, "trials_finished": int(len(trials))}
+    try:  # a rerun adds its session: the first run's cost is never overwritten
+        sessions = json.loads((out / "timing.json").read_text()).get("sessions", [])
+    except (OSError, ValueError, AttributeError):
+        sessions = []
+    sessions = [*sessions, session]
+    timing = {"wall_s": sum(x["wall_s"] for x in sessions), "cpus": cpus, "trials": int(len(trials)),
+              "errors": errors, "sessions": sessions,
+              "note": "wall_s adds every session's; a rerun that finds every trial done adds a short one"}
     atomic_write_text(out / "timing.json", json.dumps(timing, indent=2) + "\n")
     if progress is not None:
         progress({"done": len(trials), "total": spec.trials})

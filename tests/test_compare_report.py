@@ -146,8 +146,9 @@ def test_report_reads_a_folder_written_before_the_failure_metrics(tmp_path):
 
     compare(["pid"], "line", scenario="calm", repeats=1, duration=3, out_dir=tmp_path / "c")
     s = pd.read_parquet(tmp_path / "c" / "summary.parquet")
-    s.drop(columns=["max_error", "frac_beyond_half_m", "left_corridor"]).to_parquet(tmp_path / "c" / "summary.parquet",
-                                                                                     index=False)
+    old = s.drop(columns=["max_error", "frac_beyond_half_m", "left_corridor"])
+    old.to_parquet(tmp_path / "c" / "summary.parquet", index=False)
+    old.to_csv(tmp_path / "c" / "summary.csv", index=False)
     # as such a folder was written: no checksums of its summaries, no seed purpose
     (tmp_path / "c" / "sha256.json").unlink()
     settings = json.loads((tmp_path / "c" / "settings.json").read_text())

@@ -390,6 +390,23 @@ def test_report_refuses_an_edited_summary_or_settings(work, capsys, name, edit):
     _one_line(run(["report", "c"]), capsys.readouterr().err, f"{name} was changed after the compare wrote it")
     (work / "c" / "sha256.json").unlink()  # and with the checksums removed as well
     _one_line(run(["report", "c"]), capsys.readouterr().err, "sha256.json is missing")
+
+
+@pytest.mark.parametrize("name, edit, message", [
+    ("differences.csv", lambda t: t.replace(t.split("\n")[1].split(",")[3], "-0.5", 1), "differences.csv disagrees"),
+    ("summary.csv", lambda t: t.replace(t.split("\n")[1].split(",")[4], "0.01", 1), "summary.csv disagrees"),
+])
+def test_report_refuses_an_edit_even_with_its_checksum_updated(work, capsys, name, edit, message):
+    from asvctl.folders import file_sha256
+
+    assert run(["compare", "pid", "nmpc", "--repeats", "2", "--duration", "2", "--out", "c"]) == 0
+    path = work / "c" / name
+    path.write_text(edit(path.read_text()))
+    sums = json.loads((work / "c" / "sha256.json").read_text())
+    sums[name] = file_sha256(path)  # the forger updates the checksum too
+    (work / "c" / "sha256.json").write_text(json.dumps(sums))
+    capsys.readouterr()
+    _one_line(run(["report", "c"]), capsys.readouterr().err, message)
     assert not (work / "c" / "report.html").exists()
 
 

@@ -47,6 +47,9 @@ def test_a_tune_writes_its_best_trial_which_compare_reproduces_and_a_rerun_resum
                  cwd=tmp_path)  # the same command again: nothing is tried again
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "tn" / "trials.csv").read_text() == before
+    timing = json.loads((tmp_path / "tn" / "timing.json").read_text())
+    assert len(timing["sessions"]) == 2 and timing["wall_s"] == pytest.approx(sum(x["wall_s"] for x in
+                                                                                 timing["sessions"]))
 
 
 @pytest.mark.parametrize("args, message", [
@@ -68,7 +71,7 @@ def test_bad_tunes_are_one_line_and_start_nothing(tmp_path, args, message):
     assert not (tmp_path / "tn").exists()
 
 
-def test_a_preset_is_a_settings_file_shipped_with_asvctl(tmp_path):
+def test_a_preset_is_a_settings_file_shipped_with_asvctl(tmp_path, monkeypatch):
     from asvctl.controllers import make_controller
     from asvctl.errors import InputError
     from asvctl.registry import presets
@@ -83,3 +86,9 @@ def test_a_preset_is_a_settings_file_shipped_with_asvctl(tmp_path):
     with pytest.raises(InputError, match="config=best is neither a settings file nor a preset of pid"):
         make_controller("pid:config=best")
     assert make_controller("pid:config=tuned,kp=[1,1,1]").settings()["kp"] == (1.0, 1.0, 1.0)  # the spec wins
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tuned").write_text('{"kp": [0.1, 0.1, 0.1]}')  # a local file named like the preset: ambiguous
+    with pytest.raises(InputError, match="config=tuned names both a file here and the shipped preset tuned; write "
+                                         "config=./tuned for the file"):
+        make_controller("pid:config=tuned")
+    assert make_controller("pid:config=./tuned").settings()["kp"] == (0.1, 0.1, 0.1)

@@ -819,7 +819,7 @@ def trend_text(trend: dict[str, Any] | None) -> str:
     if trend is None:
         return "trend: fewer than 4 evaluations yet"
     mm = f"{1e3 * trend['slope_m_per_100']:+.2f} mm per 100 episodes [{1e3 * trend['low']:+.2f}, " \
-         f"{1e3 * trend['high']:+.2f}] over the last {trend['evaluations']} evaluations"
+         f"{1e3 * trend['high']:+.2f}] (95 % t interval of the slope, n = {trend['evaluations']} evaluations)"
     return ("still improving: " if trend["improving"] else "plateau (the slope's interval includes 0 or is above it): ") + mm
 
 
