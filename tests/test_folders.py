@@ -247,3 +247,20 @@ def test_a_run_folder_from_before_the_speed_round_resumes_with_the_settings_it_w
     assert res.exit_code == 0, res.output
     cfg = json.loads((run / "config.json").read_text())
     assert (cfg["train_freq"], cfg["gradient_steps"], cfg["fused_adam"], cfg["episodes"]) == (1, 1, False, 3)
+
+
+def test_a_resume_during_the_warm_up_continues_its_random_actions(tmp_path):
+    """Before learning_starts the actions are the action space's own random draws: a resumed run continues that
+    stream too, so 8 + 1 episodes are the 9 of one run, to the bit (found by a new user's trial)."""
+    import pandas as pd
+
+    from asvctl.rl.train import TrainConfig, train
+
+    cfg = TrainConfig(episodes=9, eval_every=1, eval_duration=3.0, threads=1)
+    train(cfg, tmp_path / "one")
+    train(TrainConfig(**{**cfg.__dict__, "episodes": 8}), tmp_path / "two")
+    train(TrainConfig(**{**cfg.__dict__, "episodes": 1}), tmp_path / "two", resume=True)
+    a = pd.read_parquet(tmp_path / "one" / "learning_curve.parquet")
+    b = pd.read_parquet(tmp_path / "two" / "learning_curve.parquet")
+    cols = ["episode", "steps", "return", "length", "episode_seed", "eval_mean_error"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])

@@ -499,7 +499,9 @@ def _checkpoint(model, env, run_dir: Path, counters: dict[str, Any]) -> None:
             model.save(fh)
     _save_buffer(model.replay_buffer, run_dir / folders.REPLAY)
     rng = {"env": env.rng_state_at_reset, "numpy": np.random.get_state(),
-           "torch": torch.get_rng_state(), "noise": model.action_noise}
+           "torch": torch.get_rng_state(), "noise": model.action_noise,
+           # the random actions before learning_starts come from the action space's own generator
+           "action_space": model.action_space.np_random.bit_generator.state}
     with atomic_output(run_dir / folders.RNG_STATE) as tmp:
         tmp.write_bytes(pickle.dumps(rng))
     atomic_write_text(run_dir / folders.CHECKPOINT, json.dumps(counters, indent=2) + "\n")
@@ -521,6 +523,8 @@ def _restore(model, env, run_dir: Path) -> dict[str, Any]:
     torch.set_rng_state(rng["torch"])
     model.action_noise = rng["noise"]
     model._last_obs = venv.reset()  # the first resumed episode: drawn from the continued stream
+    if "action_space" in rng:  # a checkpoint from before it was kept: the warm-up actions restart their stream
+        model.action_space.np_random.bit_generator.state = rng["action_space"]
     return json.loads((run_dir / folders.CHECKPOINT).read_text())
 
 
