@@ -358,6 +358,9 @@ def tune(spec: TuneSpec, out_dir: str | Path, *, address: str | None = None, cpu
                     opts.setdefault("policy", spec.policy)
                 reference = evaluate(spec, make_controller(name, **opts), spec.reference)
                 atomic_write_text(ref_file, json.dumps(reference, indent=2) + "\n")
+        done = _finished(out, spec)
+        if done is not None:  # a rerun of a finished tune: nothing to try, no Ray to start
+            return done
         os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
         os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
         ray, watchdog = connect_ray(address, cpus)
@@ -368,6 +371,22 @@ def tune(spec: TuneSpec, out_dir: str | Path, *, address: str | None = None, cpu
             from . import reaper
 
             reaper.stop(watchdog)
+
+
+def _finished(out: Path, spec: TuneSpec) -> TuneResult | None:
+    """The result of a tune whose every trial finished (read from its folder), None otherwise."""
+    import pandas as pd
+
+    try:
+        trials = pd.read_csv(out / "trials.csv")
+        best = json.loads((out / "best.json").read_text())
+        timing = json.loads((out / "timing.json").read_text())
+    except (OSError, ValueError, pd.errors.EmptyDataError):
+        return None
+    if len(trials) < spec.trials or timing.get("errors"):
+        return None
+    reference = json.loads((out / "reference.json").read_text()) if (out / "reference.json").is_file() else None
+    return TuneResult(out, trials, best, reference, False, timing)
 
 
 def _search(ray, spec: TuneSpec, out: Path, reference, progress) -> TuneResult:

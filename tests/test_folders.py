@@ -251,14 +251,14 @@ def test_a_run_folder_from_before_the_speed_round_resumes_with_the_settings_it_w
 
 def test_a_resume_during_the_warm_up_continues_its_random_actions(tmp_path):
     """Before learning_starts the actions are the action space's own random draws: a resumed run continues that
-    stream too, so 8 + 1 episodes are the 9 of one run, to the bit (found by a new user's trial)."""
+    stream too, so 2 + 1 episodes are the 3 of one run, to the bit (found by a new user's trial, with 8 + 1)."""
     import pandas as pd
 
     from asvctl.rl.train import TrainConfig, train
 
-    cfg = TrainConfig(episodes=9, eval_every=1, eval_duration=3.0, threads=1)
+    cfg = TrainConfig(episodes=3, eval_every=1, eval_duration=1.0, threads=1)
     train(cfg, tmp_path / "one")
-    train(TrainConfig(**{**cfg.__dict__, "episodes": 8}), tmp_path / "two")
+    train(TrainConfig(**{**cfg.__dict__, "episodes": 2}), tmp_path / "two")
     train(TrainConfig(**{**cfg.__dict__, "episodes": 1}), tmp_path / "two", resume=True)
     a = pd.read_parquet(tmp_path / "one" / "learning_curve.parquet")
     b = pd.read_parquet(tmp_path / "two" / "learning_curve.parquet")

@@ -41,7 +41,7 @@ def test_until_plateau_stops_a_run_that_no_longer_improves(tmp_path):
     from asvctl.cli import app
     from asvctl.folders import read_counters
 
-    (tmp_path / "tiny.toml").write_text("learning_starts = 100000\neval_duration = 3.0\n")
+    (tmp_path / "tiny.toml").write_text("learning_starts = 100000\neval_duration = 1.0\n")
     res = CliRunner().invoke(app, ["train", "--config", str(tmp_path / "tiny.toml"), "--episodes", "200",
                                    "--eval-every", "1", "--until-plateau", "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output

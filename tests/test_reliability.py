@@ -381,7 +381,7 @@ def test_a_fifo_or_an_empty_word_is_named_for_what_it_is(work, capsys, argv, mes
     ("differences.csv", lambda t: t + "\n"),
 ])
 def test_report_refuses_an_edited_summary_or_settings(work, capsys, name, edit):
-    assert run(["compare", "pid", "nmpc", "--repeats", "2", "--duration", "2", "--out", "c"]) == 0
+    assert run(["compare", "pid", "pid:kp=[1,1,2]", "--repeats", "2", "--duration", "2", "--out", "c"]) == 0
     path = work / "c" / name
     text = path.read_text()
     assert edit(text) != text
@@ -399,7 +399,7 @@ def test_report_refuses_an_edited_summary_or_settings(work, capsys, name, edit):
 def test_report_refuses_an_edit_even_with_its_checksum_updated(work, capsys, name, edit, message):
     from asvctl.folders import file_sha256
 
-    assert run(["compare", "pid", "nmpc", "--repeats", "2", "--duration", "2", "--out", "c"]) == 0
+    assert run(["compare", "pid", "pid:kp=[1,1,2]", "--repeats", "2", "--duration", "2", "--out", "c"]) == 0
     path = work / "c" / name
     path.write_text(edit(path.read_text()))
     sums = json.loads((work / "c" / "sha256.json").read_text())

@@ -21,7 +21,7 @@ def asvctl(*args, cwd):
 
 
 def test_a_tune_writes_its_best_trial_which_compare_reproduces_and_a_rerun_resumes(tmp_path):
-    """Long for a reason: two Ray starts (the tune and its rerun), the floor of any Ray test."""
+    """Long for a reason (about 20 s): a Ray start and Ray Tune's own, the floor of any tune."""
     res = asvctl("tune", "pid", "--space", "kp[0]=0.3:3:log", "--space", "kv[0]=0.5:5", *TINY, "--out", "tn",
                  cwd=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -48,8 +48,7 @@ def test_a_tune_writes_its_best_trial_which_compare_reproduces_and_a_rerun_resum
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "tn" / "trials.csv").read_text() == before
     timing = json.loads((tmp_path / "tn" / "timing.json").read_text())
-    assert len(timing["sessions"]) == 2 and timing["wall_s"] == pytest.approx(sum(x["wall_s"] for x in
-                                                                                 timing["sessions"]))
+    assert len(timing["sessions"]) == 1  # every trial had finished: the rerun started no Ray, changed nothing
 
 
 @pytest.mark.parametrize("args, message", [
