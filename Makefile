@@ -15,10 +15,9 @@ $(PY):
 # or if uv fails, pip does (its own configuration says where the CPU build lies)
 WHEELS ?= /opt/wheels
 $(STAMP): $(PY) pyproject.toml constraints.txt
-	$(PIP) install -q --upgrade pip
 	if [ -d "$(WHEELS)" ] && $(PIP) install -q uv && $(VENV)/bin/uv pip install -q --python $(PY) \
 	    --find-links $(WHEELS) -c constraints.txt -e '.[test]' --compile-bytecode; then :; \
-	else $(PIP) install -q -c constraints.txt -e '.[test]'; fi
+	else $(PIP) install -q --upgrade pip && $(PIP) install -q -c constraints.txt -e '.[test]'; fi
 	touch $(STAMP)
 
 install: $(STAMP)
