@@ -481,4 +481,6 @@ def _search(ray, spec: TuneSpec, out: Path, reference, progress) -> TuneResult:
     atomic_write_text(out / "timing.json", json.dumps(timing, indent=2) + "\n")
     if progress is not None:
         progress({"done": len(trials), "total": spec.trials})
+    # Ray Tune takes Ctrl-C itself and ends the experiment early: fewer trials than asked is an interruption
+    interrupted = interrupted or (len(trials) + len(errors) < spec.trials)
     return TuneResult(out, trials, best, reference, interrupted, timing)
