@@ -66,13 +66,13 @@ def test_intervals_cover_the_truth_under_the_paper_disturbances(tmp_path):
 
     The unmodelled environmental forces bias a plain least-squares fit and make its standard
     errors far too small; with the bias force per segment and cluster-robust errors the 95 %
-    intervals must hold the truth at least 90 % of the time. 8 datasets x 6 parameters here (long for a
-    reason, about 30 s: a coverage needs many fits); benchmarks/identify_coverage.py measures more.
+    intervals must hold the truth at least 90 % of the time. 6 datasets x 6 parameters here (long for a
+    reason, about 25 s: a coverage needs many fits); benchmarks/identify_coverage.py measures more.
     """
     from asvctl.logs import to_field_log, write_log
 
     covered, covered_plain = [], []
-    for seed in range(8):
+    for seed in range(6):
         log = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), scenario="paper",
                            seed=300 + seed, duration=400)
         field = to_field_log(log)

@@ -214,9 +214,9 @@ def test_the_env_simulates_a_new_plant_each_episode():
 
 
 def test_time_budget_stops_training_cleanly(tmp_path):
-    res = _cli(["train", "--episodes", "100000", "--time-budget", "0.1", "--out", "run"], tmp_path, timeout=200)
+    res = _cli(["train", "--episodes", "100000", "--time-budget", "0.05", "--out", "run"], tmp_path, timeout=200)
     assert res.returncode == 0, res.stderr
-    assert "time budget of 0.1 min reached" in " ".join(res.stdout.split())
+    assert "time budget of 0.05 min reached" in " ".join(res.stdout.split())
     curve = pd.read_parquet(tmp_path / "run" / "learning_curve.parquet")
-    assert curve["wall_s"].iloc[-1] < 0.1 * 60 + 30 and curve["eval_mean_error"].notna().iloc[-1]
+    assert curve["wall_s"].iloc[-1] < 0.05 * 60 + 30 and curve["eval_mean_error"].notna().iloc[-1]
     assert (tmp_path / "run" / "policy.pt").is_file()
