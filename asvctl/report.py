@@ -195,10 +195,8 @@ def per_run_rows(summary) -> pd.DataFrame:
 
 def _pareto_figure(settings, summary, path: Path, colors: dict[str, str]) -> Path:
     """Mean error vs mean thrust: each repeat a dot, each controller's (group's) mean with t intervals, the front."""
-    from .metrics import PARETO_AXES, verdict
+    from .metrics import PARETO_AXES, group_samples, verdict
     from .stats import pooled_interval
-
-    from .metrics import group_samples
 
     runs = per_run_rows(summary)
     xkey, ykey = PARETO_AXES[1], PARETO_AXES[0]
@@ -487,7 +485,6 @@ def _write_pages(folder: Path, title: str, notes: list[str], heads: list[str], r
     imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
                      f"<figcaption>{html.escape(caption.get(k, k))}</figcaption></figure>" for k, p in figs.items())
     trs = "\n".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in row) + "</tr>" for row in rows)
-    notes = [*notes]
     link_items = "".join(f'<li><a href="{html.escape(href)}">{html.escape(t)}</a></li>' for t, href in links or [])
     for t, h, r in tables or []:
         trs += ("</table>\n<h3>" + html.escape(t) + "</h3>\n<table><tr>" + "".join(f"<th>{html.escape(x)}</th>" for x in h)

@@ -247,6 +247,18 @@ def check_evaluation(ev: Evaluation) -> None:
         make_controller(b)
 
 
+def check_ray(address: str | None, cpus: int | None) -> None:
+    """``--address`` and ``--cpus`` of a command that runs on Ray (sweep, tune), checked before any work."""
+    from . import checks
+
+    if cpus is not None:
+        checks.integer("cpus", cpus, low=1, high=4096)
+        if address is not None:
+            raise InputError("cpus sets the size of a local Ray; a cluster at address brings its own",
+                             argument="cpus", cli_message="--cpus sets the size of a local Ray; drop it with --address")
+    check_address(address)
+
+
 def check_address(address: str | None, timeout: float = 3.0) -> None:
     """Refuse an unreachable Ray address at once (``ray.init`` would wait for a minute or more)."""
     import socket
@@ -468,12 +480,7 @@ def sweep(spec: SweepSpec, out_dir: str | Path, *, address: str | None = None, c
 
     runs = expand(spec)
     check_evaluation(spec.evaluation)
-    if cpus is not None:
-        checks.integer("cpus", cpus, low=1, high=4096)
-        if address is not None:
-            raise InputError("cpus sets the size of a local Ray; a cluster at address brings its own",
-                             argument="cpus", cli_message="--cpus sets the size of a local Ray; drop it with --address")
-    check_address(address)
+    check_ray(address, cpus)
     out = checks.output_folder(out_dir, "out_dir")
     record = {"schema": SCHEMA, "spec": spec.to_dict(),
               "runs": [{"run_id": r.run_id, "group": r.group, "config": r.config} for r in runs],

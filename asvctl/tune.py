@@ -126,7 +126,9 @@ class TuneSpec:
 
     @property
     def reference(self) -> str | None:
-        return self.criterion.partition(":")[2] or None if self.criterion.startswith("balanced:") else None
+        if not self.criterion.startswith("balanced:"):
+            return None
+        return self.criterion.partition(":")[2] or None
 
 
 def default_space(controller: str) -> tuple[Param, ...]:
@@ -159,10 +161,26 @@ def candidate(spec: TuneSpec, values: dict[str, float]):
             current = list(options.get(p.setting, getattr(base, p.setting)))
             current[p.index] = value
             options[p.setting] = current
-    if spec.policy is not None and entry.settings is not None and "policy" in {f for f in
-                                                                              entry.settings.__dataclass_fields__}:
-        options.setdefault("policy", spec.policy)
-    return CONTROLLERS.make(name, **options), options
+    return CONTROLLERS.make(name, **_with_policy(name, options, spec.policy)), options
+
+
+def _with_policy(name: str, options: dict, policy: str | None) -> dict:
+    """``options`` with the tune's ``--policy`` for a controller whose settings take one."""
+    from .controllers import CONTROLLERS
+
+    settings = CONTROLLERS.entry(name).settings
+    if policy is None or settings is None or "policy" not in settings.__dataclass_fields__:
+        return options
+    return {"policy": policy, **options}
+
+
+def reference_controller(spec: TuneSpec):
+    """The controller ``balanced:REF`` compares with (its policy from ``--policy`` when it takes one)."""
+    from .controllers import make_controller
+    from .registry import parse_spec
+
+    name, options = parse_spec(spec.reference)
+    return make_controller(name, **_with_policy(name, options, spec.policy))
 
 
 def check(spec: TuneSpec) -> None:
@@ -198,8 +216,7 @@ def check(spec: TuneSpec) -> None:
         raise InputError(f"unknown criterion '{spec.criterion}'; use one of {', '.join(CRITERIA)} or "
                          "balanced:CONTROLLER (e.g. balanced:drl)", argument="criterion")
     if spec.reference is not None:
-        make_controller(spec.reference) if spec.policy is None else None
-        CONTROLLERS.entry(parse_spec(spec.reference)[0])
+        reference_controller(spec)  # a name, settings and policy that build
     if not spec.space:
         raise InputError("the search space is empty; give --space NAME=LOW:HIGH[:log]", argument="space")
     name = parse_spec(spec.controller)[0]
@@ -221,13 +238,13 @@ def check(spec: TuneSpec) -> None:
         if p.index is not None and not (isinstance(value, tuple) and 0 <= p.index < len(value)):
             raise InputError(f"--space {p.name}: {p.setting} is not a list with an element {p.index}",
                              argument="space")
-        if p.index is None and not isinstance(value, (int, float)) or isinstance(value, bool):
+        if p.index is None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"--space {p.name}: {p.setting} is not a number; name an element, e.g. "
                              f"{p.setting}[0]", argument="space")
+    from .model import VesselParams
+
     for corner in ("low", "high"):  # both ends of every range build a valid controller
         ctrl, _ = candidate(spec, {p.name: getattr(p, corner) for p in spec.space})
-        from .model import VesselParams
-
         ctrl.reset(ControlContext(VesselParams(), make_trajectory(spec.trajectories[0]), DT, spec.seed))
 
 
@@ -285,10 +302,6 @@ class TuneResult:
     timing: dict = field(default_factory=dict)
 
 
-def spec_trials(record: dict):
-    return record["spec"].get("trials")
-
-
 def _prepare(out: Path, record: dict, force: bool) -> None:
     import shutil
 
@@ -304,7 +317,7 @@ def _prepare(out: Path, record: dict, force: bool) -> None:
             keys = sorted(k for k in set(old.get("spec", {})) | set(record["spec"])
                           if old.get("spec", {}).get(k) != record["spec"].get(k))
             if keys == ["trials"]:
-                raise InputError(f"{out} holds a tune of {old['spec'].get('trials')} trials, not {spec_trials(record)}: "
+                raise InputError(f"{out} holds a tune of {old['spec'].get('trials')} trials, not {record['spec'].get('trials')}: "
                                  "a tune's budget is fixed when it starts; rerun it with the same --trials to continue "
                                  "it, or pass --force to start over with the new budget", argument="out")
             raise InputError(f"{out} holds a different tune (its {', '.join(keys)} differ); rerun the same command "
@@ -325,15 +338,10 @@ def tune(spec: TuneSpec, out_dir: str | Path, *, address: str | None = None, cpu
     """Search ``spec.controller``'s settings; see the module's docstring."""
     from . import checks
     from .fileio import folder_lock
-    from .sweep import check_address, connect_ray
+    from .sweep import check_ray, connect_ray
 
     check(spec)
-    if cpus is not None:
-        checks.integer("cpus", cpus, low=1, high=4096)
-        if address is not None:
-            raise InputError("cpus sets the size of a local Ray; a cluster at address brings its own",
-                             argument="cpus", cli_message="--cpus sets the size of a local Ray; drop it with --address")
-    check_address(address)
+    check_ray(address, cpus)
     out = checks.output_folder(out_dir, "out_dir")
     record = json.loads(json.dumps({"schema": SCHEMA, "spec": spec.to_dict()}))  # as the file holds it
     with folder_lock(out):
@@ -344,19 +352,13 @@ def tune(spec: TuneSpec, out_dir: str | Path, *, address: str | None = None, cpu
             fh.write((command or "asvctl.tune.tune(...)") + "\n")
         reference = None
         if spec.reference is not None:  # the reference's figures, once, on the same cases
-            from .controllers import make_controller
-
             ref_file = out / "reference.json"
             if ref_file.is_file():
                 reference = json.loads(ref_file.read_text())
             else:
                 from .fileio import atomic_write_text
-                from .registry import parse_spec
 
-                name, opts = parse_spec(spec.reference)
-                if spec.policy is not None:
-                    opts.setdefault("policy", spec.policy)
-                reference = evaluate(spec, make_controller(name, **opts), spec.reference)
+                reference = evaluate(spec, reference_controller(spec), spec.reference)
                 atomic_write_text(ref_file, json.dumps(reference, indent=2) + "\n")
         done = _finished(out, spec)
         if done is not None:  # a rerun of a finished tune: nothing to try, no Ray to start
