@@ -49,7 +49,7 @@ def _choices(name: str, values) -> type[Enum]:
 
 
 from .controllers.nmpc import SOLVERS  # noqa: E402  (the library tuples the choices come from)
-from .identify import MEASURED, METHODS, MODELS  # noqa: E402
+from .identify import LAGS, MEASURED, METHODS, MODELS  # noqa: E402
 from .rl.export import ALGORITHMS  # noqa: E402
 from .rl.reward import ENERGY_NORMS, REWARDS  # noqa: E402
 from .metrics import CRITERIA  # noqa: E402
@@ -60,6 +60,7 @@ Algo = _choices("Algo", ALGORITHMS)
 Method = _choices("Method", METHODS)
 IdModel = _choices("IdModel", MODELS)
 Measured = _choices("Measured", MEASURED)
+Lag = _choices("Lag", LAGS)
 Solver = _choices("Solver", SOLVERS)
 
 EST_HELP = ("State estimator between the measurements and the controller: " + " | ".join(ESTIMATOR_NAMES)
@@ -275,8 +276,14 @@ def identify(
     max_delay: int = typer.Option(4, help=H("Largest input delay tried, in control steps.")),
     measured: Measured = typer.Option(Measured.auto, help=H("Use u_meas, v_meas, r_meas where a log has them "
                                                             "(auto), require them (yes), or ignore them (no).")),
+    lag: Lag = typer.Option(Lag.auto, help=H("First-order thrust lag: auto (kept when it predicts held-out data "
+                                             "better), yes, or no.")),
 ) -> None:
-    """Least-squares fit of M and D (and what else the logs support) from logs, written to a vessel file."""
+    """Least-squares fit of M and D (and what else the logs support) from logs, written to a vessel file.
+
+    The actuator too: input delay, thrust lag, dead band and reverse efficiency, each estimated with an
+    interval or reported as not identifiable from these logs (docs/identification.md).
+    """
     from . import checks
     from .identify import THETA_NAMES, identify as run_identify
     from .model import save_vessel
@@ -284,15 +291,19 @@ def identify(
     checks.output_file(out)
     checks.outputs_apart({"out": out}, {"LOG": list(logs)})
     res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction,
-                       model=model.value, bias=bias, max_delay=max_delay, measured=measured.value)
+                       model=model.value, bias=bias, max_delay=max_delay, measured=measured.value, lag=lag.value)
     save_vessel(out, res.params, res.to_dict())
-    title = (f"asvctl identify ({method.value}, {res.model} drag, delay {res.delay_steps} steps): "
+    lagged = res.actuator.get("thrust_lag", {}).get("status") == "estimated"
+    title = (f"asvctl identify ({method.value}, {res.model} drag, delay {res.delay_steps} steps"
+             f"{', thrust lag' if lagged else ''}): "
              f"{sum(f['rows'] for f in res.files)} rows from {len(res.files)} file(s)")
     rows = [[name, f"{est:.4g}", f"{se:.2g}", f"{eq:.4g}"]
             for name, est, se, eq in zip(THETA_NAMES, res.theta, res.stderr, res.theta_equation)]
     rows += [[name, f"{est:.4g}", f"{se:.2g}", ""] for name, (est, se) in res.extra.items()]
     console.print(_metrics_table(title, [("parameter", ""), ("estimate", ""), ("std. error", ""),
                                          ("equation error", "")], rows))
+    for name, rec in res.actuator.items():
+        console.print(f"actuator: {_actuator_line(name, rec)}", markup=False, highlight=False, soft_wrap=True)
     console.print("held-out NRMSE  " + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse.items())
                   + f"   condition number {res.condition_number:.3g}", markup=False, highlight=False)
     if res.nrmse_after_noise:
@@ -305,6 +316,16 @@ def identify(
         else:
             console.print(f"note: {note}", markup=False, highlight=False)
     console.print(f"vessel file written to {out}", markup=False, highlight=False)
+
+
+def _actuator_line(name: str, rec: dict) -> str:
+    """One actuator effect of an identification as a line: its value and interval, or why it has none."""
+    unit = f" {rec['unit']}" if rec.get("unit") else ""
+    if rec["status"] == "estimated":
+        lo_hi = rec.get("interval_95")
+        shown = f"{rec['estimate']:.4g}{unit}" + (f" (95 % [{lo_hi[0]:.3g}, {lo_hi[1]:.3g}])" if lo_hi else "")
+        return f"{name} {shown}" + (f"; {rec['reason']}" if rec.get("reason") else "")
+    return f"{name} {rec['status']}" + (f": {rec['reason']}" if rec.get("reason") else "")
 
 
 @app.command()

@@ -51,8 +51,11 @@ MODELS = ("linear", "quadratic", "auto")
 #: the fitting methods and the choices of which velocity columns to use
 METHODS = ("equation", "simulation")
 MEASURED = ("auto", "yes", "no")
+LAGS = ("auto", "yes", "no")
 REVERSE_MIN_SHARE = 0.1  # reverse efficiency is estimated when reverse thrust carries this share of |f|
 CLEAN_RESIDUAL = 0.05  # relative stage-1 residual of noise-free, undisturbed logs (0.02-0.045 here; noisy: > 0.2)
+MAX_LAG = 3.0  # [s]: the largest thrust lag a fit may find (a 0.9 m boat's thrusters settle in 0.1-0.5 s)
+LAG_GAIN = 0.01  # a thrust lag is kept when it lowers the worst held-out NRMSE by 1 %
 QUAD_GAIN = 0.01  # model="auto": quadratic drag kept when significant and it lowers the worst held-out NRMSE by 1 %
 
 
@@ -103,6 +106,11 @@ class IdentificationResult:
     measured: bool = False
     #: the held-out NRMSE with the measurement noise (which no model can explain) taken out: the poor-fit test's
     nrmse_after_noise: dict[str, float] = field(default_factory=dict)
+    #: per actuator effect (thrust_lag, input_delay, dead_band, reverse_efficiency, measurement_delay): its status
+    #: (estimated, not distinguishable from neutral, not identifiable), estimate, interval and reason
+    actuator: dict[str, dict] = field(default_factory=dict)
+    #: the (delay, lag) structures tried, each with its held-out multi-step simulation NRMSE
+    structures: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -123,11 +131,18 @@ class IdentificationResult:
             "files": self.files,
             "notes": self.notes,
             # what the vessel file's numbers are: estimated from the logs, given, or not identifiable here
-            "estimated": [*THETA_NAMES, *self.extra, "actuation_delay"],
+            "estimated": [*THETA_NAMES, *(k for k in self.extra if k in QUAD_NAMES),
+                          *(k for k, v in self.actuator.items() if v["status"] == "estimated" and k != "input_delay"),
+                          "actuation_delay"],
             "assumed": {k: getattr(self.params, k) for k in ("a", "b", "f_max", "length", "beam", "mass")},
             "assumed_note": "a, b and f_max are the identify options; length, beam and mass are defaults, not measured",
-            "not_identified": ["thrust_lag", "dead_band", "reverse_efficiency", "measurement_delay"],
-            "not_identified_note": "written at their neutral values: this fit does not estimate them",
+            "not_identified": [k for k, v in self.actuator.items() if v["status"] != "estimated"],
+            "not_identified_note": "written at their neutral values; actuator says why for each",
+            "actuator": self.actuator,
+            "structure": {"drag": self.model, "delay_steps": self.delay_steps,
+                          "thrust_lag": self.actuator.get("thrust_lag", {}).get("status") == "estimated",
+                          "selected_by": "held-out multi-step simulation NRMSE (worst channel)",
+                          "candidates": self.structures},
         }
 
 
@@ -315,28 +330,68 @@ def _input_delay(pieces: list[Piece], p: VesselParams, window: int, max_delay: i
     return int(np.argmax(score))
 
 
-def _delay_by_simulation(pieces, candidates, p: VesselParams, window: int, seg_len: int, quadratic: bool,
-                         reverse: bool, n_segments: int = 16) -> int:
-    """The candidate delay with the smallest simulation error on the first ``n_segments`` segments.
+@dataclass
+class Candidate:
+    """One actuator structure tried by :func:`_structures`: its delay, lag and held-out simulation error."""
 
-    A thrust lag smears the cross-correlation peak, and the best whole-step delay for a plant with
-    lag lies beyond it; the simulation error (stage 2 without bias, on a subset) tells them apart.
+    delay: int
+    lag: bool
+    lag_s: float  # the lag the subset fit found [s] (0 without lag)
+    heldout: float  # worst-channel held-out NRMSE of the multi-step simulation
+    x: np.ndarray | None = None  # the subset fit's estimates (names of the design, then thrust_lag)
+
+
+def _structures(est, val, p: VesselParams, window: int, seg_len: int, quadratic: bool, reverse: bool,
+                pairs, d0: int, n_segments: int = 16) -> list[Candidate]:
+    """Fit each ``(delay, lag)`` structure of ``pairs`` on the first ``n_segments`` segments; score it on the
+    held-out pieces.
+
+    The score is the **multi-step simulation error** on data the fit never saw: each held-out segment
+    simulated over its whole length (10 s) with the fitted parameters frozen; only what no model
+    knows in advance is fitted per segment, its initial velocity and its constant bias force (the
+    wind's slow part), as a controller's estimator would. Without them the held-out error is the
+    disturbance's drift, the same for every structure (measured: within 1 % of each other under
+    ``paper``). A thrust lag smears the thrust-to-acceleration correlation and trades against a longer
+    pure delay; only the simulation tells them apart.
     """
-    best, best_cost = candidates[0], math.inf
-    for d in candidates:
-        pcs = [_shift(pc, d) for pc in pieces if len(pc.t) - d >= 15]
+    out = []
+    top = max(d for d, _ in pairs)
+    for d in sorted({d for d, _ in pairs}):
+        pcs = [_shift(pc, d) for pc in est if len(pc.t) - d >= 15]
+        held = [_aligned(pc, d, top) for pc in (val or est) if len(pc.t) - top >= 15]
         design = _design(pcs, p, window, seg_len, quadratic=quadratic, reverse=reverse)
         x0 = _equation_error(design, False)[0]
-        if not np.all(x0[:6] > 0):
-            continue
         segs = _segments(pcs, seg_len, window, p.a, p.b)
-        if segs is None:
+        if not np.all(x0[:6] > 0) or segs is None:
             continue
-        *_, cost = _simulation_error(_nonnegative_drag(x0, design.names), design.names,
-                                     _first_segments(segs, n_segments), p, bias=False)
-        if cost < best_cost:
-            best, best_cost = d, cost
-    return best
+        x0 = _nonnegative_drag(x0, design.names)
+        for lag in sorted({lag for dd, lag in pairs if dd == d}):
+            names = design.names + (["thrust_lag"] if lag else [])
+            # the lag's first guess: the steps the correlation peak lies beyond this delay (half a step at least)
+            start = np.concatenate([x0, [max(0.5, d0 - d) * float(np.median(np.diff(pcs[0].t)))]]) if lag else x0
+            x, *_ = _simulation_error(start, names, _first_segments(segs, n_segments), p, bias=False)
+            scored = _segments(held, seg_len, window, p.a, p.b)
+            score = math.nan if scored is None else _simulation_error(x, names, scored, p, bias=True, fixed=True)[2]
+            out.append(Candidate(d, lag, _vessel(p, x, names, d).thrust_lag, score, x))
+    return out
+
+
+def _aligned(pc: Piece, delay: int, top: int) -> Piece:
+    """``pc`` shifted by ``delay`` steps, its velocities cut as for the longest delay ``top``: every candidate
+    delay is then scored on the same velocity samples."""
+    n = len(pc.t)
+    return Piece(pc.t[top:], pc.nu[top:], pc.f[top - delay:n - delay], None if pc.cur is None else pc.cur[top:])
+
+
+def _vessel(p: VesselParams, x: np.ndarray, names: list[str], delay: int, dead_band: float = 0.0) -> VesselParams:
+    """The vessel of estimates ``x`` (in ``names`` order) on the known ``p`` (a, b, f_max), with its actuator."""
+    vals = dict(zip(names, x))
+    extra = {n: float(vals[n]) for n in QUAD_NAMES if n in vals}
+    if "reverse_efficiency" in vals:
+        extra["reverse_efficiency"] = float(min(max(vals["reverse_efficiency"], 0.05), 1.0))
+    if "thrust_lag" in vals:
+        extra["thrust_lag"] = float(min(max(vals["thrust_lag"], 0.0), MAX_LAG))
+    return replace(p.with_theta(np.asarray(x[:6])), actuation_delay=delay, dead_band=float(dead_band), **extra)
 
 
 def _nonnegative_drag(x: np.ndarray, names: list[str]) -> np.ndarray:
@@ -345,12 +400,14 @@ def _nonnegative_drag(x: np.ndarray, names: list[str]) -> np.ndarray:
 
 
 #: the axis along which each entry of :func:`_segments`' output runs over segments
-SEGMENT_AXIS = {"nu0": 0, "bias": 0, "tau_pos": 2, "tau_neg": 2, "cur": 2, "meas": 1, "h": 1}
+SEGMENT_AXIS = {"nu0": 0, "bias": 0, "tau_pos": 2, "tau_neg": 2, "cur": 2, "meas": 1, "h": 1, "index": 1,
+                "cmd_pos": None, "cmd_neg": None, "starts": None}
 
 
 def _first_segments(segs: dict, keep: int) -> dict:
     """The first ``keep`` segments of :func:`_segments`' output."""
-    return {k: v if v is None else np.take(v, np.arange(min(keep, segs["nu0"].shape[0])), axis=SEGMENT_AXIS[k])
+    rows = np.arange(min(keep, segs["nu0"].shape[0]))
+    return {k: v if v is None or SEGMENT_AXIS[k] is None else np.take(v, rows, axis=SEGMENT_AXIS[k])
             for k, v in segs.items()}
 
 
@@ -395,56 +452,108 @@ def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray) -> np.ndar
 
 
 def _simulate(x: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams, names: list[str]) -> np.ndarray:
-    """Simulate all segments at once: velocities (L, S, 3) for L steps of S segments."""
+    """Simulate all segments at once: velocities (L, S, 3) for L steps of S segments.
+
+    With ``thrust_lag`` among ``names`` the delivered force follows the commands through the lag as in
+    the simulator: ``f(t) = c + (a - c) e^(-t/lag)`` over a step, sampled at the RK4 stage times.
+    """
     vals = dict(zip(names, x))
     q = replace(p.with_theta([vals[n] for n in THETA_NAMES]), **{n: vals[n] for n in QUAD_NAMES if n in vals})
     e = vals.get("reverse_efficiency", 1.0)
-    tau = segs["tau_pos"] + e * segs["tau_neg"] + segs["bias"][None, :, :].transpose(0, 2, 1)
+    lag = vals.get("thrust_lag", 0.0)
+    bias = segs["bias"][None, :, :].transpose(0, 2, 1)
+    tau = segs["tau_pos"] + e * segs["tau_neg"] + bias
     nu0, cur, h = segs["nu0"], segs["cur"], segs["h"]
+    if lag > 1e-6:
+        hh = float(np.median(h))
+        cmd = segs["cmd_pos"] + e * segs["cmd_neg"]
+        a, half = _lagged(cmd, segs["starts"], lag, hh)
+        a = a[segs["index"]].transpose(0, 2, 1) + bias  # (L, 3, S), as tau
+        stages = (a, tau + (a - tau) * half, tau + (a - tau) * half * half)
+    else:
+        stages = (tau, tau, tau)
     L = tau.shape[0]
     y = [nu0[:, 0], nu0[:, 1], nu0[:, 2]]
     out = np.empty((L, nu0.shape[0], 3))
     for k in range(L):
         out[k, :, 0], out[k, :, 1], out[k, :, 2] = y
-        tk = tau[k]
         c = None if cur is None else cur[k]
-        y = rk4(y, h[k], tk, tk, tk, c, q, np, deriv=body_rhs)
+        y = rk4(y, h[k], stages[0][k], stages[1][k], stages[2][k], c, q, np, deriv=body_rhs)
     return out
 
 
-def _segments(pieces: list[Piece], length: int, window: int, a: float, b: float) -> dict[str, np.ndarray] | None:
-    """Cut pieces into equal segments of ``length`` steps for the batched simulation."""
-    nu0, f, cur, meas, h = [], [], [], [], []
+def _segments(pieces: list[Piece], length: int, window: int, a: float, b: float,
+              dead_band: float = 0.0) -> dict[str, np.ndarray] | None:
+    """Cut pieces into equal segments of ``length`` steps for the batched simulation.
+
+    Besides the segments' held body forces (``tau_pos``/``tau_neg``: the forward and reverse parts of
+    the commands, after a ``dead_band``), it keeps each piece's whole command sequence (``cmd_pos``,
+    ``cmd_neg``, concatenated, with ``starts`` where each piece begins) and where each segment's steps
+    lie in it (``index``), so that a thrust lag can filter the commands over the whole piece: the
+    delivered thrust at a segment's start is then what the commands before it left, not a guess.
+    """
+    nu0, idx, cur, meas, h = [], [], [], [], []
+    cmd_pos, cmd_neg, starts = [], [], []
     any_cur = any(pc.cur is not None for pc in pieces)
+    offset = 0
     for pc in pieces:
         n = len(pc.t)
         _, _, sm = _smooth_fn(n, window)
         smooth = sm(pc.nu)
         dt = np.diff(pc.t)
+        f = np.where(np.abs(pc.f) < dead_band, 0.0, pc.f) if dead_band > 0 else pc.f
+        pos, neg = _forces(f, a, b)
+        cmd_pos.append(pos)
+        cmd_neg.append(neg)
+        starts.append(offset)
         # the body-frame current turns with the vessel within a step: use the step's mean
         cur_mid = None if pc.cur is None else np.concatenate([0.5 * (pc.cur[1:] + pc.cur[:-1]), pc.cur[-1:]])
         for s in range(0, n - length, length):
             sl = slice(s, s + length)
             nu0.append(smooth[s])
-            f.append(pc.f[sl])
+            idx.append(offset + np.arange(s, s + length))
             cur.append(cur_mid[sl] if cur_mid is not None else np.zeros((length, 2)))
             meas.append(pc.nu[sl])
             h.append(dt[sl])
+        offset += n
     if not nu0:
         return None
-    ff = np.stack(f, axis=0)  # (S, L, 4)
-    S, L = ff.shape[:2]
-    pos, neg = _forces(ff.reshape(-1, 4), a, b)
-    to_lcs = lambda x: x.reshape(S, L, 3).transpose(1, 2, 0)  # noqa: E731  (L, 3, S)
-    return {"nu0": np.array(nu0), "tau_pos": to_lcs(pos), "tau_neg": to_lcs(neg), "bias": np.zeros((S, 3)),
+    index = np.stack(idx, axis=1)  # (L, S)
+    cp, cn = np.concatenate(cmd_pos), np.concatenate(cmd_neg)
+    return {"nu0": np.array(nu0), "tau_pos": cp[index].transpose(0, 2, 1), "tau_neg": cn[index].transpose(0, 2, 1),
+            "bias": np.zeros((index.shape[1], 3)),
             "cur": np.stack(cur, axis=0).transpose(1, 2, 0) if any_cur else None,
-            "meas": np.stack(meas, axis=0).transpose(1, 0, 2), "h": np.stack(h, axis=1)}
+            "meas": np.stack(meas, axis=0).transpose(1, 0, 2), "h": np.stack(h, axis=1),
+            "index": index, "cmd_pos": cp, "cmd_neg": cn, "starts": np.array(starts + [offset])}
 
 
-def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarray], base: VesselParams, bias: bool):
+def _lagged(cmd: np.ndarray, starts: np.ndarray, lag: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The delivered thrust of a first-order lag ``lag`` [s] at each step's start and the factor e^(-h/2lag).
+
+    ``a[k+1] = c[k] + (a[k] - c[k]) e^(-h/lag)`` within each piece (``starts``), from ``a = c`` at its
+    first step (the thrusters settled on the first command): the simulator's own discretisation.
+    """
+    from scipy.signal import lfilter
+
+    alpha = math.exp(-h / lag)
+    out = np.empty_like(cmd)
+    for lo, hi in zip(starts[:-1], starts[1:]):
+        c = cmd[lo:hi]
+        if hi - lo == 0:
+            continue
+        y = lfilter([1.0 - alpha], [1.0, -alpha], c, axis=0, zi=(alpha * c[0])[None, :])[0]
+        out[lo] = c[0]
+        out[lo + 1:hi] = y[:-1]
+    return out, math.exp(-0.5 * h / lag)
+
+
+def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarray], base: VesselParams, bias: bool,
+                      fixed: bool = False):
     """Stage 2: fit the unknowns, every segment's initial velocity (and bias force) to the logged velocities.
 
-    Returns the estimates, their standard errors and the mean squared (scaled) residual.
+    Returns the estimates, their standard errors and the mean squared (scaled) residual. ``fixed``:
+    the unknowns stay at ``x0``; only the segments' initial velocities (and biases) are fitted (the
+    held-out score of :func:`_structures`).
 
     Estimating the initial states (true multiple shooting) and the biases keeps the residuals close
     to white; the standard errors are cluster-robust over segments all the same.
@@ -454,8 +563,9 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
 
     meas = segs["meas"]
     L, S, _ = meas.shape
-    P = len(names)
+    P = 0 if fixed else len(names)
     nb = 3 if bias else 0
+    theta = np.asarray(x0, dtype=float)
     sd = meas.reshape(-1, 3).std(0)
     sd = np.where(sd > 0, sd, 1.0)
 
@@ -465,7 +575,7 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
 
     def resid(x):
         unpack(x)
-        return ((_simulate(x[:P], segs, base, names) - meas) / sd).ravel()
+        return ((_simulate(theta if fixed else x[:P], segs, base, names) - meas) / sd).ravel()
 
     # residual (k, s, c) depends on the unknowns and on segment s's initial states (and bias)
     k, s_, c, j = np.meshgrid(np.arange(L), np.arange(S), np.arange(3), np.arange(3), indexing="ij")
@@ -479,11 +589,11 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
     rr, cc = np.concatenate(r_all), np.concatenate(c_all)
     n_x = P + 3 * S + nb * S
     sparsity = coo_matrix((np.ones(rr.size), (rr, cc)), shape=(m, n_x)).tocsr()
-    x_init = np.concatenate([x0, segs["nu0"].ravel(), np.zeros(nb * S)])
-    lower = np.concatenate([np.where(np.array(names) == "reverse_efficiency", 0.05, 0.0) + 1e-9 * np.abs(x0),
-                            np.full(3 * S + nb * S, -np.inf)])
-    upper = np.concatenate([np.where(np.array(names) == "reverse_efficiency", 1.0, np.inf),
-                            np.full(3 * S + nb * S, np.inf)])
+    x_init = np.concatenate([x0[:P], segs["nu0"].ravel(), np.zeros(nb * S)])
+    low = {"reverse_efficiency": 0.05, "thrust_lag": 0.0}
+    high = {"reverse_efficiency": 1.0, "thrust_lag": MAX_LAG}
+    lower = np.concatenate([[low.get(n, 1e-9 * abs(v)) for n, v in zip(names[:P], x0)], np.full(3 * S + nb * S, -np.inf)])
+    upper = np.concatenate([[high.get(n, np.inf) for n in names[:P]], np.full(3 * S + nb * S, np.inf)])
     x_init[:P] = np.clip(x_init[:P], lower[:P] + 1e-9, upper[:P])
     sol = least_squares(resid, x_init, method="trf", bounds=(lower, upper), jac_sparsity=sparsity,
                         x_scale="jac", tr_solver="lsmr")
@@ -512,11 +622,12 @@ def _noise_std(pieces: list[Piece]) -> np.ndarray:
 
 def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: int) -> dict[str, float]:
     """Held-out NRMSE of the identified vessel, simulated from each segment's start (no bias, no fitting)."""
-    segs = _segments(pieces, seg_len, window, params.a, params.b)
+    segs = _segments(pieces, seg_len, window, params.a, params.b, params.dead_band)
     if segs is None:
-        segs = _segments(pieces, min(len(pc.t) for pc in pieces) - 1, window, params.a, params.b)
-    names = list(THETA_NAMES) + list(QUAD_NAMES) + ["reverse_efficiency"]
-    x = np.array([*params.theta, params.dq11, params.dq22, params.dq33, params.reverse_efficiency])
+        segs = _segments(pieces, min(len(pc.t) for pc in pieces) - 1, window, params.a, params.b, params.dead_band)
+    names = list(THETA_NAMES) + list(QUAD_NAMES) + ["reverse_efficiency", "thrust_lag"]
+    x = np.array([*params.theta, params.dq11, params.dq22, params.dq33, params.reverse_efficiency,
+                  params.thrust_lag])
     sim = _simulate(x, segs, params, names)
     err = (sim - segs["meas"]).reshape(-1, 3)
     sd = segs["meas"].reshape(-1, 3).std(0)
@@ -527,7 +638,7 @@ def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: i
 def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f_max: float = 6.0,
              method: str = "simulation", validation_fraction: float = 0.2, segment_s: float = 10.0,
              window: int = 15, model: str = "auto", bias: bool = True, max_delay: int = 4,
-             measured: str = "auto") -> IdentificationResult:
+             measured: str = "auto", lag: str = "auto") -> IdentificationResult:
     """Identify M and D (and what else the data supports) from Parquet logs.
 
     Parameters
@@ -544,6 +655,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     bias : estimate a body-frame bias force per segment
     max_delay : largest input delay [steps] tried
     measured : ``"auto"`` (``u_meas, v_meas, r_meas`` when a log has them), ``"yes"`` or ``"no"``
+    lag : ``"auto"`` (a first-order thrust lag when it predicts the held-out data better), ``"yes"`` or ``"no"``
 
     Raises
     ------
@@ -556,6 +668,8 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         raise InputError(f"unknown method '{method}'; use equation or simulation", argument="method")
     if model not in MODELS:
         raise InputError(f"unknown model '{model}'; use one of {', '.join(MODELS)}", argument="model")
+    if lag not in LAGS:
+        raise InputError(f"lag must be auto, yes or no, got {lag!r}", argument="lag")
     if measured not in MEASURED:
         raise InputError(f"measured must be auto, yes or no, got {measured!r}", argument="measured")
     checks.number("a", a, low=0.0, low_open=True, high=100.0)
@@ -578,11 +692,18 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     seg_len = max(10, int(round(segment_s / h)))
     f_all = np.concatenate([pc.f for pc in est])
     reverse = bool(np.abs(np.clip(f_all, None, 0)).sum() >= REVERSE_MIN_SHARE * np.abs(f_all).sum())
-    # ---- the input delay: cross-correlation, refined by the simulation error when one is found ----
+    # ---- the actuator structure: delay and lag, by held-out multi-step simulation error ----------------
     quadratic = model != "linear"
-    delay = _input_delay(est, base, window, max_delay)
-    if 0 < delay < max_delay:  # a delay (and maybe a lag) is in the data: the simulation error decides how much
-        delay = _delay_by_simulation(est, range(delay, max_delay + 1), base, window, seg_len, quadratic, reverse)
+    d0 = _input_delay(est, base, window, max_delay)  # a lag smears it: the true delay lies at or below it
+    # without a lag the delay lies at or beyond the correlation's peak; with one, at or before it
+    pairs = ([(d, False) for d in range(d0, max_delay + 1)] if lag != "yes" else []) + \
+        ([(d, True) for d in range(0, d0 + 1)] if lag != "no" else [])
+    tried: list[Candidate] = []
+    if len(pairs) > 1 or lag == "yes":
+        tried = _structures(est, val, base, window, seg_len, quadratic, reverse, pairs, d0)
+    structure = _pick(tried, d0)
+    delay, lag_start = structure.delay, structure.lag_s
+    with_lag = structure.lag
     est_d = [_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15]
     val_d = [_shift(pc, delay) for pc in val if len(pc.t) - delay >= 15] or est_d
     # ---- stage 1: equation error ----------------------------------------------------------------------
@@ -605,12 +726,10 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         notes.append(f"input delay: {delay} step(s) ({delay * h:g} s) between a logged thrust and the velocity "
                      "it drives (actuation plus measurement delay)")
 
-    def vessel(xv, nm):
-        vals = dict(zip(nm, xv))
-        extra = {n: float(vals[n]) for n in QUAD_NAMES if n in vals}
-        if "reverse_efficiency" in vals:
-            extra["reverse_efficiency"] = float(min(max(vals["reverse_efficiency"], 0.05), 1.0))
-        return replace(base.with_theta(xv[:6]), actuation_delay=delay, **extra)
+    def vessel(xv, nm, dead_band=0.0):
+        if with_lag and "thrust_lag" not in nm:
+            xv, nm = np.concatenate([xv, [lag_start]]), [*nm, "thrust_lag"]
+        return _vessel(base, xv, nm, delay, dead_band)
 
     chosen = "quadratic" if quadratic else "linear"
     if model == "auto":  # quadratic drag only when it is significant and the held-out data ask for it
@@ -621,9 +740,17 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
             (1 - QUAD_GAIN) * max(_validate(vessel(xl, design_l.names), val_d, seg_len, window).values())
         if not (significant and better):
             chosen, names, x_eq, se_eq = "linear", design_l.names, xl, sel
-    # ---- stage 2: simulation error ----------------------------------------------------------------
-    x, se = x_eq, se_eq
+    x_start, names_fit = x_eq, names
+    if with_lag:
+        x_start, names_fit = np.concatenate([x_eq, [max(lag_start, 1e-3)]]), [*names, "thrust_lag"]
+    # ---- the dead band: a profile over candidate values (it is not smooth in the fit) ----------------------
     segs = _segments(est_d, seg_len, window, a, b)
+    band = _dead_band(est_d, base, window, seg_len, names_fit, x_start, segs) if segs is not None else None
+    dead_band = band.value if band is not None and band.status == "estimated" else 0.0
+    # ---- stage 2: simulation error ----------------------------------------------------------------
+    x, se = x_start, np.concatenate([se_eq, [math.nan]]) if with_lag else se_eq
+    if dead_band > 0:
+        segs = _segments(est_d, seg_len, window, a, b, dead_band)
     if method == "simulation" and segs is not None:
         # a stage-1 residual this small means noise-free, undisturbed data: no bias to estimate in stage 2
         # (it only slows the fit down there: the bias and the initial state of a segment are then near-collinear)
@@ -631,10 +758,11 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         if clean and bias:
             notes.append(f"clean data (equation-error residual {res_rms:.3f} < {CLEAN_RESIDUAL:g}): no bias force "
                          "in the simulation-error stage")
-        x, se, _ = _simulation_error(x_eq, names, segs, base, bias and not clean)
+        x, se, _ = _simulation_error(x_start, names_fit, segs, base, bias and not clean)
     elif method == "simulation":
         notes.append(f"no piece is longer than one {segment_s:g} s segment: equation-error estimate only")
-    params = vessel(x, names)
+    names = names_fit
+    params = _vessel(base, x, names, delay, dead_band)
     nrmse = _validate(params, val_d, seg_len, window)
     extra = {n: (float(v), float(e)) for n, v, e in zip(names, x, se) if n not in THETA_NAMES}
     if "reverse_efficiency" in extra:  # written into the vessel file only when the data show an asymmetry
@@ -642,6 +770,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         if abs(1.0 - e) <= 2 * e_se:
             params = replace(params, reverse_efficiency=1.0)
             notes.append(f"reverse efficiency {e:.3f} ± {e_se:.3f} is not distinguishable from 1: 1 written")
+    actuator = _actuator_record(params, extra, structure, tried, band, reverse, d0, h)
     # the poor-fit test discounts the measurement noise, which no model can explain
     sd = np.concatenate([pc.nu for pc in val_d]).std(0)
     noise = _noise_std(val_d)
@@ -652,12 +781,128 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         notes.append(f"warning: poor held-out fit ({worst} NRMSE after the measurement noise {model_nrmse[worst]:.2f} "
                      f"> {POOR_NRMSE:g}); the model "
                      "does not explain the data: check the lever arms a and b, the thruster order f1..f4, and "
-                     "effects the model lacks (thrust lag, dead band, a current that is not logged); wind and "
+                     "effects the model lacks (dead band, a current that is not logged); wind and "
                      "waves alone raise it to about 0.3 for a right model (docs/identification.md)")
     res = IdentificationResult(params, np.asarray(x[:6]), np.asarray(se[:6]), np.asarray(x_eq[:6]), nrmse, cond,
                                method, files, notes, extra, chosen, delay, bias, used_meas)
     res.nrmse_after_noise = model_nrmse
+    res.actuator = actuator
+    res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s, "heldout_nrmse": c.heldout}
+                      for c in tried]
     return res
+
+
+#: dead-band candidates, as fractions of f_max (0 to 0.36 N for the Roboat's 6 N)
+DEAD_BAND_GRID = (0.0, 0.005, 0.01, 0.02, 0.04, 0.06)
+DEAD_BAND_MIN_SHARE = 0.02  # commands within the grid's range needed to tell a dead band at all
+CHI2_95 = 3.841  # 95 % quantile of chi-squared with one degree of freedom
+
+
+@dataclass
+class DeadBand:
+    """What the logs say of a dead band: ``status`` is estimated, not distinguishable from 0, or not identifiable."""
+
+    status: str
+    value: float
+    interval: tuple[float, float]
+    share: float  # of the commands with 0 < |f| < the largest candidate
+    profile: list[tuple[float, float]]  # (dead band [N], mean squared scaled simulation error)
+    reason: str = ""
+
+
+def _dead_band(pieces, p: VesselParams, window: int, seg_len: int, names, x0, segs, n_segments: int = 16) -> DeadBand:
+    """A profile of the simulation error over ``DEAD_BAND_GRID``: one refit per candidate on a subset of segments.
+
+    The 95 % interval holds the candidates whose cost ``J`` satisfies ``S (J - J_min) / J_min <= 3.84``
+    with ``S`` the segments of the subset (a likelihood-ratio test that counts each segment, not each
+    sample, as one independent observation: residuals within a segment are correlated). A dead band
+    only shows in the commands that fall inside it: below ``DEAD_BAND_MIN_SHARE`` of them it is not
+    identifiable from the log.
+    """
+    f = np.concatenate([pc.f for pc in pieces])
+    top = DEAD_BAND_GRID[-1] * p.f_max
+    share = float(np.mean((np.abs(f) > 0) & (np.abs(f) < top)))
+    if share < DEAD_BAND_MIN_SHARE:
+        return DeadBand("not identifiable", 0.0, (math.nan, math.nan), share, [],
+                        f"only {100 * share:.1f} % of the commands lie within ±{top:g} N, where a dead band would show "
+                        "(log a run with small commands too)")
+    S = min(n_segments, segs["nu0"].shape[0])
+    profile = []
+    for g in DEAD_BAND_GRID:
+        sub = _first_segments(_segments(pieces, seg_len, window, p.a, p.b, g * p.f_max), S)
+        *_, cost = _simulation_error(x0, names, sub, p, bias=False)
+        profile.append((g * p.f_max, cost))
+    costs = np.array([c for _, c in profile])
+    k = int(np.argmin(costs))
+    inside = [v for v, c in profile if S * (c - costs[k]) / costs[k] <= CHI2_95]
+    interval = (min(inside), max(inside))
+    value = profile[k][0]
+    if interval[0] == 0.0:
+        return DeadBand("not distinguishable from 0", 0.0, interval, share, profile,
+                        f"a dead band up to {interval[1]:.3g} N fits these logs as well as none")
+    return DeadBand("estimated", value, interval, share, profile)
+
+
+def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tried: list[Candidate],
+                     band: DeadBand | None, reverse: bool, d0: int, h: float) -> dict[str, dict]:
+    """Per actuator effect: estimated (with an interval), not distinguishable from neutral, or not identifiable."""
+    rec: dict[str, dict] = {}
+    lagged = [c for c in tried if c.lag]
+    if structure.lag:
+        v, se = extra["thrust_lag"]
+        rec["thrust_lag"] = {"status": "estimated", "estimate": v, "standard_error": se,
+                             "interval_95": [max(v - 1.96 * se, 0.0), v + 1.96 * se], "unit": "s"}
+    elif lagged:
+        best = min(lagged, key=lambda c: c.heldout)
+        rec["thrust_lag"] = {"status": "not distinguishable from 0", "estimate": 0.0, "unit": "s",
+                             "reason": f"the best structure with a lag ({best.lag_s:.3g} s, delay {best.delay}) predicts "
+                                       f"the held-out data no better than the one without (NRMSE {best.heldout:.3f} vs "
+                                       f"{structure.heldout:.3f})"}
+    else:
+        rec["thrust_lag"] = {"status": "not identifiable", "unit": "s",
+                             "reason": "no structure with a lag was fitted (lag=no, or no delay or lag in the data)"}
+    rec["input_delay"] = {"status": "estimated", "estimate": structure.delay, "unit": "steps",
+                          "seconds": structure.delay * h, "written_as": "actuation_delay",
+                          "reason": "actuation plus measurement delay: a log of commands and measured velocities "
+                                    "cannot tell them apart",
+                          "correlation_peak": d0}
+    rec["measurement_delay"] = {"status": "not identifiable", "unit": "steps",
+                                "reason": "inside the input delay (written as actuation_delay)"}
+    if band is None:
+        rec["dead_band"] = {"status": "not identifiable", "unit": "N", "reason": "no simulation segments"}
+    else:
+        rec["dead_band"] = {"status": band.status, "estimate": band.value, "unit": "N",
+                            "share_of_small_commands": band.share,
+                            **({"interval_95": list(band.interval)} if band.profile else {}),
+                            **({"profile": [[v, c] for v, c in band.profile]} if band.profile else {}),
+                            **({"reason": band.reason} if band.reason else {})}
+    if "reverse_efficiency" in extra:
+        v, se = extra["reverse_efficiency"]
+        rec["reverse_efficiency"] = {"status": "estimated" if params.reverse_efficiency != 1.0 else
+                                     "not distinguishable from 1", "estimate": v, "standard_error": se,
+                                     "interval_95": [v - 1.96 * se, min(v + 1.96 * se, 1.0)]}
+    else:
+        rec["reverse_efficiency"] = {"status": "not identifiable",
+                                     "reason": f"reverse thrust carries under {REVERSE_MIN_SHARE:.0%} of the thrust in "
+                                               "these logs" if not reverse else "not fitted"}
+    return rec
+
+
+def _pick(tried: list[Candidate], d0: int) -> Candidate:
+    """The structure to keep: the lowest held-out error, unless a structure without lag is within ``LAG_GAIN``.
+
+    A lag is one parameter more; it is kept only when it predicts the held-out data better by that
+    margin (the same rule as quadratic drag's). No candidates: the cross-correlation delay, no lag.
+    """
+    if not tried:
+        return Candidate(d0, False, 0.0, math.nan)
+    best = min(tried, key=lambda c: c.heldout)
+    plain = [c for c in tried if not c.lag]
+    if best.lag and plain:
+        simple = min(plain, key=lambda c: c.heldout)
+        if simple.heldout <= (1 + LAG_GAIN) * best.heldout:
+            return simple
+    return best
 
 
 def _check_excitation(y: list[np.ndarray], f_max: float, cond: float) -> None:

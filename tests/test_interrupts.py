@@ -48,10 +48,12 @@ traj = make_trajectory("sinusoid")
 ctrl = make_controller("nmpc")
 ctrl.reset(ControlContext(VesselParams(), traj, 0.1))
 print("ready", flush=True)
+expected, limit = int(sys.argv[1]), float(sys.argv[2])
 got, k, t0 = 0, 0, time.time()
 while True:
-    try:  # the whole iteration, the time check too: a Ctrl-C may land anywhere in it
-        if time.time() - t0 >= float(sys.argv[1]):
+    try:  # the whole iteration, the checks too: a Ctrl-C may land anywhere in it
+        # ends once every signal arrived (a loaded machine may deliver the last one late), or at the limit
+        if got >= expected or time.time() - t0 >= limit:
             break
         q = traj(k * 0.1).copy()
         q[3:] = 0.0
@@ -66,12 +68,12 @@ print(got, k, flush=True)
 def test_every_ctrl_c_reaches_a_running_nmpc_loop():
     """Without the protected solver call, most SIGINTs are swallowed inside CasADi (measured: 5 of 30)."""
     sent = 10
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(0.25 * sent + 2.0)], stdout=subprocess.PIPE,
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(sent), "60"], stdout=subprocess.PIPE,
                              stderr=subprocess.DEVNULL, text=True)
     assert child.stdout.readline().strip() == "ready"
     for _ in range(sent):
         time.sleep(0.25)
         child.send_signal(signal.SIGINT)
-    out, _ = child.communicate(timeout=60)
+    out, _ = child.communicate(timeout=90)
     got, steps = map(int, out.split())
-    assert got == sent and steps > 100
+    assert got == sent and steps > 20

@@ -5,6 +5,10 @@
 and yaw are excited independently), scaled to ``level * f_max`` peak.
 ``prbs``: per thruster, a random ±``level * f_max`` level held for a random
 number of control steps between ``min_hold`` and ``max_hold``.
+``multilevel``: like ``prbs``, but each new level is drawn uniformly from ``[-level, level] * f_max``:
+steps (a thrust lag shows as the rise after each, a pure delay as a shift: the two separate, which a
+multisine below 0.5 Hz cannot do), every amplitude (linear and quadratic drag separate over the speeds
+reached) and small commands (a dead band shows); the signal docs/identification.md recommends.
 """
 
 from __future__ import annotations
@@ -15,6 +19,9 @@ import numpy as np
 
 from ..errors import InputError
 from .base import ControlContext, Controller
+
+
+SIGNALS = ("multisine", "prbs", "multilevel")
 
 
 @dataclass(frozen=True)
@@ -30,8 +37,8 @@ class ExcitationSettings:
     def __post_init__(self):
         from .. import checks
 
-        if self.signal not in ("multisine", "prbs"):
-            raise InputError(f"unknown excitation signal '{self.signal}'; use multisine or prbs")
+        if self.signal not in SIGNALS:
+            raise InputError(f"unknown excitation signal '{self.signal}'; use {', '.join(SIGNALS)}")
         checks.number("excitation setting level", self.level, low=0.0, low_open=True, high=1.0)
         checks.number("excitation setting f_low", self.f_low, low=0.0, low_open=True, high=5.0, unit="Hz")
         checks.number("excitation setting f_high", self.f_high, low=0.0, low_open=True, high=5.0, unit="Hz")
@@ -49,8 +56,8 @@ class ExcitationController(Controller):
 
     def __init__(self, settings: ExcitationSettings | None = None):
         self.s = settings or ExcitationSettings()
-        if self.s.signal not in ("multisine", "prbs"):
-            raise InputError(f"unknown excitation signal '{self.s.signal}'; use multisine or prbs")
+        if self.s.signal not in SIGNALS:
+            raise InputError(f"unknown excitation signal '{self.s.signal}'; use {', '.join(SIGNALS)}")
 
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
@@ -63,7 +70,8 @@ class ExcitationController(Controller):
         peaks = np.abs(np.sin(grid[:, None, None] * self._freqs + self._phase).sum(-1)).max(0)
         self._gain = s.level * ctx.params.f_max / peaks
         self._rng = rng
-        self._level = rng.choice([-1.0, 1.0], 4) * s.level * ctx.params.f_max
+        self._peak = s.level * ctx.params.f_max
+        self._level = (rng.choice([-1.0, 1.0], 4) if s.signal != "multilevel" else rng.uniform(-1, 1, 4)) * self._peak
         self._hold = rng.integers(s.min_hold, s.max_hold + 1, 4)
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
@@ -72,7 +80,10 @@ class ExcitationController(Controller):
         self._hold -= 1
         flip = self._hold <= 0
         if flip.any():
-            self._level[flip] *= -1
+            if self.s.signal == "multilevel":
+                self._level[flip] = self._rng.uniform(-1.0, 1.0, int(flip.sum())) * self._peak
+            else:
+                self._level[flip] *= -1
             self._hold[flip] = self._rng.integers(self.s.min_hold, self.s.max_hold + 1, int(flip.sum()))
         return self._level.copy()
 
