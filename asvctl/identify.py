@@ -39,7 +39,7 @@ import numpy as np
 
 from .errors import IdentificationError, InputError
 from .logs import IDENTIFY_REQUIRED, read_log
-from .model import VesselParams, body_rhs, rk4
+from .model import VesselParams
 
 THETA_NAMES = ("m11", "m22", "m33", "d11", "d22", "d33")
 QUAD_NAMES = ("dq11", "dq22", "dq33")
@@ -55,7 +55,8 @@ LAGS = ("auto", "yes", "no")
 REVERSE_MIN_SHARE = 0.1  # reverse efficiency is estimated when reverse thrust carries this share of |f|
 CLEAN_RESIDUAL = 0.05  # relative stage-1 residual of noise-free, undisturbed logs (0.02-0.045 here; noisy: > 0.2)
 MAX_LAG = 3.0  # [s]: the largest thrust lag a fit may find (a 0.9 m boat's thrusters settle in 0.1-0.5 s)
-LAG_GAIN = 0.01  # a thrust lag is kept when it lowers the worst held-out NRMSE by 1 %
+FD_STEP = 1.5e-8  # relative forward-difference step of the simulation-error Jacobian (about sqrt(machine eps))
+LAG_GAIN = 0.01  # a thrust lag is kept when it lowers the held-out simulation error by 1 %
 QUAD_GAIN = 0.01  # model="auto": quadratic drag kept when significant and it lowers the worst held-out NRMSE by 1 %
 
 
@@ -141,7 +142,8 @@ class IdentificationResult:
             "actuator": self.actuator,
             "structure": {"drag": self.model, "delay_steps": self.delay_steps,
                           "thrust_lag": self.actuator.get("thrust_lag", {}).get("status") == "estimated",
-                          "selected_by": "held-out multi-step simulation NRMSE (worst channel)",
+                          "selected_by": "held-out multi-step simulation error (10 s segments, parameters frozen, "
+                                         "each segment's initial velocity and bias force refitted)",
                           "candidates": self.structures},
         }
 
@@ -337,7 +339,7 @@ class Candidate:
     delay: int
     lag: bool
     lag_s: float  # the lag the subset fit found [s] (0 without lag)
-    heldout: float  # worst-channel held-out NRMSE of the multi-step simulation
+    heldout: float  # held-out multi-step simulation error: mean squared residual, scaled by each channel's std
     x: np.ndarray | None = None  # the subset fit's estimates (names of the design, then thrust_lag)
 
 
@@ -452,34 +454,86 @@ def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray) -> np.ndar
 
 
 def _simulate(x: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams, names: list[str]) -> np.ndarray:
-    """Simulate all segments at once: velocities (L, S, 3) for L steps of S segments.
+    """Simulate all segments at once: velocities (L, S, 3) for L steps of S segments (see :func:`_simulate_many`)."""
+    return _simulate_many(np.asarray(x, dtype=float)[None, :], segs["nu0"][None], segs["bias"][None], segs, names)[:, 0]
 
-    With ``thrust_lag`` among ``names`` the delivered force follows the commands through the lag as in
-    the simulator: ``f(t) = c + (a - c) e^(-t/lag)`` over a step, sampled at the RK4 stage times.
+
+def _simulate_many(X: np.ndarray, NU0: np.ndarray, BIAS: np.ndarray, segs: dict[str, np.ndarray],
+                   names: list[str]) -> np.ndarray:
+    """Simulate G parameter sets at once: ``X (G, P)``, initial velocities and biases ``(G, S, 3)``.
+
+    Returns velocities ``(L, G, S, 3)``. One batched RK4 run for every set: a finite-difference
+    Jacobian (:func:`_simulation_error`) costs about one simulation instead of one per column, because
+    NumPy's cost here is per operation, not per element. With ``thrust_lag`` among ``names`` the
+    delivered force follows the commands through the lag as in the simulator: ``f(t) = c + (a - c)
+    e^(-t/lag)`` over a step, sampled at the RK4 stage times.
     """
-    vals = dict(zip(names, x))
-    q = replace(p.with_theta([vals[n] for n in THETA_NAMES]), **{n: vals[n] for n in QUAD_NAMES if n in vals})
-    e = vals.get("reverse_efficiency", 1.0)
-    lag = vals.get("thrust_lag", 0.0)
-    bias = segs["bias"][None, :, :].transpose(0, 2, 1)
-    tau = segs["tau_pos"] + e * segs["tau_neg"] + bias
-    nu0, cur, h = segs["nu0"], segs["cur"], segs["h"]
-    if lag > 1e-6:
-        hh = float(np.median(h))
-        cmd = segs["cmd_pos"] + e * segs["cmd_neg"]
-        a, half = _lagged(cmd, segs["starts"], lag, hh)
-        a = a[segs["index"]].transpose(0, 2, 1) + bias  # (L, 3, S), as tau
-        stages = (a, tau + (a - tau) * half, tau + (a - tau) * half * half)
-    else:
-        stages = (tau, tau, tau)
-    L = tau.shape[0]
-    y = [nu0[:, 0], nu0[:, 1], nu0[:, 2]]
-    out = np.empty((L, nu0.shape[0], 3))
+    G, S = NU0.shape[:2]
+    col = {n: i for i, n in enumerate(names)}
+
+    def par(name, default):  # (G * S,) per vessel copy
+        v = X[:, col[name]] if name in col else np.full(G, default)
+        return np.repeat(v, S)
+
+    m11, m22, m33, d11, d22, d33 = (par(n, 0.0) for n in THETA_NAMES)
+    dq = [par(n, 0.0) for n in QUAD_NAMES]
+    quadratic = any(n in col for n in QUAD_NAMES)
+    e_all = X[:, col["reverse_efficiency"]] if "reverse_efficiency" in col else np.ones(G)
+    lag_all = X[:, col["thrust_lag"]] if "thrust_lag" in col else np.zeros(G)
+    h = segs["h"]  # (L, S)
+    L = h.shape[0]
+    hh = float(np.median(h))
+    bias = BIAS.transpose(0, 2, 1)  # (G, 3, S)
+    stages = [np.empty((L, 3, G, S)) for _ in range(3)]
+    done: dict[tuple[float, float], int] = {}
+    for g in range(G):  # the thrust forces depend on e and the lag only: computed once per distinct pair
+        key = (float(e_all[g]), float(lag_all[g]))
+        if key in done:
+            for st in stages:
+                st[:, :, g] = st[:, :, done[key]] - bias[done[key]] + bias[g]
+            continue
+        done[key] = g
+        e, lag = key
+        tau = segs["tau_pos"] + e * segs["tau_neg"]  # (L, 3, S)
+        if lag > 1e-6:
+            a, half = _lagged(segs["cmd_pos"] + e * segs["cmd_neg"], segs["starts"], lag, hh)
+            a = a[segs["index"]].transpose(0, 2, 1)
+            parts = (a, tau + (a - tau) * half, tau + (a - tau) * half * half)
+        else:
+            parts = (tau, tau, tau)
+        for st, part in zip(stages, parts):
+            st[:, :, g] = part + bias[g]
+    stages = [st.reshape(L, 3, G * S) for st in stages]
+    cur = segs["cur"]
+    hs = np.tile(h, (1, G))  # (L, G * S)
+    cu_all = None if cur is None else np.tile(cur, (1, 1, G))  # (L, 2, G * S)
+
+    def acc(u, v, r, X_, Y_, N_, cu, cv):
+        ur, vr = u - cu, v - cv
+        dx, dy, dn = d11 * ur, d22 * vr, d33 * r
+        if quadratic:
+            dx, dy, dn = dx + dq[0] * np.abs(ur) * ur, dy + dq[1] * np.abs(vr) * vr, dn + dq[2] * np.abs(r) * r
+        return ((X_ + m22 * v * r - dx) / m11, (Y_ - m11 * u * r - dy) / m22,
+                (N_ - (m22 * v * ur - m11 * u * vr) - dn) / m33)
+
+    y = NU0.reshape(G * S, 3).T.copy()
+    u, v, r = y[0], y[1], y[2]
+    out = np.empty((L, 3, G * S))
+    zero = np.zeros(G * S)
     for k in range(L):
-        out[k, :, 0], out[k, :, 1], out[k, :, 2] = y
-        c = None if cur is None else cur[k]
-        y = rk4(y, h[k], stages[0][k], stages[1][k], stages[2][k], c, q, np, deriv=body_rhs)
-    return out
+        out[k, 0], out[k, 1], out[k, 2] = u, v, r
+        cu, cv = (zero, zero) if cu_all is None else (cu_all[k, 0], cu_all[k, 1])
+        t0, tm, te, hk = stages[0][k], stages[1][k], stages[2][k], hs[k]
+        k1 = acc(u, v, r, t0[0], t0[1], t0[2], cu, cv)
+        h2 = 0.5 * hk
+        k2 = acc(u + h2 * k1[0], v + h2 * k1[1], r + h2 * k1[2], tm[0], tm[1], tm[2], cu, cv)
+        k3 = acc(u + h2 * k2[0], v + h2 * k2[1], r + h2 * k2[2], tm[0], tm[1], tm[2], cu, cv)
+        k4 = acc(u + hk * k3[0], v + hk * k3[1], r + hk * k3[2], te[0], te[1], te[2], cu, cv)
+        h6 = hk / 6.0
+        u = u + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
+        v = v + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
+        r = r + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
+    return out.reshape(L, 3, G, S).transpose(0, 2, 3, 1)
 
 
 def _segments(pieces: list[Piece], length: int, window: int, a: float, b: float,
@@ -581,22 +635,48 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
     k, s_, c, j = np.meshgrid(np.arange(L), np.arange(S), np.arange(3), np.arange(3), indexing="ij")
     rows = ((k * S + s_) * 3 + c).ravel()
     m = L * S * 3
-    r_all = [rows, np.repeat(np.arange(m), P)]
-    c_all = [(P + s_ * 3 + j).ravel(), np.tile(np.arange(P), m)]
+    r_all = [np.repeat(np.arange(m), P), rows]
+    c_all = [np.tile(np.arange(P), m), (P + s_ * 3 + j).ravel()]
     if bias:
         r_all.append(rows)
         c_all.append((P + 3 * S + s_ * 3 + j).ravel())
     rr, cc = np.concatenate(r_all), np.concatenate(c_all)
     n_x = P + 3 * S + nb * S
-    sparsity = coo_matrix((np.ones(rr.size), (rr, cc)), shape=(m, n_x)).tocsr()
+    groups = P + 3 + nb  # each unknown, then the initial velocity (and bias) of one channel in every segment
+
+    def jac(x):
+        """Forward differences, every column group in one batched simulation (:func:`_simulate_many`)."""
+        th = theta if fixed else x[:P]
+        nu0 = x[P:P + 3 * S].reshape(S, 3)
+        b0 = x[P + 3 * S:].reshape(S, 3) if bias else np.zeros((S, 3))
+        X = np.repeat(th[None, :], 1 + groups, axis=0)
+        NU0 = np.repeat(nu0[None], 1 + groups, axis=0)
+        B0 = np.repeat(b0[None], 1 + groups, axis=0)
+        step_p = FD_STEP * np.maximum(1.0, np.abs(x[:P]))
+        X[1 + np.arange(P), np.arange(P)] += step_p
+        step_nu = FD_STEP * np.maximum(1.0, np.abs(nu0))  # (S, 3)
+        step_b = FD_STEP * np.maximum(1.0, np.abs(b0))
+        for ch in range(3):
+            NU0[1 + P + ch, :, ch] += step_nu[:, ch]
+            if bias:
+                B0[1 + P + 3 + ch, :, ch] += step_b[:, ch]
+        sim = (_simulate_many(X, NU0, B0, segs, names) - meas[:, None]) / sd  # (L, 1 + groups, S, 3)
+        dif = sim[:, 1:] - sim[:, :1]
+        data = [(dif[:, :P] / step_p[None, :, None, None]).transpose(0, 2, 3, 1).reshape(-1)]
+        # (L, ch, S, c) -> the (k, s, c, j) order of the rows/cols above
+        data.append((dif[:, P:P + 3] / step_nu.T[None, :, :, None]).transpose(0, 2, 3, 1).reshape(-1))
+        if bias:
+            data.append((dif[:, P + 3:] / step_b.T[None, :, :, None]).transpose(0, 2, 3, 1).reshape(-1))
+        return coo_matrix((np.concatenate(data), (rr, cc)), shape=(m, n_x)).tocsr()
+
     x_init = np.concatenate([x0[:P], segs["nu0"].ravel(), np.zeros(nb * S)])
     low = {"reverse_efficiency": 0.05, "thrust_lag": 0.0}
     high = {"reverse_efficiency": 1.0, "thrust_lag": MAX_LAG}
     lower = np.concatenate([[low.get(n, 1e-9 * abs(v)) for n, v in zip(names[:P], x0)], np.full(3 * S + nb * S, -np.inf)])
     upper = np.concatenate([[high.get(n, np.inf) for n in names[:P]], np.full(3 * S + nb * S, np.inf)])
     x_init[:P] = np.clip(x_init[:P], lower[:P] + 1e-9, upper[:P])
-    sol = least_squares(resid, x_init, method="trf", bounds=(lower, upper), jac_sparsity=sparsity,
-                        x_scale="jac", tr_solver="lsmr")
+    sol = least_squares(resid, x_init, jac=jac, method="trf", bounds=(lower, upper), x_scale="jac",
+                        tr_solver="lsmr")
     unpack(sol.x)
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else sol.jac
     clusters = np.broadcast_to(np.arange(S)[None, :, None], (L, S, 3)).ravel()
@@ -787,7 +867,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
                                method, files, notes, extra, chosen, delay, bias, used_meas)
     res.nrmse_after_noise = model_nrmse
     res.actuator = actuator
-    res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s, "heldout_nrmse": c.heldout}
+    res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s, "heldout_error": c.heldout}
                       for c in tried]
     return res
 
@@ -856,8 +936,9 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
         best = min(lagged, key=lambda c: c.heldout)
         rec["thrust_lag"] = {"status": "not distinguishable from 0", "estimate": 0.0, "unit": "s",
                              "reason": f"the best structure with a lag ({best.lag_s:.3g} s, delay {best.delay}) predicts "
-                                       f"the held-out data no better than the one without (NRMSE {best.heldout:.3f} vs "
-                                       f"{structure.heldout:.3f})"}
+                                       f"the held-out data no better than the one without (error {best.heldout:.4g} vs "
+                                       f"{structure.heldout:.4g}); steps tell a lag from a delay: log "
+                                       "`asvctl track --controller excitation:signal=multilevel`"}
     else:
         rec["thrust_lag"] = {"status": "not identifiable", "unit": "s",
                              "reason": "no structure with a lag was fitted (lag=no, or no delay or lag in the data)"}
@@ -889,7 +970,7 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
 
 
 def _pick(tried: list[Candidate], d0: int) -> Candidate:
-    """The structure to keep: the lowest held-out error, unless a structure without lag is within ``LAG_GAIN``.
+    """The structure to keep: the lowest held-out error, unless one without lag is within ``LAG_GAIN`` of it.
 
     A lag is one parameter more; it is kept only when it predicts the held-out data better by that
     margin (the same rule as quadratic drag's). No candidates: the cross-correlation delay, no lag.
