@@ -129,7 +129,11 @@ class _Kalman(Estimator):
 
     def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
         s = self._settings
-        self._fn = self._function(model.linear(), dt)
+        self._fn = self._function(model, dt)
+        # the whole model: the command that acts on what is measured now is the one sent `delay` steps ago
+        # (actuation plus measurement delay), through the thrust lag (its state `_act`, driven open loop)
+        self._queue = [np.zeros(4)] * (model.actuation_delay + model.measurement_delay)
+        self._act = np.zeros(4)
         std = np.asarray(s.noise_std, dtype=float)
         self._R = np.diag(np.maximum(std, 1e-4) ** 2)
         level = s.force_level
@@ -144,20 +148,32 @@ class _Kalman(Estimator):
 
     @classmethod
     def _function(cls, p: VesselParams, dt: float):
-        """CasADi ``(x9, f4) -> (x9_next, dF/dx)`` of the model (cached per vessel and step)."""
+        """CasADi ``(x9, f4, a4) -> (x9_next, dF/dx, a4_next)`` of the whole model (:func:`asvctl.model.
+        casadi_model_step`: quadratic drag, reverse efficiency, the lag's delivered thrust ``a``), cached
+        per vessel and step."""
         key = (tuple(p.to_dict().items()), dt)
         if key not in cls._cache:
             import casadi as ca
 
-            from .model import casadi_rk4_step
+            from .model import casadi_model_step, model_vector
 
-            step = casadi_rk4_step(p, dt)
-            x = ca.SX.sym("x", 9)
-            f = ca.SX.sym("f", 4)
-            q_next = step(x[:6], f, x[6:], ca.DM.zeros(2))
-            nxt = ca.vertcat(q_next, x[6:])
-            cls._cache[key] = ca.Function("kalman_predict", [x, f], [nxt, ca.jacobian(nxt, x)])
+            lag = p.thrust_lag > 0
+            step = casadi_model_step(dt, lag)
+            x, f, a = ca.SX.sym("x", 9), ca.SX.sym("f", 4), ca.SX.sym("a", 4)
+            full = ca.vertcat(x[:6], ca.DM.zeros(4), *([a] if lag else []))
+            out = step(full, f, x[6:], ca.DM(model_vector(p, "all", dt)))
+            nxt = ca.vertcat(out[:6], x[6:])
+            cls._cache[key] = ca.Function("kalman_predict", [x, f, a],
+                                          [nxt, ca.jacobian(nxt, x), out[10:14] if lag else f])
         return cls._cache[key]
+
+    def _acting(self, f_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The command acting over the step just measured and the delivered thrust at its start."""
+        f = np.asarray(f_prev, dtype=float)
+        if self._queue:
+            self._queue.append(f)
+            f = self._queue.pop(0)
+        return f, self._act
 
     def _correct(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> np.ndarray:
         """The measurement update of the predicted ``x``, ``P`` (all six states measured, H = [I 0])."""
@@ -184,7 +200,9 @@ class EKF(_Kalman):
     Settings = KalmanSettings
 
     def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
-        nxt, F = self._fn(self._x, np.asarray(f_prev, dtype=float))
+        f, a = self._acting(f_prev)
+        nxt, F, a_next = self._fn(self._x, f, a)
+        self._act = np.asarray(a_next).ravel()
         x = np.asarray(nxt).ravel()
         F = np.asarray(F)
         return self._correct(x, F @ self._P @ F.T + self._Q, z)
@@ -204,26 +222,27 @@ class UKF(_Kalman):
 
     def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
         out = super().reset(model, dt, z0)
-        key = (tuple(model.linear().to_dict().items()), dt)
+        key = (tuple(model.to_dict().items()), dt)
         if key not in self._maps:  # the step alone (no Jacobian), mapped over the 18 sigma points
             import casadi as ca
 
-            x, f = ca.SX.sym("x", 9), ca.SX.sym("f", 4)
-            nxt = self._fn(x, f)[0]
-            self._maps[key] = ca.Function("ukf_step", [x, f], [nxt]).map(2 * len(self._x))
+            x, f, a = ca.SX.sym("x", 9), ca.SX.sym("f", 4), ca.SX.sym("a", 4)
+            nxt = self._fn(x, f, a)[0]
+            self._maps[key] = ca.Function("ukf_step", [x, f, a], [nxt]).map(2 * len(self._x))
         self._points = self._maps[key]
         return out
 
     def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
         n = len(self._x)
-        f = np.asarray(f_prev, dtype=float)
+        f, a = self._acting(f_prev)
+        self._act = np.asarray(self._fn(self._x, f, a)[2]).ravel()
         try:
             root = np.linalg.cholesky(n * self._P)
         except np.linalg.LinAlgError:
             root = np.linalg.cholesky(n * self._P + 1e-12 * np.eye(n))
         sigma = np.concatenate([self._x + root.T, self._x - root.T])  # (2n, n): rows are points
         # the points through the model, one vectorised call (CasADi maps the step over the columns)
-        moved = np.asarray(self._points(sigma.T, np.tile(f[:, None], (1, 2 * n)))).T
+        moved = np.asarray(self._points(sigma.T, np.tile(f[:, None], (1, 2 * n)), np.tile(a[:, None], (1, 2 * n)))).T
         x = moved.mean(axis=0)
         x[2] = math.atan2(np.sin(moved[:, 2]).mean(), np.cos(moved[:, 2]).mean())
         dev = moved - x

@@ -317,6 +317,67 @@ def casadi_rk4_step(p: VesselParams | None, dt: float, substeps: int = 1, parame
     return ca.Function("asv_step", inputs, [ca.vertcat(*x)])
 
 
+#: the parameters of :func:`casadi_model_step`: the simulator's eight, then the effects the prediction model uses
+MODEL_PARAMS = ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "dq11", "dq22", "dq33", "reverse_efficiency",
+                "lag_half", "lag_on")
+SMOOTH_V = 0.01  # [m/s, rad/s]: |x| x ~ x sqrt(x^2 + eps^2) in the predicted quadratic drag (a smooth problem)
+SMOOTH_F = 0.05  # [N]: |f| ~ sqrt(f^2 + eps^2) in the predicted reverse efficiency
+
+
+def model_vector(p: VesselParams, effects: str = "all", dt: float = 0.1) -> np.ndarray:
+    """The parameters (``MODEL_PARAMS``) of :func:`casadi_model_step` for ``p``; ``effects="linear"``: its linear
+    part only. The lag enters as ``e^(-dt / 2 lag)`` and a switch (0 for ideal thrusters)."""
+    if effects == "linear":
+        p = p.linear()
+    lag = p.thrust_lag
+    half = math.exp(-0.5 * dt / lag) if lag > 0 else 0.0
+    return np.array([*casadi_params_vector(p), p.dq11, p.dq22, p.dq33, p.reverse_efficiency, half,
+                     1.0 if lag > 0 else 0.0])
+
+
+def casadi_model_step(dt: float, lag: bool):
+    """``Function('dyn', [x, u, d, th], [x_next])``: one RK4 step of the whole model over ``dt``, as the
+    model-based parts predict with it (the NMPC, the Kalman filters); ``th`` is :func:`model_vector`.
+
+    The state is ``[q (6), previous command (4)]`` and, with ``lag``, the delivered thrust ``a (4)``;
+    ``d`` a body-frame disturbance force. The command passes the reverse efficiency ``e`` (smoothed: ``g(u) = (1+e)/2 u + (1-e)/2
+    (sqrt(u^2 + eps^2) - eps)``), then the first-order lag as in the simulator: ``f(t) = g + (a - g)
+    e^(-t/lag)`` at the RK4 stage times; the drag has its quadratic part (``dq |x| x``, smoothed).
+    """
+    import casadi as ca
+    from types import SimpleNamespace
+
+    nx = 14 if lag else 10
+    x, u, d, th = ca.SX.sym("x", nx), ca.SX.sym("u", 4), ca.SX.sym("d", 3), ca.SX.sym("th", len(MODEL_PARAMS))
+    p = SimpleNamespace(**{k: th[i] for i, k in enumerate(MODEL_PARAMS)})
+    e = p.reverse_efficiency
+    g = 0.5 * (1 + e) * u + 0.5 * (1 - e) * (ca.sqrt(u ** 2 + SMOOTH_F ** 2) - SMOOTH_F)
+    if lag:
+        a = x[10:14]
+        forces = (g + (a - g) * p.lag_on, g + (a - g) * p.lag_half, g + (a - g) * p.lag_half ** 2)
+    else:
+        forces = (g, g, g)
+    taus = []
+    for f in forces:
+        tb = thrust_to_tau(f[0], f[1], f[2], f[3], p)
+        taus.append([tb[i] + d[i] for i in range(3)])
+
+    def deriv(q, tau, _current, pp, ops):
+        psi, uu, vv, rr = q[2], q[3], q[4], q[5]
+        c, s = ops.cos(psi), ops.sin(psi)
+        dx = pp.d11 * uu + pp.dq11 * uu * ops.sqrt(uu ** 2 + SMOOTH_V ** 2)
+        dy = pp.d22 * vv + pp.dq22 * vv * ops.sqrt(vv ** 2 + SMOOTH_V ** 2)
+        dn = pp.d33 * rr + pp.dq33 * rr * ops.sqrt(rr ** 2 + SMOOTH_V ** 2)
+        return (c * uu - s * vv, s * uu + c * vv, rr,
+                (tau[0] + pp.m22 * vv * rr - dx) / pp.m11,
+                (tau[1] - pp.m11 * uu * rr - dy) / pp.m22,
+                (tau[2] - (pp.m22 * vv * uu - pp.m11 * uu * vv) - dn) / pp.m33)
+
+    q_next = rk4([x[i] for i in range(6)], dt, taus[0], taus[1], taus[2], None, p, ca, deriv=deriv)
+    out = [ca.vertcat(*q_next), u] + ([forces[2]] if lag else [])
+    return ca.Function("dyn", [x, u, d, th], [ca.vertcat(*out)])
+
+
 def kinetic_energy(q: np.ndarray, p: VesselParams) -> np.ndarray:
     """``0.5 nu^T M nu`` for q of shape (..., 6) [J]."""
     q = np.asarray(q)

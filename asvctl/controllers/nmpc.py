@@ -30,19 +30,21 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-import math
 
 import numpy as np
 
 from ..errors import InputError
 from ..fileio import read_json_file
 from ..interrupts import protected
-from ..model import casadi_params_vector, casadi_rk4_step, rk4, saturate, thrust_to_tau, wrap_angle
+from ..model import MODEL_PARAMS, casadi_model_step, model_vector, saturate, wrap_angle
 from .base import ControlContext, Controller
 
 SOLVERS = ("fatrop", "sqp-rti", "ipopt")
 L1_EPS = 0.05  # [N]: sqrt(f^2 + eps^2) differs from |f| by at most eps, and by < 1 % of |f| above 0.35 N
-NX, NS = 10, 14  # stage state (vessel state + previous thrust), stage size (state + thrust)
+NX, NS = 10, 14  # stage state (vessel state + previous thrust), stage size (state + thrust); without a lag
+NX_PLAIN = NX
+NX_LAG = 14  # with a thrust lag the stage state also holds the delivered thrust (4 actuator states)
+MODEL_EFFECTS = ("all", "linear")
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,9 @@ class NMPCSettings:
     # offset-free: "own" (the NMPC's one-step estimate above) or "estimator" (the loop's estimator's
     # disturbance state, e.g. --estimator ekf: one estimate, not two)
     disturbance_source: str = "own"
+    # which of the vessel file's model the prediction uses: "all" (quadratic drag, reverse efficiency, thrust
+    # lag as actuator states, the input delay compensated, the dead band inverted) or "linear" (M, D, B only)
+    model_effects: str = "all"
 
     def __post_init__(self):
         from .. import checks
@@ -105,6 +110,8 @@ class NMPCSettings:
         if self.disturbance_source not in ("own", "estimator"):
             raise InputError(f"NMPC setting disturbance_source must be own or estimator, got "
                              f"'{self.disturbance_source}'")
+        if self.model_effects not in MODEL_EFFECTS:
+            raise InputError(f"NMPC setting model_effects must be all or linear, got '{self.model_effects}'")
         if self.compile not in ("auto", "always", "never"):
             raise InputError(f"NMPC compile must be auto, always or never, got '{self.compile}'")
 
@@ -130,21 +137,23 @@ def _shift(v: np.ndarray, block: int) -> np.ndarray:
     return np.concatenate([v[block:], v[-block:]])
 
 
-FORMULATION_VERSION = "4"  # bump when _nlp changes, so cached compiled libraries are rebuilt
+FORMULATION_VERSION = "5"  # bump when _nlp changes, so cached compiled libraries are rebuilt
 
 
-def _nlp(N: int, dt: float) -> dict:
+def _nlp(N: int, dt: float, nx: int = NX) -> dict:
     """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
 
-    Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), vessel (8), weights (8)]``; the vessel
-    and the weights are parameters, so one compiled library serves every vessel and tuning.
+    Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), vessel (MODEL_PARAMS), weights (8)]``; the
+    vessel and the weights are parameters, so one compiled library serves every vessel and tuning.
+    ``nx``: ``NX`` (no actuator states) or ``NX_LAG`` (the delivered thrust of a lagging actuator).
     """
     import casadi as ca
 
-    step = casadi_rk4_step(None, dt, parametric=True)
+    NX, NS = nx, nx + 4  # noqa: N806  (the stage sizes of this formulation)
+    nth = len(MODEL_PARAMS)
     x, u, r = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("r", 6)
-    d, th, wq = ca.SX.sym("d", 3), ca.SX.sym("th", 8), ca.SX.sym("wq", 8)
-    dyn = ca.Function("dyn", [x, u, d, th], [ca.vertcat(step(x[:6], u, d, ca.DM.zeros(2), th), u)])
+    wq = ca.SX.sym("wq", 8)
+    dyn = casadi_model_step(dt, nx == NX_LAG)
     track = (wq[0] * ((x[0] - r[0]) ** 2 + (x[1] - r[1]) ** 2) + wq[1] * 2 * (1 - ca.cos(x[2] - r[2]))
              + wq[2] * ((x[3] - r[3]) ** 2 + (x[4] - r[4]) ** 2) + wq[3] * (x[5] - r[5]) ** 2)
     smooth_abs = ca.sqrt(u ** 2 + L1_EPS ** 2)
@@ -160,9 +169,9 @@ def _nlp(N: int, dt: float) -> dict:
                                                                      sq(wq[7]) * smooth_abs ** 0.5)])
     term_res = ca.Function("term_res", [x, r, wq], [sq(wq[6]) * res])
     W = ca.MX.sym("w", NS * N + NX)
-    P = ca.MX.sym("p", 6 * (N + 1) + 3 + 8 + 8)
+    P = ca.MX.sym("p", 6 * (N + 1) + 3 + nth + 8)
     o = 6 * (N + 1)
-    ref, dd, TH, WQ = ca.reshape(P[:o], 6, N + 1), P[o:o + 3], P[o + 3:o + 11], P[o + 11:]
+    ref, dd, TH, WQ = ca.reshape(P[:o], 6, N + 1), P[o:o + 3], P[o + 3:o + 3 + nth], P[o + 3 + nth:]
     Wm = ca.reshape(W[:NS * N], NS, N)
     Xk, Uk = Wm[:NX, :], Wm[NX:, :]
     Xn = ca.horzcat(Wm[:NX, 1:], W[NS * N:])
@@ -208,13 +217,14 @@ class NMPCController(Controller):
         self._built_for = None
 
     # -- problem --------------------------------------------------------------
-    def _build(self, ctx: ControlContext) -> None:
-        """Build (or load from the compile cache) the solver ``Function`` for this horizon and dt."""
+    def _build(self, ctx: ControlContext, nx: int) -> None:
+        """Build (or load from the compile cache) the solver ``Function`` for this horizon, dt and stage size."""
         import casadi as ca
 
         s = self.s
         N = s.horizon
-        nlp = _nlp(N, ctx.dt)
+        NX, NS = nx, nx + 4  # noqa: N806
+        nlp = _nlp(N, ctx.dt, nx)
         gauss_newton = nlp.pop("gauss_newton")
         ng = NX * N
         if s.solver == "ipopt":
@@ -245,13 +255,17 @@ class NMPCController(Controller):
         self.compiled = False
         if s.compile != "never":
             hess = f"-{s.hessian}" if plugin == "sqpmethod" else ""
-            lib = _compiled_library(solver, f"{plugin}-{s.qpsol}{hess}-N{N}-dt{ctx.dt:g}", required=s.compile == "always")
+            lag = "-lag" if nx == NX_LAG else ""
+            lib = _compiled_library(solver, f"{plugin}-{s.qpsol}{hess}-N{N}-dt{ctx.dt:g}{lag}",
+                                    required=s.compile == "always")
             if lib is not None:
                 solver = ca.nlpsol("nmpc", plugin, str(lib), opts)
                 self.compiled = True
         self._solver = solver
         self._nw = NS * N + NX
-        self._built_for = (ctx.dt, s)
+        self._nx, self._ns = NX, NS
+        self._dyn = casadi_model_step(ctx.dt, nx == NX_LAG)
+        self._built_for = (ctx.dt, s, nx)
         # call through CasADi's buffer interface: inputs and outputs live in these NumPy arrays,
         # which saves the ~0.6 ms per step that converting them to and from DM costs
         nw, ng, npar = self._nw, NX * N, nlp["p"].numel()
@@ -266,10 +280,13 @@ class NMPCController(Controller):
 
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
-        if self._built_for != (ctx.dt, self.s):
-            self._build(ctx)
-        N = self.s.horizon
         p = ctx.params
+        full = self.s.model_effects == "all"
+        nx = NX_LAG if full and p.thrust_lag > 0 else NX_PLAIN
+        if self._built_for != (ctx.dt, self.s, nx):
+            self._build(ctx, nx)
+        N = self.s.horizon
+        NX, NS = self._nx, self._ns  # noqa: N806
         self._lbx, self._ubx = self._io_in["lbx"], self._io_in["ubx"]
         self._lbx[:] = -np.inf
         self._ubx[:] = np.inf
@@ -277,15 +294,20 @@ class NMPCController(Controller):
             self._lbx[NS * k + NX:NS * (k + 1)] = -p.f_max
             self._ubx[NS * k + NX:NS * (k + 1)] = p.f_max
         s = self.s
-        self._fixed = np.concatenate([casadi_params_vector(p), [s.q_pos, s.q_psi, s.q_vel, s.q_r,
-                                                                 s.r_thrust, s.r_rate, s.q_terminal, s.r_l1]])
+        self._theta = model_vector(p, s.model_effects, ctx.dt)
+        self._fixed = np.concatenate([self._theta, [s.q_pos, s.q_psi, s.q_vel, s.q_r, s.r_thrust, s.r_rate,
+                                                    s.q_terminal, s.r_l1]])
+        # the input delay (actuation plus measurement): the commands sent but not yet acting on what is measured
+        self._delay = p.actuation_delay + p.measurement_delay if full else 0
+        self._queue = [np.zeros(4)] * self._delay
+        self._act = np.zeros(4)  # the delivered thrust (the lag's state) at the measured time
         self._w = None
         self._lam_x = np.zeros(self._nw)
         self._lam_g = np.zeros(NX * N)
         self._plan = np.zeros((N, 4))
         self._u_prev = np.zeros(4)
         self._d = np.zeros(3)
-        self._last = None  # (q, f) of the previous step, for the disturbance estimator
+        self._last = None  # (stage state, acting command) of the previous step, for the disturbance estimator
         self._psi = None  # the previous step's heading, unwrapped (continuous over the run)
         p = ctx.params
         self._m = np.array([p.m11, p.m22, p.m33])
@@ -299,14 +321,15 @@ class NMPCController(Controller):
     def _update_disturbance(self, q: np.ndarray) -> None:
         if self._last is None:
             return
-        q_prev, f_prev = self._last
-        # one-step prediction with the model's own RK4 on floats (the NLP's step, without a CasADi call)
-        tb = thrust_to_tau(*f_prev.tolist(), self.ctx.params)
-        tau = [tb[i] + float(self._d[i]) for i in range(3)]
-        pred = rk4(q_prev.tolist(), self.ctx.dt, tau, tau, tau, None, self.ctx.params, math)
-        force = self._m * (q[3:] - np.array(pred[3:])) / self.ctx.dt
+        x_prev, f_prev = self._last
+        pred = self._predict(x_prev, f_prev)  # the one-step prediction of the NLP's own model
+        force = self._m * (q[3:] - pred[3:6]) / self.ctx.dt
         lim = self.s.disturbance_max
         self._d = np.clip(self._d + self.s.disturbance_gain * force, -lim, lim)
+
+    def _predict(self, x: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """The prediction model's stage state one step after ``x`` under command ``f`` (with the disturbance)."""
+        return np.asarray(self._dyn(x, f, self._d, self._theta)).ravel()
 
     def _solve(self, w0: np.ndarray, params: np.ndarray):
         """One call of the solver; returns the primal/dual solution or None when it failed."""
@@ -331,6 +354,7 @@ class NMPCController(Controller):
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         s, N = self.s, self.s.horizon
+        NX, NS = self._nx, self._ns  # noqa: N806
         if s.offset_free and s.disturbance_source == "estimator":
             lim = s.disturbance_max
             try:
@@ -349,17 +373,22 @@ class NMPCController(Controller):
         if self._psi is not None:
             q[2] = self._psi + wrap_angle(q[2] - self._psi)
         self._psi = q[2]
-        ref = self.ctx.trajectory(t + self._t_ref)  # (N+1, 6)
+        # the stage state now, then through the commands in flight: the plan starts where the next command acts
+        x_now = np.concatenate([q, self._u_prev] + ([self._act] if NX == NX_LAG else []))
+        x0 = x_now
+        for c in self._queue:
+            x0 = self._predict(x0, c)
+        ahead = self._delay * self.ctx.dt
+        ref = self.ctx.trajectory(t + ahead + self._t_ref)  # (N+1, 6)
         # the reference heading, continuous along the horizon, on the vessel's branch at stage 0
         ref[:, 2] = np.unwrap(ref[:, 2])
-        ref[:, 2] += q[2] + wrap_angle(ref[0, 2] - q[2]) - ref[0, 2]
+        ref[:, 2] += x0[2] + wrap_angle(ref[0, 2] - x0[2]) - ref[0, 2]
         if self._w is None:
             w0 = np.zeros(self._nw)
             for k in range(N + 1):
                 w0[NS * k:NS * k + 6] = ref[k]
         else:
             w0 = self._w
-        x0 = np.concatenate([q, self._u_prev])
         w0[:NX] = x0
         self._lbx[:NX] = x0
         self._ubx[:NX] = x0
@@ -381,8 +410,13 @@ class NMPCController(Controller):
             if self._w is not None:
                 self._w = _shift(self._w, NS)
         f = saturate(self._plan[0], self.ctx.params.f_max)
+        acting = self._queue[0] if self._queue else f  # the command that acts over the step now measured
+        if self._queue:
+            self._queue = self._queue[1:] + [f]
+        if NX == NX_LAG:
+            self._act = self._predict(x_now, acting)[10:14]
         self._u_prev = f
-        self._last = (q.copy(), f)
+        self._last = (x_now, acting)
         return f
 
     def settings(self) -> dict:
