@@ -320,8 +320,8 @@ def casadi_rk4_step(p: VesselParams | None, dt: float, substeps: int = 1, parame
 #: the parameters of :func:`casadi_model_step`: the simulator's eight, then the effects the prediction model uses
 MODEL_PARAMS = ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "dq11", "dq22", "dq33", "reverse_efficiency",
                 "lag_half", "lag_on")
-SMOOTH_V = 0.01  # [m/s, rad/s]: |x| x ~ x sqrt(x^2 + eps^2) in the predicted quadratic drag (a smooth problem)
-SMOOTH_F = 0.05  # [N]: |f| ~ sqrt(f^2 + eps^2) in the predicted reverse efficiency
+SMOOTH_V = 0.01  # [m/s, rad/s]: |x| ~ x tanh(x / eps) in the predicted quadratic drag (a smooth problem;
+SMOOTH_F = 0.05  # [N]: and in the reverse efficiency: exact to 1e-8 beyond 10 eps, 0 at 0)
 
 
 def model_vector(p: VesselParams, effects: str = "all", dt: float = 0.1) -> np.ndarray:
@@ -341,7 +341,7 @@ def casadi_model_step(dt: float, lag: bool):
 
     The state is ``[q (6), previous command (4)]`` and, with ``lag``, the delivered thrust ``a (4)``;
     ``d`` a body-frame disturbance force. The command passes the reverse efficiency ``e`` (smoothed: ``g(u) = (1+e)/2 u + (1-e)/2
-    (sqrt(u^2 + eps^2) - eps)``), then the first-order lag as in the simulator: ``f(t) = g + (a - g)
+    u tanh(u / eps)``), then the first-order lag as in the simulator: ``f(t) = g + (a - g)
     e^(-t/lag)`` at the RK4 stage times; the drag has its quadratic part (``dq |x| x``, smoothed).
     """
     import casadi as ca
@@ -351,7 +351,7 @@ def casadi_model_step(dt: float, lag: bool):
     x, u, d, th = ca.SX.sym("x", nx), ca.SX.sym("u", 4), ca.SX.sym("d", 3), ca.SX.sym("th", len(MODEL_PARAMS))
     p = SimpleNamespace(**{k: th[i] for i, k in enumerate(MODEL_PARAMS)})
     e = p.reverse_efficiency
-    g = 0.5 * (1 + e) * u + 0.5 * (1 - e) * (ca.sqrt(u ** 2 + SMOOTH_F ** 2) - SMOOTH_F)
+    g = 0.5 * (1 + e) * u + 0.5 * (1 - e) * u * ca.tanh(u / SMOOTH_F)  # |u| ~ u tanh(u / eps)
     if lag:
         a = x[10:14]
         forces = (g + (a - g) * p.lag_on, g + (a - g) * p.lag_half, g + (a - g) * p.lag_half ** 2)
@@ -365,9 +365,9 @@ def casadi_model_step(dt: float, lag: bool):
     def deriv(q, tau, _current, pp, ops):
         psi, uu, vv, rr = q[2], q[3], q[4], q[5]
         c, s = ops.cos(psi), ops.sin(psi)
-        dx = pp.d11 * uu + pp.dq11 * uu * ops.sqrt(uu ** 2 + SMOOTH_V ** 2)
-        dy = pp.d22 * vv + pp.dq22 * vv * ops.sqrt(vv ** 2 + SMOOTH_V ** 2)
-        dn = pp.d33 * rr + pp.dq33 * rr * ops.sqrt(rr ** 2 + SMOOTH_V ** 2)
+        dx = pp.d11 * uu + pp.dq11 * uu * uu * ops.tanh(uu / SMOOTH_V)  # |x| x ~ x^2 tanh(x / eps)
+        dy = pp.d22 * vv + pp.dq22 * vv * vv * ops.tanh(vv / SMOOTH_V)
+        dn = pp.d33 * rr + pp.dq33 * rr * rr * ops.tanh(rr / SMOOTH_V)
         return (c * uu - s * vv, s * uu + c * vv, rr,
                 (tau[0] + pp.m22 * vv * rr - dx) / pp.m11,
                 (tau[1] - pp.m11 * uu * rr - dy) / pp.m22,
