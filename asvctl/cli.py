@@ -243,14 +243,14 @@ def track(
     m, meta = res.metrics, res.log.meta
     if not res.tracks_reference:  # an excitation run follows no reference: no tracking error to show
         title = f"asvctl track: {controller} ({meta['scenario']['name']}, seed {seed}); follows no reference"
-        heads = [("duration", "[s]"), ("E_ave", "[N]"), ("compute p99", "[ms]")]
+        heads = [("duration", "[s]"), ("E_ave", "[√N]"), ("compute p99", "[ms]")]
         console.print(_metrics_table(title, heads, [[f"{meta['duration']:g}", f"{m.e_ave:.3f}",
                                                      f"{m.compute_p99_s * 1e3:.3f}"]]))
         console.print(f"log written to {out}", markup=False, highlight=False, soft_wrap=True)
         return
     title = f"asvctl track: {controller} on {trajectory} ({meta['scenario']['name']}, seed {seed})"
     heads = [("duration", "[s]"), ("mean error", "[m]"), ("RMSE", "[m]"), ("heading RMSE", "[rad]"),
-             ("E_ave", "[N]"), ("compute p99", "[ms]")]
+             ("E_ave", "[√N]"), ("compute p99", "[ms]")]
     console.print(_metrics_table(title, heads, [[f"{meta['duration']:g}", f"{m.mean_error:.4f}", f"{m.rmse:.4f}",
                                                  f"{m.heading_rmse:.4f}", f"{m.e_ave:.3f}",
                                                  f"{m.compute_p99_s * 1e3:.3f}"]]))

@@ -850,7 +850,11 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         if abs(1.0 - e) <= 2 * e_se:
             params = replace(params, reverse_efficiency=1.0)
             notes.append(f"reverse efficiency {e:.3f} ± {e_se:.3f} is not distinguishable from 1: 1 written")
-    actuator = _actuator_record(params, extra, structure, tried, band, reverse, d0, h)
+    actuator = _actuator_record(params, extra, structure, tried, band, reverse, d0, h, lag)
+    if _ambiguous(structure, tried, h):
+        notes.append(f"warning: these logs cannot tell a thrust lag from a longer delay: the {delay}-step delay written "
+                     "stands for both; log steps (asvctl track --controller excitation:signal=multilevel) to "
+                     "separate them (docs/identification.md)")
     # the poor-fit test discounts the measurement noise, which no model can explain
     sd = np.concatenate([pc.nu for pc in val_d]).std(0)
     noise = _noise_std(val_d)
@@ -918,13 +922,16 @@ def _dead_band(pieces, p: VesselParams, window: int, seg_len: int, names, x0, se
     interval = (min(inside), max(inside))
     value = profile[k][0]
     if interval[0] == 0.0:
+        upto = (f"up to at least {interval[1]:.3g} N (the largest tried)" if interval[1] == profile[-1][0]
+                else f"up to {interval[1]:.3g} N")
         return DeadBand("not distinguishable from 0", 0.0, interval, share, profile,
-                        f"a dead band up to {interval[1]:.3g} N fits these logs as well as none")
+                        f"a dead band {upto} fits these logs as well as none within the test's power "
+                        f"({S} segments as independent observations)")
     return DeadBand("estimated", value, interval, share, profile)
 
 
 def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tried: list[Candidate],
-                     band: DeadBand | None, reverse: bool, d0: int, h: float) -> dict[str, dict]:
+                     band: DeadBand | None, reverse: bool, d0: int, h: float, lag_option: str) -> dict[str, dict]:
     """Per actuator effect: estimated (with an interval), not distinguishable from neutral, or not identifiable."""
     rec: dict[str, dict] = {}
     lagged = [c for c in tried if c.lag]
@@ -937,16 +944,19 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
         rec["thrust_lag"] = {"status": "not distinguishable from 0", "estimate": 0.0, "unit": "s",
                              "reason": f"the best structure with a lag ({best.lag_s:.3g} s, delay {best.delay}) predicts "
                                        f"the held-out data no better than the one without (error {best.heldout:.4g} vs "
-                                       f"{structure.heldout:.4g}); steps tell a lag from a delay: log "
+                                       f"{structure.heldout:.4g}, within {LAG_GAIN:.0%}); steps tell a lag from a delay: log "
                                        "`asvctl track --controller excitation:signal=multilevel`"}
     else:
         rec["thrust_lag"] = {"status": "not identifiable", "unit": "s",
-                             "reason": "no structure with a lag was fitted (lag=no, or no delay or lag in the data)"}
+                             "reason": "excluded by lag=no (--lag no)" if lag_option == "no" else
+                             "no structure with a lag was fitted: the logs show no input delay to trade it against"}
+    why = ("actuation plus measurement delay: a log of commands and measured velocities cannot tell them apart")
+    if _ambiguous(structure, tried, h):
+        why += ("; with no lag told apart, it stands for delay and lag together (an equivalent dead time): a "
+                "multilevel excitation log separates them")
     rec["input_delay"] = {"status": "estimated", "estimate": structure.delay, "unit": "steps",
-                          "seconds": structure.delay * h, "written_as": "actuation_delay",
-                          "reason": "actuation plus measurement delay: a log of commands and measured velocities "
-                                    "cannot tell them apart",
-                          "correlation_peak": d0}
+                          "seconds": round(structure.delay * h, 9), "written_as": "actuation_delay",
+                          "reason": why, "correlation_peak": d0}
     rec["measurement_delay"] = {"status": "not identifiable", "unit": "steps",
                                 "reason": "inside the input delay (written as actuation_delay)"}
     if band is None:
@@ -967,6 +977,13 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
                                      "reason": f"reverse thrust carries under {REVERSE_MIN_SHARE:.0%} of the thrust in "
                                                "these logs" if not reverse else "not fitted"}
     return rec
+
+
+def _ambiguous(structure: Candidate, tried: list[Candidate], h: float) -> bool:
+    """True when a structure with a real lag (half a step or more) at another delay predicts the held-out data
+    as well as the chosen one without lag: the logs cannot tell the two apart (a multisine below 0.5 Hz)."""
+    return not structure.lag and any(c.lag and c.lag_s >= 0.5 * h and c.delay != structure.delay
+                                     and c.heldout <= (1 + LAG_GAIN) * structure.heldout for c in tried)
 
 
 def _pick(tried: list[Candidate], d0: int) -> Candidate:

@@ -466,7 +466,8 @@ def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, A
         raise VesselFileError(f"vessel file {path} has unknown keys {', '.join(unknown)}")
     bad = [k for k in _NUMBER_KEYS if k in doc and (isinstance(doc[k], bool) or not isinstance(doc[k], (int, float)))]
     if bad:
-        raise VesselFileError(f"vessel file {path}: {', '.join(bad)} must be numbers")
+        shown = "; ".join(f"{k} must be a number, got {doc[k]!r}" for k in bad)
+        raise VesselFileError(f"vessel file {path}: {shown}")
     effects = doc.get("effects", [])
     if not isinstance(effects, list) or not all(isinstance(e, str) for e in effects):
         raise VesselFileError(f"vessel file {path}: effects must be a list of plant-effect specs (strings)")

@@ -5,11 +5,16 @@ A spec (JSON, ``"schema": "asvctl.randomize/1"``)::
     {"scale": {"m11": [0.7, 1.3], "d11": [0.7, 1.3], ...},      # the model's value times U[lo, hi]
      "set":   {"thrust_lag": [0.0, 0.4], "actuation_delay": [0, 1], ...}}   # U[lo, hi] (delays: whole steps)
 
-``scale`` takes the identifiable parameters m11..d33 and the quadratic drags dq11..dq33
-(scaling a zero leaves it zero); ``set`` takes any plant effect (thrust_lag, dq11..dq33,
-reverse_efficiency, dead_band, actuation_delay, measurement_delay). ``nominal_fraction``
-(default 0) is the share of episodes that simulate the model itself. ``identified:K`` draws
-m11..d33 uniformly within K standard errors of a vessel file's identification.
+``scale`` takes the identifiable parameters m11..d33, the quadratic drags dq11..dq33, the thrust
+lag and the dead band (scaling a zero leaves it zero); ``set`` takes any plant effect (thrust_lag,
+dq11..dq33, reverse_efficiency, dead_band, actuation_delay, measurement_delay) and replaces the
+vessel's value; ``around`` takes the same effects and *adds* U[lo, hi] to the vessel's value (clamped
+to what the effect can be: a lag or a delay at least 0, a reverse efficiency at most 1), so a spec of
+``scale`` and ``around`` randomises around whatever vessel it is applied to (the identified one, not
+the Roboat: ``examples/randomize-relative.json``). ``nominal_fraction`` (default 0) is the share of
+episodes that simulate the model itself. ``identified:K`` draws every identified parameter uniformly
+within K standard errors of a vessel file's identification: m11..d33, the quadratic drags, and the
+actuator effects it estimated (thrust lag, reverse efficiency; a dead band within its profile interval).
 """
 
 from __future__ import annotations
@@ -25,27 +30,35 @@ from .errors import InputError, VesselFileError
 from .model import VesselParams
 
 RANDOMIZE_SCHEMA = "asvctl.randomize/1"
-SCALABLE = ("m11", "m22", "m33", "d11", "d22", "d33", "dq11", "dq22", "dq33")
+SCALABLE = ("m11", "m22", "m33", "d11", "d22", "d33", "dq11", "dq22", "dq33", "thrust_lag", "dead_band")
 SETTABLE = ("thrust_lag", "dq11", "dq22", "dq33", "reverse_efficiency", "dead_band", "actuation_delay",
             "measurement_delay")
 INTEGER = ("actuation_delay", "measurement_delay")
+#: what each effect can be, for the clamp of ``around`` (dead band: up to the vessel's f_max)
+LIMITS = {"thrust_lag": (0.0, 10.0), "dq11": (0.0, 1e3), "dq22": (0.0, 1e3), "dq33": (0.0, 1e3),
+          "reverse_efficiency": (0.05, 1.0), "dead_band": (0.0, math.inf), "actuation_delay": (0, 50),
+          "measurement_delay": (0, 50)}
 #: seed of the fixed perturbed plants of the in-training evaluation
 EVAL_PLANT_SEED = 0xE7A1
 
 
 @dataclass(frozen=True)
 class Randomization:
-    """Ranges per parameter: ``scale`` multiplies the model's value, ``set`` replaces it."""
+    """Ranges per parameter: ``scale`` multiplies the model's value, ``set`` replaces it, ``around`` adds to it."""
 
     scale: dict[str, tuple[float, float]] = field(default_factory=dict)
     set: dict[str, tuple[float, float]] = field(default_factory=dict)
     source: str = ""
     nominal_fraction: float = 0.0
+    around: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"schema": RANDOMIZE_SCHEMA, "scale": {k: list(v) for k, v in self.scale.items()},
-                "set": {k: list(v) for k, v in self.set.items()}, "nominal_fraction": self.nominal_fraction,
-                "source": self.source}
+        out = {"schema": RANDOMIZE_SCHEMA, "scale": {k: list(v) for k, v in self.scale.items()},
+               "set": {k: list(v) for k, v in self.set.items()}, "nominal_fraction": self.nominal_fraction,
+               "source": self.source}
+        if self.around:
+            out["around"] = {k: list(v) for k, v in self.around.items()}
+        return out
 
     @classmethod
     def from_dict(cls, d: Any, source: str = "randomisation spec") -> "Randomization":
@@ -53,14 +66,15 @@ class Randomization:
             raise InputError(f"{source}: a randomisation spec must be a JSON object")
         if d.get("schema", RANDOMIZE_SCHEMA) != RANDOMIZE_SCHEMA:
             raise InputError(f"{source}: schema {d['schema']!r} is not {RANDOMIZE_SCHEMA}")
-        unknown = sorted(set(d) - {"schema", "scale", "set", "source", "nominal_fraction"})
+        unknown = sorted(set(d) - {"schema", "scale", "set", "around", "source", "nominal_fraction"})
         if unknown:
-            raise InputError(f"{source}: unknown key '{unknown[0]}'; a spec has scale, set and nominal_fraction")
+            raise InputError(f"{source}: unknown key '{unknown[0]}'; a spec has scale, set, around and "
+                             "nominal_fraction")
         nominal = d.get("nominal_fraction", 0.0)
         if isinstance(nominal, bool) or not isinstance(nominal, (int, float)) or not 0 <= nominal < 1:
             raise InputError(f"{source}: nominal_fraction must be in [0, 1), got {nominal!r}")
         out = {}
-        for part, allowed in (("scale", SCALABLE), ("set", SETTABLE)):
+        for part, allowed in (("scale", SCALABLE), ("set", SETTABLE), ("around", SETTABLE)):
             ranges = d.get(part, {})
             if not isinstance(ranges, dict):
                 raise InputError(f"{source}: {part} must be an object of name: [low, high]")
@@ -78,11 +92,14 @@ class Randomization:
                     raise InputError(f"{source}: {part}.{name} is inverted ([{lo:g}, {hi:g}]); write [low, high]")
                 if part == "scale" and lo <= 0:
                     raise InputError(f"{source}: scale.{name} must be > 0, got [{lo:g}, {hi:g}]")
-                if part == "set" and name in INTEGER and not (lo.is_integer() and hi.is_integer()):
-                    raise InputError(f"{source}: set.{name} is a whole number of steps, got [{lo:g}, {hi:g}]")
+                if part != "scale" and name in INTEGER and not (lo.is_integer() and hi.is_integer()):
+                    raise InputError(f"{source}: {part}.{name} is a whole number of steps, got [{lo:g}, {hi:g}]")
                 checked[name] = (lo, hi)
             out[part] = checked
-        spec = cls(out["scale"], out["set"], str(d.get("source", source)), float(nominal))
+        both = sorted(set(out["set"]) & set(out["around"]))
+        if both:
+            raise InputError(f"{source}: {both[0]} is in both set and around; give it one range")
+        spec = cls(out["scale"], out["set"], str(d.get("source", source)), float(nominal), out["around"])
         spec.check(VesselParams())
         return spec
 
@@ -92,14 +109,21 @@ class Randomization:
         for corner in (0, 1):
             try:
                 self._apply(base, {k: v[corner] for k, v in self.scale.items()},
-                            {k: v[corner] for k, v in self.set.items()})
+                            {k: v[corner] for k, v in self.set.items()},
+                            {k: v[corner] for k, v in self.around.items()})
             except VesselFileError as exc:
                 raise InputError(f"{self.source}: {exc} (a corner of the randomisation around this vessel)",
                                  argument="randomize") from None
 
-    def _apply(self, base: VesselParams, scales: dict[str, float], values: dict[str, float]) -> VesselParams:
+    def _apply(self, base: VesselParams, scales: dict[str, float], values: dict[str, float],
+               offsets: dict[str, float] | None = None) -> VesselParams:
         changes = {k: getattr(base, k) * s for k, s in scales.items()}
         changes.update({k: int(round(v)) if k in INTEGER else v for k, v in values.items()})
+        for k, off in (offsets or {}).items():
+            lo, hi = LIMITS[k]
+            hi = min(hi, base.f_max) if k == "dead_band" else hi
+            v = min(max(changes.get(k, getattr(base, k)) + off, lo), hi)
+            changes[k] = int(round(v)) if k in INTEGER else v
         return replace(base, **changes)
 
     def draw(self, rng: np.random.Generator, base: VesselParams) -> VesselParams:
@@ -109,7 +133,10 @@ class Randomization:
         values = {}
         for k, (lo, hi) in self.set.items():
             values[k] = float(rng.integers(int(lo), int(hi) + 1)) if k in INTEGER else float(rng.uniform(lo, hi))
-        return base if nominal else self._apply(base, scales, values)
+        offsets = {}  # drawn after the others: a spec without `around` draws what it drew before
+        for k, (lo, hi) in self.around.items():
+            offsets[k] = float(rng.integers(int(lo), int(hi) + 1)) if k in INTEGER else float(rng.uniform(lo, hi))
+        return base if nominal else self._apply(base, scales, values, offsets)
 
     def evaluation_plants(self, base: VesselParams, k: int = 2) -> list[VesselParams]:
         """The fixed plants of the in-training evaluation: ``base`` and ``k`` perturbed draws from a fixed seed."""
@@ -149,7 +176,21 @@ def load_randomization(spec: str | Path | dict | Randomization | None, vessel=No
         for n in SCALABLE[:6]:
             rel = k * float(se[n]) / getattr(params, n)
             scale[n] = (max(1.0 - rel, 0.05), 1.0 + rel)
-        return Randomization(scale, {}, f"identified:{k:g} ({vessel})")
+        around = {}
+        extra = ident.get("extra_estimates") or {}
+        for n in ("dq11", "dq22", "dq33"):  # the quadratic drags, where identification kept them
+            e = extra.get(n)
+            if isinstance(e, dict) and getattr(params, n) > 0 and isinstance(e.get("standard_error"), (int, float)):
+                around[n] = (-k * float(e["standard_error"]), k * float(e["standard_error"]))
+        for n, rec in (ident.get("actuator") or {}).items():  # the actuator effects it estimated
+            if not isinstance(rec, dict) or rec.get("status") != "estimated" or n not in SETTABLE:
+                continue
+            if isinstance(rec.get("standard_error"), (int, float)):
+                around[n] = (-k * float(rec["standard_error"]), k * float(rec["standard_error"]))
+            elif isinstance(rec.get("interval_95"), list) and len(rec["interval_95"]) == 2:  # a profile's interval
+                lo, hi = (float(x) for x in rec["interval_95"])
+                around[n] = (lo - getattr(params, n), hi - getattr(params, n))
+        return Randomization(scale, {}, f"identified:{k:g} ({vessel})", 0.0, around)
     data = read_json_file(Path(text), "randomisation spec", InputError)
     spec = Randomization.from_dict(data, source=text)
     if vessel is not None:

@@ -109,7 +109,7 @@ def test_vessel_file_round_trip(tmp_path):
     ('{"schema": "asvctl.vessel/1", "m11": -1, "m22": 1, "m33": 1, "d11": 1, "d22": 1, "d33": 1, "a": 1, "b": 1, "f_max": 1}',
      "vessel parameter m11 must be a positive finite number"),
     ('{"schema": "asvctl.vessel/1", "m11": "x", "m22": 1, "m33": 1, "d11": 1, "d22": 1, "d33": 1, "a": 1, "b": 1, "f_max": 1}',
-     "m11 must be numbers"),
+     "m11 must be a number, got 'x'"),
     ('{"schema": "asvctl.vessel/1", "mass11": 1, "m11": 1, "m22": 1, "m33": 1, "d11": 1, "d22": 1, "d33": 1, "a": 1, "b": 1, "f_max": 1}',
      "unknown keys mass11"),
 ])

@@ -149,7 +149,7 @@ def test_draws_stay_in_their_ranges_and_are_seeded():
     ({"set": {"reverse_efficiency": [0.5, 1.5]}}, "reverse_efficiency must be in (0, 1], got 1.5"),
     ({"set": {"actuation_delay": [0, 1.5]}}, "set.actuation_delay is a whole number of steps"),
     ({"set": {"dead_band": "small"}}, "set.dead_band must be [low, high], got 'small'"),
-    ({"sclae": {}}, "unknown key 'sclae'; a spec has scale, set and nominal_fraction"),
+    ({"sclae": {}}, "unknown key 'sclae'; a spec has scale, set, around and nominal_fraction"),
     ({"nominal_fraction": 1.0}, "nominal_fraction must be in [0, 1), got 1.0"),
 ])
 def test_bad_specs_are_one_line_errors_and_nothing_is_written(tmp_path, spec, message):
