@@ -278,6 +278,9 @@ def identify(
                                                             "(auto), require them (yes), or ignore them (no).")),
     lag: Lag = typer.Option(Lag.auto, help=H("First-order thrust lag: auto (kept when it predicts held-out data "
                                              "better), yes, or no.")),
+    actuator: bool = typer.Option(True, "--actuator/--no-actuator", help=H("Identify the actuator (lag with the "
+                                                                           "delay, dead band); --no-actuator "
+                                                                           "assumes ideal thrusters (faster).")),
 ) -> None:
     """Least-squares fit of M and D (and what else the logs support) from logs, written to a vessel file.
 
@@ -291,7 +294,8 @@ def identify(
     checks.output_file(out)
     checks.outputs_apart({"out": out}, {"LOG": list(logs)})
     res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction,
-                       model=model.value, bias=bias, max_delay=max_delay, measured=measured.value, lag=lag.value)
+                       model=model.value, bias=bias, max_delay=max_delay, measured=measured.value, lag=lag.value,
+                       actuator=actuator)
     save_vessel(out, res.params, res.to_dict())
     lagged = res.actuator.get("thrust_lag", {}).get("status") == "estimated"
     title = (f"asvctl identify ({method.value}, {res.model} drag, delay {res.delay_steps} steps"

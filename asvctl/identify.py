@@ -718,7 +718,7 @@ def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: i
 def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f_max: float = 6.0,
              method: str = "simulation", validation_fraction: float = 0.2, segment_s: float = 10.0,
              window: int = 15, model: str = "auto", bias: bool = True, max_delay: int = 4,
-             measured: str = "auto", lag: str = "auto") -> IdentificationResult:
+             measured: str = "auto", lag: str = "auto", actuator: bool = True) -> IdentificationResult:
     """Identify M and D (and what else the data supports) from Parquet logs.
 
     Parameters
@@ -736,6 +736,8 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     max_delay : largest input delay [steps] tried
     measured : ``"auto"`` (``u_meas, v_meas, r_meas`` when a log has them), ``"yes"`` or ``"no"``
     lag : ``"auto"`` (a first-order thrust lag when it predicts the held-out data better), ``"yes"`` or ``"no"``
+    actuator : identify the actuator (lag with the delay, dead band); False assumes ideal thrusters (no lag,
+        no dead band, reported so) and keeps the delay search without lag: faster, for M and D alone
 
     Raises
     ------
@@ -776,10 +778,13 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     quadratic = model != "linear"
     d0 = _input_delay(est, base, window, max_delay)  # a lag smears it: the true delay lies at or below it
     # without a lag the delay lies at or beyond the correlation's peak; with one, at or before it
-    pairs = ([(d, False) for d in range(d0, max_delay + 1)] if lag != "yes" else []) + \
+    # (no delay found: no lag-free delay to search; a lag, if any, sits at delay 0)
+    if not actuator:
+        lag = "no"
+    pairs = ([(d, False) for d in range(d0, max_delay + 1 if d0 else 1)] if lag != "yes" else []) + \
         ([(d, True) for d in range(0, d0 + 1)] if lag != "no" else [])
     tried: list[Candidate] = []
-    if len(pairs) > 1 or lag == "yes":
+    if method == "simulation" and (len(pairs) > 1 or lag == "yes"):  # equation error only: no simulation at all
         tried = _structures(est, val, base, window, seg_len, quadratic, reverse, pairs, d0)
     structure = _pick(tried, d0)
     delay, lag_start = structure.delay, structure.lag_s
@@ -825,7 +830,9 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         x_start, names_fit = np.concatenate([x_eq, [max(lag_start, 1e-3)]]), [*names, "thrust_lag"]
     # ---- the dead band: a profile over candidate values (it is not smooth in the fit) ----------------------
     segs = _segments(est_d, seg_len, window, a, b)
-    band = _dead_band(est_d, base, window, seg_len, names_fit, x_start, segs) if segs is not None else None
+    warm = structure.x if structure.x is not None and len(structure.x) == len(names_fit) else x_start
+    band = (_dead_band(est_d, base, window, seg_len, names_fit, warm, segs)
+            if segs is not None and method == "simulation" and actuator else None)
     dead_band = band.value if band is not None and band.status == "estimated" else 0.0
     # ---- stage 2: simulation error ----------------------------------------------------------------
     x, se = x_start, np.concatenate([se_eq, [math.nan]]) if with_lag else se_eq
@@ -850,7 +857,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         if abs(1.0 - e) <= 2 * e_se:
             params = replace(params, reverse_efficiency=1.0)
             notes.append(f"reverse efficiency {e:.3f} ± {e_se:.3f} is not distinguishable from 1: 1 written")
-    actuator = _actuator_record(params, extra, structure, tried, band, reverse, d0, h, lag)
+    record = _actuator_record(params, extra, structure, tried, band, reverse, d0, h, lag if actuator else "ideal")
     if _ambiguous(structure, tried, h):
         notes.append(f"warning: these logs cannot tell a thrust lag from a longer delay: the {delay}-step delay written "
                      "stands for both; log steps (asvctl track --controller excitation:signal=multilevel) to "
@@ -870,7 +877,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     res = IdentificationResult(params, np.asarray(x[:6]), np.asarray(se[:6]), np.asarray(x_eq[:6]), nrmse, cond,
                                method, files, notes, extra, chosen, delay, bias, used_meas)
     res.nrmse_after_noise = model_nrmse
-    res.actuator = actuator
+    res.actuator = record
     res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s, "heldout_error": c.heldout}
                       for c in tried]
     return res
@@ -941,14 +948,19 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
                              "interval_95": [max(v - 1.96 * se, 0.0), v + 1.96 * se], "unit": "s"}
     elif lagged:
         best = min(lagged, key=lambda c: c.heldout)
-        rec["thrust_lag"] = {"status": "not distinguishable from 0", "estimate": 0.0, "unit": "s",
-                             "reason": f"the best structure with a lag ({best.lag_s:.3g} s, delay {best.delay}) predicts "
-                                       f"the held-out data no better than the one without (error {best.heldout:.4g} vs "
-                                       f"{structure.heldout:.4g}, within {LAG_GAIN:.0%}); steps tell a lag from a delay: log "
-                                       "`asvctl track --controller excitation:signal=multilevel`"}
+        if best.lag_s < 0.5 * h:
+            why = (f"the best fit with a lag finds {best.lag_s:.3g} s (under half a step), and predicts the held-out "
+                   f"data no better (error {best.heldout:.4g} vs {structure.heldout:.4g})")
+        else:
+            why = (f"the best structure with a lag ({best.lag_s:.3g} s, delay {best.delay}) predicts the held-out "
+                   f"data no better than the one without (error {best.heldout:.4g} vs {structure.heldout:.4g}, "
+                   f"within {LAG_GAIN:.0%}); steps tell a lag from a delay: log "
+                   "`asvctl track --controller excitation:signal=multilevel`")
+        rec["thrust_lag"] = {"status": "not distinguishable from 0", "estimate": 0.0, "unit": "s", "reason": why}
     else:
         rec["thrust_lag"] = {"status": "not identifiable", "unit": "s",
                              "reason": "excluded by lag=no (--lag no)" if lag_option == "no" else
+                             "assumed none: ideal thrusters assumed (--no-actuator)" if lag_option == "ideal" else
                              "no structure with a lag was fitted: the logs show no input delay to trade it against"}
     why = ("actuation plus measurement delay: a log of commands and measured velocities cannot tell them apart")
     if _ambiguous(structure, tried, h):
@@ -960,7 +972,9 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
     rec["measurement_delay"] = {"status": "not identifiable", "unit": "steps",
                                 "reason": "inside the input delay (written as actuation_delay)"}
     if band is None:
-        rec["dead_band"] = {"status": "not identifiable", "unit": "N", "reason": "no simulation segments"}
+        rec["dead_band"] = {"status": "not identifiable", "unit": "N",
+                            "reason": "assumed none: ideal thrusters assumed (--no-actuator)" if lag_option == "ideal"
+                            else "no simulation-error fit (method equation, or no piece as long as a segment)"}
     else:
         rec["dead_band"] = {"status": band.status, "estimate": band.value, "unit": "N",
                             "share_of_small_commands": band.share,

@@ -46,6 +46,11 @@ def test_recovery_from_asvctl_track_excitation_no_noise(tmp_path):
     assert set(ident) >= {"estimates", "standard_errors", "validation_nrmse", "condition_number", "files", "method"}
     assert ident["files"][0]["rows"] == 6000 and ident["method"] == "simulation"
     assert "still water" not in res.output  # simulated logs carry current_u/current_v (zeros here)
+    # ideal thrusters: the actuator search finds no lag, no delay and no dead band, and writes none as measured
+    act = ident["actuator"]
+    assert params.thrust_lag == 0 and params.actuation_delay == 0 and params.dead_band == 0
+    assert act["thrust_lag"]["status"] != "estimated" and act["dead_band"]["status"] != "estimated"
+    assert {"thrust_lag", "dead_band"} <= set(ident["not_identified"])
     # the vessel file feeds track
     res = runner.invoke(app, ["track", "--vessel", str(out), "--duration", "5", "--out", str(tmp_path / "t.parquet")])
     assert res.exit_code == 0, res.output
@@ -54,7 +59,7 @@ def test_recovery_from_asvctl_track_excitation_no_noise(tmp_path):
 @pytest.mark.parametrize("true", [ROBOAT, HEAVY], ids=["roboat", "heavy"])
 @pytest.mark.parametrize("noise, tol", [(False, 0.02), (True, 0.05)], ids=["clean", "noisy"])
 def test_recovery(tmp_path, true, noise, tol):
-    res = identify([excitation_log(tmp_path / "a.parquet", true, noise=noise)])
+    res = identify([excitation_log(tmp_path / "a.parquet", true, noise=noise)], actuator=False)
     np.testing.assert_allclose(res.theta, true.theta, rtol=tol)
     # the first stage alone is the weaker estimate under noise (errors in variables), stage 2 fixes it
     if noise:
@@ -77,8 +82,8 @@ def test_intervals_cover_the_truth_under_the_paper_disturbances(tmp_path):
                            seed=300 + seed, duration=400)
         field = to_field_log(log)
         path = write_log(tmp_path / f"{seed}.parquet", field.data, field.meta)
-        r = identify([path])
-        plain = identify([path], bias=False, model="linear", max_delay=0)
+        r = identify([path], actuator=False)  # M and D here; the actuator's own tests: test_actuator_model.py
+        plain = identify([path], bias=False, model="linear", max_delay=0, actuator=False)
         covered.append(np.abs(r.theta - ROBOAT.theta) <= 1.96 * r.stderr)
         covered_plain.append(np.abs(plain.theta - ROBOAT.theta) <= 1.96 * plain.stderr)
     assert np.mean(covered) >= 0.9, np.mean(covered, axis=0)
@@ -100,7 +105,7 @@ def test_several_files_and_gaps_are_separate_segments(tmp_path):
 def test_logged_current_is_used(tmp_path):
     sc = Scenario(name="cur", current=Current(v_max=0.2, speed=0.2, mu=0.0, intensity=0.0, direction=1.0))
     path = excitation_log(tmp_path / "c.parquet", scenario=sc, duration=300, keep=["current_u", "current_v"])
-    res = identify([path])
+    res = identify([path], actuator=False)
     np.testing.assert_allclose(res.theta, ROBOAT.theta, rtol=0.02)
     assert not any("still water" in n for n in res.notes)
     d = pd.read_parquet(path).drop(columns=["current_u", "current_v"])
@@ -142,7 +147,7 @@ def test_nan_rows_are_dropped_and_counted(tmp_path):
     d = pd.read_parquet(p)
     d.loc[[100, 200, 300], "v"] = np.nan
     d.to_parquet(p, index=False)
-    res = runner.invoke(app, ["identify", str(p), "--out", str(tmp_path / "v.json")])
+    res = runner.invoke(app, ["identify", str(p), "--no-actuator", "--out", str(tmp_path / "v.json")])
     assert res.exit_code == 0 and "dropped 3 row(s) with NaN values" in " ".join(res.output.split())
     np.testing.assert_allclose(read_vessel_file(tmp_path / "v.json")[0].theta, ROBOAT.theta, rtol=0.02)
     d.loc[50:, "u"] = np.nan  # too few rows remain
@@ -222,9 +227,9 @@ def test_infinite_values_are_refused(tmp_path):
 
 def test_a_poor_fit_is_reported_and_a_good_one_is_not(tmp_path):
     log = excitation_log(tmp_path / "a.parquet", noise=True, duration=300)
-    good = identify([log])
+    good = identify([log], actuator=False)
     assert max(good.nrmse.values()) < 0.2 and not [n for n in good.notes if n.startswith("warning")]
     # the wrong lever arms: the yaw channel cannot be explained, and the user is told so
-    bad = identify([log], a=0.1, b=2.0)
+    bad = identify([log], a=0.1, b=2.0, actuator=False)
     warnings = [n for n in bad.notes if n.startswith("warning: poor held-out fit")]
     assert max(bad.nrmse.values()) > 0.3 and len(warnings) == 1
