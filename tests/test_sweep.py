@@ -93,17 +93,25 @@ def test_bad_sweeps_are_one_line_and_start_nothing(tmp_path, args, message):
     assert not ray.is_initialized()  # nothing started
 
 
-def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_path):
+@pytest.fixture(scope="module")
+def lab_cluster():
+    """One cluster for this module's two Ray tests (a Ray start less); they run on one worker (xdist_group)."""
+    with ray_cluster() as address:
+        yield address
+
+
+@pytest.mark.xdist_group("ray-cluster")
+def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_path, lab_cluster):
     """Long for a reason (about 30 s): the 2 x 2 smoke grid on a real local Ray beside another Ray, then a rerun."""
     import shutil
 
     out = tmp_path / "sw"
     args = ["sweep", "train", "--seeds", "0-1", "--reward", "paper", "simple", *TINY, "--baseline", "pid",
             "--out", str(out)]
-    with ray_cluster():  # another Ray on this machine: without --address the sweep still starts its own
-        t0 = time.time()
-        res = asvctl(*args, cwd=tmp_path)
-        elapsed = time.time() - t0
+    # another Ray on this machine (lab_cluster): without --address the sweep still starts its own
+    t0 = time.time()
+    res = asvctl(*args, cwd=tmp_path)
+    elapsed = time.time() - t0
     assert res.returncode == 0, res.stderr
     assert elapsed < 180  # the 2 x 2 smoke target, Ray start-up included
     assert "differences (each group minus the first" in res.stdout and "Welch t, n = 4" in res.stdout
@@ -244,7 +252,8 @@ SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "6", "--eval-every",
           "--set", "learning_starts=100", "--duration", "5", "--repeats", "1", "--baseline", "none"]
 
 
-def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
+@pytest.mark.xdist_group("ray-cluster")
+def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path, lab_cluster):
     """Long for a reason (about 40 s): three sweep drivers and a cluster, each a Ray start, and real training
     to a checkpoint between the faults."""
     out = tmp_path / "sw"
@@ -285,8 +294,8 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path):
     while time.time() < deadline and alive(ray_processes):
         time.sleep(0.25)
     assert not alive(ray_processes), alive(ray_processes)
-    with ray_cluster() as address:  # the rerun joins a running cluster: --address
-        res = asvctl(*SWEEP3, "--out", str(out), "--address", address, cwd=tmp_path)
+    # the rerun joins a running cluster: --address
+    res = asvctl(*SWEEP3, "--out", str(out), "--address", lab_cluster, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert json.loads((out / "timing.json").read_text())["cpus"] == 1  # the cluster's size, not this machine's
     runs = pd.read_csv(out / "runs.csv").set_index("run_id")
