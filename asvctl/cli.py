@@ -281,6 +281,8 @@ def identify(
     actuator: bool = typer.Option(True, "--actuator/--no-actuator", help=H("Identify the actuator (lag with the "
                                                                            "delay, dead band); --no-actuator "
                                                                            "assumes ideal thrusters (faster).")),
+    target_width: float = typer.Option(0.1, help=H("Relative half-width of the 95 % intervals to size the log for: "
+                                                   "identify says how long a log each parameter needs.")),
 ) -> None:
     """Least-squares fit of M and D (and what else the logs support) from logs, written to a vessel file.
 
@@ -295,7 +297,7 @@ def identify(
     checks.outputs_apart({"out": out}, {"LOG": list(logs)})
     res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction,
                        model=model.value, bias=bias, max_delay=max_delay, measured=measured.value, lag=lag.value,
-                       actuator=actuator)
+                       actuator=actuator, target_width=target_width)
     save_vessel(out, res.params, res.to_dict())
     lagged = res.actuator.get("thrust_lag", {}).get("status") == "estimated"
     title = (f"asvctl identify ({method.value}, {res.model} drag, delay {res.delay_steps} steps"
@@ -308,6 +310,17 @@ def identify(
                                          ("equation error", "")], rows))
     for name, rec in res.actuator.items():
         console.print(f"actuator: {_actuator_line(name, rec)}", markup=False, highlight=False, soft_wrap=True)
+    short = {k: v for k, v in res.log_needed.items() if not v["enough"]}
+    logged = sum(f["rows"] for f in res.files) * (1 - validation_fraction) / 10.0
+    if short:
+        parts = sorted(short.items(), key=lambda kv: kv[1]["seconds_needed"])
+        console.print(f"log length for 95 % intervals within ±{100 * target_width:g} % (these logs: "
+                      f"{logged / 60:.0f} min of estimation data): "
+                      + ", ".join(f"{k} now ±{100 * v['relative_half_width']:.0f} %, needs {v['seconds_needed'] / 60:.0f} min"
+                                  for k, v in parts), markup=False, highlight=False, soft_wrap=True)
+    else:
+        console.print(f"log length: every 95 % interval is within ±{100 * target_width:g} % already", markup=False,
+                      highlight=False)
     console.print("held-out NRMSE  " + "  ".join(f"{k} {v:.3f}" for k, v in res.nrmse.items())
                   + f"   condition number {res.condition_number:.3g}", markup=False, highlight=False)
     if res.nrmse_after_noise:

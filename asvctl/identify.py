@@ -112,6 +112,8 @@ class IdentificationResult:
     actuator: dict[str, dict] = field(default_factory=dict)
     #: the (delay, lag) structures tried, each with its held-out multi-step simulation NRMSE
     structures: list[dict] = field(default_factory=list)
+    #: per estimated parameter: the estimation log [s] its 95 % interval needs to reach the target width
+    log_needed: dict[str, dict] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -140,6 +142,7 @@ class IdentificationResult:
             "not_identified": [k for k, v in self.actuator.items() if v["status"] != "estimated"],
             "not_identified_note": "written at their neutral values; actuator says why for each",
             "actuator": self.actuator,
+            "log_needed": self.log_needed,
             "structure": {"drag": self.model, "delay_steps": self.delay_steps,
                           "thrust_lag": self.actuator.get("thrust_lag", {}).get("status") == "estimated",
                           "selected_by": "held-out multi-step simulation error (10 s segments, parameters frozen, "
@@ -718,7 +721,8 @@ def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: i
 def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f_max: float = 6.0,
              method: str = "simulation", validation_fraction: float = 0.2, segment_s: float = 10.0,
              window: int = 15, model: str = "auto", bias: bool = True, max_delay: int = 4,
-             measured: str = "auto", lag: str = "auto", actuator: bool = True) -> IdentificationResult:
+             measured: str = "auto", lag: str = "auto", actuator: bool = True,
+             target_width: float = 0.1) -> IdentificationResult:
     """Identify M and D (and what else the data supports) from Parquet logs.
 
     Parameters
@@ -738,6 +742,8 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     lag : ``"auto"`` (a first-order thrust lag when it predicts the held-out data better), ``"yes"`` or ``"no"``
     actuator : identify the actuator (lag with the delay, dead band); False assumes ideal thrusters (no lag,
         no dead band, reported so) and keeps the delay search without lag: faster, for M and D alone
+    target_width : the relative half-width of the 95 % intervals :attr:`IdentificationResult.log_needed`
+        sizes the log for (0.1: estimate +- 10 %)
 
     Raises
     ------
@@ -759,6 +765,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     checks.number("f_max", f_max, low=0.0, low_open=True, high=1e6)
     checks.integer("max_delay", max_delay, low=0, high=20)
     checks.number("segment_s", segment_s, low=1.0, high=3600.0, unit="s")
+    checks.number("target_width", target_width, low=0.0, low_open=True, high=10.0)
     if not 0 <= validation_fraction < 0.9:
         raise InputError(f"validation_fraction must be in [0, 0.9), got {validation_fraction:g}",
                          argument="validation_fraction")
@@ -876,6 +883,8 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
                      "waves alone raise it to about 0.3 for a right model (docs/identification.md)")
     res = IdentificationResult(params, np.asarray(x[:6]), np.asarray(se[:6]), np.asarray(x_eq[:6]), nrmse, cond,
                                method, files, notes, extra, chosen, delay, bias, used_meas)
+    seconds = rows * h
+    res.log_needed = log_needed(dict(zip(THETA_NAMES, zip(x[:6], se[:6]))) | extra, seconds, target_width)
     res.nrmse_after_noise = model_nrmse
     res.actuator = record
     res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s, "heldout_error": c.heldout}
@@ -998,6 +1007,24 @@ def _ambiguous(structure: Candidate, tried: list[Candidate], h: float) -> bool:
     as well as the chosen one without lag: the logs cannot tell the two apart (a multisine below 0.5 Hz)."""
     return not structure.lag and any(c.lag and c.lag_s >= 0.5 * h and c.delay != structure.delay
                                      and c.heldout <= (1 + LAG_GAIN) * structure.heldout for c in tried)
+
+
+def log_needed(estimates: dict[str, tuple[float, float]], seconds: float, target: float) -> dict[str, dict]:
+    """How long an estimation log each parameter's 95 % interval needs to be ``+- target`` of its estimate.
+
+    A standard error falls as one over the square root of the data (segments are the independent
+    units), so ``T_needed = T (1.96 se / (target |estimate|))^2``, with this log's ``T``: a planning
+    figure for the next experiment under the same excitation and disturbances, not a promise.
+    """
+    out = {}
+    for name, (value, se) in estimates.items():
+        if not (math.isfinite(value) and math.isfinite(se)) or value == 0:
+            continue
+        width = 1.96 * se / abs(value)
+        need = seconds * (width / target) ** 2
+        out[name] = {"relative_half_width": width, "seconds_needed": need, "target": target,
+                     "enough": bool(width <= target)}
+    return out
 
 
 def _pick(tried: list[Candidate], d0: int) -> Candidate:

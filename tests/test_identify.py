@@ -11,7 +11,7 @@ from asvctl.controllers import make_controller
 from asvctl.disturbances import Current, Scenario
 from asvctl.errors import InputError, IdentificationError
 from asvctl.evaluate import run_tracking
-from asvctl.identify import identify
+from asvctl.identify import THETA_NAMES as THETA, identify
 from asvctl.model import VesselParams, read_vessel_file
 from asvctl.trajectories import make_trajectory
 
@@ -233,3 +233,20 @@ def test_a_poor_fit_is_reported_and_a_good_one_is_not(tmp_path):
     bad = identify([log], a=0.1, b=2.0, actuator=False)
     warnings = [n for n in bad.notes if n.startswith("warning: poor held-out fit")]
     assert max(bad.nrmse.values()) > 0.3 and len(warnings) == 1
+
+
+def test_identify_says_how_long_a_log_the_target_width_needs(tmp_path):
+    """The planning figure against a real longer log: from a 300 s log, the length it predicts for the width the
+    600 s log reaches is about the 600 s log's own estimation length (standard errors fall as 1/sqrt(T))."""
+    short = identify([excitation_log(tmp_path / "s.parquet", noise=True, duration=300, seed=4)], actuator=False)
+    long = identify([excitation_log(tmp_path / "l.parquet", noise=True, duration=600, seed=4)], actuator=False)
+    t_long = 0.8 * 600  # the estimation part (the last 20 % is held out)
+    for name in ("m11", "m22", "d11", "d22"):
+        width = long.log_needed[name]["relative_half_width"]
+        rec = short.log_needed[name]
+        assert rec["relative_half_width"] == pytest.approx(
+            1.96 * short.stderr[THETA.index(name)] / short.theta[THETA.index(name)], rel=1e-12)
+        predicted = rec["seconds_needed"] * (rec["target"] / width) ** 2
+        assert 0.5 * t_long < predicted < 2.0 * t_long, (name, predicted)
+    doc = short.to_dict()["log_needed"]
+    assert doc["m11"]["target"] == 0.1 and doc["m11"]["enough"] == (doc["m11"]["relative_half_width"] <= 0.1)
