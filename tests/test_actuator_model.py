@@ -120,3 +120,16 @@ def test_the_ekf_uses_the_commands_in_flight():
         errs[name] = float(np.sqrt(np.mean((d[["u_est", "v_est", "r_est"]].to_numpy()
                                             - d[["u", "v", "r"]].to_numpy()) ** 2)))
     assert errs["whole"] < 0.8 * errs["linear"], errs
+
+
+def test_pid_predicts_over_the_delay_and_no_longer_chatters_on_a_sluggish_boat():
+    """pid on a boat with a 0.5 s lag and two steps of delay: told of them (a Smith predictor over the commands
+    in flight), it tracks; given the linear part only, it oscillates (high-frequency thrust)."""
+    plant = VesselParams(m11=22.0, m22=40.0, m33=3.0, thrust_lag=0.5, actuation_delay=2)
+    out = {}
+    for name, model in (("whole", plant), ("linear", plant.linear())):
+        log = run_tracking(make_controller("pid"), make_trajectory("sinusoid"), plant=plant, model=model,
+                           scenario="calm", seed=0, duration=30.0)
+        out[name] = log_metrics(log)
+    assert out["whole"].mean_error < 0.5 * out["linear"].mean_error, out
+    assert out["whole"].hf_thrust < out["linear"].hf_thrust

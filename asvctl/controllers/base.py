@@ -62,3 +62,42 @@ class Controller:
     def settings(self) -> dict[str, Any]:
         """Resolved settings, recorded in log metadata."""
         return {}
+
+
+class DelayPredictor:
+    """The state a command computed now will start to act on: the measured state run through the model over
+    the commands still in flight (the vessel file's ``actuation_delay + measurement_delay``), with the thrust
+    lag's delivered thrust carried open loop (:func:`asvctl.model.casadi_model_step`). ``steps`` is 0 and
+    ``ahead`` the identity for a vessel without a delay."""
+
+    def __init__(self, params, dt: float):
+        self.steps = params.actuation_delay + params.measurement_delay
+        self._lag = params.thrust_lag > 0
+        self._queue = [np.zeros(4)] * self.steps
+        self._act = np.zeros(4)
+        self._step = None
+        if self.steps or self._lag:
+            from ..model import casadi_model_step, model_vector
+
+            self._step = casadi_model_step(dt, self._lag)
+            self._theta = model_vector(params, "all", dt)
+
+    def _advance(self, q: np.ndarray, act: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = np.concatenate([q, np.zeros(4)] + ([act] if self._lag else []))
+        out = np.asarray(self._step(x, f, np.zeros(3), self._theta)).ravel()
+        return out[:6], (out[10:14] if self._lag else f)
+
+    def ahead(self, q: np.ndarray) -> np.ndarray:
+        """The measured state ``q`` moved through the commands in flight."""
+        q, act = np.asarray(q, dtype=float), self._act
+        for f in self._queue:
+            q, act = self._advance(q, act, f)
+        return q
+
+    def sent(self, q: np.ndarray, f: np.ndarray) -> None:
+        """Record the command just sent (``q``: the state measured when it was computed)."""
+        acting = self._queue[0] if self._queue else np.asarray(f, dtype=float)
+        if self._queue:
+            self._queue = self._queue[1:] + [np.asarray(f, dtype=float)]
+        if self._lag:
+            self._act = self._advance(np.asarray(q, dtype=float), self._act, acting)[1]

@@ -2,9 +2,12 @@
 
 Outer loop: the desired body velocity is the reference velocity plus a PI
 correction of the position and heading errors (both in the body frame).
-Inner loop: the body force is ``D nu* + C(nu) nu + M K_v (nu* - nu)``
+Inner loop: the body force is ``D nu* + Dq |nu*| nu* + C(nu) nu + M K_v (nu* - nu)``
 (drag and Coriolis feed-forward, proportional velocity feedback), allocated to
-the thrusters through the pseudo-inverse of B. When a thrust would saturate,
+the thrusters through the pseudo-inverse of B (a reverse command divided by the reverse
+efficiency). With an input delay in the vessel file it acts on the state the command will
+meet (the measured state run through the model over the commands in flight, a Smith
+predictor) against the reference of that time. When a thrust would saturate,
 all four are scaled down together so the force direction is kept, and the
 integrators freeze (anti-windup).
 """
@@ -16,7 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..model import to_body, wrap_angle
-from .base import ControlContext, Controller
+from .base import ControlContext, Controller, DelayPredictor
 
 
 @dataclass(frozen=True)
@@ -56,10 +59,18 @@ class PIDController(Controller):
         self._d = np.array([p.d11, p.d22, p.d33])
         self._kp, self._ki, self._kv = (np.asarray(g, float) for g in (self.gains.kp, self.gains.ki, self.gains.kv))
         self._integral = np.zeros(3)
+        self._dq = np.array([p.dq11, p.dq22, p.dq33])
+        # the delay: act on the state the command will meet, against the reference of that time (a Smith
+        # predictor on the model); the reverse efficiency: a reverse command asks for 1/e of the thrust
+        self._predictor = DelayPredictor(p, ctx.dt)
+        self._reverse = p.reverse_efficiency
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         p, dt = self.ctx.params, self.ctx.dt
-        qd = self.ctx.trajectory(t)
+        measured = q
+        if self._predictor.steps:
+            q = self._predictor.ahead(q)
+        qd = self.ctx.trajectory(t + self._predictor.steps * dt)
         psi, nu = q[2], q[3:6]
         err = np.array([*to_body(psi, qd[0] - q[0], qd[1] - q[1]), wrap_angle(qd[2] - psi)])
         dpsi = qd[2] - psi
@@ -67,13 +78,16 @@ class PIDController(Controller):
         nu_star = nu_ref + self._kp * err + self._ki * self._integral
         u, v, r = nu
         coriolis = np.array([-p.m22 * v * r, p.m11 * u * r, (p.m22 - p.m11) * u * v])
-        tau = self._d * nu_star + coriolis + self._m * self._kv * (nu_star - nu)
+        tau = self._d * nu_star + self._dq * np.abs(nu_star) * nu_star + coriolis + self._m * self._kv * (nu_star - nu)
         f = self._B_pinv @ tau
+        if self._reverse != 1.0:
+            f = np.where(f < 0, f / self._reverse, f)
         peak = np.max(np.abs(f))
         if peak > p.f_max:
             f *= p.f_max / peak
         else:
             self._integral = np.clip(self._integral + err * dt, -self.gains.i_max, self.gains.i_max)
+        self._predictor.sent(measured, f)
         return f
 
     def settings(self) -> dict:
