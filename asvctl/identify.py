@@ -264,8 +264,12 @@ class _Design:
 
 
 def _design(pieces: list[Piece], p: VesselParams, window: int, seg_len: int, quadratic: bool,
-            reverse: bool) -> _Design:
-    """Filtered equation-error rows for the unknowns in ``names`` order (theta, dq, e)."""
+            reverse: bool, lag: float = 0.0) -> _Design:
+    """Filtered equation-error rows for the unknowns in ``names`` order (theta, dq, e).
+
+    With a thrust ``lag`` [s] the force at a sample is the thrust the lag delivers then (continuous),
+    not the commands': a stage 1 blind to a 0.5 s lag can give non-positive drags.
+    """
     from scipy.signal import savgol_filter
 
     names = list(THETA_NAMES) + (list(QUAD_NAMES) if quadratic else []) + (["reverse_efficiency"] if reverse else [])
@@ -281,9 +285,12 @@ def _design(pieces: list[Piece], p: VesselParams, window: int, seg_len: int, qua
         u, v, r = pc.nu.T
         cu, cv = (pc.cur.T if pc.cur is not None else (0.0, 0.0))
         ur, vr = u - cu, v - cv
-        f = pc.f.copy()  # thrust held over [t_k, t_k+1): the force at sample k is the mean of the two sides
-        f[1:] = 0.5 * (pc.f[1:] + pc.f[:-1])
-        pos, neg = _forces(f, p.a, p.b)
+        if lag > 1e-6:  # the lag is linear: the forward and reverse parts pass it separately
+            pos, neg = (_lagged(part, np.array([0, n]), lag, h)[0] for part in _forces(pc.f, p.a, p.b))
+        else:
+            f = pc.f.copy()  # thrust held over [t_k, t_k+1): the force at sample k is the mean of the two sides
+            f[1:] = 0.5 * (pc.f[1:] + pc.f[:-1])
+            pos, neg = _forces(f, p.a, p.b)
         z = np.zeros(n)
         # X: m11 u' - m22 v r + d11 ur + dq11 |ur| ur - e X- = X+ ;  Y and N alike (C(nu) as in model.body_rhs)
         cols = [[acc[:, 0], -sm(v * r), z, sm(ur), z, z], [sm(u * r), acc[:, 1], z, z, sm(vr), z],
@@ -798,8 +805,9 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     with_lag = structure.lag
     est_d = [_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15]
     val_d = [_shift(pc, delay) for pc in val if len(pc.t) - delay >= 15] or est_d
-    # ---- stage 1: equation error ----------------------------------------------------------------------
-    design = _design(est_d, base, window, seg_len, quadratic=quadratic, reverse=reverse)
+    # ---- stage 1: equation error (through the structure's lag, if any) ---------------------------------------
+    stage1_lag = lag_start if with_lag else 0.0
+    design = _design(est_d, base, window, seg_len, quadratic=quadratic, reverse=reverse, lag=stage1_lag)
     x_eq, se_eq, cond, res_rms, As = _equation_error(design, bias)
     _check_excitation(design.y, f_max, cond)
     if cond > MAX_CONDITION:
@@ -826,7 +834,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     chosen = "quadratic" if quadratic else "linear"
     if model == "auto":  # quadratic drag only when it is significant and the held-out data ask for it
         significant = any(x_eq[names.index(n)] > 2 * se_eq[names.index(n)] for n in QUAD_NAMES)
-        design_l = _design(est_d, base, window, seg_len, quadratic=False, reverse=reverse)
+        design_l = _design(est_d, base, window, seg_len, quadratic=False, reverse=reverse, lag=stage1_lag)
         xl, sel, *_ = _equation_error(design_l, bias)
         better = max(_validate(vessel(x_eq, names), val_d, seg_len, window).values()) < \
             (1 - QUAD_GAIN) * max(_validate(vessel(xl, design_l.names), val_d, seg_len, window).values())
