@@ -95,7 +95,8 @@ def test_bad_sweeps_are_one_line_and_start_nothing(tmp_path, args, message):
 
 @pytest.fixture(scope="module")
 def lab_cluster():
-    """One cluster for this module's two Ray tests (a Ray start less); they run on one worker (xdist_group)."""
+    """One cluster for this module's Ray tests on a worker: a Ray start less where both land on one worker
+    (with ``--dist loadgroup`` they always do; the default ``--dist load`` measured faster overall)."""
     with ray_cluster() as address:
         yield address
 
