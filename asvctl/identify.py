@@ -57,6 +57,7 @@ CLEAN_RESIDUAL = 0.05  # relative stage-1 residual of noise-free, undisturbed lo
 MAX_LAG = 3.0  # [s]: the largest thrust lag a fit may find (a 0.9 m boat's thrusters settle in 0.1-0.5 s)
 FD_STEP = 1.5e-8  # relative forward-difference step of the simulation-error Jacobian (about sqrt(machine eps))
 LAG_GAIN = 0.01  # a thrust lag is kept when it lowers the held-out simulation error by 1 %
+ADEQUACY_GAIN = 0.05  # a ruled-out richer structure that lowers the held-out NRMSE by 5 % means a wrong one
 QUAD_GAIN = 0.01  # model="auto": quadratic drag kept when significant and it lowers the worst held-out NRMSE by 1 %
 
 
@@ -840,6 +841,18 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
             (1 - QUAD_GAIN) * max(_validate(vessel(xl, design_l.names), val_d, seg_len, window).values())
         if not (significant and better):
             chosen, names, x_eq, se_eq = "linear", design_l.names, xl, sel
+    elif model == "linear":  # structural adequacy: would the richer drag model the user ruled out predict better?
+        design_q = _design(est_d, base, window, seg_len, quadratic=True, reverse=reverse, lag=stage1_lag)
+        xq, seq, *_ = _equation_error(design_q, bias)
+        xq = _nonnegative_drag(xq, design_q.names)
+        significant = any(xq[design_q.names.index(n)] > 2 * seq[design_q.names.index(n)] for n in QUAD_NAMES)
+        err_l = max(_validate(vessel(x_eq, names), val_d, seg_len, window).values())
+        err_q = max(_validate(vessel(xq, design_q.names), val_d, seg_len, window).values())
+        if significant and err_q < (1 - ADEQUACY_GAIN) * err_l:
+            notes.append(f"warning: poor held-out fit for this structure: quadratic drag, which --model linear "
+                         f"rules out, lowers the held-out NRMSE by {100 * (1 - err_q / err_l):.0f} % "
+                         f"({err_l:.3f} -> {err_q:.3f}); the intervals assume the linear drag is right: "
+                         "identify with --model auto (docs/identification.md)")
     x_start, names_fit = x_eq, names
     if with_lag:
         x_start, names_fit = np.concatenate([x_eq, [max(lag_start, 1e-3)]]), [*names, "thrust_lag"]

@@ -133,3 +133,14 @@ def test_pid_predicts_over_the_delay_and_no_longer_chatters_on_a_sluggish_boat()
         out[name] = log_metrics(log)
     assert out["whole"].mean_error < 0.5 * out["linear"].mean_error, out
     assert out["whole"].hf_thrust < out["linear"].hf_thrust
+
+
+def test_forcing_linear_drag_on_a_boat_with_quadratic_drag_is_named_and_not_on_a_linear_boat(tmp_path):
+    """The adequacy check: a ruled-out richer drag model that predicts the held-out data 5 % better is a warning."""
+    warned = {}
+    for name, plant in (("quadratic", VesselParams(dq11=8.0, dq22=20.0, dq33=0.45)), ("linear", VesselParams())):
+        res = identify([_log(tmp_path / f"{name}.parquet", plant, "multilevel", 300, scenario="paper", seed=500)],
+                       model="linear", actuator=False)
+        warned[name] = [n for n in res.notes if n.startswith("warning: poor held-out fit for this structure")]
+    assert len(warned["quadratic"]) == 1 and "--model auto" in warned["quadratic"][0]
+    assert warned["linear"] == []
