@@ -131,9 +131,10 @@ class _Kalman(Estimator):
         s = self._settings
         self._fn = self._function(model, dt)
         # the whole model: the command that acts on what is measured now is the one sent `delay` steps ago
-        # (actuation plus measurement delay), through the thrust lag (its state `_act`, driven open loop)
-        self._queue = [np.zeros(4)] * (model.actuation_delay + model.measurement_delay)
-        self._act = np.zeros(4)
+        # (actuation plus measurement delay), through the thrust lag (its delivered thrust, driven open loop)
+        from .model import CommandsInFlight
+
+        self._inflight = CommandsInFlight(model, dt)
         std = np.asarray(s.noise_std, dtype=float)
         self._R = np.diag(np.maximum(std, 1e-4) ** 2)
         level = s.force_level
@@ -148,9 +149,9 @@ class _Kalman(Estimator):
 
     @classmethod
     def _function(cls, p: VesselParams, dt: float):
-        """CasADi ``(x9, f4, a4) -> (x9_next, dF/dx, a4_next)`` of the whole model (:func:`asvctl.model.
-        casadi_model_step`: quadratic drag, reverse efficiency, the lag's delivered thrust ``a``), cached
-        per vessel and step."""
+        """CasADi ``(x9, f4, a4) -> (x9_next, dF/dx)`` of the whole model (:func:`asvctl.model.casadi_model_step`:
+        quadratic drag, reverse efficiency, the lag's delivered thrust ``a`` at the step's start), cached per
+        vessel and step."""
         key = (tuple(p.to_dict().items()), dt)
         if key not in cls._cache:
             import casadi as ca
@@ -163,17 +164,13 @@ class _Kalman(Estimator):
             full = ca.vertcat(x[:6], ca.DM.zeros(4), *([a] if lag else []))
             out = step(full, f, x[6:], ca.DM(model_vector(p, "all", dt)))
             nxt = ca.vertcat(out[:6], x[6:])
-            cls._cache[key] = ca.Function("kalman_predict", [x, f, a],
-                                          [nxt, ca.jacobian(nxt, x), out[10:14] if lag else f])
+            cls._cache[key] = ca.Function("kalman_predict", [x, f, a], [nxt, ca.jacobian(nxt, x)])
         return cls._cache[key]
 
     def _acting(self, f_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The command acting over the step just measured and the delivered thrust at its start."""
-        f = np.asarray(f_prev, dtype=float)
-        if self._queue:
-            self._queue.append(f)
-            f = self._queue.pop(0)
-        return f, self._act
+        delivered = self._inflight.delivered
+        return self._inflight.sent(f_prev), delivered
 
     def _correct(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> np.ndarray:
         """The measurement update of the predicted ``x``, ``P`` (all six states measured, H = [I 0])."""
@@ -200,9 +197,7 @@ class EKF(_Kalman):
     Settings = KalmanSettings
 
     def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
-        f, a = self._acting(f_prev)
-        nxt, F, a_next = self._fn(self._x, f, a)
-        self._act = np.asarray(a_next).ravel()
+        nxt, F = self._fn(self._x, *self._acting(f_prev))
         x = np.asarray(nxt).ravel()
         F = np.asarray(F)
         return self._correct(x, F @ self._P @ F.T + self._Q, z)
@@ -235,7 +230,6 @@ class UKF(_Kalman):
     def update(self, z: np.ndarray, f_prev: np.ndarray) -> np.ndarray:
         n = len(self._x)
         f, a = self._acting(f_prev)
-        self._act = np.asarray(self._fn(self._x, f, a)[2]).ravel()
         try:
             root = np.linalg.cholesky(n * self._P)
         except np.linalg.LinAlgError:

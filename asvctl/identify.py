@@ -111,7 +111,7 @@ class IdentificationResult:
     #: per actuator effect (thrust_lag, input_delay, dead_band, reverse_efficiency, measurement_delay): its status
     #: (estimated, not distinguishable from neutral, not identifiable), estimate, interval and reason
     actuator: dict[str, dict] = field(default_factory=dict)
-    #: the (delay, lag) structures tried, each with its held-out multi-step simulation NRMSE
+    #: the (delay, lag) structures tried, each with its held-out multi-step simulation error (``Candidate.heldout``)
     structures: list[dict] = field(default_factory=list)
     #: per estimated parameter: the estimation log [s] its 95 % interval needs to reach the target width
     log_needed: dict[str, dict] = field(default_factory=dict)
@@ -378,12 +378,12 @@ def _structures(est, val, p: VesselParams, window: int, seg_len: int, quadratic:
         if not np.all(x0[:6] > 0) or segs is None:
             continue
         x0 = _nonnegative_drag(x0, design.names)
+        scored = _segments(held, seg_len, window, p.a, p.b)
         for lag in sorted({lag for dd, lag in pairs if dd == d}):
             names = design.names + (["thrust_lag"] if lag else [])
             # the lag's first guess: the steps the correlation peak lies beyond this delay (half a step at least)
             start = np.concatenate([x0, [max(0.5, d0 - d) * float(np.median(np.diff(pcs[0].t)))]]) if lag else x0
             x, *_ = _simulation_error(start, names, _first_segments(segs, n_segments), p, bias=False)
-            scored = _segments(held, seg_len, window, p.a, p.b)
             score = math.nan if scored is None else _simulation_error(x, names, scored, p, bias=True, fixed=True)[2]
             out.append(Candidate(d, lag, _vessel(p, x, names, d).thrust_lag, score, x))
     return out
@@ -603,9 +603,9 @@ def _lagged(cmd: np.ndarray, starts: np.ndarray, lag: float, h: float) -> tuple[
     alpha = math.exp(-h / lag)
     out = np.empty_like(cmd)
     for lo, hi in zip(starts[:-1], starts[1:]):
-        c = cmd[lo:hi]
-        if hi - lo == 0:
+        if hi == lo:
             continue
+        c = cmd[lo:hi]
         y = lfilter([1.0 - alpha], [1.0, -alpha], c, axis=0, zi=(alpha * c[0])[None, :])[0]
         out[lo] = c[0]
         out[lo + 1:hi] = y[:-1]
@@ -827,10 +827,10 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         notes.append(f"input delay: {delay} step(s) ({delay * h:g} s) between a logged thrust and the velocity "
                      "it drives (actuation plus measurement delay)")
 
-    def vessel(xv, nm, dead_band=0.0):
-        if with_lag and "thrust_lag" not in nm:
+    def vessel(xv, nm):  # a stage-1 estimate as a vessel, with the structure's lag
+        if with_lag:
             xv, nm = np.concatenate([xv, [lag_start]]), [*nm, "thrust_lag"]
-        return _vessel(base, xv, nm, delay, dead_band)
+        return _vessel(base, xv, nm, delay)
 
     chosen = "quadratic" if quadratic else "linear"
     if model == "auto":  # quadratic drag only when it is significant and the held-out data ask for it
@@ -885,8 +885,9 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         if abs(1.0 - e) <= 2 * e_se:
             params = replace(params, reverse_efficiency=1.0)
             notes.append(f"reverse efficiency {e:.3f} ± {e_se:.3f} is not distinguishable from 1: 1 written")
-    record = _actuator_record(params, extra, structure, tried, band, reverse, d0, h, lag if actuator else "ideal")
-    if _ambiguous(structure, tried, h):
+    ambiguous = _ambiguous(structure, tried, h)
+    record = _actuator_record(params, extra, structure, tried, band, ambiguous, d0, h, lag if actuator else "ideal")
+    if ambiguous:
         notes.append(f"warning: these logs cannot tell a thrust lag from a longer delay: the {delay}-step delay written "
                      "stands for both; log steps (asvctl track --controller excitation:signal=multilevel) to "
                      "separate them (docs/identification.md)")
@@ -968,7 +969,7 @@ def _dead_band(pieces, p: VesselParams, window: int, seg_len: int, names, x0, se
 
 
 def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tried: list[Candidate],
-                     band: DeadBand | None, reverse: bool, d0: int, h: float, lag_option: str) -> dict[str, dict]:
+                     band: DeadBand | None, ambiguous: bool, d0: int, h: float, lag_option: str) -> dict[str, dict]:
     """Per actuator effect: estimated (with an interval), not distinguishable from neutral, or not identifiable."""
     rec: dict[str, dict] = {}
     lagged = [c for c in tried if c.lag]
@@ -993,7 +994,7 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
                              "assumed none: ideal thrusters assumed (--no-actuator)" if lag_option == "ideal" else
                              "no structure with a lag was fitted: the logs show no input delay to trade it against"}
     why = ("actuation plus measurement delay: a log of commands and measured velocities cannot tell them apart")
-    if _ambiguous(structure, tried, h):
+    if ambiguous:
         why += ("; with no lag told apart, it stands for delay and lag together (an equivalent dead time): a "
                 "multilevel excitation log separates them")
     rec["input_delay"] = {"status": "estimated", "estimate": structure.delay, "unit": "steps",
@@ -1016,10 +1017,10 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
         rec["reverse_efficiency"] = {"status": "estimated" if params.reverse_efficiency != 1.0 else
                                      "not distinguishable from 1", "estimate": v, "standard_error": se,
                                      "interval_95": [v - 1.96 * se, min(v + 1.96 * se, 1.0)]}
-    else:
+    else:  # reverse efficiency is a fit unknown whenever the logs reverse the thrusters enough
         rec["reverse_efficiency"] = {"status": "not identifiable",
                                      "reason": f"reverse thrust carries under {REVERSE_MIN_SHARE:.0%} of the thrust in "
-                                               "these logs" if not reverse else "not fitted"}
+                                               "these logs"}
     return rec
 
 

@@ -34,6 +34,13 @@ STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
 THRUST_NAMES = ("f1", "f2", "f3", "f4")
 
 
+#: the range of each plant effect (the vessel file's check, and the clamp of a randomisation's ``around``):
+#: the dead band is also at most the vessel's f_max, and the reverse efficiency above 0 (open there)
+EFFECT_LIMITS = {"thrust_lag": (0.0, 10.0), "dq11": (0.0, 1e3), "dq22": (0.0, 1e3), "dq33": (0.0, 1e3),
+                 "dead_band": (0.0, math.inf), "reverse_efficiency": (0.0, 1.0), "actuation_delay": (0, 50),
+                 "measurement_delay": (0, 50)}
+
+
 @dataclass(frozen=True)
 class VesselParams:
     """Rigid-body, hydrodynamic and actuator parameters of a 4-thruster vessel.
@@ -99,8 +106,9 @@ class VesselParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise VesselFileError(f"vessel parameter {name} must be a positive finite number, got {value!r}")
-        for name, low, high, unit in (("thrust_lag", 0.0, 10.0, " s"), ("dq11", 0.0, 1e3, ""), ("dq22", 0.0, 1e3, ""),
-                                      ("dq33", 0.0, 1e3, ""), ("dead_band", 0.0, self.f_max, " N")):
+        for name, unit in (("thrust_lag", " s"), ("dq11", ""), ("dq22", ""), ("dq33", ""), ("dead_band", " N")):
+            low, high = EFFECT_LIMITS[name]
+            high = min(high, self.f_max) if name == "dead_band" else high
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (low <= value <= high):
                 raise VesselFileError(f"vessel parameter {name} must be in [{low:g}, {high:g}]{unit}, got {value!r}")
@@ -112,9 +120,10 @@ class VesselParams:
             if isinstance(value, float) and value.is_integer():
                 object.__setattr__(self, name, int(value))
                 value = int(value)
-            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 50:
+            low, high = EFFECT_LIMITS[name]
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise VesselFileError(f"vessel parameter {name} must be a whole number of control steps in "
-                                      f"[0, 50], got {value!r}")
+                                      f"[{low}, {high}], got {value!r}")
 
     #: the plant effects beyond the linear model (docs/conventions.md) and their neutral values
     EFFECTS = {"thrust_lag": 0.0, "dq11": 0.0, "dq22": 0.0, "dq33": 0.0, "reverse_efficiency": 1.0, "dead_band": 0.0,
@@ -376,6 +385,52 @@ def casadi_model_step(dt: float, lag: bool):
     q_next = rk4([x[i] for i in range(6)], dt, taus[0], taus[1], taus[2], None, p, ca, deriv=deriv)
     out = [ca.vertcat(*q_next), u] + ([forces[2]] if lag else [])
     return ca.Function("dyn", [x, u, d, th], [ca.vertcat(*out)])
+
+
+class CommandsInFlight:
+    """What a model-based part knows of its actuator between steps: the commands sent that do not yet act on
+    what it measures (the vessel's ``actuation_delay + measurement_delay``) and, with a thrust lag, the thrust
+    the lag delivers at the measured time (driven open loop). The NMPC, pid and the Kalman filters share it.
+
+    ``sent(f)`` records a command and returns the one that acts over the step now measured (``f`` itself
+    without a delay); ``step`` and ``ahead`` run :func:`casadi_model_step` (built on first use).
+    """
+
+    def __init__(self, p: VesselParams, dt: float):
+        from collections import deque
+
+        self.steps = p.actuation_delay + p.measurement_delay
+        self.lag = p.thrust_lag > 0
+        self.delivered = np.zeros(4)
+        self._queue = deque([np.zeros(4)] * self.steps)
+        self._p, self._dt, self._fn = p, dt, None
+        self._zero = np.zeros(3)
+
+    def sent(self, f: np.ndarray) -> np.ndarray:
+        f = np.asarray(f, dtype=float)
+        acting = f
+        if self.steps:
+            self._queue.append(f)
+            acting = self._queue.popleft()
+        if self.lag:
+            self.delivered = self.step(np.zeros(6), self.delivered, acting)[1]
+        return acting
+
+    def step(self, q: np.ndarray, delivered: np.ndarray, f: np.ndarray, d: np.ndarray | None = None):
+        """``(q, delivered)`` one step later under command ``f`` and body-frame disturbance ``d``."""
+        if self._fn is None:
+            self._fn = casadi_model_step(self._dt, self.lag)
+            self._theta = model_vector(self._p, "all", self._dt)
+        x = np.concatenate([q, np.zeros(4), delivered] if self.lag else [q, np.zeros(4)])
+        out = np.asarray(self._fn(x, f, self._zero if d is None else d, self._theta)).ravel()
+        return out[:6], (out[10:14] if self.lag else delivered)
+
+    def ahead(self, q: np.ndarray, d: np.ndarray | None = None):
+        """The measured state ``q`` (and the delivered thrust) run through the commands in flight."""
+        q, a = np.asarray(q, dtype=float), self.delivered
+        for f in self._queue:
+            q, a = self.step(q, a, f, d)
+        return q, a
 
 
 def kinetic_energy(q: np.ndarray, p: VesselParams) -> np.ndarray:

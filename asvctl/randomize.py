@@ -27,17 +27,14 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError, VesselFileError
-from .model import VesselParams
+from .model import EFFECT_LIMITS, VesselParams
 
 RANDOMIZE_SCHEMA = "asvctl.randomize/1"
 SCALABLE = ("m11", "m22", "m33", "d11", "d22", "d33", "dq11", "dq22", "dq33", "thrust_lag", "dead_band")
 SETTABLE = ("thrust_lag", "dq11", "dq22", "dq33", "reverse_efficiency", "dead_band", "actuation_delay",
             "measurement_delay")
 INTEGER = ("actuation_delay", "measurement_delay")
-#: what each effect can be, for the clamp of ``around`` (dead band: up to the vessel's f_max)
-LIMITS = {"thrust_lag": (0.0, 10.0), "dq11": (0.0, 1e3), "dq22": (0.0, 1e3), "dq33": (0.0, 1e3),
-          "reverse_efficiency": (0.05, 1.0), "dead_band": (0.0, math.inf), "actuation_delay": (0, 50),
-          "measurement_delay": (0, 50)}
+MIN_REVERSE = 0.05  # the clamp of a drawn reverse efficiency (the vessel file's range is open at 0)
 #: seed of the fixed perturbed plants of the in-training evaluation
 EVAL_PLANT_SEED = 0xE7A1
 
@@ -120,8 +117,9 @@ class Randomization:
         changes = {k: getattr(base, k) * s for k, s in scales.items()}
         changes.update({k: int(round(v)) if k in INTEGER else v for k, v in values.items()})
         for k, off in (offsets or {}).items():
-            lo, hi = LIMITS[k]
+            lo, hi = EFFECT_LIMITS[k]
             hi = min(hi, base.f_max) if k == "dead_band" else hi
+            lo = MIN_REVERSE if k == "reverse_efficiency" else lo
             v = min(max(changes.get(k, getattr(base, k)) + off, lo), hi)
             changes[k] = int(round(v)) if k in INTEGER else v
         return replace(base, **changes)

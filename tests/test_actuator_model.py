@@ -91,7 +91,6 @@ def test_the_prediction_model_is_the_simulators_plant():
         np.testing.assert_allclose(x[:6], sim.state[0], rtol=0, atol=1e-4)
     linear = np.asarray(step(np.concatenate([q, np.zeros(8)]), np.full(4, 3.0), np.zeros(3),
                              model_vector(plant, "linear", 0.1))).ravel()
-    sim.reset(q, 0)
     sim_lin = Simulator(plant.linear(), load_scenario("calm"), n=1, dt=0.1, backend="numpy")
     sim_lin.reset(q, 0)
     sim_lin.step(np.full(4, 3.0))

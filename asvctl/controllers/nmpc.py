@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..fileio import read_json_file
 from ..interrupts import protected
-from ..model import MODEL_PARAMS, casadi_model_step, model_vector, saturate, wrap_angle
+from ..model import MODEL_PARAMS, CommandsInFlight, casadi_model_step, model_vector, saturate, wrap_angle
 from .base import ControlContext, Controller
 
 SOLVERS = ("fatrop", "sqp-rti", "ipopt")
@@ -73,7 +73,7 @@ class NMPCSettings:
     # disturbance state, e.g. --estimator ekf: one estimate, not two)
     disturbance_source: str = "own"
     # which of the vessel file's model the prediction uses: "all" (quadratic drag, reverse efficiency, thrust
-    # lag as actuator states, the input delay compensated, the dead band inverted) or "linear" (M, D, B only)
+    # lag as actuator states, the input delay compensated; not the dead band) or "linear" (M, D, B only)
     model_effects: str = "all"
 
     def __post_init__(self):
@@ -264,7 +264,6 @@ class NMPCController(Controller):
         self._solver = solver
         self._nw = NS * N + NX
         self._nx, self._ns = NX, NS
-        self._dyn = casadi_model_step(ctx.dt, nx == NX_LAG)
         self._built_for = (ctx.dt, s, nx)
         # call through CasADi's buffer interface: inputs and outputs live in these NumPy arrays,
         # which saves the ~0.6 ms per step that converting them to and from DM costs
@@ -297,17 +296,16 @@ class NMPCController(Controller):
         self._theta = model_vector(p, s.model_effects, ctx.dt)
         self._fixed = np.concatenate([self._theta, [s.q_pos, s.q_psi, s.q_vel, s.q_r, s.r_thrust, s.r_rate,
                                                     s.q_terminal, s.r_l1]])
-        # the input delay (actuation plus measurement): the commands sent but not yet acting on what is measured
-        self._delay = p.actuation_delay + p.measurement_delay if full else 0
-        self._queue = [np.zeros(4)] * self._delay
-        self._act = np.zeros(4)  # the delivered thrust (the lag's state) at the measured time
+        # the input delay (actuation plus measurement) and the lag: the commands sent but not yet acting on what
+        # is measured, and the thrust delivered at the measured time (the prediction model's, too)
+        self._inflight = CommandsInFlight(p if full else p.linear(), ctx.dt)
         self._w = None
         self._lam_x = np.zeros(self._nw)
         self._lam_g = np.zeros(NX * N)
         self._plan = np.zeros((N, 4))
         self._u_prev = np.zeros(4)
         self._d = np.zeros(3)
-        self._last = None  # (stage state, acting command) of the previous step, for the disturbance estimator
+        self._last = None  # (state, delivered thrust, acting command) of the previous step, for the disturbance estimate
         self._psi = None  # the previous step's heading, unwrapped (continuous over the run)
         p = ctx.params
         self._m = np.array([p.m11, p.m22, p.m33])
@@ -321,15 +319,11 @@ class NMPCController(Controller):
     def _update_disturbance(self, q: np.ndarray) -> None:
         if self._last is None:
             return
-        x_prev, f_prev = self._last
-        pred = self._predict(x_prev, f_prev)  # the one-step prediction of the NLP's own model
+        q_prev, a_prev, f_prev = self._last
+        pred = self._inflight.step(q_prev, a_prev, f_prev, self._d)[0]  # one step of the NLP's own model
         force = self._m * (q[3:] - pred[3:6]) / self.ctx.dt
         lim = self.s.disturbance_max
         self._d = np.clip(self._d + self.s.disturbance_gain * force, -lim, lim)
-
-    def _predict(self, x: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """The prediction model's stage state one step after ``x`` under command ``f`` (with the disturbance)."""
-        return np.asarray(self._dyn(x, f, self._d, self._theta)).ravel()
 
     def _solve(self, w0: np.ndarray, params: np.ndarray):
         """One call of the solver; returns the primal/dual solution or None when it failed."""
@@ -373,12 +367,13 @@ class NMPCController(Controller):
         if self._psi is not None:
             q[2] = self._psi + wrap_angle(q[2] - self._psi)
         self._psi = q[2]
-        # the stage state now, then through the commands in flight: the plan starts where the next command acts
-        x_now = np.concatenate([q, self._u_prev] + ([self._act] if NX == NX_LAG else []))
-        x0 = x_now
-        for c in self._queue:
-            x0 = self._predict(x0, c)
-        ahead = self._delay * self.ctx.dt
+        # the plan starts where the next command acts: the state run through the commands in flight (the
+        # newest of which, or with none in flight the last command, is the previous thrust of stage 0)
+        inflight = self._inflight
+        delivered = inflight.delivered
+        q0, a0 = inflight.ahead(q, self._d)
+        x0 = np.concatenate([q0, self._u_prev] + ([a0] if NX == NX_LAG else []))
+        ahead = inflight.steps * self.ctx.dt
         ref = self.ctx.trajectory(t + ahead + self._t_ref)  # (N+1, 6)
         # the reference heading, continuous along the horizon, on the vessel's branch at stage 0
         ref[:, 2] = np.unwrap(ref[:, 2])
@@ -410,13 +405,9 @@ class NMPCController(Controller):
             if self._w is not None:
                 self._w = _shift(self._w, NS)
         f = saturate(self._plan[0], self.ctx.params.f_max)
-        acting = self._queue[0] if self._queue else f  # the command that acts over the step now measured
-        if self._queue:
-            self._queue = self._queue[1:] + [f]
-        if NX == NX_LAG:
-            self._act = self._predict(x_now, acting)[10:14]
+        acting = inflight.sent(f)  # the command that acts over the step now measured
         self._u_prev = f
-        self._last = (x_now, acting)
+        self._last = (q, delivered, acting)
         return f
 
     def settings(self) -> dict:

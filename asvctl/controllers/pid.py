@@ -18,8 +18,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..model import to_body, wrap_angle
-from .base import ControlContext, Controller, DelayPredictor
+from ..model import CommandsInFlight, to_body, wrap_angle
+from .base import ControlContext, Controller
 
 
 @dataclass(frozen=True)
@@ -62,15 +62,15 @@ class PIDController(Controller):
         self._dq = np.array([p.dq11, p.dq22, p.dq33])
         # the delay: act on the state the command will meet, against the reference of that time (a Smith
         # predictor on the model); the reverse efficiency: a reverse command asks for 1/e of the thrust
-        self._predictor = DelayPredictor(p, ctx.dt)
+        self._inflight = CommandsInFlight(p, ctx.dt)
         self._reverse = p.reverse_efficiency
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         p, dt = self.ctx.params, self.ctx.dt
-        measured = q
-        if self._predictor.steps:
-            q = self._predictor.ahead(q)
-        qd = self.ctx.trajectory(t + self._predictor.steps * dt)
+        steps = self._inflight.steps
+        if steps:
+            q = self._inflight.ahead(q)[0]
+        qd = self.ctx.trajectory(t + steps * dt)
         psi, nu = q[2], q[3:6]
         err = np.array([*to_body(psi, qd[0] - q[0], qd[1] - q[1]), wrap_angle(qd[2] - psi)])
         dpsi = qd[2] - psi
@@ -87,7 +87,7 @@ class PIDController(Controller):
             f *= p.f_max / peak
         else:
             self._integral = np.clip(self._integral + err * dt, -self.gains.i_max, self.gains.i_max)
-        self._predictor.sent(measured, f)
+        self._inflight.sent(f)
         return f
 
     def settings(self) -> dict:
