@@ -18,6 +18,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from . import interrupts
 from .controllers import Controller
 from .disturbances import Scenario, load_scenario
 from .model import VesselParams
@@ -126,9 +127,11 @@ class Experiment:
         logs: dict = {}
         total = len(self.cases) * len(self.arms)
         interrupted = False
+        signals = interrupts.received()
         try:
             for case in self.cases:
                 for arm in self.arms:
+                    interrupts.check_since(signals)  # a Ctrl-C some library swallowed still stops here
                     model = arm.model or self.model or case.plant
                     log = run_tracking(arm.make(), case.trajectory, plant=case.plant, model=model, scenario=sc,
                                        seed=case.seed, duration=self.duration, dt=self.dt, estimator=self.estimator)

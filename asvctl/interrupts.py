@@ -16,10 +16,11 @@ from __future__ import annotations
 import signal
 import threading
 
-_state = {"depth": 0, "pending": False}
+_state = {"depth": 0, "pending": False, "received": 0}
 
 
 def _handler(signum, frame) -> None:
+    _state["received"] += 1
     if _state["depth"]:
         _state["pending"] = True  # raised by protected() once the C call has returned
         return
@@ -35,6 +36,21 @@ def install() -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _handler)
         signal.signal(signal.SIGTERM, _handler)
+
+
+def received() -> int:
+    """How many SIGINT/SIGTERM the handler has seen (0 without :func:`install`).
+
+    A KeyboardInterrupt raised where a library swallows it (a ``__del__``, a C callback) is lost;
+    a loop that compares this count with its value at the start stops at its next boundary anyway.
+    """
+    return _state["received"]
+
+
+def check_since(start: int) -> None:
+    """Raise KeyboardInterrupt if a signal arrived since ``received()`` was ``start``."""
+    if _state["received"] != start:
+        raise KeyboardInterrupt
 
 
 class protected:

@@ -77,3 +77,36 @@ def test_every_ctrl_c_reaches_a_running_nmpc_loop():
     out, _ = child.communicate(timeout=90)
     got, steps = map(int, out.split())
     assert got == sent and steps > 20
+
+
+def test_a_ctrl_c_a_plug_in_swallows_still_ends_an_experiment_at_the_next_run(installed):
+    """A controller (user code, not asvctl's) that catches KeyboardInterrupt: the experiment still stops
+    before its next run, keeps the run that finished, and says it was interrupted."""
+    import numpy as np
+
+    from asvctl.controllers import Controller
+    from asvctl.experiment import Arm, Experiment
+    from asvctl.trajectories import make_trajectory
+
+    class Swallowing(Controller):
+        name = "swallowing"
+
+        def reset(self, ctx):
+            self.calls = 0
+
+        def act(self, t, q):
+            self.calls += 1
+            if self.calls == 5:
+                try:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    time.sleep(0.05)
+                except KeyboardInterrupt:
+                    pass
+            return np.zeros(4)
+
+    from asvctl.model import VesselParams
+
+    exp = Experiment.grid([Arm(Swallowing, "s")], {"sinusoid": make_trajectory("sinusoid")},
+                          plants={"roboat": VesselParams()}, repeats=3, seed=0, duration=2.0)
+    result = exp.run(keep_logs=False)
+    assert result.interrupted and len(result.runs) == 1

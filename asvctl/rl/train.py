@@ -870,6 +870,10 @@ def _episodes_callback(state: RunState, callbacks: list[EpisodeCallback], stop):
     """The one SB3 callback: counts steps and episodes, asks ``stop``, and runs ``callbacks`` at every episode end."""
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from .. import interrupts
+
+    signals = interrupts.received()
+
     class Episodes(BaseCallback):
         def _on_training_start(self) -> None:
             state.episode_seed = state.env.episode_seed  # the first episode, drawn by SB3's reset in learn()
@@ -877,6 +881,7 @@ def _episodes_callback(state: RunState, callbacks: list[EpisodeCallback], stop):
         def _on_step(self) -> bool:
             if stop is not None and stop():  # the same stop as Ctrl-C, asked for between two steps
                 raise _StopRequested
+            interrupts.check_since(signals)  # a Ctrl-C some library swallowed still stops at the next step
             state.episode_return += float(self.locals["rewards"][0])
             state.length += 1
             if self.locals["dones"][0]:
