@@ -988,18 +988,21 @@ def export(
 @app.command()
 @_one_line_errors
 def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvctl compare`, a folder holding "
-                                                     "such folders, a sweep folder or a training run folder."))) -> None:
+                                                     "such folders, a sweep folder or a training run folder.")),
+           svg: bool = typer.Option(False, "--svg", help=H("Also write each figure as SVG beside its PNG (vector, "
+                                                           "for a paper; a report takes about half again as long)."))
+           ) -> None:
     """Figures (PNG), report.html (images embedded) and report.md from a compare folder (or each one under FOLDER)."""
     from .report import compare_folders, is_run_folder, report as run_report, report_run, report_sweep
 
     if is_run_folder(folder):
-        files = report_run(folder)
+        files = report_run(folder, svg=svg)
         console.print(f"run report written to {files['html']}", markup=False)
         return
     from .folders import is_sweep_folder
 
     if is_sweep_folder(folder):
-        files = report_sweep(folder)
+        files = report_sweep(folder, svg=svg)
         console.print(f"sweep report written to {files['html']} (and {files['md'].name}, "
                       f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
     from .folders import load_compare
@@ -1008,7 +1011,7 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
     for sub in subs:  # every folder checked before any report is written: a broken one leaves the others as they were
         load_compare(sub)
     for sub in subs:
-        files = run_report(sub)
+        files = run_report(sub, svg=svg)
         console.print(f"report written to {files['html']} (and {files['md'].name}, "
                       f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
 

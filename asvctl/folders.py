@@ -24,7 +24,7 @@ Compare folder (``asvctl compare``)::
     summary.parquet, summary.csv                 one row per run, then the aggregate / pooled rows
     differences.csv                              each group minus the first, paired by repeat
     settings.json                                schema asvctl.compare/1: what ran
-    report.html, report.md, *.png, *.svg         written by ``asvctl report``
+    report.html, report.md, *.png, (*.svg)       written by ``asvctl report`` (the SVGs with ``--svg``)
 
 Sweep folder (``asvctl sweep``)::
 

@@ -6,6 +6,8 @@ Reads only files: ``settings.json``, ``summary.parquet`` and the per-run logs.
 from __future__ import annotations
 
 import base64
+import contextlib
+import contextvars
 import html
 import json
 from pathlib import Path
@@ -268,14 +270,32 @@ def _own(path: Path) -> Path:
     return path
 
 
+#: whether this report also writes each figure as SVG (``report --svg``): a third of a report's time
+_SVG = contextvars.ContextVar("asvctl_report_svg", default=False)
+
+
+@contextlib.contextmanager
+def _svg(on: bool):
+    token = _SVG.set(bool(on))
+    try:
+        yield
+    finally:
+        _SVG.reset(token)
+
+
 def _save(fig, path: Path) -> Path:
-    """The figure as PNG (embedded in the HTML) and SVG beside it."""
-    _own(path), _own(path.with_suffix(".svg"))
+    """The figure as PNG (embedded in the HTML), and as SVG beside it with ``--svg``. Without it, an SVG an
+    earlier ``report --svg`` left is removed: it would show an older figure beside the new PNG."""
+    svg = _own(path.with_suffix(".svg"))
+    _own(path)
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
-    with atomic_output(path.with_suffix(".svg")) as tmp:
-        fig.savefig(tmp, format="svg")
+    if _SVG.get():
+        with atomic_output(svg) as tmp:
+            fig.savefig(tmp, format="svg")
+    else:
+        svg.unlink(missing_ok=True)
     return path
 
 
@@ -339,8 +359,15 @@ def _tables(settings, summary):
     return rows, paper_rows
 
 
-def report(folder: str | Path) -> dict[str, Path]:
-    """Write PNG figures, ``report.md`` and a self-contained ``report.html`` into ``folder``."""
+def report(folder: str | Path, svg: bool = False) -> dict[str, Path]:
+    """Write PNG figures, ``report.md`` and a self-contained ``report.html`` into ``folder``.
+
+    ``svg``: each figure also as SVG beside its PNG (``report --svg``)."""
+    with _svg(svg):
+        return _report(folder)
+
+
+def _report(folder: str | Path) -> dict[str, Path]:
     folder = Path(folder)
     settings, summary, logs = load_compare(folder)
     figs = _figures(settings, summary, logs, folder)
@@ -400,8 +427,15 @@ def _learning_curves(runs: list[dict], path: Path) -> Path:
     return _save(fig, path)
 
 
-def report_sweep(folder: str | Path) -> dict[str, Path]:
-    """A sweep's own report: learning curves across seeds and interval bars per evaluation (``SWEEP/report.html``)."""
+def report_sweep(folder: str | Path, svg: bool = False) -> dict[str, Path]:
+    """A sweep's own report: learning curves across seeds and interval bars per evaluation (``SWEEP/report.html``).
+
+    ``svg``: each figure also as SVG beside its PNG."""
+    with _svg(svg):
+        return _report_sweep(folder)
+
+
+def _report_sweep(folder: str | Path) -> dict[str, Path]:
     from .folders import CURVE, RUN_MARKER, finished_policies, read_sweep
 
     folder = Path(folder)
@@ -453,7 +487,7 @@ def report_sweep(folder: str | Path) -> dict[str, Path]:
 
     for ev_dir in sorted(p for p in (folder / EVAL_DIR).glob("*") if (p / SUMMARY).is_file()):
         if not (ev_dir / REPORT_HTML).is_file():
-            report(ev_dir)
+            _report(ev_dir)
         links.append((f"evaluation {ev_dir.name}: its compare report (verdict, Pareto front, every figure)",
                       f"{EVAL_DIR}/{ev_dir.name}/{REPORT_HTML}"))
     tables = []
@@ -479,7 +513,8 @@ def _write_pages(folder: Path, title: str, notes: list[str], heads: list[str], r
     for t, h, r in tables or []:
         md += ["", f"**{t}**", "", "| " + " | ".join(h) + " |", "|" + "---|" * len(h)]
         md += ["| " + " | ".join(x.replace("|", "/") for x in row) + " |" for row in r]
-    md += [""] + [f"![{k}]({p.name})\n\n*{caption.get(k, k)}* ([SVG]({p.with_suffix('.svg').name}))\n"
+    md += [""] + [f"![{k}]({p.name})\n\n*{caption.get(k, k)}*"
+                  + (f" ([SVG]({p.with_suffix('.svg').name}))" if _SVG.get() else "") + "\n"
                   for k, p in figs.items()] + [""]
     atomic_write_text(md_path, "\n".join(md))
     imgs = "\n".join(f'<figure><img alt="{k}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
@@ -510,8 +545,15 @@ td:first-child{{text-align:left}}img{{max-width:100%}}figure{{margin:1.5em 0}}</
     return {"html": html_path, "md": md_path, **figs}
 
 
-def report_run(folder: str | Path) -> dict[str, Path]:
-    """A training run's report: the learning curve (return and held-out error) and its config."""
+def report_run(folder: str | Path, svg: bool = False) -> dict[str, Path]:
+    """A training run's report: the learning curve (return and held-out error) and its config.
+
+    ``svg``: each figure also as SVG beside its PNG."""
+    with _svg(svg):
+        return _report_run(folder)
+
+
+def _report_run(folder: str | Path) -> dict[str, Path]:
     folder = Path(folder)
     try:
         from .folders import CURVE, read_run_config

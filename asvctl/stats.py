@@ -55,7 +55,7 @@ def mean_interval(values, seed: int = 0) -> Interval:
 
     ``seed`` is accepted for callers of the earlier bootstrap interval; the t interval draws nothing.
     """
-    from scipy.stats import t
+    from scipy.special import stdtrit  # t.ppf without importing scipy.stats (a second per process)
 
     x = np.asarray(values, dtype=float).ravel()
     n = int(x.size)
@@ -64,7 +64,7 @@ def mean_interval(values, seed: int = 0) -> Interval:
         return Interval(m, math.nan, math.nan, n)
     if np.all(x == x[0]):
         return Interval(m, m, m, n)
-    half = float(t.ppf(0.5 + CONFIDENCE / 2, n - 1) * x.std(ddof=1) / math.sqrt(n))
+    half = float(stdtrit(n - 1, 0.5 + CONFIDENCE / 2) * x.std(ddof=1) / math.sqrt(n))
     return Interval(m, m - half, m + half, n)
 
 
@@ -91,7 +91,7 @@ def pooled_interval(samples, seed: int = 0) -> Interval:
 
 def welch_difference(a, b) -> Interval:
     """Mean of ``a`` minus mean of ``b`` for independent samples: Welch's 95 % interval (n = both sizes)."""
-    from scipy.stats import t
+    from scipy.special import stdtrit  # t.ppf without importing scipy.stats (a second per process)
 
     a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
     m = float(a.mean() - b.mean())
@@ -102,7 +102,7 @@ def welch_difference(a, b) -> Interval:
     if va + vb == 0:
         return Interval(m, m, m, n, WELCH)
     df = (va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))  # Welch-Satterthwaite
-    half = float(t.ppf(0.5 + CONFIDENCE / 2, df) * math.sqrt(va + vb))
+    half = float(stdtrit(df, 0.5 + CONFIDENCE / 2) * math.sqrt(va + vb))
     return Interval(m, m - half, m + half, n, WELCH)
 
 
@@ -126,7 +126,7 @@ def group_difference(a, b, seed: int = 0) -> Interval:
 def slope_interval(x, y) -> Interval:
     """Least-squares slope of ``y`` on ``x`` with its 95 % t interval (n - 2 degrees of freedom); ``mean`` is the
     slope. NaN bounds for fewer than 3 points."""
-    from scipy.stats import t
+    from scipy.special import stdtrit  # t.ppf without importing scipy.stats (a second per process)
 
     x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
     n = int(x.size)
@@ -138,5 +138,5 @@ def slope_interval(x, y) -> Interval:
         return Interval(slope, math.nan, math.nan, n, "OLS slope, t")
     resid = y - y.mean() - slope * xc
     se = math.sqrt(float((resid ** 2).sum()) / (n - 2) / float((xc ** 2).sum()))
-    half = float(t.ppf(0.5 + CONFIDENCE / 2, n - 2) * se)
+    half = float(stdtrit(n - 2, 0.5 + CONFIDENCE / 2) * se)
     return Interval(slope, slope - half, slope + half, n, "OLS slope, t")

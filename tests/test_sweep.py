@@ -326,7 +326,7 @@ def test_a_run_trained_outside_the_sweep_is_adopted_and_a_different_one_refused(
     assert rep.exit_code == 0 and "run report written to" in rep.output
     page = (folder / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 1 and "2 episodes" in page and "&quot;seed&quot;" not in page
-    assert (folder / "learning.svg").is_file()
+    assert (folder / "learning.png").is_file() and not (folder / "learning.svg").exists()
     before = (folder / "policy.pt").stat().st_mtime_ns
     record = train_run(run.config, str(folder), "asvctl sweep train ...")
     assert record["state"] == "done" and record["adopted"] and record["episodes"] == 2
