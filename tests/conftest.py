@@ -25,3 +25,18 @@ def pytest_collection_modifyitems(config, items):
         return len(SLOW_FIRST)
 
     items.sort(key=rank)  # stable: the rest keep their order
+
+
+import pytest  # noqa: E402
+
+#: a training config for tests whose subject is not learning (faults, budgets, records): 3 s held-out
+#: evaluations instead of 30 s, gradient steps after 100 env steps instead of 1000
+TINY_TRAIN = "[train]\neval_duration = 3.0\nlearning_starts = 100\n"
+
+
+@pytest.fixture
+def tiny_train(tmp_path) -> list[str]:
+    """``["--config", FILE]`` for ``asvctl train``: the TINY_TRAIN budget."""
+    path = tmp_path / "tiny-train.toml"
+    path.write_text(TINY_TRAIN)
+    return ["--config", str(path)]

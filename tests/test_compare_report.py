@@ -76,18 +76,16 @@ def test_settings_record_the_run(folder):
 
 
 def test_report_writes_figures_html_and_markdown(folder):
-    res = runner.invoke(app, ["report", str(folder)])
-    assert res.exit_code == 0, res.output
     figures = ("repeats", "states", "thrust", "disturbances", "compute", "metrics", "pareto")  # the paper's, and ours
-    for name in [f"{f}.png" for f in figures] + ["report.html", "report.md"]:
-        assert (folder / name).stat().st_size > 1000, name
-    assert not list(folder.glob("*.svg")) and "[SVG]" not in (folder / "report.md").read_text()  # --svg asks for them
     assert runner.invoke(app, ["report", str(folder), "--svg"]).exit_code == 0
     for f in figures:
         assert (folder / f"{f}.svg").read_text().lstrip().startswith("<?xml") and f"[SVG]({f}.svg)" in \
             (folder / "report.md").read_text()
-    assert runner.invoke(app, ["report", str(folder)]).exit_code == 0  # a plain report again: no stale SVG left
-    assert not list(folder.glob("*.svg"))
+    res = runner.invoke(app, ["report", str(folder)])  # without --svg: PNGs only, and no stale SVG left behind
+    assert res.exit_code == 0, res.output
+    for name in [f"{f}.png" for f in figures] + ["report.html", "report.md"]:
+        assert (folder / name).stat().st_size > 1000, name
+    assert not list(folder.glob("*.svg")) and "[SVG]" not in (folder / "report.md").read_text()
     page = (folder / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 7 and "src=\"repeats.png\"" not in page
     assert page.count("<figcaption>") == 7 and "T1, T2" in page and "+-f_max" in page and "Pareto front" in page

@@ -183,9 +183,10 @@ def test_resume_continues_the_random_streams_and_the_totals(tmp_path):
     assert b["steps"].is_monotonic_increasing
 
 
-def test_kill_9_during_train_leaves_a_resumable_folder(tmp_path):
+def test_kill_9_during_train_leaves_a_resumable_folder(tmp_path, tiny_train):
     run = tmp_path / "r"
-    proc = subprocess.Popen([*CLI, "train", "--episodes", "100000", "--eval-every", "2", "--out", str(run)],
+    proc = subprocess.Popen([*CLI, "train", *tiny_train, "--episodes", "100000", "--eval-every", "2",
+                             "--out", str(run)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _wait_for("checkpoint.json", run, timeout=180)
     time.sleep(random.Random(1).uniform(0.0, 2.0))

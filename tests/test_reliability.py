@@ -193,9 +193,10 @@ def test_sigterm_during_compare_keeps_the_finished_repeats_and_leaves_no_lock(tm
     assert not list(tmp_path.glob(".cmp.*"))  # no staging folder, no lock
 
 
-def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path):
+def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path, tiny_train):
     run_dir = tmp_path / "r"
-    proc = subprocess.Popen([*CLI, "train", "--episodes", "100000", "--eval-every", "2", "--out", str(run_dir)],
+    proc = subprocess.Popen([*CLI, "train", *tiny_train, "--episodes", "100000", "--eval-every", "2",
+                             "--out", str(run_dir)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     _wait_for("r/checkpoint.json", tmp_path)
     proc.send_signal(signal.SIGTERM)

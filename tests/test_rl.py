@@ -163,15 +163,15 @@ def test_drl_controller_reproduces_the_env_observation(tiny_run):
         obs, *_ = env.step((f / 6.0).astype(np.float32))
 
 
-def test_ctrl_c_leaves_a_usable_checkpoint(tmp_path):
+def test_ctrl_c_leaves_a_usable_checkpoint(tmp_path, tiny_train):
     import signal
     import subprocess
     import sys
     import time
 
     run = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "asvctl", "train", "--episodes", "100000", "--eval-every", "2",
-                             "--out", str(run)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "asvctl", "train", *tiny_train, "--episodes", "100000",
+                             "--eval-every", "2", "--out", str(run)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 120
     while not (run / "checkpoint.json").exists() and time.time() < deadline:  # the first checkpoint: 2 episodes in
         time.sleep(0.1)

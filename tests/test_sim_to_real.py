@@ -177,11 +177,11 @@ def test_identified_randomisation_uses_the_standard_errors(tmp_path):
         load_randomization("identified:2", tmp_path / "plain.json")
 
 
-def test_randomised_training_records_the_spec_and_evaluates_perturbed_plants(tmp_path):
+def test_randomised_training_records_the_spec_and_evaluates_perturbed_plants(tmp_path, tiny_train):
     path = tmp_path / "spec.json"
     path.write_text(json.dumps(SPEC))
-    res = _cli(["train", "--episodes", "2", "--eval-every", "2", "--randomize", str(path), "--out", "run"],
-               tmp_path)
+    res = _cli(["train", *tiny_train, "--episodes", "2", "--eval-every", "2", "--randomize", str(path),
+                "--out", "run"], tmp_path)
     assert res.returncode == 0, res.stderr
     cfg = json.loads((tmp_path / "run" / "config.json").read_text())
     assert cfg["randomize"]["scale"]["m11"] == [0.8, 1.2]
@@ -213,8 +213,9 @@ def test_the_env_simulates_a_new_plant_each_episode():
     assert np.array_equal(obs_plain, obs_rand) and env.plant != plain.params
 
 
-def test_time_budget_stops_training_cleanly(tmp_path):
-    res = _cli(["train", "--episodes", "100000", "--time-budget", "0.05", "--out", "run"], tmp_path, timeout=200)
+def test_time_budget_stops_training_cleanly(tmp_path, tiny_train):
+    res = _cli(["train", *tiny_train, "--episodes", "100000", "--time-budget", "0.05", "--out", "run"],
+               tmp_path, timeout=200)
     assert res.returncode == 0, res.stderr
     assert "time budget of 0.05 min reached" in " ".join(res.stdout.split())
     curve = pd.read_parquet(tmp_path / "run" / "learning_curve.parquet")
