@@ -257,6 +257,43 @@ def track(
     console.print(f"log written to {out}", markup=False, highlight=False, soft_wrap=True)
 
 
+@app.command("import")
+@_one_line_errors
+def import_(
+    source: Path = typer.Argument(..., help=H("A ROS 2 bag (folder, .mcap or .db3), a ROS 1 .bag, or a CSV / Parquet "
+                                              "table.")),
+    out: Path = typer.Option(..., "--out", "-o", help=H("Field log (Parquet) to write.")),
+    odometry: Optional[str] = typer.Option(None, help=H("Bag topic of nav_msgs/msg/Odometry (ENU/FLU, REP 105): "
+                                                        "pose and body velocities.")),
+    thrust: Optional[str] = typer.Option(None, help=H("Bag topic of std_msgs/msg/Float64MultiArray: four thrusts "
+                                                      "[N] in asvctl's thruster order.")),
+    mapping: Optional[Path] = typer.Option(None, help=H("A table's mapping file (TOML): time column and unit, "
+                                                        "column names, units, frames, a PWM/RPM -> N table "
+                                                        "(docs/deploy.md).")),
+    dt: float = typer.Option(0.1, help=H("Control period of the log [s].")),
+    max_gap: float = typer.Option(0.5, help=H("Longest gap interpolated over or a command held across [s]; "
+                                              "longer gaps split the log into segments.")),
+    start: Optional[float] = typer.Option(None, help=H("Crop: seconds from the recording's first message.")),
+    end: Optional[float] = typer.Option(None, help=H("Crop: seconds from the recording's first message.")),
+) -> None:
+    """A boat's recording to a field log: frames converted, resampled onto the control period (docs/deploy.md)."""
+    from .checks import outputs_apart
+    from .ingest import import_log
+
+    outputs_apart({"out": out}, {"SOURCE": source, "mapping": mapping})
+    command = _command("import", out=out, odometry=odometry, thrust=thrust, mapping=mapping, dt=dt,
+                       max_gap=max_gap, start=start, end=end).replace("asvctl import", f"asvctl import {source}", 1)
+    res = import_log(source, out, odometry=odometry, thrust=thrust, mapping=mapping, dt=dt, max_gap=max_gap,
+                     start=start, end=end, command=command)
+    imp = res.meta["imported"]
+    dropped = imp["dropped_steps"]
+    console.print(f"imported {imp['kind']} {source}: {res.rows} control steps of {dt:g} s in {res.segments} "
+                  f"segment{'s' * (res.segments != 1)} ({dropped['state_gap']} steps dropped at state gaps, "
+                  f"{dropped['command_gap']} at command gaps); {imp['frames']}", markup=False, highlight=False,
+                  soft_wrap=True)
+    console.print(f"field log written to {res.path}", markup=False, highlight=False, soft_wrap=True)
+
+
 @app.command()
 @_one_line_errors
 def identify(
