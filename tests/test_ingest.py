@@ -272,3 +272,23 @@ def test_frames_by_hand():
     assert q[2] == pytest.approx(-math.pi / 2)
     back = to_ros(np.array([[4.0, 3.0, math.radians(45), 1.0, -0.5, -0.2]]))[0]
     assert back == pytest.approx([3.0, 4.0, math.radians(45), 1.0, 0.5, 0.2])
+
+
+def test_the_shipped_example_csv_imports_to_the_run_it_was_made_from(tmp_path):
+    """examples/field/boat.csv (ENU/FLU, degrees, knots, ms, PWM) against the simulated run it was written from."""
+    from pathlib import Path
+
+    from asvctl.controllers import make_controller
+    from asvctl.evaluate import run_tracking
+    from asvctl.trajectories import make_trajectory
+
+    root = Path(__file__).resolve().parents[1] / "examples" / "field"
+    res = _import(root / "boat.csv", "--mapping", root / "boat-mapping.toml", "--out", tmp_path / "b.parquet")
+    assert res.exit_code == 0, res.output
+    got = read_log(tmp_path / "b.parquet").data
+    run = to_field_log(run_tracking(make_controller("excitation:signal=multilevel"), make_trajectory("line"),
+                                    scenario="paper", seed=7, duration=60)).data
+    np.testing.assert_allclose(got[["x", "y", "u", "v"]], run[["x", "y", "u", "v"]], atol=2e-5)  # the CSV's rounding
+    np.testing.assert_allclose(got.r, run.r, atol=1e-5)
+    assert np.abs(np.angle(np.exp(1j * (got.psi - run.psi)))).max() < 1e-5
+    np.testing.assert_allclose(got[["f1", "f2", "f3", "f4"]], run[["f1", "f2", "f3", "f4"]], atol=1e-3)
