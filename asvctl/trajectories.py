@@ -23,11 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from .errors import InputError
+
+if TYPE_CHECKING:  # the registry imports this module: the name for annotations only
+    from .registry import Entry
 
 
 @dataclass(frozen=True)
@@ -150,7 +153,7 @@ def _draw_sinusoid(settings: RandomSinusoid) -> Sinusoid:
     return random_sinusoid(np.random.default_rng(np.random.SeedSequence([settings.seed, 0x7A])))
 
 
-def _entry_from_object(name: str, obj: Any) -> "Entry":
+def _entry_from_object(name: str, obj: Any) -> Entry:
     from .registry import Entry
 
     if not (isinstance(obj, type) and issubclass(obj, Trajectory)):
