@@ -294,6 +294,74 @@ def import_(
     console.print(f"field log written to {res.path}", markup=False, highlight=False, soft_wrap=True)
 
 
+@app.command("run")
+@_one_line_errors
+def run_live_cmd(
+    controller: str = typer.Argument(..., autocompletion=_complete_controllers,
+                                     help=H("pid | nmpc | nmpc-offset-free | drl | a plug-in, with settings as for "
+                                            "track.")),
+    connect: str = typer.Option(..., help=H("Zenoh endpoint of the vessel (or serve-plant), e.g. "
+                                            "tcp/192.168.1.20:7447.")),
+    odometry: str = typer.Option("asvctl/odom", help=H("Zenoh key of the odometry (nav_msgs/msg/Odometry, CDR).")),
+    thrust: str = typer.Option("asvctl/thrust", help=H("Zenoh key the thrusts go out on (Float64MultiArray, CDR).")),
+    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", autocompletion=_complete_trajectories,
+                                   help=H("Reference, as for track; its time starts at the first odometry.")),
+    estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H(EST_HELP)),
+    vessel: Optional[Path] = typer.Option(None, help=H("Vessel file of the model the controller is given.")),
+    duration: float = typer.Option(60.0, help=H("Seconds of the vessel's odometry to run for [s].")),
+    watchdog: float = typer.Option(0.5, help=H("Fail-safe: zero thrust and stop when no odometry came for this "
+                                               "long [s].")),
+    out: Path = typer.Option(Path("out/run.parquet"), "--out", "-o", help=H("Field log to write (rows flushed "
+                                                                              "to OUT.rows.csv as it runs).")),
+) -> None:
+    """A controller on a live vessel in real time over Zenoh, with a watchdog and fail-safe (docs/deploy.md)."""
+    from .checks import outputs_apart
+    from .live import events_summary, run_live
+
+    outputs_apart({"out": out}, {"vessel": vessel})
+    command = _command("run", connect=connect, odometry=odometry, thrust=thrust, trajectory=trajectory,
+                       estimator=estimator, vessel=vessel, duration=duration, watchdog=watchdog,
+                       out=out).replace("asvctl run", f"asvctl run {controller}", 1)
+    res = run_live(controller, connect, trajectory=trajectory, estimator=estimator, vessel=vessel,
+                   duration=duration, out=out, watchdog=watchdog, odom_key=odometry, thrust_key=thrust,
+                   command=command)
+    console.print(f"asvctl run {controller}: {res.rows} steps, {res.late_steps} late; events: "
+                  f"{events_summary(res.events)}", markup=False, highlight=False, soft_wrap=True)
+    console.print(f"log written to {res.path}", markup=False, highlight=False, soft_wrap=True)
+    if res.stopped is not None:
+        err_console.print(f"fail-safe: {res.stopped}; zero thrust sent", markup=False, highlight=False,
+                          soft_wrap=True)
+        raise typer.Exit(130 if res.stopped.startswith("interrupted") else 1)
+
+
+@app.command("serve-plant")
+@_one_line_errors
+def serve_plant_cmd(
+    listen: str = typer.Option(..., help=H("Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447.")),
+    odometry: str = typer.Option("asvctl/odom", help=H("Key the odometry goes out on.")),
+    thrust: str = typer.Option("asvctl/thrust", help=H("Key the thrusts come in on.")),
+    plant: Optional[Path] = typer.Option(None, help=H("Vessel file of the simulated vessel (default: the Roboat).")),
+    scenario: str = typer.Option("calm", "--scenario", "-s", autocompletion=_complete_scenarios,
+                                 help=H("calm | paper | river | FILE.json")),
+    seed: int = typer.Option(0, help=H("Seeds disturbances, noise and the message drops.")),
+    trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", autocompletion=_complete_trajectories,
+                                   help=H("The vessel starts at rest on this trajectory's start.")),
+    duration: float = typer.Option(60.0, help=H("Seconds of plant time to serve [s].")),
+    drop: float = typer.Option(0.0, help=H("Share of messages lost in each direction.")),
+    latency: float = typer.Option(0.0, help=H("Delay added to every incoming command [s].")),
+) -> None:
+    """The simulator as a vessel on Zenoh, in real time: software in the loop for `asvctl run`."""
+    from .live import serve_plant
+    from .model import load_vessel
+
+    stats = serve_plant(listen, plant=load_vessel(plant) if plant is not None else None, scenario=scenario,
+                        seed=seed, trajectory=trajectory, duration=duration, drop=drop, latency=latency,
+                        odom_key=odometry, thrust_key=thrust)
+    console.print(f"served {stats['steps']} steps: {stats['published']} odometry messages sent "
+                  f"({stats['dropped_out']} dropped), {stats['received']} commands received "
+                  f"({stats['dropped_in']} dropped)", markup=False, highlight=False, soft_wrap=True)
+
+
 @app.command()
 @_one_line_errors
 def identify(
