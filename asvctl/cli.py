@@ -1111,7 +1111,12 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
         console.print(f"sweep report written to {files['html']} (and {files['md'].name}, "
                       f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
     from .folders import load_compare
+    from .report import is_log_folder, report_logs
 
+    if is_log_folder(folder):  # logs from `import`, `run` or `track`, no compare folder
+        files = report_logs(folder, svg=svg)
+        console.print(f"logs report written to {files['html']}", markup=False, highlight=False, soft_wrap=True)
+        return
     subs = compare_folders(folder)
     for sub in subs:  # every folder checked before any report is written: a broken one leaves the others as they were
         load_compare(sub)

@@ -579,3 +579,72 @@ def _report_run(folder: str | Path) -> dict[str, Path]:
              "Held-out evaluation: the default sinusoid and two random sinusoids, the training scenario's noise."]
     rows = [[k, json.dumps(v)] for k, v in config.items()]
     return _write_pages(folder, f"asvctl training run: {folder.name}", notes, ["setting", "value"], rows, figs)
+
+
+# ---- a folder of logs (imported, `asvctl run`, `asvctl track`) ----------------------------------------------
+
+def is_log_folder(folder: Path) -> bool:
+    """A folder with Parquet logs directly in it and no compare folder below it."""
+    folder = Path(folder)
+    return folder.is_dir() and any(folder.glob("*.parquet")) and not any(folder.rglob("settings.json"))
+
+
+def report_logs(folder: str | Path, svg: bool = False) -> dict[str, Path]:
+    """A report of every log directly in ``folder`` (field logs from ``import`` or ``run``, or ``track``
+    logs): the compare's metrics of each (``asvctl.metrics.log_metrics``; the tracking ones where the log
+    has its reference), paths, errors and thrusts. ``svg``: each figure also as SVG."""
+    with _svg(svg):
+        return _report_logs(folder)
+
+
+#: the metrics of a log folder's table: (key, heading, scale, format, needs the reference)
+LOG_COLUMNS = [("mean_error", "mean error [m]", 1.0, "{:.4f}", True), ("rmse", "RMSE [m]", 1.0, "{:.4f}", True),
+               ("heading_rmse", "heading RMSE [rad]", 1.0, "{:.4f}", True),
+               ("max_error", "max error [m]", 1.0, "{:.3f}", True),
+               ("mean_thrust", "mean thrust [N]", 1.0, "{:.3f}", False), ("e_ave", "E_ave [√N]", 1.0, "{:.3f}", False),
+               ("thrust_rate", "thrust rate [N/step]", 1.0, "{:.3f}", False),
+               ("power", "power proxy [N^1.5]", 1.0, "{:.2f}", False),
+               ("compute_median_s", "compute median [ms]", 1e3, "{:.3f}", False)]
+
+
+def _report_logs(folder: str | Path) -> dict[str, Path]:
+    from .logs import REF, read_log
+    from .metrics import log_metrics
+
+    folder = Path(folder)
+    logs = {}
+    for path in sorted(folder.glob("*.parquet")):
+        logs[path.stem] = read_log(path)  # a damaged one: a one-line error naming it, before anything is written
+    rows, kinds = [], []
+    for name, log in logs.items():
+        with_ref = all(c in log.data for c in REF)
+        d = log.data if with_ref else log.data.assign(**{c: np.nan for c in REF})
+        m = log_metrics(type(log)(d, log.meta)).as_dict()
+        rows.append([name] + [fmt.format(m[key] * scale) if (with_ref or not needs) else "–"
+                              for key, _, scale, fmt, needs in LOG_COLUMNS])
+        meta = log.meta or {}
+        kind = ("run" if meta.get("live") else "imported" if meta.get("imported") else
+                "field log" if meta.get("field_log") else "simulated")
+        ctrl = (meta.get("controller") or {}).get("name", "?")
+        kinds.append(f"{name}: {kind}, controller {ctrl}, {len(log.data)} steps"
+                     + ("" if with_ref else " (no reference: effort metrics only)"))
+    fig, (ax1, ax2, ax3) = _subplots(3, 1, figsize=(8, 10))
+    for k, (name, log) in enumerate(logs.items()):
+        d, color = log.data, f"C{k % 10}"
+        ax1.plot(d.y, d.x, color=color, lw=1.0, label=name)
+        if all(c in d for c in REF):
+            ax1.plot(d.y_ref, d.x_ref, color=color, lw=0.8, ls="--")
+            ax2.plot(d.t, np.hypot(d.x - d.x_ref, d.y - d.y_ref), color=color, lw=0.8, label=name)
+        ax3.plot(d.t, np.abs(d[["f1", "f2", "f3", "f4"]].to_numpy()).sum(axis=1), color=color, lw=0.6, label=name)
+    ax1.set(xlabel="y (east) [m]", ylabel="x (north) [m]", aspect="equal")
+    ax1.legend(fontsize=7)
+    ax2.set(xlabel="time [s]", ylabel="|p - p_d| [m]")
+    ax3.set(xlabel="time [s]", ylabel="sum |f_i| [N]")
+    figs = {"logs": _save(fig, folder / "logs.png")}
+    captions = {"logs": "Each log: the path (solid) with its reference (dashed, where the log has one), north up "
+                        "(top); the position error over time (middle); the total thrust over time (bottom)."}
+    notes = [f"{len(logs)} log(s) in {folder}: " + "; ".join(kinds) + ".",
+             "Metrics as compare computes them (asvctl.metrics.log_metrics, docs/metrics.md), over each whole log."]
+    heads = ["log"] + [h for _, h, *_ in LOG_COLUMNS]
+    return _write_pages(folder, f"asvctl report: {len(logs)} log(s) in {folder.name}", notes, heads, rows, figs,
+                        captions)

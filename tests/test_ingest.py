@@ -292,3 +292,35 @@ def test_the_shipped_example_csv_imports_to_the_run_it_was_made_from(tmp_path):
     np.testing.assert_allclose(got.r, run.r, atol=1e-5)
     assert np.abs(np.angle(np.exp(1j * (got.psi - run.psi)))).max() < 1e-5
     np.testing.assert_allclose(got[["f1", "f2", "f3", "f4"]], run[["f1", "f2", "f3", "f4"]], atol=1e-3)
+
+
+def test_report_of_a_folder_of_logs_gives_the_compares_metrics(tmp_path, sim_log):
+    """A folder with a simulated `track` log, the same run as a field log, and an imported table (no reference):
+    the report's table holds asvctl.metrics.log_metrics of each, the tracking ones only where there is a
+    reference."""
+    from asvctl.metrics import log_metrics
+
+    logs = tmp_path / "logs"
+    assert runner.invoke(app, ["track", "--duration", "20", "--out", str(logs / "pid.parquet")]).exit_code == 0
+    assert runner.invoke(app, ["track", "--duration", "20", "--field-log", "--scenario", "paper",
+                               "--out", str(logs / "pid-field.parquet")]).exit_code == 0
+    sim_log.iloc[:100][["t", "x", "y", "psi", "u", "v", "r", "f1", "f2", "f3", "f4"]].to_csv(tmp_path / "b.csv",
+                                                                                          index=False)
+    assert _import(tmp_path / "b.csv", "--out", logs / "boat.parquet").exit_code == 0
+    res = runner.invoke(app, ["report", str(logs)])
+    assert res.exit_code == 0, res.output
+    md = (logs / "report.md").read_text()
+    for name in ("pid", "pid-field"):
+        m = log_metrics(read_log(logs / f"{name}.parquet"))
+        row = next(line for line in md.splitlines() if line.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[1] == f"{m.mean_error:.4f}" and cells[5] == f"{m.mean_thrust:.3f}" and cells[6] == f"{m.e_ave:.3f}"
+    row = next(line for line in md.splitlines() if line.startswith("| boat |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    m = log_metrics(read_log(logs / "boat.parquet").__class__(
+        read_log(logs / "boat.parquet").data.assign(x_ref=0.0, y_ref=0.0, psi_ref=0.0, u_ref=0.0, v_ref=0.0,
+                                                   r_ref=0.0)))
+    assert cells[1] == "–" and cells[5] == f"{m.mean_thrust:.3f}"  # effort only: it has no reference
+    assert "boat: imported" in md and "pid-field: field log" in md and (logs / "logs.png").stat().st_size > 10000
+    page = (logs / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 1

@@ -62,6 +62,15 @@ def test_run_against_serve_plant_tracks_as_the_offline_track(tmp_path, controlle
     assert log.meta["field_log"] and log.meta["live"] and log.meta["run"]["stopped"] is None
     assert {"compute_time_s", "feedback_time_s", "late"} <= set(log.data.columns)
     assert not (tmp_path / "run.parquet.rows.csv").exists()
+    if controller == "pid":  # report of the folder: the live log beside the offline one, the compare's metrics
+        from typer.testing import CliRunner
+
+        from asvctl.cli import app
+
+        rep = CliRunner().invoke(app, ["report", str(tmp_path)])
+        assert rep.exit_code == 0, rep.output
+        md = (tmp_path / "report.md").read_text()
+        assert f"| run | {live:.4f} |" in md and f"| t | {offline:.4f} |" in md and "run: run, controller pid" in md
 
 
 def test_drops_and_latency_then_the_watchdog_when_the_plant_is_killed(tmp_path):
