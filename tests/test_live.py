@@ -42,61 +42,62 @@ def _mean_error(path) -> float:
     return log_metrics(read_log(path)).mean_error
 
 
-@pytest.mark.parametrize("controller", ["pid", "nmpc"])
-def test_run_against_serve_plant_tracks_as_the_offline_track(tmp_path, controller):
-    """8 s in calm water, in real time over loopback: within 1.2x of the same controller's offline track
-    (the exchange is deterministic here, so in practice equal)."""
-    port = free_port()
-    plant = _plant(port, "--duration", "9")
-    res = subprocess.run([*CLI, "run", controller, "--connect", f"tcp/127.0.0.1:{port}", "--duration", "8",
-                          "--out", str(tmp_path / "run.parquet")], capture_output=True, text=True, timeout=120)
-    plant.communicate(timeout=60)
-    assert res.returncode == 0, res.stderr
-    assert "80 steps" in res.stdout, res.stdout
-    off = subprocess.run([*CLI, "track", "-c", controller, "--duration", "8", "--out", str(tmp_path / "t.parquet")],
-                         capture_output=True, text=True, timeout=120)
-    assert off.returncode == 0, off.stderr
-    live, offline = _mean_error(tmp_path / "run.parquet"), _mean_error(tmp_path / "t.parquet")
-    assert live <= 1.2 * offline and offline <= 1.2 * live, (live, offline)
-    log = read_log(tmp_path / "run.parquet")
-    assert log.meta["field_log"] and log.meta["live"] and log.meta["run"]["stopped"] is None
-    assert {"compute_time_s", "feedback_time_s", "late"} <= set(log.data.columns)
-    assert not (tmp_path / "run.parquet.rows.csv").exists()
-    if controller == "pid":  # report of the folder: the live log beside the offline one, the compare's metrics
-        from typer.testing import CliRunner
-
-        from asvctl.cli import app
-
-        rep = CliRunner().invoke(app, ["report", str(tmp_path)])
-        assert rep.exit_code == 0, rep.output
-        md = (tmp_path / "report.md").read_text()
-        assert f"| run | {live:.4f} |" in md and f"| t | {offline:.4f} |" in md and "run: run, controller pid" in md
-
-
-def test_drops_and_latency_then_the_watchdog_when_the_plant_is_killed(tmp_path):
-    """10 % of messages lost each way and 50 ms added: the run goes on and logs the missed odometry; then the
-    plant process is killed and the watchdog zeroes the thrusters and ends the run with its log."""
-    port = free_port()
-    plant = _plant(port, "--duration", "60", "--drop", "0.1", "--latency", "0.05", "--seed", "3")
-    run = subprocess.Popen([*CLI, "run", "pid", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "60",
-                            "--watchdog", "0.5", "--out", str(tmp_path / "run.parquet")],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    rows = tmp_path / "run.parquet.rows.csv"
+def test_live_loops_track_as_offline_and_the_watchdog_stops_when_the_plant_is_killed(tmp_path):
+    """Three vessels served at once (the loops mostly sleep: one test's wall time, not three), 8 s in calm water:
+    pid and nmpc track within 1.2x of their offline `track` (the exchange is deterministic here, so in practice
+    equally); pid with 10 % of messages lost each way and 50 ms added goes on and logs the missed odometry, then
+    its plant process is killed and the watchdog zeroes the thrusters and ends the run with its log."""
+    lossy = ["--drop", "0.1", "--latency", "0.05", "--seed", "3"]
+    cases = {"pid": ("pid", ["--duration", "9"]), "nmpc": ("nmpc", ["--duration", "9"]),
+             "lossy": ("pid", ["--duration", "60", *lossy])}
+    plants, runs = {}, {}
+    for name, (controller, plant_args) in cases.items():
+        port = free_port()
+        plants[name] = _plant(port, *plant_args)
+        runs[name] = subprocess.Popen([*CLI, "run", controller, "--connect", f"tcp/127.0.0.1:{port}", "--duration",
+                                       "8" if name != "lossy" else "60", "--out", str(tmp_path / f"{name}.parquet")],
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rows = tmp_path / "lossy.parquet.rows.csv"
     deadline = time.time() + 60
     while time.time() < deadline and (not rows.exists() or len(rows.read_text().splitlines()) < 60):
         time.sleep(0.2)
-    plant.kill()
+    plants["lossy"].kill()
     killed = time.monotonic()
-    out, err = run.communicate(timeout=60)
+    _, err = runs["lossy"].communicate(timeout=60)
     waited = time.monotonic() - killed
-    assert run.returncode == 1, err
+    assert runs["lossy"].returncode == 1, err
     assert "fail-safe: no odometry for 0.5 s; zero thrust sent" in err and waited < 5
-    log = read_log(tmp_path / "run.parquet")
-    events = log.meta["run"]["events"]
-    kinds = [e["event"] for e in events]
+    log = read_log(tmp_path / "lossy.parquet")
+    kinds = [e["event"] for e in log.meta["run"]["events"]]
     assert "missed_odometry" in kinds and kinds[-1] == "fail_safe"
     assert log.meta["run"]["stopped"] == "no odometry for 0.5 s"
     assert len(log.data) >= 50 and not rows.exists()
+    (tmp_path / "lossy.parquet").unlink()
+
+    for name in ("pid", "nmpc"):
+        out, err = runs[name].communicate(timeout=60)
+        plants[name].communicate(timeout=60)
+        assert runs[name].returncode == 0, err
+        assert "80 steps" in out, out
+        off = subprocess.run([*CLI, "track", "-c", name, "--duration", "8", "--out",
+                              str(tmp_path / f"{name}-t.parquet")], capture_output=True, text=True, timeout=120)
+        assert off.returncode == 0, off.stderr
+        live, offline = _mean_error(tmp_path / f"{name}.parquet"), _mean_error(tmp_path / f"{name}-t.parquet")
+        assert live <= 1.2 * offline and offline <= 1.2 * live, (name, live, offline)
+        log = read_log(tmp_path / f"{name}.parquet")
+        assert log.meta["field_log"] and log.meta["live"] and log.meta["run"]["stopped"] is None
+        assert {"compute_time_s", "feedback_time_s", "late"} <= set(log.data.columns)
+        assert not (tmp_path / f"{name}.parquet.rows.csv").exists()
+    # report of the folder: each live log beside its offline one, with the compare's metrics
+    from typer.testing import CliRunner
+
+    from asvctl.cli import app
+
+    rep = CliRunner().invoke(app, ["report", str(tmp_path)])
+    assert rep.exit_code == 0, rep.output
+    md = (tmp_path / "report.md").read_text()
+    assert f"| pid | {_mean_error(tmp_path / 'pid.parquet'):.4f} |" in md and "pid: run, controller pid" in md
+    assert f"| nmpc-t | {_mean_error(tmp_path / 'nmpc-t.parquet'):.4f} |" in md and "nmpc-t: simulated" in md
 
 
 def test_the_fail_safe_sends_zero_thrust(tmp_path):
