@@ -20,7 +20,8 @@ linearly (the heading unwrapped first); a grid step whose bracketing states are 
 apart is dropped, never interpolated across. A command belongs to the control step it was published
 in, ``k = floor((t_command - t0) / dt)`` (a command published a few ms after the odometry of step k is
 step k's), and holds (zero-order) until the next; a step whose command is older than ``max_gap`` is
-dropped, and the grid ends at the last command's step. The dropped steps split the log into segments, which ``identify`` treats separately.
+dropped, and the grid ends at the last command's step. The dropped steps split the log into segments,
+which ``identify`` treats separately.
 
 Bags need the ``field`` extra (``rosbags``); tables need nothing beyond the core install.
 """
@@ -113,7 +114,8 @@ def is_bag(path: Path) -> bool:
 
 
 def read_bag(path: Path, odometry: str | None, thrust: str | None) -> Recording:
-    """Odometry (``nav_msgs/msg/Odometry``, ENU/FLU, header stamps) and thrusts (``Float64MultiArray``, record times)."""
+    """Odometry (``nav_msgs/msg/Odometry``, ENU/FLU, header stamps) and thrusts (``Float64MultiArray``, record
+    times)."""
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore

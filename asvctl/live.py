@@ -11,8 +11,8 @@ appended to ``LOG.rows.csv`` and flushed as it goes (a killed run leaves it, rea
 ``watchdog`` seconds, when a controller step overruns its deadline (the control period) twice in a
 row, and on Ctrl-C or SIGTERM. Every late step is logged with its compute time.
 
-``serve-plant``: the plant of :class:`asvctl.sim.Simulator` stepped at the control period by the wall
-clock; at each tick it applies the newest command that has arrived (after ``latency``), steps, and
+``serve-plant``: the plant side of the one loop (:class:`asvctl.loop.Loop`, its controller seat on
+the network) stepped at the control period by the wall clock; at each tick it applies the newest command that has arrived (after ``latency``), steps, and
 publishes the measured state as odometry; ``drop`` loses that share of messages in each direction.
 """
 
@@ -41,10 +41,9 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
     """Serve the simulated vessel on ``listen`` for ``duration`` s of plant time (after the first command or
     ``wait`` s). The vessel starts at rest on the trajectory's start, as ``track`` starts it."""
     from . import checks
-    from .disturbances import load_scenario
+    from .loop import Loop
     from .messages import check_endpoint, open_session
-    from .model import VesselParams, saturate
-    from .sim import Simulator
+    from .model import VesselParams
     from .trajectories import make_trajectory
 
     check_endpoint(listen, "--listen")
@@ -54,8 +53,8 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
     plant = plant or VesselParams()
     traj = make_trajectory(trajectory, seed=seed)
     ref0 = traj(np.array([0.0]))[0]
-    sim = Simulator(plant, load_scenario(scenario), n=1, dt=dt)
-    sim.reset(np.array([ref0[0], ref0[1], ref0[2], 0.0, 0.0, 0.0]), seed)
+    loop = Loop(plant, scenario=scenario, estimator="none", dt=dt)  # the one loop, its controller seat remote
+    loop.reset(np.array([ref0[0], ref0[1], ref0[2], 0.0, 0.0, 0.0]), seed)
     rng = np.random.default_rng([seed, 77])
     inbox: deque = deque()  # (time it is delivered, thrusts)
     lock = threading.Lock()
@@ -95,12 +94,12 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
                     command = inbox.popleft()[1]
                     started = started or k
             if k > 0:
-                sim.step(saturate(command, plant.f_max))
+                loop.step(command)  # saturated at the plant's f_max, through its actuator
             stats["steps"] = k
             if rng.random() < drop:
                 stats["dropped_out"] += 1
             else:
-                pub.put(encode_odometry(epoch0 + int(round(k * dt * 1e9)), sim.measure()[0]))
+                pub.put(encode_odometry(epoch0 + int(round(k * dt * 1e9)), loop.measurement))
                 stats["published"] += 1
             if started is None and time.monotonic() > deadline_wait:
                 break  # nobody connected

@@ -108,11 +108,11 @@ LAYERS = [
      "asvctl.compiled"},
     {"asvctl.model", "asvctl.disturbances", "asvctl.trajectories", "asvctl.observation", "asvctl.logs",
      "asvctl.randomize", "asvctl.policyfile"},
-    {"asvctl.sim", "asvctl.estimators", "asvctl.metrics"},
+    {"asvctl.sim", "asvctl.estimators", "asvctl.metrics", "asvctl.ingest", "asvctl.messages"},
     {"asvctl.loop", "asvctl.folders"},
     {"asvctl.experiment"},
     {"asvctl.rl.env", "asvctl.rl.reward", "asvctl.rl.export"},
-    {"asvctl.rl.train", "asvctl.evaluate", "asvctl.identify", "asvctl.report"},
+    {"asvctl.rl.train", "asvctl.evaluate", "asvctl.identify", "asvctl.report", "asvctl.live"},
     {"asvctl.sweep", "asvctl.tune"},
     {"asvctl.cli", "asvctl.__main__"},
 ]
