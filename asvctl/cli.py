@@ -1064,30 +1064,34 @@ def export(
     policy: Path = typer.Argument(..., help=H("A TorchScript policy written by `asvctl train` (or a shipped name: "
                                               "default, paper, simple, robust).")),
     onnx: bool = typer.Option(False, "--onnx", help=H("Write an ONNX model (needs the onnx extra).")),
+    pt2: bool = typer.Option(False, "--pt2", help=H("Write a torch.export program (every asvctl command reads it "
+                                                    "as a policy).")),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("File to write (default: the policy's name "
-                                                                   "with .onnx).")),
+                                                                   "with .onnx or .pt2).")),
 ) -> None:
-    """Export a policy to another format (ONNX), with its metadata, checked against the original."""
+    """Export a policy to another format (ONNX, torch.export), with its metadata, checked against the original."""
     from .controllers.policy import SHIPPED, shipped_policy_path
-    from .policyfile import export_onnx
+    from .policyfile import export_onnx, export_pt2
 
-    if not onnx:
-        raise _input_error("say which format to write: --onnx")
+    if onnx == pt2:
+        raise _input_error("say which format to write: --onnx or --pt2 (one of them)")
     if not str(policy).strip() or str(policy) == ".":
         raise _input_error("name the policy to export: a .pt file or a shipped name (default, paper, simple, robust)")
     src = shipped_policy_path(str(policy)) if str(policy) in SHIPPED and not policy.exists() else policy
     from .errors import PolicyError
 
-    dst = out or Path(src.name).with_suffix(".onnx")
+    dst = out or Path(src.name).with_suffix(".onnx" if onnx else ".pt2")
     from .checks import outputs_apart
 
     outputs_apart({"out": dst}, {"POLICY": src})
     try:
-        export_onnx(src, dst)
+        (export_onnx if onnx else export_pt2)(src, dst)
     except PolicyError as exc:  # its message, not the --policy wording of track/compare
         raise PolicyError(str(exc)) from None
-    console.print(f"ONNX model written to {dst} (checked against {src} with onnxruntime)", markup=False,
-                  highlight=False, soft_wrap=True)
+    what = "ONNX model" if onnx else "torch.export program"
+    check = "with onnxruntime" if onnx else "on random observations"
+    console.print(f"{what} written to {dst} (checked against {src} {check})", markup=False, highlight=False,
+                  soft_wrap=True)
 
 
 @app.command()

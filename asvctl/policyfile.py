@@ -30,7 +30,7 @@ def save_policy(module, path: str | os.PathLike, meta: dict[str, Any]) -> Path:
     path = Path(path)
     meta = {"schema": POLICY_SCHEMA, **meta}
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(path) as tmp:
+    with atomic_output(path) as tmp, _no_jit_deprecation():
         torch.jit.save(module, str(tmp), _extra_files={META_NAME: json.dumps(meta)})
     return path
 
@@ -50,11 +50,18 @@ def load_policy(path: str | os.PathLike):
                           cli_message=f"policy file {path} {why}; pass --policy with a file written by "
                                       "`asvctl train`")
     extra = {META_NAME: ""}
+    exported = False
     try:
-        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+        with _no_jit_deprecation():
+            module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
     except Exception as exc:  # torch raises RuntimeError/ValueError variants for non-archives
-        raise PolicyError(f"{path} is not a TorchScript policy ({type(exc).__name__}); "
-                          "pass a .pt file written by `asvctl train`") from None
+        try:  # a torch.export program (`asvctl export --pt2`)
+            program = torch.export.load(str(path), extra_files=extra)
+            exported = True
+        except Exception:
+            raise PolicyError(f"{path} is not a TorchScript or torch.export policy ({type(exc).__name__}); "
+                              "pass a .pt file written by `asvctl train` (or a .pt2 from `asvctl export --pt2`)") \
+                from None
     from .fileio import loads_bounded
 
     try:
@@ -63,8 +70,117 @@ def load_policy(path: str | os.PathLike):
         meta = {}
     if not isinstance(meta, dict) or meta.get("schema") != POLICY_SCHEMA:
         raise PolicyError(f"{path} has no asvctl metadata (schema {POLICY_SCHEMA}); export it with `asvctl train`")
+    if exported:
+        return _exported_policy(program.module(), float(meta.get("f_max", 1.0))), meta
     module.eval()
     return module, meta
+
+
+class _no_jit_deprecation:
+    """torch 2.13 deprecates torch.jit.save/load/script in favour of torch.export; asvctl keeps TorchScript as its
+    policy format (and reads torch.export programs too), so that note is not shown to its users."""
+
+    def __enter__(self):
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.filterwarnings("ignore", category=DeprecationWarning, message=r".*torch\.jit.*")
+        return self
+
+    def __exit__(self, *exc):
+        return self._ctx.__exit__(*exc)
+
+
+def _exported_policy(graph, f_max: float):
+    """A torch.export program's module as a policy: a 1-D observation gives a 1-D thrust, as TorchScript's does
+    (the program was exported for a batch); ``f_max`` as an attribute, as the scripted policy has it."""
+    import torch
+
+    class ExportedPolicy(torch.nn.Module):
+        def __init__(self, graph, f_max: float):
+            super().__init__()
+            self.graph = graph
+            self.f_max = f_max
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            if obs.dim() == 1:
+                return self.graph(obs.unsqueeze(0))[0]
+            return self.graph(obs)
+
+    return ExportedPolicy(graph, f_max)
+
+
+#: TorchScript layer -> torch.nn layer, for the networks asvctl's policies are made of (asvctl.rl.export)
+_LAYERS = {"ReLU": "ReLU", "Tanh": "Tanh", "ELU": "ELU", "LeakyReLU": "LeakyReLU", "Sigmoid": "Sigmoid",
+           "Identity": "Identity", "Flatten": "Flatten"}
+
+
+def _rebuild(scripted, where: str = "mu"):
+    """A scripted Sequential / Linear / activation tree as plain torch.nn, parameters copied."""
+    import torch
+
+    kind = getattr(scripted, "original_name", type(scripted).__name__)
+    if kind == "Sequential":
+        return torch.nn.Sequential(*[_rebuild(c, f"{where}.{n}") for n, c in scripted.named_children()])
+    if kind == "Linear":
+        layer = torch.nn.Linear(scripted.weight.shape[1], scripted.weight.shape[0], bias=scripted.bias is not None)
+        layer.load_state_dict(scripted.state_dict())
+        return layer
+    if kind in _LAYERS:
+        return getattr(torch.nn, _LAYERS[kind])()
+    raise PolicyError(f"the policy's layer {where} is a {kind}, which asvctl cannot rebuild for torch.export; "
+                      "export it with --onnx instead")
+
+
+def export_pt2(policy: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Write the TorchScript policy at ``policy`` as a ``torch.export`` program (dynamic batch) with the same
+    metadata; checked against the original on random observations (within 1e-6 f_max) before it is moved
+    into place. Every asvctl command reads either."""
+    import tempfile
+
+    import numpy as np
+    import torch
+
+    from . import checks
+
+    out = checks.output_file(out, "out")
+    module, meta = load_policy(policy)
+    if not hasattr(module, "mu") or not hasattr(module, "f_max"):
+        raise PolicyError(f"{policy} is not a TorchScript policy of `asvctl train` (f_max * mu(obs)); "
+                          "pass the .pt it wrote")
+    n_obs = len(meta.get("observation", {}).get("layout", [])) or None
+    if n_obs is None:
+        raise PolicyError(f"{policy}: metadata lacks the observation layout; re-export it with `asvctl train`")
+    f_max = float(module.f_max)
+
+    class ScaledPolicy(torch.nn.Module):
+        def __init__(self, mu, f_max: float):
+            super().__init__()
+            self.mu = mu
+            self.f_max = f_max
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return self.mu(obs) * self.f_max
+
+    net = ScaledPolicy(_rebuild(module.mu), f_max).eval()
+    from torch.export import Dim
+
+    program = torch.export.export(net, (torch.zeros(2, n_obs),), dynamic_shapes={"obs": {0: Dim.DYNAMIC}})
+    meta_out = {**meta, "format": "torch.export", "exported_from": str(policy)}
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = Path(tmp) / "policy.pt2"
+        torch.export.save(program, str(raw), extra_files={META_NAME: json.dumps(meta_out)})
+        back, _ = load_policy(raw)
+        probe = torch.from_numpy(np.random.default_rng(0).normal(size=(16, n_obs)).astype(np.float32))
+        with torch.no_grad():
+            err = max(float((back(probe) - module(probe)).abs().max()),
+                      float((back(probe[0]) - module(probe[0])).abs().max()))
+        if not err <= 1e-6 * f_max:
+            raise PolicyError(f"the torch.export program differs from {policy} by {err:.3g} N; nothing written")
+        with atomic_output(out) as tmp_out:
+            Path(tmp_out).write_bytes(raw.read_bytes())
+    return out
 
 
 def check_meta(meta: dict[str, Any], path, *, f_max: float, dt: float) -> ObsConfig:

@@ -122,7 +122,7 @@ CASES = [
     (["track", "--controller", "nmpc", "--nmpc-config", "nmpc-str.json", *O], "NMPC setting q_pos must be a number, got 'a'"),
     (["track", "--controller", "nmpc", "--nmpc-config", "nmpc-neg.json", *O], "NMPC setting r_rate must be >= 0, got -1"),
     (["track", "--controller", "nmpc", "--nmpc-config", "nmpc-list.json", *O], "must be a JSON object of settings"),
-    (["track", "--controller", "drl", "--policy", "afile", *O], "afile is not a TorchScript policy"),
+    (["track", "--controller", "drl", "--policy", "afile", *O], "afile is not a TorchScript or torch.export policy"),
 ]
 
 

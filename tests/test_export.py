@@ -37,7 +37,8 @@ def test_the_onnx_model_equals_the_torchscript_policy(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["export", "default"], "error: say which format to write: --onnx"),
+    (["export", "default"], "error: say which format to write: --onnx or --pt2 (one of them)"),
+    (["export", "default", "--onnx", "--pt2"], "error: say which format to write: --onnx or --pt2 (one of them)"),
     (["export", "none.pt", "--onnx"], "error: policy file none.pt does not exist; pass a file written by `asvctl train`"),
     (["export", "default", "--onnx", "--out", "."], "error: --out . is a folder; give a file name"),
 ])
@@ -45,3 +46,36 @@ def test_bad_exports_are_one_line_and_write_nothing(tmp_path, args, message):
     res = _cli(args, tmp_path)
     assert res.returncode == 2 and res.stderr.strip().startswith(message), res.stderr
     assert not list(tmp_path.glob("*.onnx"))
+
+
+def test_a_pt2_export_drives_every_command_as_the_torchscript_policy_does(tmp_path):
+    """`export --pt2`: a torch.export program with the same metadata; loaded by every command, it tracks as the
+    TorchScript policy (the same log), and loading it shows no torch.jit deprecation note."""
+    import warnings
+
+    from typer.testing import CliRunner
+
+    from asvctl.cli import app
+
+    res = CliRunner().invoke(app, ["export", "default", "--pt2", "--out", str(tmp_path / "p.pt2")])
+    assert res.exit_code == 0 and "torch.export program written to" in res.output, res.output
+    program = torch.export.load(str(tmp_path / "p.pt2"), extra_files={"asvctl.json": ""})  # plain torch reads it
+    assert isinstance(program, torch.export.ExportedProgram)
+    module, meta = load_policy(tmp_path / "p.pt2")
+    _, original = load_policy(default_policy_path())
+    assert meta == {**original, "format": "torch.export", "exported_from": str(default_policy_path())}
+    obs = torch.from_numpy(np.random.default_rng(5).normal(size=(64, 30)).astype(np.float32))
+    ts_module, _ = load_policy(default_policy_path())
+    with torch.no_grad():
+        np.testing.assert_allclose(module(obs).numpy(), ts_module(obs).numpy(), atol=1e-6)
+        assert module(obs[0]).shape == (4,)  # one observation, as the controller calls it
+    from asvctl.controllers import make_controller
+    from asvctl.evaluate import run_tracking
+    from asvctl.trajectories import make_trajectory
+
+    logs = [run_tracking(make_controller("drl", policy=str(p)), make_trajectory("sinusoid"), scenario="paper", seed=4,
+                         duration=20, estimator="ekf").data for p in (tmp_path / "p.pt2", default_policy_path())]
+    np.testing.assert_allclose(logs[0][["x", "y", "f1", "f4"]], logs[1][["x", "y", "f1", "f4"]], atol=1e-6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        load_policy(default_policy_path())  # asvctl handles TorchScript's deprecation: not shown

@@ -144,7 +144,7 @@ def test_drl_controller_runs_and_refuses_mismatches(tiny_run, tmp_path):
     assert res.exit_code == 2 and "does not exist" in res.output
     (tmp_path / "junk.pt").write_text("junk")
     res = runner.invoke(app, ["track", "--controller", "drl", "--policy", str(tmp_path / "junk.pt")])
-    assert res.exit_code == 2 and "is not a TorchScript policy" in res.output
+    assert res.exit_code == 2 and "is not a TorchScript or torch.export policy" in res.output
 
 
 def test_drl_controller_reproduces_the_env_observation(tiny_run):

@@ -47,7 +47,10 @@ def actor_module(model, f_max: float):
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
             return self.mu(obs) * self.f_max
 
-    return torch.jit.script(ScaledPolicy(net, float(f_max)))
+    from ..policyfile import _no_jit_deprecation
+
+    with _no_jit_deprecation():
+        return torch.jit.script(ScaledPolicy(net, float(f_max)))
 
 
 def export_policy(model, path: str | os.PathLike, meta: dict[str, Any]) -> Path:
