@@ -41,6 +41,8 @@ from .logs import STATE, THRUST
 
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 THRUST_TYPE = "std_msgs/msg/Float64MultiArray"
+GPS_TYPE = "sensor_msgs/msg/NavSatFix"
+IMU_TYPE = "sensor_msgs/msg/Imu"
 FIELD_EXTRA = "pip install 'asvctl[field]'"
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 #: unit -> factor to asvctl's unit, per kind of column
@@ -70,6 +72,7 @@ class Recording:
     commands: Series
     origin_ns: int  # the recording's first stamp, ns since the Unix epoch (or the table's own zero)
     source: dict = field(default_factory=dict)  # what was read and how, for the log's metadata
+    pose_only: bool = False  # u, v are not measured (GPS): derived from the pose on the grid
 
 
 # ---- frames -----------------------------------------------------------------------------------------------
@@ -113,9 +116,10 @@ def is_bag(path: Path) -> bool:
     return (path.is_dir() and (path / "metadata.yaml").is_file()) or path.suffix.lower() in (".mcap", ".db3", ".bag")
 
 
-def read_bag(path: Path, odometry: str | None, thrust: str | None) -> Recording:
-    """Odometry (``nav_msgs/msg/Odometry``, ENU/FLU, header stamps) and thrusts (``Float64MultiArray``, record
-    times)."""
+def read_bag(path: Path, odometry: str | None, thrust: str | None, gps: str | None = None,
+             imu: str | None = None) -> Recording:
+    """Odometry (``nav_msgs/msg/Odometry``, ENU/FLU, header stamps) or GPS fixes with an IMU, and thrusts
+    (``Float64MultiArray``, record times)."""
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -144,43 +148,143 @@ def read_bag(path: Path, odometry: str | None, thrust: str | None) -> Recording:
                 raise InputError(f"{flag} {topic} is {topics[topic]}; {flag} needs {msgtype}")
             return [c for c in reader.connections if c.topic == topic]
 
+        if gps is not None:
+            if odometry is not None:
+                raise InputError("give --odometry or --gps with --imu, not both")
+            if imu is None:
+                raise InputError(f"--gps needs --imu TOPIC ({IMU_TYPE}) for the heading and yaw rate; the bag has "
+                                 f"{shown}")
+            return _read_gps(path, reader, pick(gps, "--gps", GPS_TYPE), pick(imu, "--imu", IMU_TYPE),
+                             pick(thrust, "--thrust", THRUST_TYPE), gps, imu, thrust, bag)
+        if imu is not None:
+            raise InputError("--imu goes with --gps; --odometry carries its own heading and yaw rate")
         odo_conn = pick(odometry, "--odometry", ODOMETRY_TYPE)
         cmd_conn = pick(thrust, "--thrust", THRUST_TYPE)
         stamps, rows = [], []
         for conn, _, raw in reader.messages(connections=odo_conn):
             m = reader.deserialize(raw, conn.msgtype)
             p, o, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
-            stamps.append(int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec))
+            stamps.append(_stamp(m))
             rows.append((p.x, p.y, yaw_from_quaternion(o.x, o.y, o.z, o.w), tw.linear.x, tw.linear.y, tw.angular.z))
-        cmd_t, cmds = [], []
-        for conn, t_rec, raw in reader.messages(connections=cmd_conn):
-            m = reader.deserialize(raw, conn.msgtype)
-            data = np.asarray(m.data, dtype=float)
-            if data.shape != (4,):
-                raise InputError(f"--thrust {thrust}: message {len(cmds) + 1} has {data.size} values; asvctl needs "
-                                 "4 (f1..f4 in N, in asvctl's thruster order: docs/deploy.md)")
-            cmd_t.append(int(t_rec))
-            cmds.append(data)
-        frame_ids = sorted({c.msgtype for c in odo_conn})
+        cmd_ns, cmds = _commands(reader, cmd_conn, thrust)
     finally:
         reader.close()
-    for name, flag, seq in ((odometry, "--odometry", stamps), (thrust, "--thrust", cmd_t)):
-        if not seq:
-            raise InputError(f"{flag} {name} has no messages in {path}")
+    if not stamps:
+        raise InputError(f"--odometry {odometry} has no messages in {path}")
     odo_ns = np.asarray(stamps, dtype=np.int64)
-    cmd_ns = np.asarray(cmd_t, dtype=np.int64)
     _increasing(odo_ns, f"{odometry} (header stamps)")
-    _increasing(cmd_ns, f"{thrust} (record times)")
     origin = int(min(odo_ns[0], cmd_ns[0]))
     raw = np.asarray(rows, dtype=float)
     states = Series((odo_ns - origin) * 1e-9, from_ros(*raw.T), odometry)
-    commands = Series((cmd_ns - origin) * 1e-9, np.asarray(cmds, dtype=float), thrust)
-    kind = "ros1-bag" if bag.suffix.lower() == ".bag" else "ros2-bag"
+    commands = Series((cmd_ns - origin) * 1e-9, cmds, thrust)
     return Recording(states, commands, origin, {
-        "kind": kind, "topics": {"odometry": odometry, "thrust": thrust}, "message_types": frame_ids + [THRUST_TYPE],
-        "time": {"odometry": "header stamp", "thrust": "record time"},
-        "frames": "ROS REP 103/105 (ENU world, FLU body) converted: x = y_enu, y = x_enu, psi = pi/2 - yaw_enu, "
-                  "u = u_flu, v = -v_flu, r = -r_flu"})
+        "kind": _bag_kind(bag), "topics": {"odometry": odometry, "thrust": thrust},
+        "message_types": [ODOMETRY_TYPE, THRUST_TYPE], "time": {"odometry": "header stamp", "thrust": "record time"},
+        "frames": ROS_FRAMES})
+
+
+ROS_FRAMES = ("ROS REP 103/105 (ENU world, FLU body) converted: x = y_enu, y = x_enu, psi = pi/2 - yaw_enu, "
+              "u = u_flu, v = -v_flu, r = -r_flu")
+
+
+def _bag_kind(bag: Path) -> str:
+    return "ros1-bag" if bag.suffix.lower() == ".bag" else "ros2-bag"
+
+
+def _stamp(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def _commands(reader, conns, thrust: str) -> tuple[np.ndarray, np.ndarray]:
+    """The thrust messages: record times [ns] and (n, 4) thrusts; refused when empty, short or out of order."""
+    cmd_t, cmds = [], []
+    for conn, t_rec, raw in reader.messages(connections=conns):
+        data = np.asarray(reader.deserialize(raw, conn.msgtype).data, dtype=float)
+        if data.shape != (4,):
+            raise InputError(f"--thrust {thrust}: message {len(cmds) + 1} has {data.size} values; asvctl needs "
+                             "4 (f1..f4 in N, in asvctl's thruster order: docs/deploy.md)")
+        cmd_t.append(int(t_rec))
+        cmds.append(data)
+    if not cmds:
+        raise InputError(f"--thrust {thrust} has no messages in this bag")
+    cmd_ns = np.asarray(cmd_t, dtype=np.int64)
+    _increasing(cmd_ns, f"{thrust} (record times)")
+    return cmd_ns, np.asarray(cmds, dtype=float)
+
+
+def _read_gps(path, reader, gps_conn, imu_conn, cmd_conn, gps, imu, thrust, bag) -> Recording:
+    """GPS fixes to a local tangent plane (pymap3d, origin the first fix), heading and yaw rate from the IMU
+    (ENU/FLU) at the fixes' stamps; the body velocities are left to :func:`velocities_from_pose`."""
+    try:
+        import pymap3d
+    except ImportError:
+        raise InputError(f"--gps needs pymap3d, in the field extra: {FIELD_EXTRA}") from None
+    fixes, fix_t = [], []
+    for conn, _, raw in reader.messages(connections=gps_conn):
+        m = reader.deserialize(raw, conn.msgtype)
+        if int(m.status.status) < 0:  # STATUS_NO_FIX
+            continue
+        fix_t.append(_stamp(m))
+        fixes.append((m.latitude, m.longitude, m.altitude))
+    imu_t, imu_rows = [], []
+    for conn, _, raw in reader.messages(connections=imu_conn):
+        m = reader.deserialize(raw, conn.msgtype)
+        o = m.orientation
+        imu_t.append(_stamp(m))
+        imu_rows.append((yaw_from_quaternion(o.x, o.y, o.z, o.w), m.angular_velocity.z))
+    cmd_ns, cmds = _commands(reader, cmd_conn, thrust)
+    for name, flag, seq in ((gps, "--gps", fix_t), (imu, "--imu", imu_t)):
+        if not seq:
+            raise InputError(f"{flag} {name} has no messages (with a fix) in {path}")
+    fix_ns, imu_ns = np.asarray(fix_t, dtype=np.int64), np.asarray(imu_t, dtype=np.int64)
+    _increasing(fix_ns, f"{gps} (header stamps)")
+    _increasing(imu_ns, f"{imu} (header stamps)")
+    geo = np.asarray(fixes, dtype=float)
+    lat0, lon0, alt0 = (float(v) for v in geo[0])
+    east, north, _ = pymap3d.geodetic2enu(geo[:, 0], geo[:, 1], geo[:, 2], lat0, lon0, alt0)
+    origin = int(min(fix_ns[0], imu_ns[0], cmd_ns[0]))
+    tf, ti = (fix_ns - origin) * 1e-9, (imu_ns - origin) * 1e-9
+    imu_arr = np.asarray(imu_rows, dtype=float)
+    yaw = np.interp(tf, ti, np.unwrap(imu_arr[:, 0]))  # the IMU at each fix's stamp
+    rate = np.interp(tf, ti, imu_arr[:, 1])
+    nan = np.full(len(tf), np.nan)
+    states = Series(tf, from_ros(east, north, yaw, nan, nan, rate), gps)
+    commands = Series((cmd_ns - origin) * 1e-9, cmds, thrust)
+    return Recording(states, commands, origin, {
+        "kind": _bag_kind(bag), "topics": {"gps": gps, "imu": imu, "thrust": thrust},
+        "message_types": [GPS_TYPE, IMU_TYPE, THRUST_TYPE],
+        "time": {"gps": "header stamp", "imu": "header stamp", "thrust": "record time"},
+        "frames": ROS_FRAMES, "gps_origin": {"latitude": lat0, "longitude": lon0, "altitude": alt0},
+        "velocities": f"from the pose: {VELOCITY_SMOOTHER}"}, pose_only=True)
+
+
+#: how u and v are derived from a pose (GPS): per segment, on the control grid
+VELOCITY_SMOOTHER = ("Savitzky-Golay derivative of x and y (window 9 steps, quadratic; shorter at a segment's "
+                     "ends), rotated into the body frame by psi")
+
+
+def velocities_from_pose(data: pd.DataFrame, dt: float) -> pd.DataFrame:
+    """u, v from the positions of each segment (gaps in ``t``): :data:`VELOCITY_SMOOTHER`."""
+    from scipy.signal import savgol_filter
+
+    d = data.copy()
+    t = d.t.to_numpy()
+    cuts = np.flatnonzero(np.diff(t) > 1.5 * dt) + 1
+    u, v = np.empty(len(d)), np.empty(len(d))
+    for idx in np.split(np.arange(len(d)), cuts):
+        n = len(idx)
+        x, y, psi = (d[c].to_numpy()[idx] for c in ("x", "y", "psi"))
+        if n < 3:
+            xd = yd = np.zeros(n)
+        else:
+            w = min(9, n if n % 2 else n - 1)
+            order = min(2, w - 1)
+            xd = savgol_filter(x, w, order, deriv=1, delta=dt, mode="interp")
+            yd = savgol_filter(y, w, order, deriv=1, delta=dt, mode="interp")
+        c, s = np.cos(psi), np.sin(psi)
+        u[idx], v[idx] = c * xd + s * yd, -s * xd + c * yd
+    d["u"], d["v"] = u, v
+    return d
 
 
 def load_mapping(path: Path | None) -> dict:
@@ -356,8 +460,8 @@ class ImportResult:
 
 
 def import_log(source, out, *, odometry: str | None = None, thrust: str | None = None, mapping=None,
-               dt: float = 0.1, max_gap: float = 0.5, start: float | None = None, end: float | None = None,
-               command: str | None = None) -> ImportResult:
+               gps: str | None = None, imu: str | None = None, dt: float = 0.1, max_gap: float = 0.5,
+               start: float | None = None, end: float | None = None, command: str | None = None) -> ImportResult:
     """Read ``source`` (a bag, or a CSV/Parquet table with ``mapping``), resample it, write the field log ``out``."""
     from . import checks
     from .logs import make_meta, write_log
@@ -379,11 +483,11 @@ def import_log(source, out, *, odometry: str | None = None, thrust: str | None =
         if mapping is not None:
             raise InputError("--mapping is for tables; a bag's topics are named by --odometry and --thrust",
                              argument="mapping")
-        rec = read_bag(src, odometry, thrust)
+        rec = read_bag(src, odometry, thrust, gps, imu)
     elif src.is_file() and src.suffix.lower() in (".csv", ".parquet", ".txt"):
-        if odometry is not None or thrust is not None:
-            raise InputError("--odometry and --thrust name a bag's topics; a table's columns are named in --mapping",
-                             argument="odometry" if odometry is not None else "thrust")
+        if odometry is not None or thrust is not None or gps is not None or imu is not None:
+            raise InputError("--odometry, --gps, --imu and --thrust name a bag's topics; a table's columns are named "
+                             "in --mapping")
         if mapping is not None:
             checks.input_file(mapping, "mapping", "--mapping")
         rec = read_table(src, Path(mapping) if mapping is not None else None)
@@ -391,6 +495,8 @@ def import_log(source, out, *, odometry: str | None = None, thrust: str | None =
         raise InputError(f"{src}: not a bag (a folder with metadata.yaml, .mcap, .db3, .bag) nor a table "
                          "(.csv, .parquet)")
     res = resample(rec, dt, max_gap, start, end)
+    if rec.pose_only:
+        res.data = velocities_from_pose(res.data, dt)
     meta = make_meta(field_log=True, command=command, dt=dt, controller={"name": "unknown (imported)"},
                      imported={**rec.source, "source": str(src), "dt": dt, "max_gap": max_gap, "start": start,
                                "end": end, "t0_unix_ns": rec.origin_ns + int(round(res.t0 * 1e9)),

@@ -257,7 +257,7 @@ def test_bad_tables_are_one_line_errors(tmp_path, sim_log):
     shuffled.to_csv(tmp_path / "rev.csv", index=False)
     _one_line(_import(tmp_path / "rev.csv", "--out", tmp_path / "o.parquet"), "goes backwards or repeats at message 2")
     _one_line(_import(tmp_path / "ok.csv", "--odometry", ODOM, "--out", tmp_path / "o.parquet"),
-              "--odometry and --thrust name a bag's topics")
+              "--odometry, --gps, --imu and --thrust name a bag's topics")
     assert not (tmp_path / "o.parquet").exists()
 
 
@@ -324,3 +324,84 @@ def test_report_of_a_folder_of_logs_gives_the_compares_metrics(tmp_path, sim_log
     assert "boat: imported" in md and "pid-field: field log" in md and (logs / "logs.png").stat().st_size > 10000
     page = (logs / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 1
+
+
+def write_gps_bag(path, d: pd.DataFrame, lat0=42.3601, lon0=-71.0942):
+    """GPS fixes at 10 Hz (latitude/longitude from the ENU position by the local spherical formula, WGS84 radii
+    of curvature at lat0, independent of pymap3d), an IMU at 50 Hz (ENU yaw quaternion, FLU yaw rate,
+    interpolated from the run), thrusts at 10 Hz as in write_bag."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    a, e2 = 6378137.0, 6.69437999014e-3
+    phi = math.radians(lat0)
+    r_n = a / math.sqrt(1 - e2 * math.sin(phi) ** 2)  # prime vertical
+    r_m = r_n * (1 - e2) / (1 - e2 * math.sin(phi) ** 2)  # meridian
+    north, east = d.x.to_numpy() - d.x.iloc[0], d.y.to_numpy() - d.y.iloc[0]
+    lat = lat0 + np.degrees(north / r_m)
+    lon = lon0 + np.degrees(east / (r_n * math.cos(phi)))
+    t_imu = np.arange(0, d.t.iloc[-1] + 1e-9, 0.02)
+    yaw = np.interp(t_imu, d.t, np.unwrap(math.pi / 2 - d.psi.to_numpy()))
+    rate = np.interp(t_imu, d.t, -d.r.to_numpy())
+
+    def stamp(t):
+        ns = EPOCH_NS + int(round(t * 1e9))
+        return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+    msgs = []
+    for t, la, lo in zip(d.t, lat, lon):
+        h = T["std_msgs/msg/Header"](stamp=stamp(t), frame_id="gps")
+        fix = T["sensor_msgs/msg/NavSatFix"](header=h, status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=1),
+                                             latitude=float(la), longitude=float(lo), altitude=0.0,
+                                             position_covariance=np.zeros(9), position_covariance_type=0)
+        msgs.append((EPOCH_NS + int(round(t * 1e9)) + 2_000_000, "/gps/fix", fix))
+    for t, y_, r_ in zip(t_imu, yaw, rate):
+        h = T["std_msgs/msg/Header"](stamp=stamp(t), frame_id="imu")
+        v3 = T["geometry_msgs/msg/Vector3"]
+        imu = T["sensor_msgs/msg/Imu"](header=h, orientation=T["geometry_msgs/msg/Quaternion"](
+            x=0.0, y=0.0, z=math.sin(y_ / 2), w=math.cos(y_ / 2)), orientation_covariance=np.zeros(9),
+            angular_velocity=v3(x=0.0, y=0.0, z=float(r_)), angular_velocity_covariance=np.zeros(9),
+            linear_acceleration=v3(x=0.0, y=0.0, z=0.0), linear_acceleration_covariance=np.zeros(9))
+        msgs.append((EPOCH_NS + int(round(t * 1e9)) + 1_000_000, "/imu", imu))
+    layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+    for k, f in enumerate(d[["f1", "f2", "f3", "f4"]].to_numpy()):
+        msgs.append((EPOCH_NS + k * 100_000_000 + 8_000_000, THRUST,
+                     T["std_msgs/msg/Float64MultiArray"](layout=layout, data=f.astype(float))))
+    msgs.sort(key=lambda m: m[0])
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {"/gps/fix": w.add_connection("/gps/fix", "sensor_msgs/msg/NavSatFix", typestore=ts),
+                 "/imu": w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts),
+                 THRUST: w.add_connection(THRUST, "std_msgs/msg/Float64MultiArray", typestore=ts)}
+        for t_rec, topic, msg in msgs:
+            w.write(conns[topic], int(t_rec), ts.serialize_cdr(msg, msg.__msgtype__))
+    return path
+
+
+def test_gps_and_imu_give_the_pose_and_the_body_velocities_from_it(tmp_path):
+    """A 60 s excitation run without measurement noise (the velocities from the pose are then checked against
+    the true ones, not against noise)."""
+    pytest.importorskip("pymap3d")
+    from asvctl.controllers import make_controller
+    from asvctl.evaluate import run_tracking
+    from asvctl.trajectories import make_trajectory
+
+    d = run_tracking(make_controller("excitation:signal=multilevel"), make_trajectory("line"), scenario="calm",
+                     seed=5, duration=60).data
+    bag = write_gps_bag(tmp_path / "gps", d)
+    res = _import(bag, "--gps", "/gps/fix", "--imu", "/imu", "--thrust", THRUST, "--out", tmp_path / "g.parquet")
+    assert res.exit_code == 0, res.output
+    got = read_log(tmp_path / "g.parquet")
+    assert got.meta["imported"]["gps_origin"]["latitude"] == pytest.approx(42.3601)
+    g = got.data
+    assert len(g) == len(d)
+    np.testing.assert_allclose(g.x, d.x - d.x.iloc[0], atol=0.01)  # the first fix is the origin; 1 cm
+    np.testing.assert_allclose(g.y, d.y - d.y.iloc[0], atol=0.01)
+    assert np.abs(np.angle(np.exp(1j * (g.psi - d.psi)))).max() < 1e-3
+    np.testing.assert_allclose(g.r, d.r, atol=1e-3)
+    for c in ("u", "v"):  # differentiated from the positions: smoothed, so close but not exact
+        assert np.sqrt(np.mean((g[c] - d[c]) ** 2)) < 0.02, c
+    no_imu = _import(bag, "--gps", "/gps/fix", "--thrust", THRUST, "--out", tmp_path / "n.parquet")
+    _one_line(no_imu, "--gps needs --imu TOPIC (sensor_msgs/msg/Imu) for the heading and yaw rate; the bag has "
+                      f"{THRUST} (std_msgs/msg/Float64MultiArray), /gps/fix (sensor_msgs/msg/NavSatFix), /imu (")
