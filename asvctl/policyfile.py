@@ -30,7 +30,7 @@ def save_policy(module, path: str | os.PathLike, meta: dict[str, Any]) -> Path:
     path = Path(path)
     meta = {"schema": POLICY_SCHEMA, **meta}
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(path) as tmp, _no_jit_deprecation():
+    with atomic_output(path) as tmp, no_jit_deprecation():
         torch.jit.save(module, str(tmp), _extra_files={META_NAME: json.dumps(meta)})
     return path
 
@@ -52,7 +52,7 @@ def load_policy(path: str | os.PathLike):
     extra = {META_NAME: ""}
     exported = False
     try:
-        with _no_jit_deprecation():
+        with no_jit_deprecation():
             module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
     except Exception as exc:  # torch raises RuntimeError/ValueError variants for non-archives
         try:  # a torch.export program (`asvctl export --pt2`)
@@ -76,7 +76,7 @@ def load_policy(path: str | os.PathLike):
     return module, meta
 
 
-class _no_jit_deprecation:
+class no_jit_deprecation:
     """torch 2.13 deprecates torch.jit.save/load/script in favour of torch.export; asvctl keeps TorchScript as its
     policy format (and reads torch.export programs too), so that note is not shown to its users."""
 

@@ -47,9 +47,9 @@ def actor_module(model, f_max: float):
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
             return self.mu(obs) * self.f_max
 
-    from ..policyfile import _no_jit_deprecation
+    from ..policyfile import no_jit_deprecation
 
-    with _no_jit_deprecation():
+    with no_jit_deprecation():
         return torch.jit.script(ScaledPolicy(net, float(f_max)))
 
 
