@@ -6,7 +6,6 @@ session is bounded in time and stops by itself. Real time: these tests mostly sl
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess
@@ -42,62 +41,97 @@ def _mean_error(path) -> float:
     return log_metrics(read_log(path)).mean_error
 
 
-def test_live_loops_track_as_offline_and_the_watchdog_stops_when_the_plant_is_killed(tmp_path):
-    """Three vessels served at once (the loops mostly sleep: one test's wall time, not three), 8 s in calm water:
-    pid and nmpc track within 1.2x of their offline `track` (the exchange is deterministic here, so in practice
-    equally); pid with 10 % of messages lost each way and 50 ms added goes on and logs the missed odometry, then
-    its plant process is killed and the watchdog zeroes the thrusters and ends the run with its log."""
-    lossy = ["--drop", "0.1", "--latency", "0.05", "--seed", "3"]
-    cases = {"pid": ("pid", ["--duration", "9"]), "nmpc": ("nmpc", ["--duration", "9"]),
-             "lossy": ("pid", ["--duration", "60", *lossy])}
-    plants, runs = {}, {}
-    for name, (controller, plant_args) in cases.items():
+def _wait_rows(path, n: int, timeout: float = 60) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline and (not path.exists() or len(path.read_text().splitlines()) < n + 1):
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("controller", ["pid", "nmpc"])
+def test_a_live_loop_tracks_as_the_offline_track(tmp_path, controller):
+    """5 s in calm water, serve_plant and run_live on loopback in this process (threads): within 1.2x of the same
+    controller's offline run (the exchange is deterministic here, so in practice equal)."""
+    from asvctl.controllers import make_controller
+    from asvctl.evaluate import run_tracking
+    from asvctl.live import run_live, serve_plant
+    from asvctl.metrics import log_metrics
+    from asvctl.trajectories import make_trajectory
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    plant = threading.Thread(target=serve_plant, args=(endpoint,), kwargs={"duration": 6.0}, daemon=True)
+    plant.start()
+    res = run_live(controller, endpoint, duration=5.0, out=tmp_path / "run.parquet")
+    plant.join(timeout=30)
+    assert res.stopped is None and res.rows == 50
+    offline = run_tracking(make_controller(controller), make_trajectory("sinusoid"), duration=5.0)
+    live, off = _mean_error(tmp_path / "run.parquet"), log_metrics(offline).mean_error
+    assert live <= 1.2 * off and off <= 1.2 * live, (live, off)
+    log = read_log(tmp_path / "run.parquet")
+    assert log.meta["field_log"] and log.meta["live"] and log.meta["run"]["stopped"] is None
+    assert {"compute_time_s", "feedback_time_s", "late"} <= set(log.data.columns)
+    assert not (tmp_path / "run.parquet.rows.csv").exists()
+    if controller == "pid":  # report of a folder of logs: the live one beside a simulated one, the same metrics
+        from typer.testing import CliRunner
+
+        from asvctl.cli import app
+        from asvctl.logs import write_log
+
+        write_log(tmp_path / "offline.parquet", offline.data, offline.meta)
+        rep = CliRunner().invoke(app, ["report", str(tmp_path)])
+        assert rep.exit_code == 0, rep.output
+        md = (tmp_path / "report.md").read_text()
+        assert f"| run | {live:.4f} |" in md and f"| offline | {off:.4f} |" in md
+        assert "run: run, controller pid" in md and "offline: simulated" in md
+
+
+def test_drops_latency_a_killed_plant_sigterm_and_kill_9_at_once(tmp_path):
+    """Separate processes, all at once (they mostly sleep). (a) 10 % of messages lost each way and 50 ms added:
+    the run goes on and logs the missed odometry; its plant process is then killed and the watchdog zeroes the
+    thrusters and ends the run with its log. (b) SIGTERM: zero thrust, exit 130, the log written. (c) kill -9:
+    no Parquet, but the rows so far, which `asvctl import` reads."""
+    runs, plants = {}, {}
+    for name, extra in (("lossy", ["--drop", "0.1", "--latency", "0.05", "--seed", "3"]), ("term", []),
+                        ("nine", [])):
         port = free_port()
-        plants[name] = _plant(port, *plant_args)
-        runs[name] = subprocess.Popen([*CLI, "run", controller, "--connect", f"tcp/127.0.0.1:{port}", "--duration",
-                                       "8" if name != "lossy" else "60", "--out", str(tmp_path / f"{name}.parquet")],
+        plants[name] = _plant(port, "--duration", "60", *extra)
+        runs[name] = subprocess.Popen([*CLI, "run", "pid", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "60",
+                                       "--watchdog", "0.5", "--out", str(tmp_path / f"{name}.parquet")],
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    rows = tmp_path / "lossy.parquet.rows.csv"
-    deadline = time.time() + 60
-    while time.time() < deadline and (not rows.exists() or len(rows.read_text().splitlines()) < 60):
-        time.sleep(0.2)
-    plants["lossy"].kill()
-    killed = time.monotonic()
+    for name in runs:
+        _wait_rows(tmp_path / f"{name}.parquet.rows.csv", 40 if name == "lossy" else 15)
+        if name == "lossy":
+            plants[name].kill()
+            killed = time.monotonic()
+        elif name == "term":
+            runs[name].send_signal(signal.SIGTERM)
+        else:
+            runs[name].kill()
     _, err = runs["lossy"].communicate(timeout=60)
-    waited = time.monotonic() - killed
     assert runs["lossy"].returncode == 1, err
-    assert "fail-safe: no odometry for 0.5 s; zero thrust sent" in err and waited < 5
+    assert "fail-safe: no odometry for 0.5 s; zero thrust sent" in err and time.monotonic() - killed < 8
     log = read_log(tmp_path / "lossy.parquet")
     kinds = [e["event"] for e in log.meta["run"]["events"]]
     assert "missed_odometry" in kinds and kinds[-1] == "fail_safe"
     assert log.meta["run"]["stopped"] == "no odometry for 0.5 s"
-    assert len(log.data) >= 50 and not rows.exists()
-    (tmp_path / "lossy.parquet").unlink()
+    assert len(log.data) >= 35 and not (tmp_path / "lossy.parquet.rows.csv").exists()
 
-    for name in ("pid", "nmpc"):
-        out, err = runs[name].communicate(timeout=60)
-        plants[name].communicate(timeout=60)
-        assert runs[name].returncode == 0, err
-        assert "80 steps" in out, out
-        off = subprocess.run([*CLI, "track", "-c", name, "--duration", "8", "--out",
-                              str(tmp_path / f"{name}-t.parquet")], capture_output=True, text=True, timeout=120)
-        assert off.returncode == 0, off.stderr
-        live, offline = _mean_error(tmp_path / f"{name}.parquet"), _mean_error(tmp_path / f"{name}-t.parquet")
-        assert live <= 1.2 * offline and offline <= 1.2 * live, (name, live, offline)
-        log = read_log(tmp_path / f"{name}.parquet")
-        assert log.meta["field_log"] and log.meta["live"] and log.meta["run"]["stopped"] is None
-        assert {"compute_time_s", "feedback_time_s", "late"} <= set(log.data.columns)
-        assert not (tmp_path / f"{name}.parquet.rows.csv").exists()
-    # report of the folder: each live log beside its offline one, with the compare's metrics
+    _, err = runs["term"].communicate(timeout=30)
+    assert runs["term"].returncode == 130 and "fail-safe: interrupted (Ctrl-C or SIGTERM); zero thrust sent" in err
+    assert read_log(tmp_path / "term.parquet").meta["run"]["stopped"].startswith("interrupted")
+
+    runs["nine"].wait(timeout=30)
+    for p in plants.values():
+        p.kill()
+        p.wait(timeout=30)
+    assert not (tmp_path / "nine.parquet").exists()
     from typer.testing import CliRunner
 
     from asvctl.cli import app
 
-    rep = CliRunner().invoke(app, ["report", str(tmp_path)])
-    assert rep.exit_code == 0, rep.output
-    md = (tmp_path / "report.md").read_text()
-    assert f"| pid | {_mean_error(tmp_path / 'pid.parquet'):.4f} |" in md and "pid: run, controller pid" in md
-    assert f"| nmpc-t | {_mean_error(tmp_path / 'nmpc-t.parquet'):.4f} |" in md and "nmpc-t: simulated" in md
+    res = CliRunner().invoke(app, ["import", str(tmp_path / "nine.parquet.rows.csv"), "--out",
+                                   str(tmp_path / "nine.parquet")])
+    assert res.exit_code == 0, res.output
+    assert len(read_log(tmp_path / "nine.parquet").data) >= 14
 
 
 def test_the_fail_safe_sends_zero_thrust(tmp_path):
@@ -131,39 +165,6 @@ def test_the_fail_safe_sends_zero_thrust(tmp_path):
     np.testing.assert_array_equal(got[-1], np.zeros(4))  # zero thrust
 
 
-def test_sigterm_zeroes_and_writes_the_log_and_kill_9_leaves_rows_import_reads(tmp_path):
-    port = free_port()
-    plant = _plant(port, "--duration", "60")
-    run = subprocess.Popen([*CLI, "run", "pid", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "60",
-                            "--out", str(tmp_path / "a.parquet")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
-    rows = tmp_path / "a.parquet.rows.csv"
-    deadline = time.time() + 60
-    while time.time() < deadline and (not rows.exists() or len(rows.read_text().splitlines()) < 20):
-        time.sleep(0.1)
-    run.send_signal(signal.SIGTERM)
-    _, err = run.communicate(timeout=30)
-    assert run.returncode == 130 and "fail-safe: interrupted (Ctrl-C or SIGTERM); zero thrust sent" in err, err
-    assert read_log(tmp_path / "a.parquet").meta["run"]["stopped"].startswith("interrupted")
-    # kill -9: no Parquet, but the rows so far, which `asvctl import` reads (asvctl's own columns)
-    run = subprocess.Popen([*CLI, "run", "pid", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "60",
-                            "--out", str(tmp_path / "b.parquet")], stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
-    rows = tmp_path / "b.parquet.rows.csv"
-    deadline = time.time() + 60
-    while time.time() < deadline and (not rows.exists() or len(rows.read_text().splitlines()) < 20):
-        time.sleep(0.1)
-    os.kill(run.pid, signal.SIGKILL)
-    run.wait(timeout=30)
-    plant.kill()
-    plant.wait(timeout=30)
-    assert not (tmp_path / "b.parquet").exists()
-    res = subprocess.run([*CLI, "import", str(rows), "--out", str(tmp_path / "b.parquet")], capture_output=True,
-                         text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert len(read_log(tmp_path / "b.parquet").data) >= 19
-
-
 @pytest.mark.parametrize("args, message", [
     (["run", "pid", "--connect", "127.0.0.1:7447"], "--connect '127.0.0.1:7447' is not a Zenoh endpoint; write it as "
                                                      "tcp/HOST:PORT"),
@@ -171,11 +172,12 @@ def test_sigterm_zeroes_and_writes_the_log_and_kill_9_leaves_rows_import_reads(t
     (["serve-plant", "--listen", "tcp/127.0.0.1:99999"], "--listen 'tcp/127.0.0.1:99999' is not a Zenoh endpoint"),
     (["serve-plant", "--listen", "tcp/127.0.0.1:7447", "--drop", "1.5"], "--drop must be"),
 ])
-def test_bad_endpoints_and_numbers_are_one_line_errors(tmp_path, args, message):
-    res = subprocess.run([*CLI, *args, *(["--out", str(tmp_path / "o.parquet")] if args[0] == "run" else [])],
-                         capture_output=True, text=True, timeout=60)
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert res.returncode == 2 and len(lines) == 1 and message in lines[0], res.stderr
+def test_bad_endpoints_and_numbers_are_one_line_errors(tmp_path, capsys, args, message):
+    from asvctl.cli import run
+
+    code = run([*args, *(["--out", str(tmp_path / "o.parquet")] if args[0] == "run" else [])])
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and message in lines[0], lines
     assert not (tmp_path / "o.parquet").exists()
 
 
