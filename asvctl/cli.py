@@ -272,9 +272,9 @@ def import_(
                                                    "velocities from the pose.")),
     imu: Optional[str] = typer.Option(None, help=H("Bag topic of sensor_msgs/msg/Imu (ENU/FLU) for --gps: heading "
                                                    "and yaw rate.")),
-    mapping: Optional[Path] = typer.Option(None, help=H("A table's mapping file (TOML): time column and unit, "
-                                                        "column names, units, frames, a PWM/RPM -> N table "
-                                                        "(docs/deploy.md).")),
+    mapping: Optional[Path] = typer.Option(None, help=H("A table's mapping file (TOML, YAML or JSON): time column "
+                                                        "and unit, column names, units, frames, a PWM/RPM -> N "
+                                                        "table (docs/deploy.md).")),
     dt: float = typer.Option(0.1, help=H("Control period of the log [s].")),
     max_gap: float = typer.Option(0.5, help=H("Longest gap interpolated over or a command held across [s]; "
                                               "longer gaps split the log into segments.")),
@@ -317,20 +317,33 @@ def run_live_cmd(
     duration: float = typer.Option(60.0, help=H("Seconds of the vessel's odometry to run for [s].")),
     watchdog: float = typer.Option(0.5, help=H("Fail-safe: zero thrust and stop when no odometry came for this "
                                                "long [s].")),
+    wait: float = typer.Option(30.0, help=H("How long to wait for the first odometry [s].")),
+    policy: Optional[Path] = typer.Option(None, help=H("Policy for drl (a .pt / .pt2 file or a shipped name), as "
+                                                       "for track.")),
     out: Path = typer.Option(Path("out/run.parquet"), "--out", "-o", help=H("Field log to write (rows flushed "
                                                                               "to OUT.rows.csv as it runs).")),
 ) -> None:
     """A controller on a live vessel in real time over Zenoh, with a watchdog and fail-safe (docs/deploy.md)."""
     from .checks import outputs_apart
+    from .controllers import make_controller
+    from .evaluate import takes_policy
     from .live import events_summary, run_live
 
-    outputs_apart({"out": out}, {"vessel": vessel})
+    outputs_apart({"out": out}, {"vessel": vessel, "policy": policy})
+    options = {}
+    if policy is not None:
+        if not takes_policy(controller):
+            raise _input_error(f"--policy applies to a controller with a policy setting (drl), not '{controller}'")
+        options["policy"] = str(policy)
+    if takes_policy(controller):
+        _one_torch_thread()
     command = _command("run", connect=connect, odometry=odometry, thrust=thrust, trajectory=trajectory,
-                       estimator=estimator, vessel=vessel, duration=duration, watchdog=watchdog,
-                       out=out).replace("asvctl run", f"asvctl run {controller}", 1)
-    res = run_live(controller, connect, trajectory=trajectory, estimator=estimator, vessel=vessel,
-                   duration=duration, out=out, watchdog=watchdog, odom_key=odometry, thrust_key=thrust,
-                   command=command)
+                       estimator=estimator, vessel=vessel, duration=duration, watchdog=watchdog, wait=wait,
+                       policy=policy, out=out).replace("asvctl run", f"asvctl run {controller}", 1)
+    res = run_live(make_controller(controller, **options), connect, trajectory=trajectory, estimator=estimator,
+                   vessel=vessel, duration=duration, out=out, watchdog=watchdog, odom_key=odometry,
+                   thrust_key=thrust, first_timeout=wait, command=command,
+                   say=lambda m: err_console.print(m, markup=False, highlight=False, soft_wrap=True))
     console.print(f"asvctl run {controller}: {res.rows} steps, {res.late_steps} late; events: "
                   f"{events_summary(res.events)}", markup=False, highlight=False, soft_wrap=True)
     console.print(f"log written to {res.path}", markup=False, highlight=False, soft_wrap=True)
@@ -355,14 +368,18 @@ def serve_plant_cmd(
     duration: float = typer.Option(60.0, help=H("Seconds of plant time to serve [s].")),
     drop: float = typer.Option(0.0, help=H("Share of messages lost in each direction.")),
     latency: float = typer.Option(0.0, help=H("Delay added to every incoming command [s].")),
+    wait: float = typer.Option(30.0, help=H("How long to wait for the first command [s].")),
 ) -> None:
     """The simulator as a vessel on Zenoh, in real time: software in the loop for `asvctl run`."""
     from .live import serve_plant
     from .model import load_vessel
 
+    def warn(message: str) -> None:
+        err_console.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+
     stats = serve_plant(listen, plant=load_vessel(plant) if plant is not None else None, scenario=scenario,
                         seed=seed, trajectory=trajectory, duration=duration, drop=drop, latency=latency,
-                        odom_key=odometry, thrust_key=thrust)
+                        odom_key=odometry, thrust_key=thrust, wait=wait, warn=warn)
     console.print(f"served {stats['steps']} steps: {stats['published']} odometry messages sent "
                   f"({stats['dropped_out']} dropped), {stats['received']} commands received "
                   f"({stats['dropped_in']} dropped)", markup=False, highlight=False, soft_wrap=True)

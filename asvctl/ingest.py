@@ -101,14 +101,18 @@ def to_ros(q: np.ndarray) -> np.ndarray:
 
 # ---- readers ----------------------------------------------------------------------------------------------
 
-def _increasing(t_ns: np.ndarray, what: str) -> None:
+def _increasing(t_ns: np.ndarray, what: str, table: bool = False) -> None:
+    if len(t_ns) > 1 and np.all(t_ns == t_ns[0]):
+        raise InputError(f"every stamp of {what} is the same ({t_ns[0]} ns): the publisher did not set its time "
+                         "(header.stamp); fix the recorder")
     d = np.diff(t_ns)
     bad = np.flatnonzero(d <= 0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise InputError(f"the clock of {what} goes backwards or repeats at message {i + 1} "
-                         f"({(t_ns[i - 1] - t_ns[0]) * 1e-9:.3f} s then {(t_ns[i] - t_ns[0]) * 1e-9:.3f} s); "
-                         "fix the recording's clock, or crop past it with --start/--end")
+        fix = ("sort the rows by time and drop duplicates" if table else
+               "fix the recording's clock, or crop past it with --start/--end")
+        raise InputError(f"the clock of {what} goes backwards or repeats at {'row' if table else 'message'} {i + 1} "
+                         f"({(t_ns[i - 1] - t_ns[0]) * 1e-9:.3f} s then {(t_ns[i] - t_ns[0]) * 1e-9:.3f} s); {fix}")
 
 
 def is_bag(path: Path) -> bool:
@@ -297,14 +301,30 @@ def load_mapping(path: Path | None) -> dict:
         data = read_table_file(path, "mapping")
     except InputError as exc:
         raise InputError(str(exc).replace("--config", "--mapping"), argument="mapping") from None
-    known = {"time", "columns", "units", "frames", "thrust"}
-    extra = sorted(set(data) - known)
+    extra = sorted(set(data) - set(MAPPING_KEYS))
     if extra:
-        raise InputError(f"--mapping {path}: unknown section(s) {', '.join(extra)}; use {', '.join(sorted(known))}")
-    for key in known - {"thrust"}:
-        if key in data and not isinstance(data[key], dict):
-            raise InputError(f"--mapping {path}: [{key}] must be a table")
+        raise InputError(f"--mapping {path}: unknown section(s) {', '.join(extra)}; use {', '.join(MAPPING_KEYS)}")
+    for section, keys in MAPPING_KEYS.items():
+        if section not in data:
+            continue
+        if not isinstance(data[section], dict):
+            raise InputError(f"--mapping {path}: [{section}] must be a table")
+        if keys is not None:
+            wrong = sorted(set(data[section]) - set(keys))
+            if wrong:
+                raise InputError(f"--mapping {path}: [{section}] has unknown key(s) {', '.join(wrong)}; it takes "
+                                 f"{', '.join(keys)}")
+        if section != "thrust":
+            for key, value in data[section].items():
+                if not isinstance(value, str):
+                    raise InputError(f"--mapping {path}: [{section}] {key} must be a string, got "
+                                     f"{type(value).__name__}")
     return data
+
+
+#: a mapping file's sections and the keys each takes (None: asvctl's column names, checked where used)
+MAPPING_KEYS = {"time": ("column", "unit"), "columns": None, "units": None, "frames": ("world", "body"),
+                "thrust": ("table",)}
 
 
 def _pwm_table(spec: Any, path) -> tuple[np.ndarray, np.ndarray]:
@@ -376,13 +396,24 @@ def read_table(path: Path, mapping_path: Path | None) -> Recording:
         pwm, newtons = _pwm_table(mapping["thrust"], mapping_path)
         for c in THRUST:
             values[c] = np.interp(values[c], pwm, newtons)  # linear between rows, held at the ends
-    t = values["t"] * TIME_UNITS[unit]
-    t_ns = np.round((t - t[0]) * 1e9).astype(np.int64)
-    _increasing(t_ns, f"{path} (column {t_col})")
+    raw_t = df[t_col]
+    if pd.api.types.is_integer_dtype(raw_t):  # integer stamps (epoch us, ns): exact, in integer arithmetic
+        ticks = raw_t.to_numpy(dtype=np.int64)
+        t_ns = (ticks - ticks[0]) * int(round(1e9 * TIME_UNITS[unit])) if unit != "ns" else ticks - ticks[0]
+        origin_ns = int(ticks[0]) * (int(round(1e9 * TIME_UNITS[unit])) if unit != "ns" else 1)
+    else:  # the first stamp subtracted in the table's own unit, before any scaling
+        stamps = values["t"]
+        t_ns = np.round((stamps - stamps[0]) * TIME_UNITS[unit] * 1e9).astype(np.int64)
+        origin_ns = int(round(stamps[0] * TIME_UNITS[unit] * 1e9))
+    _increasing(t_ns, f"{path} (column {t_col})", table=True)
     tt = t_ns * 1e-9
+    step = float(np.median(np.diff(tt))) if len(tt) > 1 else 0.0
+    if len(tt) > 1 and not 1e-4 <= step <= 10.0:
+        raise InputError(f"{path}: the median step of column {t_col} is {step:g} s read as {unit}; is the unit "
+                         "right? say it in the mapping's [time] unit (s, ms, us or ns)")
     states = Series(tt, np.column_stack([x, y, wrap(psi), u, v, r]), "states")
     commands = Series(tt.copy(), np.column_stack([values[c] for c in THRUST]), "commands")
-    return Recording(states, commands, int(round(t[0] * 1e9)), {
+    return Recording(states, commands, origin_ns, {
         "kind": "parquet-table" if path.suffix.lower() == ".parquet" else "csv-table",
         "mapping": mapping or None, "mapping_file": str(mapping_path) if mapping_path else None,
         "time": f"column {t_col} [{unit}]", "frames": f"world {world}, body {body}" +
@@ -410,6 +441,9 @@ def resample(rec: Recording, dt: float, max_gap: float, start: float | None = No
     hi = np.inf if end is None else end
     keep_s, keep_c = (ts >= lo) & (ts <= hi), (tc >= lo) & (tc <= hi)
     if keep_s.sum() < 2 or not keep_c.any():
+        if start is None and end is None:
+            raise InputError(f"the recording has {len(ts)} state and {len(tc)} command samples; a log needs at "
+                             "least two states and a command")
         raise InputError(f"--start/--end leave {int(keep_s.sum())} state and {int(keep_c.sum())} command samples; "
                          "widen them (seconds from the recording's first message)")
     ts, S, tc, C = ts[keep_s], S[keep_s], tc[keep_c], C[keep_c]
@@ -441,8 +475,7 @@ def resample(rec: Recording, dt: float, max_gap: float, start: float | None = No
     if not ok.any():
         raise InputError("no control step has both a state and a command within --max-gap; check the topics or "
                          "columns, or raise --max-gap")
-    thrust = Cv[np.clip(j, 0, None)]
-    states[:, 2] = wrap(states[:, 2])
+    thrust = Cv[np.clip(j, 0, None)]  # the heading stays continuous (unwrapped), as a track log's is
     data = pd.DataFrame(np.column_stack([k * dt, states, thrust])[ok], columns=["t", *STATE, *THRUST])
     kept = k[ok]
     segments = 1 + int(np.sum(np.diff(kept) > 1))
@@ -479,6 +512,8 @@ def import_log(source, out, *, odometry: str | None = None, thrust: str | None =
 
         raise InputError(f"{src} {not_a_file(src)}; pass a bag folder, an .mcap/.db3/.bag file or a CSV/Parquet table")
     checks.output_file(out)
+    if Path(out).suffix.lower() != ".parquet":
+        raise InputError(f"--out {out}: a field log is a Parquet file; name it .parquet", argument="out")
     if is_bag(src):
         if mapping is not None:
             raise InputError("--mapping is for tables; a bag's topics are named by --odometry and --thrust",

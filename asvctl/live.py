@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .logs import REF, STATE, THRUST
+from .logs import EST, REF, STATE, THRUST
 from .messages import ODOM_KEY, THRUST_KEY, decode_odometry, decode_thrust, encode_odometry, encode_thrust
 
 
@@ -37,7 +37,7 @@ from .messages import ODOM_KEY, THRUST_KEY, decode_odometry, decode_thrust, enco
 
 def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, trajectory="sinusoid",
                 duration: float = 60.0, drop: float = 0.0, latency: float = 0.0, dt: float = 0.1,
-                odom_key: str = ODOM_KEY, thrust_key: str = THRUST_KEY, wait: float = 30.0) -> dict:
+                odom_key: str = ODOM_KEY, thrust_key: str = THRUST_KEY, wait: float = 30.0, warn=None) -> dict:
     """Serve the simulated vessel on ``listen`` for ``duration`` s of plant time (after the first command or
     ``wait`` s). The vessel starts at rest on the trajectory's start, as ``track`` starts it."""
     from . import checks
@@ -58,7 +58,7 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
     rng = np.random.default_rng([seed, 77])
     inbox: deque = deque()  # (time it is delivered, thrusts)
     lock = threading.Lock()
-    stats = {"published": 0, "dropped_out": 0, "received": 0, "dropped_in": 0, "steps": 0}
+    stats = {"published": 0, "dropped_out": 0, "received": 0, "dropped_in": 0, "steps": 0, "crowded_steps": 0}
 
     def on_thrust(sample) -> None:
         if rng.random() < drop:
@@ -90,9 +90,16 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
             if tick > now:
                 time.sleep(tick - now)
             with lock:
+                arrived = 0
                 while inbox and inbox[0][0] <= time.monotonic():
                     command = inbox.popleft()[1]
-                    started = started or k
+                    started = k if started is None else started
+                    arrived += 1
+            if arrived > 1:  # more commands than steps: a second controller on the key?
+                stats["crowded_steps"] += 1
+                if stats["crowded_steps"] == 5 and warn is not None:
+                    warn(f"more than one command per step arrives on {thrust_key}: is a second controller "
+                         "publishing there? the plant applies the newest")
             if k > 0:
                 loop.step(command)  # saturated at the plant's f_max, through its actuator
             stats["steps"] = k
@@ -102,7 +109,8 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
                 pub.put(encode_odometry(epoch0 + int(round(k * dt * 1e9)), loop.measurement))
                 stats["published"] += 1
             if started is None and time.monotonic() > deadline_wait:
-                break  # nobody connected
+                raise InputError(f"no command arrived on {thrust_key} within {wait:g} s; nothing to serve (start "
+                                 "`asvctl run` against this endpoint, or raise --wait)")
             k += 1
     finally:
         session.close()
@@ -127,7 +135,7 @@ class LiveResult:
 def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none", vessel=None,
              duration: float = 60.0, out="out/run.parquet", watchdog: float = 0.5, dt: float = 0.1,
              odom_key: str = ODOM_KEY, thrust_key: str = THRUST_KEY, first_timeout: float = 30.0,
-             command: str | None = None) -> LiveResult:
+             command: str | None = None, say=None) -> LiveResult:
     """Run ``controller`` against the vessel behind ``connect`` until ``duration`` s of its odometry passed."""
     from . import checks
     from .controllers import ControlContext, make_controller
@@ -139,11 +147,16 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
     check_endpoint(connect, "--connect")
     checks.number("duration", duration, low=dt, high=checks.DURATION_MAX, unit="s")
     checks.number("watchdog", watchdog, low=dt, high=60.0, unit="s")
+    checks.number("wait", first_timeout, low=0.1, high=3600.0, unit="s")
     out = checks.output_file(out)
     model = load_vessel(vessel) if vessel is not None else VesselParams()
     traj = make_trajectory(trajectory)
     ctrl = make_controller(controller) if isinstance(controller, str) else controller
     est = make_estimator(estimator)
+    from .loop import check_trained_estimator
+
+    check_trained_estimator(ctrl, est.name)  # a policy trained behind the EKF, run on raw measurements: warned
+    out.parent.mkdir(parents=True, exist_ok=True)
     rows_path = out.with_name(out.name + ".rows.csv")
     inbox: deque = deque(maxlen=1000)
     arrived = threading.Event()
@@ -158,7 +171,9 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
     stopped = None
     session = open_session(connect=connect)
     pub = None
-    columns = ["t", *STATE, *THRUST, *REF, "compute_time_s", "feedback_time_s", "late", "stamp_ns"]
+    estimated = est.name != "none"  # the estimate the controller saw, as track logs it
+    columns = ["t", *STATE, *THRUST, *REF, *(EST if estimated else []), "compute_time_s", "feedback_time_s",
+               "late", "stamp_ns"]
     fh = open(rows_path, "w", newline="")
     writer = csv.writer(fh)
     writer.writerow(columns)
@@ -172,6 +187,8 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
         ctrl.reset(ControlContext(model, traj, dt, 0))  # before the first odometry: its step is then on time
         session.declare_subscriber(odom_key, on_odom)
         pub = session.declare_publisher(thrust_key)
+        if say is not None:
+            say(f"waiting for odometry on {odom_key} from {connect} (up to {first_timeout:g} s, --wait)")
         first_stamp = None
         last_arrival = time.monotonic()
         give_up = last_arrival + first_timeout
@@ -185,7 +202,8 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
                 if limit <= 0 or not arrived.wait(limit):
                     if first_stamp is None:
                         raise InputError(f"no odometry on {odom_key} from {connect} within {first_timeout:g} s; "
-                                         "is the vessel (or asvctl serve-plant) publishing there?")
+                                         "is the vessel (or asvctl serve-plant) publishing there? (--wait "
+                                         "waits longer)")
                     raise FailSafe(f"no odometry for {watchdog:g} s")
                 continue
             arrival, payload = inbox.popleft()
@@ -226,7 +244,8 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
                 overruns = 0
             ref = traj(np.array([t]))[0]
             writer.writerow([f"{t:.6f}", *map(repr, map(float, z)), *map(repr, map(float, thrust)),
-                             *map(repr, map(float, ref)), repr(compute), repr(feedback), int(is_late), stamp])
+                             *map(repr, map(float, ref)), *(map(repr, map(float, seen)) if estimated else []),
+                             repr(compute), repr(feedback), int(is_late), stamp])
             fh.flush()
             rows += 1
             if overruns >= 2:

@@ -168,7 +168,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     q0 = np.array([ref[0, 0], ref[0, 1], ref[0, 2], 0.0, 0.0, 0.0])
     loop = Loop(plant, model, scenario, estimator, dt)
     est = loop.estimator
-    _check_trained_estimator(controller, est.name)
+    check_trained_estimator(controller, est.name)
     states = np.empty((steps, 6))
     meas = np.empty((steps, 6))
     seens = np.empty((steps, 6))
@@ -289,7 +289,7 @@ def _last_step(loop: Loop, command: np.ndarray) -> None:
     loop.sim.step(loop.thrust)
 
 
-def _check_trained_estimator(controller, estimator: str) -> None:
+def check_trained_estimator(controller, estimator: str) -> None:
     """Warn when a policy runs behind another estimator than it was trained behind (a drift it never saw)."""
     meta = getattr(controller, "meta", None) or {}
     if not meta:

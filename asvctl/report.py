@@ -620,7 +620,9 @@ def _report_logs(folder: str | Path) -> dict[str, Path]:
         with_ref = all(c in log.data for c in REF)
         d = log.data if with_ref else log.data.assign(**{c: np.nan for c in REF})
         m = log_metrics(type(log)(d, log.meta)).as_dict()
-        rows.append([name] + [fmt.format(m[key] * scale) if (with_ref or not needs) else "–"
+        timed = "compute_time_s" in log.data  # an imported log has no compute time
+        rows.append([name] + [fmt.format(m[key] * scale) if (with_ref or not needs) and (timed or key !=
+                                                                                          "compute_median_s") else "–"
                               for key, _, scale, fmt, needs in LOG_COLUMNS])
         meta = log.meta or {}
         kind = ("run" if meta.get("live") else "imported" if meta.get("imported") else

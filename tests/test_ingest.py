@@ -195,6 +195,18 @@ def test_a_csv_with_a_mapping_in_degrees_knots_enu_milliseconds_and_pwm(tmp_path
     np.testing.assert_allclose(got[["f1", "f2", "f3", "f4"]], d[["f1", "f2", "f3", "f4"]], atol=1e-9)
 
 
+def test_integer_microsecond_stamps_at_epoch_scale_put_every_command_on_its_step(tmp_path, sim_log):
+    """Epoch microseconds (1.7e15) as integers: subtracted exactly, so no command lands a step early (float
+    seconds at epoch scale have 0.24 us resolution)."""
+    d = sim_log.iloc[:300].assign(t=lambda d: 1_765_800_000_000_000 + (d.t * 1e6).round().astype("int64"))
+    d.to_csv(tmp_path / "us.csv", index=False)
+    (tmp_path / "us.toml").write_text('[time]\ncolumn = "t"\nunit = "us"\n')
+    assert _import(tmp_path / "us.csv", "--mapping", tmp_path / "us.toml", "--out", tmp_path / "u.parquet").exit_code == 0
+    got = read_log(tmp_path / "u.parquet").data
+    assert len(got) == 300
+    np.testing.assert_array_equal(got[["f1", "f2", "f3", "f4"]], sim_log.iloc[:300][["f1", "f2", "f3", "f4"]])
+
+
 def test_a_table_in_asvctls_own_columns_needs_no_mapping(tmp_path, sim_log):
     sim_log.iloc[:100].to_csv(tmp_path / "own.csv", index=False)
     assert _import(tmp_path / "own.csv", "--out", tmp_path / "o.parquet").exit_code == 0
@@ -255,7 +267,22 @@ def test_bad_tables_are_one_line_errors(tmp_path, sim_log):
               "[columns] names heading; asvctl's columns are x, y, psi")
     shuffled = sim_log.iloc[:20].iloc[::-1]
     shuffled.to_csv(tmp_path / "rev.csv", index=False)
-    _one_line(_import(tmp_path / "rev.csv", "--out", tmp_path / "o.parquet"), "goes backwards or repeats at message 2")
+    _one_line(_import(tmp_path / "rev.csv", "--out", tmp_path / "o.parquet"),
+              "goes backwards or repeats at row 2 (0.000 s then -0.100 s); sort the rows by time and drop duplicates")
+    for name, text, message in [  # a mapping's typos and wrong types are named, never ignored
+        ("typo-frames", '[frames]\nworl = "enu"\n', "[frames] has unknown key(s) worl; it takes world, body"),
+        ("typo-time", '[time]\ncolum = "t"\n', "[time] has unknown key(s) colum; it takes column, unit"),
+        ("typo-thrust", '[thrust]\ntabel = [[0, 0], [1, 1]]\n', "[thrust] has unknown key(s) tabel; it takes table"),
+        ("list-unit", '[units]\nu = ["knots"]\n', "[units] u must be a string, got list"),
+        ("list-col", '[columns]\nx = ["x"]\n', "[columns] x must be a string, got list")]:
+        (tmp_path / f"{name}.toml").write_text(text)
+        _one_line(_import(tmp_path / "ok.csv", "--mapping", tmp_path / f"{name}.toml", "--out", tmp_path / "o.parquet"),
+                  message)
+    ms = sim_log.iloc[:20].assign(t=lambda d: (1.7658e12 + d.t * 1000).round())  # ms stamps, no mapping saying so
+    ms.to_csv(tmp_path / "ms.csv", index=False)
+    _one_line(_import(tmp_path / "ms.csv", "--out", tmp_path / "o.parquet"),
+              "the median step of column t is 100 s read as s; is the unit right?")
+    _one_line(_import(tmp_path / "ok.csv", "--out", tmp_path / "o.csv"), "a field log is a Parquet file; name it .parquet")
     _one_line(_import(tmp_path / "ok.csv", "--odometry", ODOM, "--out", tmp_path / "o.parquet"),
               "--odometry, --gps, --imu and --thrust name a bag's topics")
     assert not (tmp_path / "o.parquet").exists()

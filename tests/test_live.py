@@ -189,3 +189,39 @@ def test_run_with_no_vessel_says_so(tmp_path):
     with pytest.raises(InputError, match="no odometry on asvctl/odom from tcp/127.0.0.1:.* within 1 s; is the vessel"):
         run_live("pid", f"tcp/127.0.0.1:{port}", duration=5, out=tmp_path / "o.parquet", first_timeout=1.0)
     assert not (tmp_path / "o.parquet").exists() and not (tmp_path / "o.parquet.rows.csv").exists()
+
+
+def test_serve_plant_with_no_controller_says_so_and_warns_of_a_second_one():
+    from asvctl.errors import InputError
+    from asvctl.live import serve_plant
+    from asvctl.messages import encode_thrust, open_session
+
+    with pytest.raises(InputError, match=r"no command arrived on asvctl/thrust within 0.5 s; nothing to serve"):
+        serve_plant(f"tcp/127.0.0.1:{free_port()}", duration=5, wait=0.5)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    warnings_seen, stats = [], {}
+    plant = threading.Thread(target=lambda: stats.update(serve_plant(endpoint, duration=1.5, warn=warnings_seen.append)))
+    plant.start()
+    time.sleep(0.5)
+    session = open_session(connect=endpoint)
+    pub = session.declare_publisher("asvctl/thrust")
+    for _ in range(40):  # two controllers: two commands every 50 ms against the plant's 100 ms steps
+        pub.put(encode_thrust(np.zeros(4)))
+        pub.put(encode_thrust(np.ones(4)))
+        time.sleep(0.05)
+    plant.join(timeout=10)
+    session.close()
+    assert stats["crowded_steps"] >= 5
+    assert warnings_seen == ["more than one command per step arrives on asvctl/thrust: is a second controller "
+                             "publishing there? the plant applies the newest"]
+
+
+def test_run_drl_on_raw_measurements_warns_and_an_absent_vessel_is_named(tmp_path, capsys):
+    from asvctl.cli import run
+
+    code = run(["run", "drl", "--connect", f"tcp/127.0.0.1:{free_port()}", "--wait", "0.5", "--out",
+                str(tmp_path / "new" / "r.parquet")])
+    err = " ".join(capsys.readouterr().err.split())
+    assert code == 2 and "was trained on the ekf estimate but this run gives it the raw measurements" in err
+    assert "waiting for odometry on asvctl/odom" in err and "within 0.5 s; is the vessel" in err
+    assert not list((tmp_path / "new").iterdir())
