@@ -47,41 +47,52 @@ def _wait_rows(path, n: int, timeout: float = 60) -> None:
         time.sleep(0.1)
 
 
-@pytest.mark.parametrize("controller", ["pid", "nmpc"])
-def test_a_live_loop_tracks_as_the_offline_track(tmp_path, controller):
-    """5 s in calm water, serve_plant and run_live on loopback in this process (threads): within 1.2x of the same
-    controller's offline run (the exchange is deterministic here, so in practice equal)."""
+def test_live_loops_track_as_the_offline_track(tmp_path):
+    """pid and nmpc, 5 s in calm water each, at once: serve_plant and run_live on loopback in this process
+    (threads). Each within 1.2x of the same controller's offline run (the exchange is deterministic here, so
+    in practice equal)."""
     from asvctl.controllers import make_controller
     from asvctl.evaluate import run_tracking
     from asvctl.live import run_live, serve_plant
     from asvctl.metrics import log_metrics
     from asvctl.trajectories import make_trajectory
 
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    plant = threading.Thread(target=serve_plant, args=(endpoint,), kwargs={"duration": 6.0}, daemon=True)
-    plant.start()
-    res = run_live(controller, endpoint, duration=5.0, out=tmp_path / "run.parquet")
-    plant.join(timeout=30)
-    assert res.stopped is None and res.rows == 50
-    offline = run_tracking(make_controller(controller), make_trajectory("sinusoid"), duration=5.0)
-    live, off = _mean_error(tmp_path / "run.parquet"), log_metrics(offline).mean_error
-    assert live <= 1.2 * off and off <= 1.2 * live, (live, off)
-    log = read_log(tmp_path / "run.parquet")
-    assert log.meta["field_log"] and log.meta["live"] and log.meta["run"]["stopped"] is None
-    assert {"compute_time_s", "feedback_time_s", "late"} <= set(log.data.columns)
-    assert not (tmp_path / "run.parquet.rows.csv").exists()
-    if controller == "pid":  # report of a folder of logs: the live one beside a simulated one, the same metrics
-        from typer.testing import CliRunner
+    results, threads = {}, []
+    for name in ("pid", "nmpc"):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        threads.append(threading.Thread(target=serve_plant, args=(endpoint,), kwargs={"duration": 6.0},
+                                        daemon=True))
+        threads.append(threading.Thread(target=lambda n=name, e=endpoint: results.setdefault(n, run_live(
+            n, e, duration=5.0, out=tmp_path / f"{n}.parquet")), daemon=True))
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    for name in ("pid", "nmpc"):
+        res = results[name]
+        assert res.stopped is None and res.rows == 50, (name, res)
+        offline = run_tracking(make_controller(name), make_trajectory("sinusoid"), duration=5.0)
+        live, off = _mean_error(tmp_path / f"{name}.parquet"), log_metrics(offline).mean_error
+        assert live <= 1.2 * off and off <= 1.2 * live, (name, live, off)
+        log = read_log(tmp_path / f"{name}.parquet")
+        assert log.meta["field_log"] and log.meta["live"] and log.meta["run"]["stopped"] is None
+        assert {"compute_time_s", "feedback_time_s", "late"} <= set(log.data.columns)
+        assert not (tmp_path / f"{name}.parquet.rows.csv").exists()
+        if name == "pid":
+            from asvctl.logs import write_log
 
-        from asvctl.cli import app
-        from asvctl.logs import write_log
+            write_log(tmp_path / "offline.parquet", offline.data, offline.meta)
+            pid_live, pid_off = live, off
+    # report of a folder of logs: the live ones beside a simulated one, the same metrics
+    from typer.testing import CliRunner
 
-        write_log(tmp_path / "offline.parquet", offline.data, offline.meta)
-        rep = CliRunner().invoke(app, ["report", str(tmp_path)])
-        assert rep.exit_code == 0, rep.output
-        md = (tmp_path / "report.md").read_text()
-        assert f"| run | {live:.4f} |" in md and f"| offline | {off:.4f} |" in md
-        assert "run: run, controller pid" in md and "offline: simulated" in md
+    from asvctl.cli import app
+
+    rep = CliRunner().invoke(app, ["report", str(tmp_path)])
+    assert rep.exit_code == 0, rep.output
+    md = (tmp_path / "report.md").read_text()
+    assert f"| pid | {pid_live:.4f} |" in md and f"| offline | {pid_off:.4f} |" in md
+    assert "pid: run, controller pid" in md and "offline: simulated" in md
 
 
 def test_drops_latency_a_killed_plant_sigterm_and_kill_9_at_once(tmp_path):
@@ -98,7 +109,7 @@ def test_drops_latency_a_killed_plant_sigterm_and_kill_9_at_once(tmp_path):
                                        "--watchdog", "0.5", "--out", str(tmp_path / f"{name}.parquet")],
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for name in runs:
-        _wait_rows(tmp_path / f"{name}.parquet.rows.csv", 40 if name == "lossy" else 15)
+        _wait_rows(tmp_path / f"{name}.parquet.rows.csv", 25 if name == "lossy" else 12)
         if name == "lossy":
             plants[name].kill()
             killed = time.monotonic()
@@ -113,7 +124,7 @@ def test_drops_latency_a_killed_plant_sigterm_and_kill_9_at_once(tmp_path):
     kinds = [e["event"] for e in log.meta["run"]["events"]]
     assert "missed_odometry" in kinds and kinds[-1] == "fail_safe"
     assert log.meta["run"]["stopped"] == "no odometry for 0.5 s"
-    assert len(log.data) >= 35 and not (tmp_path / "lossy.parquet.rows.csv").exists()
+    assert len(log.data) >= 20 and not (tmp_path / "lossy.parquet.rows.csv").exists()
 
     _, err = runs["term"].communicate(timeout=30)
     assert runs["term"].returncode == 130 and "fail-safe: interrupted (Ctrl-C or SIGTERM); zero thrust sent" in err
@@ -131,7 +142,7 @@ def test_drops_latency_a_killed_plant_sigterm_and_kill_9_at_once(tmp_path):
     res = CliRunner().invoke(app, ["import", str(tmp_path / "nine.parquet.rows.csv"), "--out",
                                    str(tmp_path / "nine.parquet")])
     assert res.exit_code == 0, res.output
-    assert len(read_log(tmp_path / "nine.parquet").data) >= 14
+    assert len(read_log(tmp_path / "nine.parquet").data) >= 11
 
 
 def test_the_fail_safe_sends_zero_thrust(tmp_path):

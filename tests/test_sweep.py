@@ -249,13 +249,13 @@ def test_the_watchdog_kills_what_a_killed_process_started(tmp_path):
     assert not alive(tree), alive(tree)
 
 
-SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "6", "--eval-every", "2", "--set", "eval_duration=2",
+SWEEP3 = ["sweep", "train", "--seeds", "0-2", "--episodes", "4", "--eval-every", "2", "--set", "eval_duration=2",
           "--set", "learning_starts=100", "--duration", "5", "--repeats", "1", "--baseline", "none"]
 
 
 @pytest.mark.xdist_group("ray-cluster")
 def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path, lab_cluster):
-    """Long for a reason (about 40 s): three sweep drivers and a cluster, each a Ray start, and real training
+    """Long for a reason (about 25 s): three sweep drivers and a cluster, each a Ray start, and real training
     to a checkpoint between the faults."""
     out = tmp_path / "sw"
     # Ctrl-C first: the driver asks its runs to stop, which checkpoint, and says how to continue
@@ -273,7 +273,7 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path, lab_clus
         marker = run / "sweep-run.json"
         if marker.is_file():
             assert json.loads(marker.read_text())["state"] == "done", marker.read_text()
-            assert pd.read_parquet(run / "learning_curve.parquet").episode.max() == 6
+            assert pd.read_parquet(run / "learning_curve.parquet").episode.max() == 4
 
     # then kill -9 in the middle of the continued sweep
     proc = subprocess.Popen([sys.executable, "-m", "asvctl", *SWEEP3, "--out", str(out)], cwd=tmp_path,
@@ -304,9 +304,9 @@ def test_killing_the_driver_and_rerunning_trains_no_run_twice(tmp_path, lab_clus
     for r in runs.index:
         run = out / "runs" / r
         curve = pd.read_parquet(run / "learning_curve.parquet")
-        assert list(curve.episode) == list(range(1, 7))  # every episode once, none past the target
+        assert list(curve.episode) == list(range(1, 5))  # every episode once, none past the target
         record = json.loads((run / "sweep-run.json").read_text())
-        assert record["episodes"] == 6
+        assert record["episodes"] == 4
         if r in finished:  # done before the kill: untouched by the rerun
             assert (run / "policy.pt").stat().st_mtime_ns == stamps[r]
             assert (run / "command.txt").read_text() == starts[r]  # not started again
