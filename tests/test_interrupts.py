@@ -50,15 +50,18 @@ ctrl.reset(ControlContext(VesselParams(), traj, 0.1))
 print("ready", flush=True)
 expected, limit = int(sys.argv[1]), float(sys.argv[2])
 got, k, t0 = 0, 0, time.time()
-while True:
-    try:  # the whole iteration, the checks too: a Ctrl-C may land anywhere in it
-        # ends once every signal arrived (a loaded machine may deliver the last one late), or at the limit
-        if got >= expected or time.time() - t0 >= limit:
-            break
-        q = traj(k * 0.1).copy()
-        q[3:] = 0.0
-        ctrl.act(k * 0.1, q)
-        k += 1
+done = False
+while not done:
+    try:  # the whole loop, its own jumps too (Python runs a signal's handler at a loop's backward jump)
+        while True:
+            # ends once every signal arrived (a loaded machine may deliver the last one late), or at the limit
+            if got >= expected or time.time() - t0 >= limit:
+                done = True
+                break
+            q = traj(k * 0.1).copy()
+            q[3:] = 0.0
+            ctrl.act(k * 0.1, q)
+            k += 1
     except KeyboardInterrupt:
         got += 1
 print(got, k, flush=True)
