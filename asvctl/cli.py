@@ -272,6 +272,8 @@ def import_(
                                                    "velocities from the pose.")),
     imu: Optional[str] = typer.Option(None, help=H("Bag topic of sensor_msgs/msg/Imu (ENU/FLU) for --gps: heading "
                                                    "and yaw rate.")),
+    heading: Optional[str] = typer.Option(None, help=H("Bag topic of std_msgs/msg/Float64 for --gps instead of --imu: "
+                                                       "a compass heading [deg] clockwise from north.")),
     mapping: Optional[Path] = typer.Option(None, help=H("A table's mapping file (TOML, YAML or JSON): time column "
                                                         "and unit, column names, units, frames, a PWM/RPM -> N "
                                                         "table (docs/deploy.md).")),
@@ -286,11 +288,11 @@ def import_(
     from .ingest import import_log
 
     outputs_apart({"out": out}, {"SOURCE": source, "mapping": mapping})
-    command = _command("import", out=out, odometry=odometry, gps=gps, imu=imu, thrust=thrust, mapping=mapping,
-                       dt=dt, max_gap=max_gap, start=start, end=end).replace("asvctl import",
-                                                                             f"asvctl import {source}", 1)
-    res = import_log(source, out, odometry=odometry, thrust=thrust, mapping=mapping, gps=gps, imu=imu, dt=dt,
-                     max_gap=max_gap, start=start, end=end, command=command)
+    command = _command("import", out=out, odometry=odometry, gps=gps, imu=imu, heading=heading, thrust=thrust,
+                       mapping=mapping, dt=dt, max_gap=max_gap, start=start, end=end)
+    command = command.replace("asvctl import", f"asvctl import {source}", 1)
+    res = import_log(source, out, odometry=odometry, thrust=thrust, mapping=mapping, gps=gps, imu=imu,
+                     heading=heading, dt=dt, max_gap=max_gap, start=start, end=end, command=command)
     imp = res.meta["imported"]
     dropped = imp["dropped_steps"]
     console.print(f"imported {imp['kind']} {source}: {res.rows} control steps of {dt:g} s in {res.segments} "

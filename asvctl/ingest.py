@@ -43,6 +43,7 @@ ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 THRUST_TYPE = "std_msgs/msg/Float64MultiArray"
 GPS_TYPE = "sensor_msgs/msg/NavSatFix"
 IMU_TYPE = "sensor_msgs/msg/Imu"
+HEADING_TYPE = "std_msgs/msg/Float64"
 FIELD_EXTRA = "pip install 'asvctl[field]'"
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 #: unit -> factor to asvctl's unit, per kind of column
@@ -121,7 +122,7 @@ def is_bag(path: Path) -> bool:
 
 
 def read_bag(path: Path, odometry: str | None, thrust: str | None, gps: str | None = None,
-             imu: str | None = None) -> Recording:
+             imu: str | None = None, heading: str | None = None) -> Recording:
     """Odometry (``nav_msgs/msg/Odometry``, ENU/FLU, header stamps) or GPS fixes with an IMU, and thrusts
     (``Float64MultiArray``, record times)."""
     try:
@@ -154,14 +155,15 @@ def read_bag(path: Path, odometry: str | None, thrust: str | None, gps: str | No
 
         if gps is not None:
             if odometry is not None:
-                raise InputError("give --odometry or --gps with --imu, not both")
-            if imu is None:
-                raise InputError(f"--gps needs --imu TOPIC ({IMU_TYPE}) for the heading and yaw rate; the bag has "
-                                 f"{shown}")
-            return _read_gps(path, reader, pick(gps, "--gps", GPS_TYPE), pick(imu, "--imu", IMU_TYPE),
-                             pick(thrust, "--thrust", THRUST_TYPE), gps, imu, thrust, bag)
-        if imu is not None:
-            raise InputError("--imu goes with --gps; --odometry carries its own heading and yaw rate")
+                raise InputError("give --odometry or --gps with --imu (or --heading), not both")
+            if (imu is None) == (heading is None):
+                raise InputError(f"--gps needs --imu TOPIC ({IMU_TYPE}) or --heading TOPIC ({HEADING_TYPE}, degrees "
+                                 f"clockwise from north) for the heading, one of them; the bag has {shown}")
+            source = (pick(imu, "--imu", IMU_TYPE) if imu is not None else pick(heading, "--heading", HEADING_TYPE))
+            return _read_gps(path, reader, pick(gps, "--gps", GPS_TYPE), source, pick(thrust, "--thrust", THRUST_TYPE),
+                             gps, imu or heading, thrust, bag, compass=heading is not None)
+        if imu is not None or heading is not None:
+            raise InputError("--imu and --heading go with --gps; --odometry carries its own heading and yaw rate")
         odo_conn = pick(odometry, "--odometry", ODOMETRY_TYPE)
         cmd_conn = pick(thrust, "--thrust", THRUST_TYPE)
         stamps, rows = [], []
@@ -216,7 +218,7 @@ def _commands(reader, conns, thrust: str) -> tuple[np.ndarray, np.ndarray]:
     return cmd_ns, np.asarray(cmds, dtype=float)
 
 
-def _read_gps(path, reader, gps_conn, imu_conn, cmd_conn, gps, imu, thrust, bag) -> Recording:
+def _read_gps(path, reader, gps_conn, imu_conn, cmd_conn, gps, imu, thrust, bag, compass: bool = False) -> Recording:
     """GPS fixes to a local tangent plane (pymap3d, origin the first fix), heading and yaw rate from the IMU
     (ENU/FLU) at the fixes' stamps; the body velocities are left to :func:`velocities_from_pose`."""
     try:
@@ -231,18 +233,22 @@ def _read_gps(path, reader, gps_conn, imu_conn, cmd_conn, gps, imu, thrust, bag)
         fix_t.append(_stamp(m))
         fixes.append((m.latitude, m.longitude, m.altitude))
     imu_t, imu_rows = [], []
-    for conn, _, raw in reader.messages(connections=imu_conn):
+    for conn, t_rec, raw in reader.messages(connections=imu_conn):
         m = reader.deserialize(raw, conn.msgtype)
+        if compass:  # a compass heading [deg] clockwise from north (MAVROS's compass_hdg): ENU yaw, rate later
+            imu_t.append(int(t_rec))
+            imu_rows.append((math.pi / 2 - math.radians(float(m.data)), math.nan))
+            continue
         o = m.orientation
         imu_t.append(_stamp(m))
         imu_rows.append((yaw_from_quaternion(o.x, o.y, o.z, o.w), m.angular_velocity.z))
     cmd_ns, cmds = _commands(reader, cmd_conn, thrust)
-    for name, flag, seq in ((gps, "--gps", fix_t), (imu, "--imu", imu_t)):
+    for name, flag, seq in ((gps, "--gps", fix_t), (imu, "--heading" if compass else "--imu", imu_t)):
         if not seq:
             raise InputError(f"{flag} {name} has no messages (with a fix) in {path}")
     fix_ns, imu_ns = np.asarray(fix_t, dtype=np.int64), np.asarray(imu_t, dtype=np.int64)
     _increasing(fix_ns, f"{gps} (header stamps)")
-    _increasing(imu_ns, f"{imu} (header stamps)")
+    _increasing(imu_ns, f"{imu} ({'record times' if compass else 'header stamps'})")
     geo = np.asarray(fixes, dtype=float)
     lat0, lon0, alt0 = (float(v) for v in geo[0])
     east, north, _ = pymap3d.geodetic2enu(geo[:, 0], geo[:, 1], geo[:, 2], lat0, lon0, alt0)
@@ -250,14 +256,15 @@ def _read_gps(path, reader, gps_conn, imu_conn, cmd_conn, gps, imu, thrust, bag)
     tf, ti = (fix_ns - origin) * 1e-9, (imu_ns - origin) * 1e-9
     imu_arr = np.asarray(imu_rows, dtype=float)
     yaw = np.interp(tf, ti, np.unwrap(imu_arr[:, 0]))  # the IMU at each fix's stamp
-    rate = np.interp(tf, ti, imu_arr[:, 1])
+    rate = np.interp(tf, ti, imu_arr[:, 1])  # NaN from a compass: from the heading, on the grid
     nan = np.full(len(tf), np.nan)
     states = Series(tf, from_ros(east, north, yaw, nan, nan, rate), gps)
     commands = Series((cmd_ns - origin) * 1e-9, cmds, thrust)
+    key = "heading" if compass else "imu"
     return Recording(states, commands, origin, {
-        "kind": _bag_kind(bag), "topics": {"gps": gps, "imu": imu, "thrust": thrust},
-        "message_types": [GPS_TYPE, IMU_TYPE, THRUST_TYPE],
-        "time": {"gps": "header stamp", "imu": "header stamp", "thrust": "record time"},
+        "kind": _bag_kind(bag), "topics": {"gps": gps, key: imu, "thrust": thrust},
+        "message_types": [GPS_TYPE, HEADING_TYPE if compass else IMU_TYPE, THRUST_TYPE],
+        "time": {"gps": "header stamp", key: "record time" if compass else "header stamp", "thrust": "record time"},
         "frames": ROS_FRAMES, "gps_origin": {"latitude": lat0, "longitude": lon0, "altitude": alt0},
         "velocities": f"from the pose: {VELOCITY_SMOOTHER}"}, pose_only=True)
 
@@ -288,6 +295,13 @@ def velocities_from_pose(data: pd.DataFrame, dt: float) -> pd.DataFrame:
         c, s = np.cos(psi), np.sin(psi)
         u[idx], v[idx] = c * xd + s * yd, -s * xd + c * yd
     d["u"], d["v"] = u, v
+    if d.r.isna().any():  # a compass gives no yaw rate: the heading's derivative, the same smoother
+        r = np.empty(len(d))
+        for idx in np.split(np.arange(len(d)), cuts):
+            psi = np.unwrap(d.psi.to_numpy()[idx])
+            w = min(9, len(idx) if len(idx) % 2 else len(idx) - 1)
+            r[idx] = savgol_filter(psi, w, min(2, w - 1), deriv=1, delta=dt, mode="interp") if w >= 3 else 0.0
+        d["r"] = r
     return d
 
 
@@ -493,7 +507,8 @@ class ImportResult:
 
 
 def import_log(source, out, *, odometry: str | None = None, thrust: str | None = None, mapping=None,
-               gps: str | None = None, imu: str | None = None, dt: float = 0.1, max_gap: float = 0.5,
+               gps: str | None = None, imu: str | None = None, heading: str | None = None, dt: float = 0.1,
+               max_gap: float = 0.5,
                start: float | None = None, end: float | None = None, command: str | None = None) -> ImportResult:
     """Read ``source`` (a bag, or a CSV/Parquet table with ``mapping``), resample it, write the field log ``out``."""
     from . import checks
@@ -515,14 +530,22 @@ def import_log(source, out, *, odometry: str | None = None, thrust: str | None =
     if Path(out).suffix.lower() != ".parquet":
         raise InputError(f"--out {out}: a field log is a Parquet file; name it .parquet", argument="out")
     if is_bag(src):
-        if mapping is not None:
-            raise InputError("--mapping is for tables; a bag's topics are named by --odometry and --thrust",
-                             argument="mapping")
-        rec = read_bag(src, odometry, thrust, gps, imu)
+        thrust_table = None
+        if mapping is not None:  # a bag's thrust topic in PWM or RPM: the mapping's [thrust] table, nothing else
+            checks.input_file(mapping, "mapping", "--mapping")
+            spec = load_mapping(Path(mapping))
+            if set(spec) - {"thrust"}:
+                raise InputError(f"--mapping {mapping}: a bag takes only a [thrust] table (PWM/RPM -> N); its topics "
+                                 "are named by --odometry (or --gps/--imu) and --thrust", argument="mapping")
+            thrust_table = _pwm_table(spec.get("thrust"), mapping)
+        rec = read_bag(src, odometry, thrust, gps, imu, heading)
+        if thrust_table is not None:
+            rec.commands.values = np.column_stack([np.interp(c, *thrust_table) for c in rec.commands.values.T])
+            rec.source["thrust_table"] = np.column_stack(thrust_table).tolist()
     elif src.is_file() and src.suffix.lower() in (".csv", ".parquet", ".txt"):
-        if odometry is not None or thrust is not None or gps is not None or imu is not None:
-            raise InputError("--odometry, --gps, --imu and --thrust name a bag's topics; a table's columns are named "
-                             "in --mapping")
+        if any(v is not None for v in (odometry, thrust, gps, imu, heading)):
+            raise InputError("--odometry, --gps, --imu, --heading and --thrust name a bag's topics; a table's columns "
+                             "are named in --mapping")
         if mapping is not None:
             checks.input_file(mapping, "mapping", "--mapping")
         rec = read_table(src, Path(mapping) if mapping is not None else None)

@@ -233,7 +233,7 @@ def _one_line(res, message):
     (["--odometry", ODOM, "--thrust", THRUST, "--start", "10", "--end", "5"], "--end 5 must be after --start 10"),
     (["--odometry", ODOM, "--thrust", THRUST, "--start", "100"], "--start/--end leave 0 state and 0 command"),
     (["--odometry", ODOM, "--thrust", THRUST, "--dt", "0"], "--dt must be"),
-    (["--odometry", ODOM, "--thrust", THRUST, "--mapping", "m.toml"], "--mapping is for tables"),
+    (["--odometry", ODOM, "--thrust", THRUST, "--mapping", "m.toml"], "--mapping m.toml: mapping file does not exist"),
 ])
 def test_bad_bag_options_are_one_line_errors_and_write_nothing(tmp_path, small_bag, args, message):
     out = tmp_path / "o.parquet"
@@ -284,7 +284,7 @@ def test_bad_tables_are_one_line_errors(tmp_path, sim_log):
               "the median step of column t is 100 s read as s; is the unit right?")
     _one_line(_import(tmp_path / "ok.csv", "--out", tmp_path / "o.csv"), "a field log is a Parquet file; name it .parquet")
     _one_line(_import(tmp_path / "ok.csv", "--odometry", ODOM, "--out", tmp_path / "o.parquet"),
-              "--odometry, --gps, --imu and --thrust name a bag's topics")
+              "--odometry, --gps, --imu, --heading and --thrust name a bag's topics")
     assert not (tmp_path / "o.parquet").exists()
 
 
@@ -353,7 +353,7 @@ def test_report_of_a_folder_of_logs_gives_the_compares_metrics(tmp_path, sim_log
     assert page.count("data:image/png;base64,") == 1
 
 
-def write_gps_bag(path, d: pd.DataFrame, lat0=42.3601, lon0=-71.0942):
+def write_gps_bag(path, d: pd.DataFrame, lat0=42.3601, lon0=-71.0942, compass: bool = False):
     """GPS fixes at 10 Hz (latitude/longitude from the ENU position by the local spherical formula, WGS84 radii
     of curvature at lat0, independent of pymap3d), an IMU at 50 Hz (ENU yaw quaternion, FLU yaw rate,
     interpolated from the run), thrusts at 10 Hz as in write_bag."""
@@ -384,7 +384,10 @@ def write_gps_bag(path, d: pd.DataFrame, lat0=42.3601, lon0=-71.0942):
                                              latitude=float(la), longitude=float(lo), altitude=0.0,
                                              position_covariance=np.zeros(9), position_covariance_type=0)
         msgs.append((EPOCH_NS + int(round(t * 1e9)) + 2_000_000, "/gps/fix", fix))
-    for t, y_, r_ in zip(t_imu, yaw, rate):
+    for t, psi in zip(d.t, d.psi) if compass else ():  # a compass: degrees clockwise from north, no header
+        msgs.append((EPOCH_NS + int(round(t * 1e9)) + 1_000_000, "/compass",
+                     T["std_msgs/msg/Float64"](data=float(np.degrees(psi) % 360.0))))
+    for t, y_, r_ in zip(t_imu, yaw, rate) if not compass else ():
         h = T["std_msgs/msg/Header"](stamp=stamp(t), frame_id="imu")
         v3 = T["geometry_msgs/msg/Vector3"]
         imu = T["sensor_msgs/msg/Imu"](header=h, orientation=T["geometry_msgs/msg/Quaternion"](
@@ -400,6 +403,7 @@ def write_gps_bag(path, d: pd.DataFrame, lat0=42.3601, lon0=-71.0942):
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {"/gps/fix": w.add_connection("/gps/fix", "sensor_msgs/msg/NavSatFix", typestore=ts),
                  "/imu": w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts),
+                 "/compass": w.add_connection("/compass", "std_msgs/msg/Float64", typestore=ts),
                  THRUST: w.add_connection(THRUST, "std_msgs/msg/Float64MultiArray", typestore=ts)}
         for t_rec, topic, msg in msgs:
             w.write(conns[topic], int(t_rec), ts.serialize_cdr(msg, msg.__msgtype__))
@@ -430,5 +434,30 @@ def test_gps_and_imu_give_the_pose_and_the_body_velocities_from_it(tmp_path):
     for c in ("u", "v"):  # differentiated from the positions: smoothed, so close but not exact
         assert np.sqrt(np.mean((g[c] - d[c]) ** 2)) < 0.02, c
     no_imu = _import(bag, "--gps", "/gps/fix", "--thrust", THRUST, "--out", tmp_path / "n.parquet")
-    _one_line(no_imu, "--gps needs --imu TOPIC (sensor_msgs/msg/Imu) for the heading and yaw rate; the bag has "
-                      f"{THRUST} (std_msgs/msg/Float64MultiArray), /gps/fix (sensor_msgs/msg/NavSatFix), /imu (")
+    _one_line(no_imu, "--gps needs --imu TOPIC (sensor_msgs/msg/Imu) or --heading TOPIC (std_msgs/msg/Float64, "
+                      "degrees clockwise from north) for the heading, one of them; the bag has /boat/thrust_cmd")
+    # a compass instead of the IMU: the yaw rate then from the heading, by the same smoother
+    bag = write_gps_bag(tmp_path / "compass", d, compass=True)
+    res = _import(bag, "--gps", "/gps/fix", "--heading", "/compass", "--thrust", THRUST, "--out", tmp_path / "c.parquet")
+    assert res.exit_code == 0, res.output
+    c = read_log(tmp_path / "c.parquet").data
+    assert np.abs(np.angle(np.exp(1j * (c.psi - d.psi)))).max() < 5e-3  # record times, 1 ms after the fixes
+    # the yaw rate differentiated from a heading: smoothed over 0.9 s, it lags the excitation's steps (0.043 rad/s
+    # RMS measured here; an IMU's gyro, above, is exact)
+    assert np.sqrt(np.mean((c.r - d.r) ** 2)) < 0.06 and np.sqrt(np.mean((c.u - d.u) ** 2)) < 0.02
+
+
+def test_a_bags_thrust_in_pwm_through_the_mappings_thrust_table(tmp_path, sim_log):
+    d = sim_log.iloc[:100].copy()
+    newtons = d[["f1", "f2", "f3", "f4"]].to_numpy()
+    pwm = d.copy()
+    pwm[["f1", "f2", "f3", "f4"]] = 1500 + newtons / 6.0 * 400
+    bag = write_bag(tmp_path / "pwm", pwm)
+    (tmp_path / "esc.toml").write_text("[thrust]\ntable = [[1100, -6.0], [1500, 0.0], [1900, 6.0]]\n")
+    res = _import(bag, "--odometry", ODOM, "--thrust", THRUST, "--mapping", tmp_path / "esc.toml",
+                  "--out", tmp_path / "p.parquet")
+    assert res.exit_code == 0, res.output
+    np.testing.assert_allclose(read_log(tmp_path / "p.parquet").data[["f1", "f2", "f3", "f4"]], newtons, atol=1e-9)
+    (tmp_path / "more.toml").write_text('[thrust]\ntable = [[0, 0], [1, 1]]\n[frames]\nworld = "enu"\n')
+    _one_line(_import(bag, "--odometry", ODOM, "--thrust", THRUST, "--mapping", tmp_path / "more.toml",
+                      "--out", tmp_path / "q.parquet"), "a bag takes only a [thrust] table (PWM/RPM -> N)")
