@@ -1137,8 +1137,8 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
 
     if is_sweep_folder(folder):
         files = report_sweep(folder, svg=svg)
-        console.print(f"sweep report written to {files['html']} (and {files['md'].name}, "
-                      f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
+        console.print(f"sweep report written to {files['html']} (and {files['md'].name}, {_figure_names(files, svg)})",
+                      markup=False)
     from .folders import load_compare
     from .report import is_log_folder, report_logs
 
@@ -1151,8 +1151,14 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
         load_compare(sub)
     for sub in subs:
         files = run_report(sub, svg=svg)
-        console.print(f"report written to {files['html']} (and {files['md'].name}, "
-                      f"{', '.join(p.name for k, p in files.items() if k not in ('html', 'md'))})", markup=False)
+        console.print(f"report written to {files['html']} (and {files['md'].name}, {_figure_names(files, svg)})",
+                      markup=False)
+
+
+def _figure_names(files: dict, svg: bool) -> str:
+    """The figures a report wrote: each PNG, and its SVG with --svg."""
+    figs = [p for k, p in files.items() if k not in ("html", "md")]
+    return ", ".join(f"{p.name}{' + ' + p.with_suffix('.svg').name if svg else ''}" for p in figs)
 
 
 def _short_names(names: list[str], width: int = 18) -> dict[str, str]:
