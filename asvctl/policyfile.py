@@ -50,18 +50,24 @@ def load_policy(path: str | os.PathLike):
                           cli_message=f"policy file {path} {why}; pass --policy with a file written by "
                                       "`asvctl train`")
     extra = {META_NAME: ""}
-    exported = False
+    exported = _is_exported_program(path)
     try:
-        with no_jit_deprecation():
-            module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+        if exported:  # a torch.export program (`asvctl export --pt2`)
+            import logging
+
+            quiet = logging.getLogger("torch.export")
+            level, quiet.level = quiet.level, logging.CRITICAL  # a damaged archive: our one line, not its traceback
+            try:
+                program = torch.export.load(str(path), extra_files=extra)
+            finally:
+                quiet.setLevel(level)
+        else:
+            with no_jit_deprecation():
+                module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
     except Exception as exc:  # torch raises RuntimeError/ValueError variants for non-archives
-        try:  # a torch.export program (`asvctl export --pt2`)
-            program = torch.export.load(str(path), extra_files=extra)
-            exported = True
-        except Exception:
-            raise PolicyError(f"{path} is not a TorchScript or torch.export policy ({type(exc).__name__}); "
-                              "pass a .pt file written by `asvctl train` (or a .pt2 from `asvctl export --pt2`)") \
-                from None
+        raise PolicyError(f"{path} is not a TorchScript or torch.export policy ({type(exc).__name__}); "
+                          "pass a .pt file written by `asvctl train` (or a .pt2 from `asvctl export --pt2`)") \
+            from None
     from .fileio import loads_bounded
 
     try:
@@ -74,6 +80,17 @@ def load_policy(path: str | os.PathLike):
         return _exported_policy(program.module(), float(meta.get("f_max", 1.0))), meta
     module.eval()
     return module, meta
+
+
+def _is_exported_program(path: Path) -> bool:
+    """A zip archive with torch.export's ``archive_format`` entry (a TorchScript archive has none)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            return any(name.endswith("/archive_format") for name in z.namelist())
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return False
 
 
 class no_jit_deprecation:

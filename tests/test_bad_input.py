@@ -240,17 +240,39 @@ def _valid_files(root: Path) -> dict[str, bytes]:
     log_dir = root / "_src"
     log_dir.mkdir(exist_ok=True)
     assert run(["track", "--controller", "excitation", "--duration", "3", "--out", str(log_dir / "log.parquet")]) == 0
-    return {"vessel": vessel_to_json(VesselParams()).encode(), "scenario": json.dumps({"noise_std": 0.01}).encode(),
-            "nmpc": json.dumps({"horizon": 20, "compile": "never"}).encode(), "log": (log_dir / "log.parquet").read_bytes(),
-            "policy": default_policy_path().read_bytes()}
+    files = {"vessel": vessel_to_json(VesselParams()).encode(), "scenario": json.dumps({"noise_std": 0.01}).encode(),
+             "nmpc": json.dumps({"horizon": 20, "compile": "never"}).encode(),
+             "log": (log_dir / "log.parquet").read_bytes(), "policy": default_policy_path().read_bytes(),
+             "table": (EXAMPLES / "boat.csv").read_bytes()[:6000],  # the shipped boat logger's CSV, its first rows
+             "mapping": (EXAMPLES / "boat-mapping.toml").read_bytes()}
+    from asvctl.policyfile import export_pt2
+
+    files["program"] = export_pt2(default_policy_path(), log_dir / "p.pt2").read_bytes()  # `asvctl export --pt2`
+    try:  # a small MCAP bag, as tests/test_ingest.py writes them
+        import pandas as pd
+        from test_ingest import write_bag
+
+        from asvctl.logs import read_log
+
+        d = read_log(log_dir / "log.parquet").data.iloc[:20]
+        bag = write_bag(log_dir / "bag", pd.DataFrame(d), "mcap")
+        files["bag"] = next(bag.glob("*.mcap")).read_bytes()
+    except ImportError:  # without rosbags: no bag kind
+        pass
+    return files
 
 
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "field"
 COMMANDS = {
+    "table": ["import", "in.csv", "--out", "o.parquet"],
+    "mapping": ["import", str(EXAMPLES / "boat.csv"), "--mapping", "in.toml", "--out", "o.parquet"],
+    "bag": ["import", "in.mcap", "--odometry", "/boat/odom", "--thrust", "/boat/thrust_cmd", "--out", "o.parquet"],
     "vessel": ["track", "--vessel", "in.bin", "--duration", "0.5", "--out", "o.parquet"],
     "scenario": ["track", "--scenario", "in.json", "--duration", "0.5", "--out", "o.parquet"],
     "nmpc": ["track", "--controller", "nmpc", "--nmpc-config", "in.json", "--duration", "0.3", "--out", "o.parquet"],
     "log": ["identify", "in.bin", "--out", "v.json"],
     "policy": ["track", "--controller", "drl", "--policy", "in.bin", "--duration", "0.5", "--out", "o.parquet"],
+    "program": ["track", "--controller", "drl", "--policy", "in.pt2", "--duration", "0.5", "--out", "o.parquet"],
 }
 
 
@@ -267,6 +289,7 @@ def valid_files(work):
 @PROPERTY
 @given(kind=st.sampled_from(sorted(COMMANDS)), data=st.data())
 def test_file_readers_on_random_and_truncated_files(work, valid_files, capsys, kind, data):  # noqa: ARG001
+    assume(kind in _VALID)
     good = _VALID[kind]
     mode = data.draw(st.sampled_from(["random", "truncated", "flipped"]))
     if mode == "random":
@@ -277,8 +300,46 @@ def test_file_readers_on_random_and_truncated_files(work, valid_files, capsys, k
         i = data.draw(st.integers(0, len(good) - 1))
         content = good[:i] + bytes([good[i] ^ 0xFF]) + good[i + 1:]
     argv = COMMANDS[kind]
-    name = "in.json" if "in.json" in argv else "in.bin"
+    name = next(a for a in argv if a.startswith("in."))
     Path(name).write_bytes(content)
     code = run(argv)
     _assert_clean(code, capsys.readouterr().err)
     os.remove(name)
+    if code == 2:
+        assert not Path("o.parquet").exists()  # a refused import writes nothing
+    Path("o.parquet").unlink(missing_ok=True)
+
+
+@PROPERTY
+@given(dt=NUMBER_TEXT, max_gap=NUMBER_TEXT, start=NUMBER_TEXT, end=NUMBER_TEXT)
+def test_import_numeric_options(work, capsys, dt, max_gap, start, end):
+    values = (dt, max_gap, start, end)
+    assume(not any(v.startswith("-") for v in values) and all("\x00" not in v for v in values))
+    code = run(["import", str(EXAMPLES / "boat.csv"), "--mapping", str(EXAMPLES / "boat-mapping.toml"), "--dt", dt,
+                "--max-gap", max_gap, "--start", start, "--end", end, "--out", "o.parquet"])
+    _assert_clean(code, capsys.readouterr().err)
+    assert code == 0 or not Path("o.parquet").exists()
+    Path("o.parquet").unlink(missing_ok=True)
+
+
+@PROPERTY
+@given(duration=NUMBER_TEXT, watchdog=NUMBER_TEXT, endpoint=st.text(max_size=24))
+def test_run_and_serve_plant_options(work, capsys, duration, watchdog, endpoint):
+    """Whatever the values, a one-line error or nothing: an endpoint that is no tcp/HOST:PORT is refused before any
+    connection (a valid one is replaced, so that nothing waits for a vessel)."""
+    values = (duration, watchdog, endpoint)
+    assume(not any(v.startswith("-") for v in values) and all("\x00" not in v for v in values))
+    from asvctl.messages import check_endpoint
+
+    try:
+        check_endpoint(endpoint, "--connect")
+        endpoint = "tcp/nohost"  # valid: made invalid, so the numbers are checked and nothing connects
+    except Exception:
+        pass
+    code = run(["run", "pid", "--connect", endpoint, "--duration", duration, "--watchdog", watchdog, "--wait", "0.1",
+                "--out", "r.parquet"])
+    _assert_clean(code, capsys.readouterr().err)
+    assert code == 2 and not Path("r.parquet").exists()
+    code = run(["serve-plant", "--listen", endpoint, "--duration", duration, "--drop", watchdog, "--wait", "0.1"])
+    _assert_clean(code, capsys.readouterr().err)
+    assert code == 2
