@@ -38,12 +38,14 @@ import pandas as pd
 
 from .errors import InputError
 from .logs import STATE, THRUST
+from .model import to_body, wrap_angle
 
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 THRUST_TYPE = "std_msgs/msg/Float64MultiArray"
 GPS_TYPE = "sensor_msgs/msg/NavSatFix"
 IMU_TYPE = "sensor_msgs/msg/Imu"
 HEADING_TYPE = "std_msgs/msg/Float64"
+#: how to install what `import --gps`, bags and `run` need
 FIELD_EXTRA = "pip install 'asvctl[field]'"
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 #: unit -> factor to asvctl's unit, per kind of column
@@ -78,11 +80,6 @@ class Recording:
 
 # ---- frames -----------------------------------------------------------------------------------------------
 
-def wrap(angle):
-    """Angles into (-π, π]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
-
-
 def yaw_from_quaternion(qx, qy, qz, qw):
     """Yaw (rotation about z) of a quaternion, in its own frame's convention (ENU: counter-clockwise from east)."""
     return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
@@ -90,14 +87,14 @@ def yaw_from_quaternion(qx, qy, qz, qw):
 
 def from_ros(x_enu, y_enu, yaw_enu, u_flu, v_flu, r_flu) -> np.ndarray:
     """REP 103/105 (world ENU, body FLU) to asvctl's frames (world NED, body FRD): columns x, y, psi, u, v, r."""
-    return np.column_stack([y_enu, x_enu, wrap(np.pi / 2 - np.asarray(yaw_enu, dtype=float)), u_flu,
+    return np.column_stack([y_enu, x_enu, wrap_angle(np.pi / 2 - np.asarray(yaw_enu, dtype=float)), u_flu,
                             -np.asarray(v_flu, dtype=float), -np.asarray(r_flu, dtype=float)])
 
 
 def to_ros(q: np.ndarray) -> np.ndarray:
     """asvctl's state rows (x, y, psi, u, v, r) to ROS: x_enu, y_enu, yaw_enu, u_flu, v_flu, r_flu (the inverse)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    return np.column_stack([q[:, 1], q[:, 0], wrap(np.pi / 2 - q[:, 2]), q[:, 3], -q[:, 4], -q[:, 5]])
+    return np.column_stack([q[:, 1], q[:, 0], wrap_angle(np.pi / 2 - q[:, 2]), q[:, 3], -q[:, 4], -q[:, 5]])
 
 
 # ---- readers ----------------------------------------------------------------------------------------------
@@ -275,34 +272,26 @@ VELOCITY_SMOOTHER = ("Savitzky-Golay derivative of x and y (window 9 steps, quad
 
 
 def velocities_from_pose(data: pd.DataFrame, dt: float) -> pd.DataFrame:
-    """u, v from the positions of each segment (gaps in ``t``): :data:`VELOCITY_SMOOTHER`."""
+    """u, v (and r where it is missing: a compass) from the pose of each segment (gaps in ``t``):
+    :data:`VELOCITY_SMOOTHER`."""
+    d = data.copy()
+    cuts = np.flatnonzero(np.diff(d.t.to_numpy()) > 1.5 * dt) + 1
+    xd, yd, rd = (np.concatenate([_derivative(part, dt) for part in np.split(d[c].to_numpy(), cuts)])
+                  for c in ("x", "y", "psi"))  # psi is continuous (resample unwraps it)
+    d["u"], d["v"] = to_body(d.psi.to_numpy(), xd, yd, ops=np)
+    if d.r.isna().any():
+        d["r"] = rd
+    return d
+
+
+def _derivative(x: np.ndarray, dt: float) -> np.ndarray:
+    """Savitzky-Golay derivative (window 9 steps, quadratic; shorter for a short segment, 0 under 3 samples)."""
     from scipy.signal import savgol_filter
 
-    d = data.copy()
-    t = d.t.to_numpy()
-    cuts = np.flatnonzero(np.diff(t) > 1.5 * dt) + 1
-    u, v = np.empty(len(d)), np.empty(len(d))
-    for idx in np.split(np.arange(len(d)), cuts):
-        n = len(idx)
-        x, y, psi = (d[c].to_numpy()[idx] for c in ("x", "y", "psi"))
-        if n < 3:
-            xd = yd = np.zeros(n)
-        else:
-            w = min(9, n if n % 2 else n - 1)
-            order = min(2, w - 1)
-            xd = savgol_filter(x, w, order, deriv=1, delta=dt, mode="interp")
-            yd = savgol_filter(y, w, order, deriv=1, delta=dt, mode="interp")
-        c, s = np.cos(psi), np.sin(psi)
-        u[idx], v[idx] = c * xd + s * yd, -s * xd + c * yd
-    d["u"], d["v"] = u, v
-    if d.r.isna().any():  # a compass gives no yaw rate: the heading's derivative, the same smoother
-        r = np.empty(len(d))
-        for idx in np.split(np.arange(len(d)), cuts):
-            psi = np.unwrap(d.psi.to_numpy()[idx])
-            w = min(9, len(idx) if len(idx) % 2 else len(idx) - 1)
-            r[idx] = savgol_filter(psi, w, min(2, w - 1), deriv=1, delta=dt, mode="interp") if w >= 3 else 0.0
-        d["r"] = r
-    return d
+    w = min(9, len(x) if len(x) % 2 else len(x) - 1)
+    if w < 3:
+        return np.zeros(len(x))
+    return savgol_filter(x, w, 2, deriv=1, delta=dt, mode="interp")
 
 
 def load_mapping(path: Path | None) -> dict:
@@ -355,9 +344,9 @@ def _pwm_table(spec: Any, path) -> tuple[np.ndarray, np.ndarray]:
     return arr[:, 0], arr[:, 1]
 
 
-def read_table(path: Path, mapping_path: Path | None) -> Recording:
-    """A CSV or Parquet table: states and commands from named columns, in the units and frames the mapping says."""
-    mapping = load_mapping(mapping_path)
+def read_table(path: Path, mapping: dict, mapping_path: Path | None) -> Recording:
+    """A CSV or Parquet table: states and commands from named columns, in the units and frames ``mapping`` (from
+    ``mapping_path``) says; its ``[thrust]`` table is applied by :func:`import_log`, as for a bag."""
     where = f"--mapping {mapping_path}" if mapping_path else "the table (no --mapping: asvctl's own names)"
     try:
         df = pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
@@ -406,15 +395,10 @@ def read_table(path: Path, mapping_path: Path | None) -> Recording:
         x, y, psi = y, x, np.pi / 2 - psi
     if body == "flu":
         v, r = -v, -r
-    if "thrust" in mapping:
-        pwm, newtons = _pwm_table(mapping["thrust"], mapping_path)
-        for c in THRUST:
-            values[c] = np.interp(values[c], pwm, newtons)  # linear between rows, held at the ends
     raw_t = df[t_col]
     if pd.api.types.is_integer_dtype(raw_t):  # integer stamps (epoch us, ns): exact, in integer arithmetic
-        ticks = raw_t.to_numpy(dtype=np.int64)
-        t_ns = (ticks - ticks[0]) * int(round(1e9 * TIME_UNITS[unit])) if unit != "ns" else ticks - ticks[0]
-        origin_ns = int(ticks[0]) * (int(round(1e9 * TIME_UNITS[unit])) if unit != "ns" else 1)
+        ticks, ns_per_tick = raw_t.to_numpy(dtype=np.int64), int(round(1e9 * TIME_UNITS[unit]))
+        t_ns, origin_ns = (ticks - ticks[0]) * ns_per_tick, int(ticks[0]) * ns_per_tick
     else:  # the first stamp subtracted in the table's own unit, before any scaling
         stamps = values["t"]
         t_ns = np.round((stamps - stamps[0]) * TIME_UNITS[unit] * 1e9).astype(np.int64)
@@ -425,7 +409,7 @@ def read_table(path: Path, mapping_path: Path | None) -> Recording:
     if len(tt) > 1 and not 1e-4 <= step <= 10.0:
         raise InputError(f"{path}: the median step of column {t_col} is {step:g} s read as {unit}; is the unit "
                          "right? say it in the mapping's [time] unit (s, ms, us or ns)")
-    states = Series(tt, np.column_stack([x, y, wrap(psi), u, v, r]), "states")
+    states = Series(tt, np.column_stack([x, y, wrap_angle(psi), u, v, r]), "states")
     commands = Series(tt.copy(), np.column_stack([values[c] for c in THRUST]), "commands")
     return Recording(states, commands, origin_ns, {
         "kind": "parquet-table" if path.suffix.lower() == ".parquet" else "csv-table",
@@ -489,7 +473,7 @@ def resample(rec: Recording, dt: float, max_gap: float, start: float | None = No
     if not ok.any():
         raise InputError("no control step has both a state and a command within --max-gap; check the topics or "
                          "columns, or raise --max-gap")
-    thrust = Cv[np.clip(j, 0, None)]  # the heading stays continuous (unwrapped), as a track log's is
+    thrust = Cv[np.clip(j, 0, None)]  # (the heading stays continuous, unwrapped, as a track log's is)
     data = pd.DataFrame(np.column_stack([k * dt, states, thrust])[ok], columns=["t", *STATE, *THRUST])
     kept = k[ok]
     segments = 1 + int(np.sum(np.diff(kept) > 1))
@@ -529,29 +513,24 @@ def import_log(source, out, *, odometry: str | None = None, thrust: str | None =
     checks.output_file(out)
     if Path(out).suffix.lower() != ".parquet":
         raise InputError(f"--out {out}: a field log is a Parquet file; name it .parquet", argument="out")
+    spec = load_mapping(Path(checks.input_file(mapping, "mapping", "--mapping"))) if mapping is not None else {}
+    thrust_table = _pwm_table(spec["thrust"], mapping) if "thrust" in spec else None
     if is_bag(src):
-        thrust_table = None
-        if mapping is not None:  # a bag's thrust topic in PWM or RPM: the mapping's [thrust] table, nothing else
-            checks.input_file(mapping, "mapping", "--mapping")
-            spec = load_mapping(Path(mapping))
-            if set(spec) - {"thrust"}:
-                raise InputError(f"--mapping {mapping}: a bag takes only a [thrust] table (PWM/RPM -> N); its topics "
-                                 "are named by --odometry (or --gps/--imu) and --thrust", argument="mapping")
-            thrust_table = _pwm_table(spec.get("thrust"), mapping)
+        if set(spec) - {"thrust"}:  # a bag's thrust topic in PWM or RPM: the mapping's [thrust] table, nothing else
+            raise InputError(f"--mapping {mapping}: a bag takes only a [thrust] table (PWM/RPM -> N); its topics "
+                             "are named by --odometry (or --gps/--imu) and --thrust", argument="mapping")
         rec = read_bag(src, odometry, thrust, gps, imu, heading)
-        if thrust_table is not None:
-            rec.commands.values = np.column_stack([np.interp(c, *thrust_table) for c in rec.commands.values.T])
-            rec.source["thrust_table"] = np.column_stack(thrust_table).tolist()
     elif src.is_file() and src.suffix.lower() in (".csv", ".parquet", ".txt"):
         if any(v is not None for v in (odometry, thrust, gps, imu, heading)):
             raise InputError("--odometry, --gps, --imu, --heading and --thrust name a bag's topics; a table's columns "
                              "are named in --mapping")
-        if mapping is not None:
-            checks.input_file(mapping, "mapping", "--mapping")
-        rec = read_table(src, Path(mapping) if mapping is not None else None)
+        rec = read_table(src, spec, Path(mapping) if mapping is not None else None)
     else:
         raise InputError(f"{src}: not a bag (a folder with metadata.yaml, .mcap, .db3, .bag) nor a table "
                          "(.csv, .parquet)")
+    if thrust_table is not None:  # PWM or RPM to N, linear between the rows, held at the ends
+        rec.commands.values = np.column_stack([np.interp(c, *thrust_table) for c in rec.commands.values.T])
+        rec.source["thrust_table"] = np.column_stack(thrust_table).tolist()
     res = resample(rec, dt, max_gap, start, end)
     if rec.pose_only:
         res.data = velocities_from_pose(res.data, dt)

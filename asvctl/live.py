@@ -55,13 +55,13 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
     ref0 = traj(np.array([0.0]))[0]
     loop = Loop(plant, scenario=scenario, estimator="none", dt=dt)  # the one loop, its controller seat remote
     loop.reset(np.array([ref0[0], ref0[1], ref0[2], 0.0, 0.0, 0.0]), seed)
-    rng = np.random.default_rng([seed, 77])
+    rng_in, rng_out = (np.random.default_rng(s) for s in np.random.SeedSequence([seed, 77]).spawn(2))  # one a thread
     inbox: deque = deque()  # (time it is delivered, thrusts)
     lock = threading.Lock()
     stats = {"published": 0, "dropped_out": 0, "received": 0, "dropped_in": 0, "steps": 0, "crowded_steps": 0}
 
-    def on_thrust(sample) -> None:
-        if rng.random() < drop:
+    def on_thrust(sample) -> None:  # Zenoh's thread
+        if rng_in.random() < drop:
             stats["dropped_in"] += 1
             return
         try:
@@ -78,6 +78,7 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
         pub = session.declare_publisher(odom_key)
         command = np.zeros(4)
         started = None  # the tick of the first command: the served duration counts from there
+        warned = False
         steps = int(round(duration / dt))
         encode_odometry(0, np.zeros(6))  # the codec's first use (its type tables) before the clock starts
         t0 = time.monotonic()
@@ -97,13 +98,16 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
                     arrived += 1
             if arrived > 1:  # more commands than steps: a second controller on the key?
                 stats["crowded_steps"] += 1
-                if stats["crowded_steps"] == 5 and warn is not None:
-                    warn(f"more than one command per step arrives on {thrust_key}: is a second controller "
-                         "publishing there? the plant applies the newest")
+                # once, when it is the rule (a fifth of the steps), not jitter (a late command beside the next)
+                if not warned and stats["crowded_steps"] >= 5 and stats["crowded_steps"] > 0.2 * (k - started + 1):
+                    warned = True
+                    if warn is not None:
+                        warn(f"more than one command per step arrives on {thrust_key}: is a second controller "
+                             "publishing there? the plant applies the newest")
             if k > 0:
                 loop.step(command)  # saturated at the plant's f_max, through its actuator
             stats["steps"] = k
-            if rng.random() < drop:
+            if rng_out.random() < drop:
                 stats["dropped_out"] += 1
             else:
                 pub.put(encode_odometry(epoch0 + int(round(k * dt * 1e9)), loop.measurement))
@@ -168,7 +172,7 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
     events: list[dict] = []
     late = 0
     rows = 0
-    stopped = None
+    stopped, error = None, None
     session = open_session(connect=connect)
     pub = None
     estimated = est.name != "none"  # the estimate the controller saw, as track logs it
@@ -254,21 +258,18 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
         stopped = str(exc)
     except KeyboardInterrupt:
         stopped = "interrupted (Ctrl-C or SIGTERM)"
-    except Exception as exc:
-        if not rows:  # no vessel, or an error before the first step: nothing half-written left behind
-            fh.close()
-            rows_path.unlink(missing_ok=True)
-            _zero(pub)
-            session.close()
-            raise
-        stopped = f"error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"  # the rows kept
+    except Exception as exc:  # the rows so far are kept; with none (no vessel, an early error) it is raised below
+        error = exc
+        stopped = f"error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
     finally:
         if stopped is not None:
             _zero(pub)
             event("fail_safe", t if rows else 0.0, reason=stopped)
-        if not fh.closed:
-            fh.close()
-            session.close()
+        fh.close()
+        session.close()
+    if error is not None and not rows:  # nothing half-written left behind
+        rows_path.unlink(missing_ok=True)
+        raise error
     result = LiveResult(out, rows, late, events, stopped)
     _write_run_log(rows_path, out, result, controller=ctrl, estimator=est, trajectory=traj, model=model,
                    connect=connect, keys={"odometry": odom_key, "thrust": thrust_key}, dt=dt, watchdog=watchdog,

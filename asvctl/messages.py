@@ -16,10 +16,10 @@ from functools import lru_cache
 import numpy as np
 
 from .errors import InputError
+from .ingest import FIELD_EXTRA, from_ros, to_ros, yaw_from_quaternion
 
 ODOM_KEY = "asvctl/odom"
 THRUST_KEY = "asvctl/thrust"
-FIELD_EXTRA = "pip install 'asvctl[field]'"
 
 
 @lru_cache(maxsize=1)
@@ -33,8 +33,6 @@ def _types():
 
 def encode_odometry(stamp_ns: int, q: np.ndarray, frame_id: str = "odom", child: str = "base_link") -> bytes:
     """asvctl's state ``q`` (x, y, psi, u, v, r; NED/FRD) as a CDR ``nav_msgs/msg/Odometry`` (ENU/FLU)."""
-    from .ingest import to_ros
-
     ts = _types()
     T = ts.types
     xe, ye, yaw, u, v, r = to_ros(q)[0]
@@ -55,8 +53,6 @@ def encode_odometry(stamp_ns: int, q: np.ndarray, frame_id: str = "odom", child:
 
 def decode_odometry(data: bytes) -> tuple[int, np.ndarray]:
     """A CDR ``nav_msgs/msg/Odometry``: its header stamp [ns] and the state in asvctl's frames."""
-    from .ingest import from_ros, yaw_from_quaternion
-
     m = _types().deserialize_cdr(data, "nav_msgs/msg/Odometry")
     p, o, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
     q = from_ros(p.x, p.y, yaw_from_quaternion(o.x, o.y, o.z, o.w), tw.linear.x, tw.linear.y, tw.angular.z)[0]

@@ -114,14 +114,12 @@ INTERVAL_METRICS = ("mean_error", "e_ave", "mean_thrust", "thrust_rate", "power"
 def group_samples(runs: pd.DataFrame, group: str, key: str) -> np.ndarray:
     """``key`` of every run of ``group``: one row per member controller (training seed), one column per repeat."""
     members = runs[runs.group == group]
-    rows, r = np.unique(members.controller.to_numpy(), return_inverse=True)
-    cols, c = np.unique(members.repeat.to_numpy(), return_inverse=True)
-    rank_r = np.argsort(np.argsort([np.flatnonzero(r == k)[0] for k in range(len(rows))]))  # order of appearance
-    rank_c = np.argsort(np.argsort([np.flatnonzero(c == k)[0] for k in range(len(cols))]))
+    r, rows = pd.factorize(members.controller, sort=False)  # codes in order of appearance, as pivot_table's
+    c, cols = pd.factorize(members.repeat, sort=False)
     total = np.zeros((len(rows), len(cols)))
     count = np.zeros((len(rows), len(cols)))
-    np.add.at(total, (rank_r[r], rank_c[c]), members[key].to_numpy(dtype=float))
-    np.add.at(count, (rank_r[r], rank_c[c]), 1.0)
+    np.add.at(total, (r, c), members[key].to_numpy(dtype=float))
+    np.add.at(count, (r, c), 1.0)
     with np.errstate(invalid="ignore"):
         return total / np.where(count > 0, count, np.nan)  # a pivot table's mean; NaN where a run is missing
 

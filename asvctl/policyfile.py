@@ -128,9 +128,25 @@ def _exported_policy(graph, f_max: float):
     return ExportedPolicy(graph, f_max)
 
 
-#: TorchScript layer -> torch.nn layer, for the networks asvctl's policies are made of (asvctl.rl.export)
-_LAYERS = {"ReLU": "ReLU", "Tanh": "Tanh", "ELU": "ELU", "LeakyReLU": "LeakyReLU", "Sigmoid": "Sigmoid",
-           "Identity": "Identity", "Flatten": "Flatten"}
+#: the parameter-free torch.nn layers asvctl's policies are made of (asvctl.rl.export), rebuilt by name
+_ACTIVATIONS = {"ReLU", "Tanh", "ELU", "LeakyReLU", "Sigmoid", "Identity", "Flatten"}
+
+
+def scaled_policy(mu, f_max: float):
+    """The policy network: observation -> thrust [N], ``f_max * mu(obs)`` with ``mu`` ending in tanh (what
+    :mod:`asvctl.rl.export` scripts, and :func:`export_pt2` exports)."""
+    import torch
+
+    class ScaledPolicy(torch.nn.Module):
+        def __init__(self, mu: torch.nn.Module, f_max: float):
+            super().__init__()
+            self.mu = mu
+            self.f_max = f_max
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return self.mu(obs) * self.f_max
+
+    return ScaledPolicy(mu, float(f_max))
 
 
 def _rebuild(scripted, where: str = "mu"):
@@ -144,8 +160,8 @@ def _rebuild(scripted, where: str = "mu"):
         layer = torch.nn.Linear(scripted.weight.shape[1], scripted.weight.shape[0], bias=scripted.bias is not None)
         layer.load_state_dict(scripted.state_dict())
         return layer
-    if kind in _LAYERS:
-        return getattr(torch.nn, _LAYERS[kind])()
+    if kind in _ACTIVATIONS:
+        return getattr(torch.nn, kind)()
     raise PolicyError(f"the policy's layer {where} is a {kind}, which asvctl cannot rebuild for torch.export; "
                       "export it with --onnx instead")
 
@@ -170,17 +186,7 @@ def export_pt2(policy: str | os.PathLike, out: str | os.PathLike) -> Path:
     if n_obs is None:
         raise PolicyError(f"{policy}: metadata lacks the observation layout; re-export it with `asvctl train`")
     f_max = float(module.f_max)
-
-    class ScaledPolicy(torch.nn.Module):
-        def __init__(self, mu, f_max: float):
-            super().__init__()
-            self.mu = mu
-            self.f_max = f_max
-
-        def forward(self, obs: torch.Tensor) -> torch.Tensor:
-            return self.mu(obs) * self.f_max
-
-    net = ScaledPolicy(_rebuild(module.mu), f_max).eval()
+    net = scaled_policy(_rebuild(module.mu), f_max).eval()
     from torch.export import Dim
 
     program = torch.export.export(net, (torch.zeros(2, n_obs),), dynamic_shapes={"obs": {0: Dim.DYNAMIC}})

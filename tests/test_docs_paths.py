@@ -12,7 +12,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OWN = ("asvctl/", "docs/", "examples/", "benchmarks/", "tests/", ".ci/")
 ROOT_FILES = ("README.md", "CHANGELOG.md", "Makefile", "pyproject.toml", "constraints.txt")
-ZENOH_KEYS = ("asvctl/odom", "asvctl/thrust")  # the default keys of `asvctl run` (asvctl.messages)
 
 
 def tracked() -> set[str]:
@@ -29,8 +28,6 @@ def named_paths(text: str) -> set[str]:
             w = w[2:]
         if any(ch in w for ch in "*<>{}$") or "://" in w or re.fullmatch(r"[\w.]+/\w+-v\d+", w):
             continue  # a pattern, an address, a gymnasium id (asvctl/Tracking-v0)
-        if w in ZENOH_KEYS:  # asvctl/odom, asvctl/thrust: message keys, not folders
-            continue
         if w.startswith(OWN) or w in ROOT_FILES:
             found.add(w)
     return found

@@ -97,3 +97,20 @@ def test_compare_writes_intervals_and_paired_differences(tmp_path):
         assert (agg.loc[c, "ci_n"], agg.loc[c, "ci_method"]) == (4, "Student t")
     md = report(tmp_path / "c")["md"].read_text()
     assert "95 % Student t interval" in md and "n = 4" in md and "nmpc minus pid, mean error" in md
+
+
+def test_group_samples_equals_pandas_pivot_table():
+    """The seeds x repeats table (rows and columns in order of appearance, means of duplicates, NaN where a run is
+    missing) against pandas' own pivot_table, on random tables."""
+    import numpy as np
+    import pandas as pd
+
+    from asvctl.metrics import group_samples
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        n = int(rng.integers(1, 30))
+        df = pd.DataFrame({"controller": rng.choice(["b", "a", "c", "d"], n), "repeat": rng.choice([3, 1, 2, 0], n),
+                           "x": rng.normal(size=n), "group": "g"})
+        want = df.pivot_table(index="controller", columns="repeat", values="x", sort=False).to_numpy(dtype=float)
+        np.testing.assert_allclose(group_samples(df, "g", "x"), want)

@@ -36,21 +36,10 @@ def actor_module(model, f_max: float):
     else:
         net = actor.mu
 
-    class ScaledPolicy(torch.nn.Module):
-        """Observation -> thrust [N]: ``f_max * mu(obs)`` with ``mu`` ending in tanh."""
-
-        def __init__(self, mu: torch.nn.Module, f_max: float):
-            super().__init__()
-            self.mu = mu
-            self.f_max = f_max
-
-        def forward(self, obs: torch.Tensor) -> torch.Tensor:
-            return self.mu(obs) * self.f_max
-
-    from ..policyfile import no_jit_deprecation
+    from ..policyfile import no_jit_deprecation, scaled_policy
 
     with no_jit_deprecation():
-        return torch.jit.script(ScaledPolicy(net, float(f_max)))
+        return torch.jit.script(scaled_policy(net, f_max))
 
 
 def export_policy(model, path: str | os.PathLike, meta: dict[str, Any]) -> Path:
