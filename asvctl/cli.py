@@ -49,7 +49,7 @@ def _choices(name: str, values) -> type[Enum]:
 
 
 from .controllers.nmpc import SOLVERS  # noqa: E402  (the library tuples the choices come from)
-from .identify import LAGS, MEASURED, METHODS, MODELS  # noqa: E402
+from .identify import LAGS, MEASURED, METHODS, MODELS, RESIDUALS  # noqa: E402
 from .rl.export import ALGORITHMS  # noqa: E402
 from .rl.reward import ENERGY_NORMS, REWARDS  # noqa: E402
 from .metrics import CRITERIA  # noqa: E402
@@ -61,6 +61,7 @@ Method = _choices("Method", METHODS)
 IdModel = _choices("IdModel", MODELS)
 Measured = _choices("Measured", MEASURED)
 Lag = _choices("Lag", LAGS)
+Residual = _choices("Residual", RESIDUALS)
 Solver = _choices("Solver", SOLVERS)
 
 EST_HELP = ("State estimator between the measurements and the controller: " + " | ".join(ESTIMATOR_NAMES)
@@ -413,6 +414,10 @@ def identify(
                                                                            "assumes ideal thrusters (faster).")),
     target_width: float = typer.Option(0.1, help=H("Relative half-width of the 95 % intervals to size the log for: "
                                                    "identify says how long a log each parameter needs.")),
+    residual: Residual = typer.Option(Residual.none, help=H("mlp: learn the force the grey-box model lacks (a "
+                                                            "small network of u_r, v_r, r), kept only when it "
+                                                            "lowers the held-out multi-step error; written "
+                                                            "beside the vessel file as NAME.residual.json.")),
 ) -> None:
     """Least-squares fit of M and D (and what else the logs support) from logs, written to a vessel file.
 
@@ -427,7 +432,13 @@ def identify(
     checks.outputs_apart({"out": out}, {"LOG": list(logs)})
     res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction,
                        model=model.value, bias=bias, max_delay=max_delay, measured=measured.value, lag=lag.value,
-                       actuator=actuator, target_width=target_width)
+                       actuator=actuator, target_width=target_width, residual=residual.value)
+    if res.params.residual is not None:  # its file first: the vessel file names it
+        from .fileio import atomic_write_text
+
+        side = out.with_name(out.name.removesuffix(".json") + ".residual.json")
+        res.params.residual.path = str(side)
+        atomic_write_text(side, res.params.residual.to_json())
     save_vessel(out, res.params, res.to_dict())
     lagged = res.actuator.get("thrust_lag", {}).get("status") == "estimated"
     title = (f"asvctl identify ({method.value}, {res.model} drag, delay {res.delay_steps} steps"
@@ -462,6 +473,8 @@ def identify(
             err_console.print(note, style="yellow", markup=False, highlight=False, soft_wrap=True)
         else:
             console.print(f"note: {note}", markup=False, highlight=False)
+    if res.params.residual is not None:
+        console.print(f"residual model written to {res.params.residual.path}", markup=False, highlight=False)
     console.print(f"vessel file written to {out}", markup=False, highlight=False)
 
 

@@ -62,6 +62,7 @@ BUILTIN = (
     BuiltinEffect("reverse_efficiency", ("reverse_efficiency",), "actuator", frozenset({"numpy", "compiled"})),
     BuiltinEffect("thrust_lag", ("thrust_lag",), "actuator", frozenset({"numpy"}), "the delivered thrust"),
     BuiltinEffect("quadratic_drag", ("dq11", "dq22", "dq33"), "dynamics", frozenset({"numpy"})),
+    BuiltinEffect("residual", ("residual",), "dynamics", frozenset({"numpy"})),
     BuiltinEffect("measurement_delay", ("measurement_delay",), "measurement", frozenset({"numpy", "compiled"}),
                   "the last measurement_delay states"),
 )

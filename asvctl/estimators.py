@@ -152,14 +152,14 @@ class _Kalman(Estimator):
         """CasADi ``(x9, f4, a4) -> (x9_next, dF/dx)`` of the whole model (:func:`asvctl.model.casadi_model_step`:
         quadratic drag, reverse efficiency, the lag's delivered thrust ``a`` at the step's start), cached per
         vessel and step."""
-        key = (tuple(p.to_dict().items()), dt)
+        key = (tuple(p.to_dict().items()), p.residual.digest if p.residual is not None else None, dt)
         if key not in cls._cache:
             import casadi as ca
 
-            from .model import casadi_model_step, model_vector
+            from .model import casadi_model_step, model_vector, residual_hidden
 
             lag = p.thrust_lag > 0
-            step = casadi_model_step(dt, lag)
+            step = casadi_model_step(dt, lag, residual_hidden(p))
             x, f, a = ca.SX.sym("x", 9), ca.SX.sym("f", 4), ca.SX.sym("a", 4)
             full = ca.vertcat(x[:6], ca.DM.zeros(4), *([a] if lag else []))
             out = step(full, f, x[6:], ca.DM(model_vector(p, "all", dt)))
@@ -217,7 +217,7 @@ class UKF(_Kalman):
 
     def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
         out = super().reset(model, dt, z0)
-        key = (tuple(model.to_dict().items()), dt)
+        key = (tuple(model.to_dict().items()), model.residual.digest if model.residual is not None else None, dt)
         if key not in self._maps:  # the step alone (no Jacobian), mapped over the 18 sigma points
             import casadi as ca
 

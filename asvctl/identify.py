@@ -115,6 +115,18 @@ class IdentificationResult:
     structures: list[dict] = field(default_factory=list)
     #: per estimated parameter: the estimation log [s] its 95 % interval needs to reach the target width
     log_needed: dict[str, dict] = field(default_factory=dict)
+    #: the residual model (``residual="mlp"``): status (kept, not kept, refused: unstable), held-out errors, fit
+    residual: dict[str, Any] = field(default_factory=dict)
+    #: the segments the standard errors cluster over, and the 95 % intervals' factor: ``estimate +- factor * se``
+    #: (Student t with ``clusters - 1`` degrees of freedom)
+    clusters: int = 0
+    interval_factor: float = 1.96
+
+    def intervals(self) -> dict[str, tuple[float, float]]:
+        """The 95 % interval of every estimate (M, D and the extra ones)."""
+        z = self.interval_factor
+        pairs = list(zip(THETA_NAMES, self.theta, self.stderr)) + [(k, v, se) for k, (v, se) in self.extra.items()]
+        return {k: (float(v - z * se), float(v + z * se)) for k, v, se in pairs}
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -126,6 +138,10 @@ class IdentificationResult:
             "estimates": dict(zip(THETA_NAMES, map(float, self.theta))),
             "standard_errors": dict(zip(THETA_NAMES, map(float, self.stderr))),
             "standard_errors_kind": "cluster-robust (segments as clusters)",
+            "clusters": self.clusters,
+            "interval_95_factor": self.interval_factor,
+            "interval_95_factor_note": "Student t with clusters - 1 degrees of freedom: estimate +- factor * se",
+            "intervals_95": {k: list(v) for k, v in self.intervals().items()},
             "extra_estimates": {k: {"estimate": float(v), "standard_error": float(se)}
                                 for k, (v, se) in self.extra.items()},
             "equation_error_estimates": dict(zip(THETA_NAMES, map(float, self.theta_equation))),
@@ -144,6 +160,7 @@ class IdentificationResult:
             "not_identified_note": "written at their neutral values; actuator says why for each",
             "actuator": self.actuator,
             "log_needed": self.log_needed,
+            **({"residual": self.residual} if self.residual else {}),
             "structure": {"drag": self.model, "delay_steps": self.delay_steps,
                           "thrust_lag": self.actuator.get("thrust_lag", {}).get("status") == "estimated",
                           "selected_by": "held-out multi-step simulation error (10 s segments, parameters frozen, "
@@ -464,20 +481,23 @@ def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray) -> np.ndar
     return np.sqrt(np.clip(np.diag(cov), 0, None))
 
 
-def _simulate(x: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams, names: list[str]) -> np.ndarray:
+def _simulate(x: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams, names: list[str],
+              residual=None) -> np.ndarray:
     """Simulate all segments at once: velocities (L, S, 3) for L steps of S segments (see :func:`_simulate_many`)."""
-    return _simulate_many(np.asarray(x, dtype=float)[None, :], segs["nu0"][None], segs["bias"][None], segs, names)[:, 0]
+    return _simulate_many(np.asarray(x, dtype=float)[None, :], segs["nu0"][None], segs["bias"][None], segs, names,
+                          residual)[:, 0]
 
 
 def _simulate_many(X: np.ndarray, NU0: np.ndarray, BIAS: np.ndarray, segs: dict[str, np.ndarray],
-                   names: list[str]) -> np.ndarray:
+                   names: list[str], residual=None) -> np.ndarray:
     """Simulate G parameter sets at once: ``X (G, P)``, initial velocities and biases ``(G, S, 3)``.
 
     Returns velocities ``(L, G, S, 3)``. One batched RK4 run for every set: a finite-difference
     Jacobian (:func:`_simulation_error`) costs about one simulation instead of one per column, because
     NumPy's cost here is per operation, not per element. With ``thrust_lag`` among ``names`` the
     delivered force follows the commands through the lag as in the simulator: ``f(t) = c + (a - c)
-    e^(-t/lag)`` over a step, sampled at the RK4 stage times.
+    e^(-t/lag)`` over a step, sampled at the RK4 stage times. ``residual`` (:class:`asvctl.residual.ResidualModel`)
+    adds its learned force to every copy's.
     """
     G, S = NU0.shape[:2]
     col = {n: i for i, n in enumerate(names)}
@@ -524,6 +544,9 @@ def _simulate_many(X: np.ndarray, NU0: np.ndarray, BIAS: np.ndarray, segs: dict[
         dx, dy, dn = d11 * ur, d22 * vr, d33 * r
         if quadratic:
             dx, dy, dn = dx + dq[0] * np.abs(ur) * ur, dy + dq[1] * np.abs(vr) * vr, dn + dq[2] * np.abs(r) * r
+        if residual is not None:
+            gx, gy, gn = residual.force(ur, vr, r)
+            dx, dy, dn = dx - gx, dy - gy, dn - gn
         return ((X_ + m22 * v * r - dx) / m11, (Y_ - m11 * u * r - dy) / m22,
                 (N_ - (m22 * v * ur - m11 * u * vr) - dn) / m33)
 
@@ -613,7 +636,7 @@ def _lagged(cmd: np.ndarray, starts: np.ndarray, lag: float, h: float) -> tuple[
 
 
 def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarray], base: VesselParams, bias: bool,
-                      fixed: bool = False):
+                      fixed: bool = False, residual=None):
     """Stage 2: fit the unknowns, every segment's initial velocity (and bias force) to the logged velocities.
 
     Returns the estimates, their standard errors and the mean squared (scaled) residual. ``fixed``:
@@ -640,7 +663,7 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
 
     def resid(x):
         unpack(x)
-        return ((_simulate(theta if fixed else x[:P], segs, base, names) - meas) / sd).ravel()
+        return ((_simulate(theta if fixed else x[:P], segs, base, names, residual) - meas) / sd).ravel()
 
     # residual (k, s, c) depends on the unknowns and on segment s's initial states (and bias)
     k, s_, c, j = np.meshgrid(np.arange(L), np.arange(S), np.arange(3), np.arange(3), indexing="ij")
@@ -671,7 +694,7 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
             NU0[1 + P + ch, :, ch] += step_nu[:, ch]
             if bias:
                 B0[1 + P + 3 + ch, :, ch] += step_b[:, ch]
-        sim = (_simulate_many(X, NU0, B0, segs, names) - meas[:, None]) / sd  # (L, 1 + groups, S, 3)
+        sim = (_simulate_many(X, NU0, B0, segs, names, residual) - meas[:, None]) / sd  # (L, 1 + groups, S, 3)
         dif = sim[:, 1:] - sim[:, :1]
         data = [(dif[:, :P] / step_p[None, :, None, None]).transpose(0, 2, 3, 1).reshape(-1)]
         # (L, ch, S, c) -> the (k, s, c, j) order of the rows/cols above
@@ -711,26 +734,143 @@ def _noise_std(pieces: list[Piece]) -> np.ndarray:
     return np.sqrt(np.concatenate(resid).var(0) / gain)
 
 
+def _all_unknowns(params: VesselParams) -> tuple[list[str], np.ndarray]:
+    """Every fitted parameter of ``params`` with its name, as :func:`_simulate` takes them."""
+    names = list(THETA_NAMES) + list(QUAD_NAMES) + ["reverse_efficiency", "thrust_lag"]
+    return names, np.array([*params.theta, params.dq11, params.dq22, params.dq33, params.reverse_efficiency,
+                            params.thrust_lag])
+
+
 def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: int) -> dict[str, float]:
     """Held-out NRMSE of the identified vessel, simulated from each segment's start (no bias, no fitting)."""
     segs = _segments(pieces, seg_len, window, params.a, params.b, params.dead_band)
     if segs is None:
         segs = _segments(pieces, min(len(pc.t) for pc in pieces) - 1, window, params.a, params.b, params.dead_band)
-    names = list(THETA_NAMES) + list(QUAD_NAMES) + ["reverse_efficiency", "thrust_lag"]
-    x = np.array([*params.theta, params.dq11, params.dq22, params.dq33, params.reverse_efficiency,
-                  params.thrust_lag])
-    sim = _simulate(x, segs, params, names)
+    names, x = _all_unknowns(params)
+    sim = _simulate(x, segs, params, names, params.residual)
     err = (sim - segs["meas"]).reshape(-1, 3)
     sd = segs["meas"].reshape(-1, 3).std(0)
     return {c: float(np.sqrt(np.mean(err[:, i] ** 2)) / sd[i]) if sd[i] > 0 else math.nan
             for i, c in enumerate(CHANNELS)}
 
 
+RESIDUALS = ("none", "mlp")
+RESIDUAL_GAIN = 0.02  # a residual model is kept when it lowers the held-out multi-step error by 2 %
+RESIDUAL_RANGE = 3.0  # unstable: a held-out simulation leaves 3x the largest logged |velocity| (or overflows)
+
+
+def _residual_data(pieces: list[Piece], p: VesselParams, window: int, seg_len: int):
+    """The grey-box model's residual forces in the logs: ``(z, target, segment)`` with ``z (n, 3)`` the
+    (smoothed) relative velocities, ``target (n, 3)`` ``M nu_dot`` minus the model's forces (thrust
+    through the identified actuator, Coriolis, drag), ``segment (n,)`` the 10 s segment of each sample."""
+    from scipy.signal import savgol_filter
+
+    from .model import body_rhs
+
+    lin = replace(p, residual=None)
+    Z, T, S = [], [], []
+    seg0 = 0
+    for pc in pieces:
+        n = len(pc.t)
+        w, order, sm = _smooth_fn(n, window)
+        k = w // 2
+        if n <= 2 * k + 2:
+            continue
+        h = float(np.median(np.diff(pc.t)))
+        acc = savgol_filter(pc.nu, w, order, deriv=1, delta=h, axis=0)
+        nu = sm(pc.nu)
+        f = np.where(np.abs(pc.f) < p.dead_band, 0.0, pc.f) if p.dead_band > 0 else pc.f
+        if p.thrust_lag > 1e-6:
+            pos, neg = (_lagged(part, np.array([0, n]), p.thrust_lag, h)[0] for part in _forces(f, p.a, p.b))
+        else:
+            g = f.copy()  # thrust held over [t_k, t_k+1): the force at sample k is the mean of the two sides
+            g[1:] = 0.5 * (f[1:] + f[:-1])
+            pos, neg = _forces(g, p.a, p.b)
+        tau = sm(pos + p.reverse_efficiency * neg)
+        cur = None if pc.cur is None else sm(pc.cur).T
+        model_acc = np.stack(body_rhs(nu.T, tau.T, cur, lin, np), axis=1)
+        target = (acc - model_acc) * np.array([p.m11, p.m22, p.m33])
+        z = nu.copy()
+        if pc.cur is not None:
+            z[:, :2] -= sm(pc.cur)
+        keep = slice(k, n - k)
+        idx = np.arange(n)[keep]
+        Z.append(z[keep])
+        T.append(target[keep])
+        S.append(seg0 + idx // seg_len)
+        seg0 = int(S[-1].max()) + 1
+    if not Z:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=int)
+    return np.concatenate(Z), np.concatenate(T), np.concatenate(S)
+
+
+def _heldout_score(params: VesselParams, pieces: list[Piece], seg_len: int, window: int, residual=None) -> float:
+    """The structure search's held-out multi-step simulation error (:func:`_structures`) of ``params``, with
+    ``residual`` added: parameters frozen, each segment's initial velocity and bias force refitted."""
+    segs = _segments(pieces, seg_len, window, params.a, params.b, params.dead_band)
+    if segs is None:
+        return math.nan
+    names, x = _all_unknowns(params)
+    return _simulation_error(x, names, segs, params, bias=True, fixed=True, residual=residual)[2]
+
+
+def _fit_residual(params: VesselParams, est: list[Piece], val: list[Piece], seg_len: int,
+                  window: int) -> tuple[VesselParams, dict[str, Any], str | None]:
+    """Fit a residual network on ``est``; keep it when it lowers the held-out error of ``val`` by
+    ``RESIDUAL_GAIN``; refuse it when it makes the held-out simulation unstable. Returns the vessel (with the
+    residual when kept), the record and a note (None when there is nothing to say)."""
+    from . import residual as rz
+
+    z, target, seg = _residual_data(est, params, window, seg_len)
+    if len(z) < MIN_ROWS:
+        return params, {"status": "not fitted", "reason": f"{len(z)} samples, need {MIN_ROWS}"}, \
+            f"residual model not fitted: {len(z)} usable samples, need {MIN_ROWS}; log a longer run"
+    return judge_residual(params, rz.fit(z, target, seg), val, seg_len, window)
+
+
+def judge_residual(params: VesselParams, model, val: list[Piece], seg_len: int,
+                   window: int) -> tuple[VesselParams, dict[str, Any], str | None]:
+    """Keep, drop or refuse the residual ``model`` on the held-out pieces ``val`` (see :func:`_fit_residual`)."""
+    from . import residual as rz
+
+    record: dict[str, Any] = {"kind": "mlp", **rz.fit_summary(model)}
+    segs = _segments(val, seg_len, window, params.a, params.b, params.dead_band)
+    if segs is None:
+        return params, {**record, "status": "not kept", "reason": "no held-out segment to score it on"}, \
+            "residual model not kept: no held-out segment to score it on (lower --segment-s or log longer)"
+    names, x = _all_unknowns(params)
+    with np.errstate(all="ignore"):  # open loop from each segment's logged start: does it stay near the data?
+        sim = _simulate(x, segs, params, names, model)
+    top = np.abs(segs["meas"]).max(axis=(0, 1))
+    reach = np.where(np.isfinite(sim), np.abs(sim), np.inf).max(axis=(0, 1))
+    if np.any(reach > RESIDUAL_RANGE * top + 1e-3):
+        i = int(np.argmax(reach / (top + 1e-9)))
+        shown = "overflows" if not np.isfinite(reach[i]) else f"reaches {reach[i]:.3g} against {top[i]:.3g} logged"
+        record.update(status="refused: unstable", reason=f"held-out {CHANNELS[i]} {shown}")
+        return params, record, (f"warning: residual model refused: it makes the model unstable over the held-out "
+                                f"horizon ({CHANNELS[i]} {shown} in {seg_len} steps); the vessel file is written "
+                                "without it")
+    before = _heldout_score(params, val, seg_len, window)
+    after = _heldout_score(params, val, seg_len, window, model)
+    record.update(heldout_error_without=before, heldout_error_with=after)
+    if not after < (1 - RESIDUAL_GAIN) * before:
+        record.update(status="not kept", reason=f"held-out error {before:.4g} -> {after:.4g}, not "
+                                                f"{100 * RESIDUAL_GAIN:g} % lower")
+        return params, record, (f"residual model not kept: it does not lower the held-out multi-step error by "
+                                f"{100 * RESIDUAL_GAIN:g} % ({before:.4g} -> {after:.4g}); the grey-box model "
+                                "explains these logs")
+    record.update(status="kept", reason=f"held-out error {before:.4g} -> {after:.4g} "
+                                        f"({100 * (1 - after / before):.0f} % lower)")
+    return replace(params, residual=model), record, (f"residual model kept: the held-out multi-step error falls "
+                                                     f"{100 * (1 - after / before):.0f} % ({before:.4g} -> "
+                                                     f"{after:.4g})")
+
+
 def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f_max: float = 6.0,
              method: str = "simulation", validation_fraction: float = 0.2, segment_s: float = 10.0,
              window: int = 15, model: str = "auto", bias: bool = True, max_delay: int = 4,
              measured: str = "auto", lag: str = "auto", actuator: bool = True,
-             target_width: float = 0.1) -> IdentificationResult:
+             target_width: float = 0.1, residual: str = "none") -> IdentificationResult:
     """Identify M and D (and what else the data supports) from Parquet logs.
 
     Parameters
@@ -752,6 +892,9 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         no dead band, reported so) and keeps the delay search without lag: faster, for M and D alone
     target_width : the relative half-width of the 95 % intervals :attr:`IdentificationResult.log_needed`
         sizes the log for (0.1: estimate +- 10 %)
+    residual : ``"mlp"``: fit a learned residual force on the grey-box model's residuals
+        (:mod:`asvctl.residual`), kept when it lowers the held-out multi-step error by 2 %
+        (``params.residual``; the record in :attr:`IdentificationResult.residual`)
 
     Raises
     ------
@@ -766,6 +909,8 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         raise InputError(f"unknown model '{model}'; use one of {', '.join(MODELS)}", argument="model")
     if lag not in LAGS:
         raise InputError(f"lag must be auto, yes or no, got {lag!r}", argument="lag")
+    if residual not in RESIDUALS:
+        raise InputError(f"unknown residual model '{residual}'; use none or mlp", argument="residual")
     if measured not in MEASURED:
         raise InputError(f"measured must be auto, yes or no, got {measured!r}", argument="measured")
     checks.number("a", a, low=0.0, low_open=True, high=100.0)
@@ -885,8 +1030,23 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
         if abs(1.0 - e) <= 2 * e_se:
             params = replace(params, reverse_efficiency=1.0)
             notes.append(f"reverse efficiency {e:.3f} ± {e_se:.3f} is not distinguishable from 1: 1 written")
+    residual_record: dict[str, Any] = {}
+    if residual == "mlp":
+        params, residual_record, said = _fit_residual(params, est_d, val_d, seg_len, window)
+        if said:
+            notes.append(said)
+        if params.residual is not None:
+            nrmse = _validate(params, val_d, seg_len, window)
     ambiguous = _ambiguous(structure, tried, h)
-    record = _actuator_record(params, extra, structure, tried, band, ambiguous, d0, h, lag if actuator else "ideal")
+    # 95 % intervals: Student t with G - 1 degrees of freedom for G clusters (segments), the small-sample
+    # correction of cluster-robust standard errors (1.96 only as G grows)
+    from scipy.special import stdtrit
+
+    clusters = (segs["nu0"].shape[0] if method == "simulation" and segs is not None
+                else int(max(sg.max() for sg in design.seg)) + 1)
+    z95 = float(stdtrit(max(clusters - 1, 1), 0.975))
+    record = _actuator_record(params, extra, structure, tried, band, ambiguous, d0, h, lag if actuator else "ideal",
+                              z95)
     if ambiguous:
         notes.append(f"warning: these logs cannot tell a thrust lag from a longer delay: the {delay}-step delay written "
                      "stands for both; log steps (asvctl track --controller excitation:signal=multilevel) to "
@@ -909,6 +1069,8 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     res.log_needed = log_needed(dict(zip(THETA_NAMES, zip(x[:6], se[:6]))) | extra, seconds, target_width)
     res.nrmse_after_noise = model_nrmse
     res.actuator = record
+    res.residual = residual_record
+    res.clusters, res.interval_factor = clusters, z95
     res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s, "heldout_error": c.heldout}
                       for c in tried]
     return res
@@ -969,14 +1131,16 @@ def _dead_band(pieces, p: VesselParams, window: int, seg_len: int, names, x0, se
 
 
 def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tried: list[Candidate],
-                     band: DeadBand | None, ambiguous: bool, d0: int, h: float, lag_option: str) -> dict[str, dict]:
-    """Per actuator effect: estimated (with an interval), not distinguishable from neutral, or not identifiable."""
+                     band: DeadBand | None, ambiguous: bool, d0: int, h: float, lag_option: str,
+                     z: float = 1.96) -> dict[str, dict]:
+    """Per actuator effect: estimated (with an interval ``estimate +- z se``), not distinguishable from neutral, or
+    not identifiable."""
     rec: dict[str, dict] = {}
     lagged = [c for c in tried if c.lag]
     if structure.lag:
         v, se = extra["thrust_lag"]
         rec["thrust_lag"] = {"status": "estimated", "estimate": v, "standard_error": se,
-                             "interval_95": [max(v - 1.96 * se, 0.0), v + 1.96 * se], "unit": "s"}
+                             "interval_95": [max(v - z * se, 0.0), v + z * se], "unit": "s"}
     elif lagged:
         best = min(lagged, key=lambda c: c.heldout)
         if best.lag_s < 0.5 * h:
@@ -1016,7 +1180,7 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
         v, se = extra["reverse_efficiency"]
         rec["reverse_efficiency"] = {"status": "estimated" if params.reverse_efficiency != 1.0 else
                                      "not distinguishable from 1", "estimate": v, "standard_error": se,
-                                     "interval_95": [v - 1.96 * se, min(v + 1.96 * se, 1.0)]}
+                                     "interval_95": [v - z * se, min(v + z * se, 1.0)]}
     else:  # reverse efficiency is a fit unknown whenever the logs reverse the thrusters enough
         rec["reverse_efficiency"] = {"status": "not identifiable",
                                      "reason": f"reverse thrust carries under {REVERSE_MIN_SHARE:.0%} of the thrust in "

@@ -170,6 +170,12 @@ def read_bag(path: Path, odometry: str | None, thrust: str | None, gps: str | No
             stamps.append(_stamp(m))
             rows.append((p.x, p.y, yaw_from_quaternion(o.x, o.y, o.z, o.w), tw.linear.x, tw.linear.y, tw.angular.z))
         cmd_ns, cmds = _commands(reader, cmd_conn, thrust)
+    except InputError:
+        raise
+    except Exception as exc:  # a damaged message: rosbags' deserialisers raise what the bytes make them raise
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"{path}: a message cannot be read ({type(exc).__name__}: {first}); the bag is damaged: "
+                         "record it again, or import the part before the damage (ros2 bag convert)") from None
     finally:
         reader.close()
     if not stamps:

@@ -70,6 +70,9 @@ class VesselParams:
     effects : tuple of str
         Specs of plug-in plant effects (:mod:`asvctl.effects`: ``"pkg.mod:Class:key=value"``), simulated in
         the order given after the built-in ones (plant only).
+    residual : asvctl.residual.ResidualModel or None
+        A learned residual force ``g(u_r, v_r, r)`` added to the model's (``asvctl identify --residual mlp``);
+        the vessel file names its JSON file. The NMPC and the Kalman filters predict with it too.
     length, beam, mass : float
         Hull length [m], beam [m] and dry mass [kg] (documentation; the wind model uses its own areas).
     """
@@ -95,8 +98,15 @@ class VesselParams:
     actuation_delay: int = 0
     measurement_delay: int = 0
     effects: tuple[str, ...] = ()
+    residual: Any = None
 
     def __post_init__(self) -> None:
+        if self.residual is not None:
+            from .residual import ResidualModel
+
+            if not isinstance(self.residual, ResidualModel):
+                raise VesselFileError(f"vessel parameter residual must be a residual model (asvctl.residual), "
+                                      f"got {type(self.residual).__name__}")
         if isinstance(self.effects, list):
             object.__setattr__(self, "effects", tuple(self.effects))
         if not isinstance(self.effects, tuple) or not all(isinstance(e, str) and e.strip() for e in self.effects):
@@ -127,7 +137,7 @@ class VesselParams:
 
     #: the plant effects beyond the linear model (docs/conventions.md) and their neutral values
     EFFECTS = {"thrust_lag": 0.0, "dq11": 0.0, "dq22": 0.0, "dq33": 0.0, "reverse_efficiency": 1.0, "dead_band": 0.0,
-               "actuation_delay": 0, "measurement_delay": 0, "effects": ()}
+               "actuation_delay": 0, "measurement_delay": 0, "effects": (), "residual": None}
 
     @property
     def is_linear(self) -> bool:
@@ -168,7 +178,11 @@ class VesselParams:
 
     def to_dict(self) -> dict[str, Any]:
         """The parameters as a dict (``effects`` as a list, left out when there are none)."""
-        d = asdict(self)
+        d = asdict(replace(self, residual=None))
+        if self.residual is not None:
+            d["residual"] = self.residual.path
+        else:
+            del d["residual"]
         if d["effects"]:
             d["effects"] = list(d["effects"])
         else:
@@ -201,6 +215,14 @@ def body_rhs(nu, tau, current_body, p: VesselParams, ops=math):
     if getattr(p, "dq11", 0.0) or getattr(p, "dq22", 0.0) or getattr(p, "dq33", 0.0):  # plant-only quadratic drag
         absf = ops.fabs if hasattr(ops, "fabs") else abs
         dx, dy, dn = dx + p.dq11 * absf(ur) * ur, dy + p.dq22 * absf(vr) * vr, dn + p.dq33 * absf(r) * r
+    if getattr(p, "residual", None) is not None:  # the learned residual force (asvctl.residual)
+        if ops is np or ops is math:
+            gx, gy, gn = p.residual.force(ur, vr, r)
+        else:
+            from .residual import casadi_force
+
+            gx, gy, gn = casadi_force(ur, vr, r, ops.DM(p.residual.vector()), p.residual.hidden)
+        dx, dy, dn = dx - gx, dy - gy, dn - gn
     return ((X + p.m22 * v * r - dx) / p.m11,
             (Y - p.m11 * u * r - dy) / p.m22,
             (N - (p.m22 * v * ur - p.m11 * u * vr) - dn) / p.m33)
@@ -340,13 +362,19 @@ def model_vector(p: VesselParams, effects: str = "all", dt: float = 0.1) -> np.n
         p = p.linear()
     lag = p.thrust_lag
     half = math.exp(-0.5 * dt / lag) if lag > 0 else 0.0
-    return np.array([*casadi_params_vector(p), p.dq11, p.dq22, p.dq33, p.reverse_efficiency, half,
-                     1.0 if lag > 0 else 0.0])
+    base = [*casadi_params_vector(p), p.dq11, p.dq22, p.dq33, p.reverse_efficiency, half, 1.0 if lag > 0 else 0.0]
+    return np.concatenate([base, p.residual.vector() if p.residual is not None else []])
 
 
-def casadi_model_step(dt: float, lag: bool):
+def residual_hidden(p: VesselParams, effects: str = "all") -> int:
+    """The hidden units of ``p``'s residual model as the model-based parts predict with it (0: none)."""
+    return p.residual.hidden if effects == "all" and p.residual is not None else 0
+
+
+def casadi_model_step(dt: float, lag: bool, hidden: int = 0):
     """``Function('dyn', [x, u, d, th], [x_next])``: one RK4 step of the whole model over ``dt``, as the
-    model-based parts predict with it (the NMPC, the Kalman filters); ``th`` is :func:`model_vector`.
+    model-based parts predict with it (the NMPC, the Kalman filters); ``th`` is :func:`model_vector`, which
+    ends with the residual model's vector when ``hidden`` (its hidden units, :func:`residual_hidden`) is not 0.
 
     The state is ``[q (6), previous command (4)]`` and, with ``lag``, the delivered thrust ``a (4)``;
     ``d`` a body-frame disturbance force. The command passes the reverse efficiency ``e`` (smoothed: ``g(u) = (1+e)/2 u + (1-e)/2
@@ -356,8 +384,12 @@ def casadi_model_step(dt: float, lag: bool):
     import casadi as ca
     from types import SimpleNamespace
 
+    from .residual import casadi_force, vector_size
+
     nx = 14 if lag else 10
-    x, u, d, th = ca.SX.sym("x", nx), ca.SX.sym("u", 4), ca.SX.sym("d", 3), ca.SX.sym("th", len(MODEL_PARAMS))
+    nth = len(MODEL_PARAMS) + (vector_size(hidden) if hidden else 0)
+    x, u, d, th = ca.SX.sym("x", nx), ca.SX.sym("u", 4), ca.SX.sym("d", 3), ca.SX.sym("th", nth)
+    res_vec = th[len(MODEL_PARAMS):] if hidden else None
     p = SimpleNamespace(**{k: th[i] for i, k in enumerate(MODEL_PARAMS)})
     e = p.reverse_efficiency
     g = 0.5 * (1 + e) * u + 0.5 * (1 - e) * u * ca.tanh(u / SMOOTH_F)  # |u| ~ u tanh(u / eps)
@@ -377,6 +409,9 @@ def casadi_model_step(dt: float, lag: bool):
         dx = pp.d11 * uu + pp.dq11 * uu * uu * ops.tanh(uu / SMOOTH_V)  # |x| x ~ x^2 tanh(x / eps)
         dy = pp.d22 * vv + pp.dq22 * vv * vv * ops.tanh(vv / SMOOTH_V)
         dn = pp.d33 * rr + pp.dq33 * rr * rr * ops.tanh(rr / SMOOTH_V)
+        if hidden:
+            gx, gy, gn = casadi_force(uu, vv, rr, res_vec, hidden)
+            dx, dy, dn = dx - gx, dy - gy, dn - gn
         return (c * uu - s * vv, s * uu + c * vv, rr,
                 (tau[0] + pp.m22 * vv * rr - dx) / pp.m11,
                 (tau[1] - pp.m11 * uu * rr - dy) / pp.m22,
@@ -419,7 +454,7 @@ class CommandsInFlight:
     def step(self, q: np.ndarray, delivered: np.ndarray, f: np.ndarray, d: np.ndarray | None = None):
         """``(q, delivered)`` one step later under command ``f`` and body-frame disturbance ``d``."""
         if self._fn is None:
-            self._fn = casadi_model_step(self._dt, self.lag)
+            self._fn = casadi_model_step(self._dt, self.lag, residual_hidden(self._p))
             self._theta = model_vector(self._p, "all", self._dt)
         x = np.concatenate([q, np.zeros(4), delivered] if self.lag else [q, np.zeros(4)])
         out = np.asarray(self._fn(x, f, self._zero if d is None else d, self._theta)).ravel()
@@ -490,20 +525,26 @@ def smooth_action(a, a_prev, alpha: float):
 # ---------------------------------------------------------------------------
 
 _PARAM_KEYS = tuple(fl.name for fl in fields(VesselParams))
-_NUMBER_KEYS = tuple(k for k in _PARAM_KEYS if k != "effects")
+_NUMBER_KEYS = tuple(k for k in _PARAM_KEYS if k not in ("effects", "residual"))
 _REQUIRED_KEYS = ("m11", "m22", "m33", "d11", "d22", "d33", "a", "b", "f_max")
 
 
-def vessel_to_json(p: VesselParams, identification: dict[str, Any] | None = None) -> str:
+def vessel_to_json(p: VesselParams, identification: dict[str, Any] | None = None,
+                   folder: str | os.PathLike | None = None) -> str:
+    """The vessel file's text; a residual model's file is named relative to ``folder`` (the vessel file's)
+    when it lies there."""
     doc: dict[str, Any] = {"schema": VESSEL_SCHEMA, **p.to_dict()}
+    if p.residual is not None and folder is not None:
+        where = Path(p.residual.path).resolve()
+        doc["residual"] = where.name if where.parent == Path(folder).resolve() else str(where)
     if identification is not None:
         doc["identification"] = identification
     return json.dumps(doc, indent=2, sort_keys=False) + "\n"
 
 
 def save_vessel(path: str | os.PathLike, p: VesselParams, identification: dict[str, Any] | None = None) -> None:
-    """Write a vessel file (schema ``asvctl.vessel/1``) atomically."""
-    atomic_write_text(path, vessel_to_json(p, identification))
+    """Write a vessel file (schema ``asvctl.vessel/1``) atomically (a residual model's file must exist already)."""
+    atomic_write_text(path, vessel_to_json(p, identification, Path(path).parent))
 
 
 def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, Any] | None]:
@@ -527,8 +568,19 @@ def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, A
     if not isinstance(effects, list) or not all(isinstance(e, str) for e in effects):
         raise VesselFileError(f"vessel file {path}: effects must be a list of plant-effect specs (strings)")
     effects = [_beside(path, e) for e in effects]
+    residual = None
+    if "residual" in doc:
+        name = doc["residual"]
+        if not isinstance(name, str) or not name.strip():
+            raise VesselFileError(f"vessel file {path}: residual must name a residual model file (a string), "
+                                  f"got {name!r}")
+        from .residual import read as read_residual
+
+        where = Path(name) if Path(name).is_absolute() else path.parent / name
+        residual = read_residual(where)
     try:
-        params = VesselParams(**{k: float(doc[k]) for k in _NUMBER_KEYS if k in doc}, effects=tuple(effects))
+        params = VesselParams(**{k: float(doc[k]) for k in _NUMBER_KEYS if k in doc}, effects=tuple(effects),
+                              residual=residual)
     except VesselFileError as exc:
         raise VesselFileError(f"vessel file {path}: {exc}") from None
     return params, doc.get("identification")

@@ -5,7 +5,7 @@
 1. Coverage: ``--datasets`` excitation runs of the nominal Roboat under the `paper` disturbances
    (wind, waves, current, LiDAR-SLAM-like noise), each logged as a boat would (measured states, no
    disturbance columns), identified with the defaults; the share of the 95 % intervals
-   (estimate ± 1.96 standard errors) that hold the true value, per parameter and overall. The
+   (estimate ± t(G-1) standard errors, G the segments) that hold the true value, per parameter and overall. The
    previous version's intervals (plain least squares, no bias force) are measured beside it.
 2. Accuracy: the `river` plant (quadratic drag, lag, reverse efficiency, dead band, delays) under
    `paper`, 600 s, three seeds: the relative error of every M and D estimate.
@@ -55,8 +55,8 @@ def main() -> None:
             path = field_log(truth, 100 + seed, args.duration, tmp)
             res = identify([path])
             old = identify([path], bias=False, model="linear", max_delay=0)
-            cover.append(np.abs(res.theta - truth.theta) <= 1.96 * res.stderr)
-            cover_old.append(np.abs(old.theta - truth.theta) <= 1.96 * old.stderr)
+            cover.append(np.abs(res.theta - truth.theta) <= res.interval_factor * res.stderr)
+            cover_old.append(np.abs(old.theta - truth.theta) <= old.interval_factor * old.stderr)
             errors.append(res.theta / truth.theta - 1)
             print(f"dataset {seed}: error % " + " ".join(f"{100 * e:+.1f}" for e in errors[-1])
                   + f"  covered {int(cover[-1].sum())}/6 (without bias model {int(cover_old[-1].sum())}/6)",

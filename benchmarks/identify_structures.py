@@ -63,7 +63,7 @@ def run(seeds: int, duration: float) -> list[dict]:
                         rows.append(row)
                         print(f"{scenario:6s} {plant_name:10s} {str(options):45s} refused: {exc}", flush=True)
                         continue
-                    covered = np.abs(res.theta - plant.theta) <= 1.96 * res.stderr
+                    covered = np.abs(res.theta - plant.theta) <= res.interval_factor * res.stderr
                     row.update(coverage=float(np.mean(covered)), covered=covered.tolist(),
                                warned=any(n.startswith("warning: poor held-out fit") for n in res.notes),
                                worst_nrmse_after_noise=max(res.nrmse_after_noise.values()),

@@ -89,6 +89,7 @@ CASES = [
     (["train", "--randomize", "nofile.json"], "randomisation spec nofile.json"),
     (["identify", "--max-delay", "-1", "afile"], "--max-delay must be at least 0, got -1"),
     (["identify", "--model", "cubic", "afile"], "Invalid value for '--model'"),
+    (["identify", "--residual", "gp", "afile"], "Invalid value for '--residual'"),
     (["identify", "--a", "nan", "afile"], "--a must be a finite number, got nan"),
     (["identify", "--b", "0", "afile"], "--b must be > 0, got 0"),
     (["identify", "--f-max", "-1", "afile"], "--f-max must be > 0, got -1"),
@@ -206,7 +207,10 @@ def test_train_numeric_options(work, capsys, episodes, eval_every, threads):
     import shutil
 
     shutil.rmtree("r", ignore_errors=True)  # examples share the folder: start each one without a run
-    code = run(["train", "--episodes", episodes, "--eval-every", eval_every, "--threads", threads, "--out", "r"])
+    # and a one-second budget, should a combination the check above calls invalid parse after all (one did:
+    # a training of 574 episodes on 574 threads hung the suite)
+    code = run(["train", "--episodes", episodes, "--eval-every", eval_every, "--threads", threads,
+                "--time-budget", "0.02", "--out", "r"])
     _assert_clean(code, capsys.readouterr().err)
     assert code == 0 or not Path("r").exists()  # a refused run writes nothing
 

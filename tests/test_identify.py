@@ -84,8 +84,8 @@ def test_intervals_cover_the_truth_under_the_paper_disturbances(tmp_path):
         path = write_log(tmp_path / f"{seed}.parquet", field.data, field.meta)
         r = identify([path], actuator=False)  # M and D here; the actuator's own tests: test_actuator_model.py
         plain = identify([path], bias=False, model="linear", max_delay=0, actuator=False)
-        covered.append(np.abs(r.theta - ROBOAT.theta) <= 1.96 * r.stderr)
-        covered_plain.append(np.abs(plain.theta - ROBOAT.theta) <= 1.96 * plain.stderr)
+        covered.append(np.abs(r.theta - ROBOAT.theta) <= r.interval_factor * r.stderr)
+        covered_plain.append(np.abs(plain.theta - ROBOAT.theta) <= plain.interval_factor * plain.stderr)
     assert np.mean(covered) >= 0.9, np.mean(covered, axis=0)
     assert np.mean(covered_plain) < np.mean(covered)
 

@@ -36,7 +36,9 @@ import numpy as np
 from ..errors import InputError
 from ..fileio import read_json_file
 from ..interrupts import protected
-from ..model import MODEL_PARAMS, CommandsInFlight, casadi_model_step, model_vector, saturate, wrap_angle
+from ..model import (MODEL_PARAMS, CommandsInFlight, casadi_model_step, model_vector, residual_hidden, saturate,
+                     wrap_angle)
+from ..residual import vector_size
 from .base import ControlContext, Controller
 
 SOLVERS = ("fatrop", "sqp-rti", "ipopt")
@@ -140,20 +142,22 @@ def _shift(v: np.ndarray, block: int) -> np.ndarray:
 FORMULATION_VERSION = "5"  # bump when _nlp changes, so cached compiled libraries are rebuilt
 
 
-def _nlp(N: int, dt: float, nx: int = NX) -> dict:
+def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
 
     Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), vessel (MODEL_PARAMS), weights (8)]``; the
     vessel and the weights are parameters, so one compiled library serves every vessel and tuning.
-    ``nx``: ``NX`` (no actuator states) or ``NX_LAG`` (the delivered thrust of a lagging actuator).
+    ``nx``: ``NX`` (no actuator states) or ``NX_LAG`` (the delivered thrust of a lagging actuator);
+    ``hidden``: the hidden units of the vessel's residual model (0: none), whose weights then end the vessel
+    parameters (:func:`asvctl.model.model_vector`).
     """
     import casadi as ca
 
     NX, NS = nx, nx + 4  # noqa: N806  (the stage sizes of this formulation)
-    nth = len(MODEL_PARAMS)
+    nth = len(MODEL_PARAMS) + (vector_size(hidden) if hidden else 0)
     x, u, r = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("r", 6)
     wq = ca.SX.sym("wq", 8)
-    dyn = casadi_model_step(dt, nx == NX_LAG)
+    dyn = casadi_model_step(dt, nx == NX_LAG, hidden)
     track = (wq[0] * ((x[0] - r[0]) ** 2 + (x[1] - r[1]) ** 2) + wq[1] * 2 * (1 - ca.cos(x[2] - r[2]))
              + wq[2] * ((x[3] - r[3]) ** 2 + (x[4] - r[4]) ** 2) + wq[3] * (x[5] - r[5]) ** 2)
     smooth_abs = ca.sqrt(u ** 2 + L1_EPS ** 2)
@@ -217,14 +221,14 @@ class NMPCController(Controller):
         self._built_for = None
 
     # -- problem --------------------------------------------------------------
-    def _build(self, ctx: ControlContext, nx: int) -> None:
+    def _build(self, ctx: ControlContext, nx: int, hidden: int = 0) -> None:
         """Build (or load from the compile cache) the solver ``Function`` for this horizon, dt and stage size."""
         import casadi as ca
 
         s = self.s
         N = s.horizon
         NX, NS = nx, nx + 4  # noqa: N806
-        nlp = _nlp(N, ctx.dt, nx)
+        nlp = _nlp(N, ctx.dt, nx, hidden)
         gauss_newton = nlp.pop("gauss_newton")
         ng = NX * N
         if s.solver == "ipopt":
@@ -256,7 +260,8 @@ class NMPCController(Controller):
         if s.compile != "never":
             hess = f"-{s.hessian}" if plugin == "sqpmethod" else ""
             lag = "-lag" if nx == NX_LAG else ""
-            lib = _compiled_library(solver, f"{plugin}-{s.qpsol}{hess}-N{N}-dt{ctx.dt:g}{lag}",
+            res = f"-res{hidden}" if hidden else ""
+            lib = _compiled_library(solver, f"{plugin}-{s.qpsol}{hess}-N{N}-dt{ctx.dt:g}{lag}{res}",
                                     required=s.compile == "always")
             if lib is not None:
                 solver = ca.nlpsol("nmpc", plugin, str(lib), opts)
@@ -264,7 +269,7 @@ class NMPCController(Controller):
         self._solver = solver
         self._nw = NS * N + NX
         self._nx, self._ns = NX, NS
-        self._built_for = (ctx.dt, s, nx)
+        self._built_for = (ctx.dt, s, nx, hidden)
         # call through CasADi's buffer interface: inputs and outputs live in these NumPy arrays,
         # which saves the ~0.6 ms per step that converting them to and from DM costs
         nw, ng, npar = self._nw, NX * N, nlp["p"].numel()
@@ -282,8 +287,9 @@ class NMPCController(Controller):
         p = ctx.params
         full = self.s.model_effects == "all"
         nx = NX_LAG if full and p.thrust_lag > 0 else NX_PLAIN
-        if self._built_for != (ctx.dt, self.s, nx):
-            self._build(ctx, nx)
+        hidden = residual_hidden(p, self.s.model_effects)
+        if self._built_for != (ctx.dt, self.s, nx, hidden):
+            self._build(ctx, nx, hidden)
         N = self.s.horizon
         NX, NS = self._nx, self._ns  # noqa: N806
         self._lbx, self._ubx = self._io_in["lbx"], self._io_in["ubx"]
