@@ -534,6 +534,10 @@ def train(
     select: str = typer.Option("error", help=H("Which evaluated policy becomes policy.pt: error (the lowest "
                                                "held-out mean error) or vs:CONTROLLER, e.g. vs:nmpc (the one "
                                                "that beats it on both error and E_ave by the widest margin).")),
+    base: Optional[str] = typer.Option(None, help=H("Train a hybrid policy: a learned correction added to this "
+                                                    "controller's thrusts (e.g. nmpc-offset-free) inside the loop; "
+                                                    "run it with the hybrid controller (docs/hybrid.md).")),
+    base_scale: float = typer.Option(0.5, help=H("A hybrid's largest correction, as a share of f_max.")),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("Run folder (default: runs/<reward>-seed<seed>, "
                                                                    "runs/<algo>-<reward>-seed<seed> for td3/sac).")),
     resume: Optional[Path] = typer.Option(None, help=H("Continue the run in this folder for --episodes more "
@@ -558,7 +562,7 @@ def train(
              "eval_every": eval_every, "estimator": estimator,
              "reward_weights": _json_option("reward-weights", reward_weights), "train_freq": train_freq,
              "gradient_steps": gradient_steps, "fused_adam": fused_adam, "select": select,
-             "energy_norm": energy_norm.value}
+             "energy_norm": energy_norm.value, "base": base, "base_scale": base_scale}
     if resume is not None:
         from dataclasses import replace
 
@@ -626,6 +630,7 @@ def train(
                        reward_weights=f"'{reward_weights}'" if reward_weights else None,
                        energy_norm=None if cfg.energy_norm == "l2" else cfg.energy_norm,
                        select=None if cfg.select == "error" else cfg.select,
+                       base=cfg.base, base_scale=cfg.base_scale if cfg.base else None,
                        out=None if resume else run_dir, resume=resume)
     live = console.is_terminal
     first = None if resume is None else cfg.episodes  # episodes of this session, counted from the run's start

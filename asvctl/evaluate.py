@@ -242,17 +242,35 @@ def policy_specs(controllers: list[str], policy=None) -> list[ArmSpec]:
         raise InputError("policy applies to a controller with a policy setting (drl); add drl to the controllers "
                          "or drop policy", cli_message="--policy applies to a controller with a policy setting "
                                                       "(drl); add drl to the controllers or drop --policy")
+    # with both a hybrid and another policy-taker (drl) in the compare, each policy goes to its kind: a hybrid
+    # policy (trained with --base) to hybrid, any other to the rest
+    kinds = {_is_hybrid(c) for c in takers}
+    hybrid_of = {e.path: _hybrid_policy(e.path) for e in entries} if len(kinds) == 2 else {}
     out = []
     for c in controllers:
-        if not (isinstance(c, str) and c in takers and entries):
+        mine = [e for e in entries if not hybrid_of or hybrid_of[e.path] == _is_hybrid(c)]
+        if not (isinstance(c, str) and c in takers and mine):
             out.append(ArmSpec(c, c, c) if isinstance(c, str) else c)
             continue
-        if len(entries) == 1:
-            out.append(ArmSpec(c, c, c, {"policy": entries[0].path}))
+        if len(mine) == 1:
+            out.append(ArmSpec(c, c, c, {"policy": mine[0].path}))
             continue
-        for e in entries:
+        for e in mine:
             out.append(ArmSpec(c, f"{c}[{e.label}]", f"{c}[{e.group}]" if e.group else c, {"policy": e.path}))
     return out
+
+
+def _is_hybrid(spec: str) -> bool:
+    from .registry import parse_spec
+
+    return parse_spec(spec)[0] == "hybrid"
+
+
+def _hybrid_policy(path) -> bool:
+    """Whether the policy at ``path`` is a hybrid's (its metadata names a base controller)."""
+    from .policyfile import load_policy
+
+    return bool(load_policy(path)[1].get("hybrid"))
 
 
 def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, scenario: str | Scenario = "paper",

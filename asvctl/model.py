@@ -444,12 +444,24 @@ class CommandsInFlight:
     def sent(self, f: np.ndarray) -> np.ndarray:
         f = np.asarray(f, dtype=float)
         acting = f
+        popped = None
         if self.steps:
             self._queue.append(f)
-            acting = self._queue.popleft()
+            acting = popped = self._queue.popleft()
+        self._undo = (self.delivered, popped)
         if self.lag:
             self.delivered = self.step(np.zeros(6), self.delivered, acting)[1]
         return acting
+
+    def resend(self, f: np.ndarray) -> np.ndarray:
+        """Replace the command of the last :meth:`sent` by ``f`` (what was sent after all: a hybrid controller adds
+        its correction to its base's command); returns the command that acts over the step now measured."""
+        delivered, popped = self._undo
+        self.delivered = delivered
+        if self.steps:
+            self._queue.pop()
+            self._queue.appendleft(popped)
+        return self.sent(f)
 
     def step(self, q: np.ndarray, delivered: np.ndarray, f: np.ndarray, d: np.ndarray | None = None):
         """``(q, delivered)`` one step later under command ``f`` and body-frame disturbance ``d``."""

@@ -13,7 +13,9 @@ One frame (14 numbers) at time t, from the *measured* state and the reference::
 The observation stacks the last ``history`` frames (newest first) and, with
 ``integral=True``, appends a leaky integral of the inertial position error
 (time constant ``integral_tau`` s) rotated into the body frame (2 numbers,
-m s): the integral action a steady current needs.
+m s): the integral action a steady current needs. With ``base=True`` (a hybrid
+policy, :mod:`asvctl.controllers.hybrid`) it ends with the base controller's
+thrusts of this step, ``b1..b4`` (thrust / f_max).
 """
 
 from __future__ import annotations
@@ -33,10 +35,11 @@ class ObsConfig:
     history: int = 2
     integral: bool = True
     integral_tau: float = 20.0
+    base: bool = False
 
     @property
     def size(self) -> int:
-        return self.history * len(FRAME) + (2 if self.integral else 0)
+        return self.history * len(FRAME) + (2 if self.integral else 0) + (4 if self.base else 0)
 
     def bounds(self) -> np.ndarray:
         """Bounds ``high`` of each value (the space is ``[-high, high]``): exact for sin, cos and the
@@ -44,15 +47,19 @@ class ObsConfig:
         episode; a small vessel moves well below 10 m/s); the integral: the error bound times its
         time constant."""
         frame = [10.0, 10.0, 1.0, 1.0] + [50.0] * 6 + [1.0] * 4
-        high = frame * self.history + ([10.0 * self.integral_tau] * 2 if self.integral else [])
+        high = (frame * self.history + ([10.0 * self.integral_tau] * 2 if self.integral else [])
+                + ([1.0] * 4 if self.base else []))
         return np.array(high, dtype=np.float32)
 
     def layout(self) -> list[str]:
         names = [f"{n}[t-{k}]" for k in range(self.history) for n in FRAME]
-        return names + (["i_xb", "i_yb"] if self.integral else [])
+        return names + (["i_xb", "i_yb"] if self.integral else []) + (["b1", "b2", "b3", "b4"] if self.base else [])
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "layout": self.layout()}
+        d = asdict(self)
+        if not self.base:  # the layout of every policy before the hybrid: its file stays as it was
+            del d["base"]
+        return {**d, "layout": self.layout()}
 
 
 class ObservationBuilder:
@@ -75,16 +82,17 @@ class ObservationBuilder:
         de = psid - psi
         self._out[:self._n] = (exb, eyb, math.sin(de), math.cos(de), u, v, r, ud, vd, rd, a[0], a[1], a[2], a[3])
 
-    def reset(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """First observation of a run (history filled with the first frame, no previous action)."""
+    def reset(self, q: np.ndarray, qd: np.ndarray, base=None) -> np.ndarray:
+        """First observation of a run (history filled with the first frame, no previous action); ``base``: the
+        base controller's thrusts / f_max (``cfg.base``)."""
         self._ix = self._iy = 0.0
         self._write_frame(q, qd, (0.0, 0.0, 0.0, 0.0))
         n, H = self._n, self.cfg.history
         for k in range(1, H):
             self._out[k * n:(k + 1) * n] = self._out[:n]
-        return self._output(q)
+        return self._output(q, base)
 
-    def __call__(self, q: np.ndarray, qd: np.ndarray, a_prev: np.ndarray) -> np.ndarray:
+    def __call__(self, q: np.ndarray, qd: np.ndarray, a_prev: np.ndarray, base=None) -> np.ndarray:
         """Observation after a step: measured state ``q``, reference ``qd``, previous action in [-1, 1]."""
         n, H = self._n, self.cfg.history
         if H > 1:
@@ -93,9 +101,15 @@ class ObservationBuilder:
         if self.cfg.integral:
             self._ix = self._leak * self._ix + self.dt * (qd[0] - q[0])
             self._iy = self._leak * self._iy + self.dt * (qd[1] - q[1])
-        return self._output(q)
+        return self._output(q, base)
 
-    def _output(self, q) -> np.ndarray:
+    def _output(self, q, base=None) -> np.ndarray:
+        end = len(self._out)
+        if self.cfg.base:
+            if base is None:
+                raise ValueError("this observation ends with the base controller's thrusts: pass base=")
+            self._out[end - 4:] = base
+            end -= 4
         if self.cfg.integral:
-            self._out[-2], self._out[-1] = to_body(q[2], self._ix, self._iy)
+            self._out[end - 2], self._out[end - 1] = to_body(q[2], self._ix, self._iy)
         return self._out.copy()

@@ -215,7 +215,10 @@ def check_meta(meta: dict[str, Any], path, *, f_max: float, dt: float) -> ObsCon
             raise ValueError("history")
         if not 0 < tau < 1e6:
             raise ValueError("integral_tau")
-        cfg = ObsConfig(history=history, integral=bool(obs["integral"]), integral_tau=tau)
+        base = obs.get("base", False)
+        if not isinstance(base, bool):
+            raise ValueError("base")
+        cfg = ObsConfig(history=history, integral=bool(obs["integral"]), integral_tau=tau, base=base)
     except (KeyError, TypeError, ValueError, AttributeError):
         raise PolicyError(f"{path}: metadata lacks valid observation settings (history: 1 to 100 frames, integral, "
                           "integral_tau); export the policy with `asvctl train`") from None

@@ -76,6 +76,25 @@ def _drl(settings: PolicySettings):
     return PolicyController(settings.policy, action_filter=settings.action_filter)
 
 
+@dataclass(frozen=True)
+class HybridSettings:
+    """Settings of the ``hybrid`` controller.
+
+    policy : a hybrid policy file (``asvctl train --base ...``; None: the shipped one)
+    base : the base controller spec (None: the one the policy was trained with, e.g. a tuned
+        ``nmpc-offset-free:q_pos=...``)
+    """
+
+    policy: str | None = None
+    base: str | None = None
+
+
+def _hybrid(settings: HybridSettings):
+    from .hybrid import HybridController
+
+    return HybridController(settings.policy, base=settings.base)
+
+
 def _register_builtins() -> None:
     from .excitation import ExcitationSettings
     from .nmpc import NMPCSettings
@@ -86,10 +105,12 @@ def _register_builtins() -> None:
     CONTROLLERS.register("nmpc", _nmpc(False), NMPCSettings, "nonlinear MPC (CasADi, RTI)")
     CONTROLLERS.register("nmpc-offset-free", _nmpc(True), NMPCSettings, "NMPC with a disturbance estimate")
     CONTROLLERS.register("drl", _drl, PolicySettings, "a TorchScript policy written by asvctl train")
+    CONTROLLERS.register("hybrid", _hybrid, HybridSettings, "a base controller (nmpc-offset-free) plus a learned "
+                         "correction (asvctl train --base)")
 
 
 _register_builtins()
 CONTROLLER_NAMES = tuple(CONTROLLERS.names())
 
-__all__ = ["CONTROLLERS", "CONTROLLER_NAMES", "ControlContext", "Controller", "PolicySettings", "controller_names",
+__all__ = ["CONTROLLERS", "CONTROLLER_NAMES", "ControlContext", "Controller", "HybridSettings", "PolicySettings", "controller_names",
            "make_controller"]

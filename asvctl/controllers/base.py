@@ -59,6 +59,11 @@ class Controller:
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def applied(self, f: np.ndarray) -> None:
+        """Told, after ``act``, the thrust actually sent when it differs from what ``act`` returned (a hybrid
+        controller adds its correction to its base's command). A controller that keeps what it sent (a
+        disturbance estimate, the commands in flight) replaces it; by default nothing."""
+
     def settings(self) -> dict[str, Any]:
         """Resolved settings, recorded in log metadata."""
         return {}

@@ -416,5 +416,14 @@ class NMPCController(Controller):
         self._last = (q, delivered, acting)
         return f
 
+    def applied(self, f: np.ndarray) -> None:
+        """The thrust sent after all (a hybrid's base): the commands in flight, the disturbance estimate's
+        prediction and the next step's rate term use it."""
+        f = saturate(np.asarray(f, dtype=float), self.ctx.params.f_max)
+        acting = self._inflight.resend(f)
+        self._u_prev = f
+        if self._last is not None:
+            self._last = (self._last[0], self._last[1], acting)
+
     def settings(self) -> dict:
         return asdict(self.s)

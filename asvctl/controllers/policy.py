@@ -111,6 +111,9 @@ class PolicyController(ObservationController):
 
         super().reset(ctx)
         cfg = check_meta(self.meta, self.path, f_max=ctx.params.f_max, dt=ctx.dt)
+        if cfg.base:
+            raise PolicyError(f"{self.path} is a hybrid policy (a correction to {self.meta.get('hybrid', {}).get('base')}"
+                              "); run it as hybrid (--policy with the hybrid controller)")
         f_max = ctx.params.f_max
         self._torch = torch
         self._start(ctx, cfg, f_max)

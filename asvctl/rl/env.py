@@ -93,6 +93,9 @@ class TrackingEnv(gym.Env):
       simulates a plant drawn around ``vessel`` (the model); None simulates the vessel itself
     * ``estimator``: name or spec of the estimator between the measurement and the policy (:mod:`asvctl.estimators`)
     * ``dt``: control period [s]
+    * ``base``: a controller spec (e.g. ``nmpc-offset-free``) inside the loop: the action is then a correction
+      ``base_scale * f_max * action`` added to its thrusts, and the observation ends with them (a hybrid
+      policy, :mod:`asvctl.controllers.hybrid`)
     * ``render_mode``: ``None`` or ``"rgb_array"`` (a 480x480 frame: the reference, the path so far,
       the vessel and its heading), so ``gymnasium.wrappers.RecordVideo`` works
 
@@ -109,7 +112,7 @@ class TrackingEnv(gym.Env):
                  integral: bool = True, lookahead: float = 0.5, episode_s: float = 30.0,
                  obs_noise: float | None = None, render_mode: str | None = None, randomize=None,
                  estimator: str = "none", reward_weights: dict | None = None, energy_norm: str = "l2",
-                 dt: float = DT):
+                 dt: float = DT, base: str | None = None, base_scale: float = 0.5):
         super().__init__()
         from ..errors import InputError
         from ..estimators import make_estimator
@@ -132,7 +135,16 @@ class TrackingEnv(gym.Env):
         self.trajectory_spec = trajectory
         self.reward_cfg = RewardConfig(kind=reward, lookahead=lookahead, energy_norm=energy_norm,
                                        **(check_weights(reward_weights) if reward_weights else {}))
-        self.obs_cfg = ObsConfig(history=history, integral=integral)
+        self.obs_cfg = ObsConfig(history=history, integral=integral, base=bool(base))
+        # a hybrid's base controller inside the loop: the action is a correction of up to base_scale * f_max
+        self.base, self.base_scale = None, float(base_scale)
+        if base:
+            from ..controllers import make_controller
+
+            if not 0 < self.base_scale <= 2:
+                raise InputError(f"base_scale must be in (0, 2], got {base_scale:g}", argument="base_scale")
+            self.base = make_controller(base)
+            self.base_spec = base
         self.dt = float(dt)
         self.episode_steps = int(round(episode_s / self.dt))
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
@@ -177,12 +189,30 @@ class TrackingEnv(gym.Env):
         self._f_prev = np.zeros(4)
         self._path = [(q0[0], q0[1])]
         seen = self.loop.reset(q0, self.episode_seed)
+        if self.base is not None:
+            from ..controllers.base import ControlContext
+            from ..loop import disturbance_source
+
+            self.base.reset(ControlContext(self.params, self.traj, self.dt, self.episode_seed % 2 ** 32,
+                                           disturbance=disturbance_source(self.loop.estimator)))
+            self._fb = self._base_thrust(0.0, seen)
+            return self._obs.reset(seen, qd, self._fb / self.params.f_max), {}
         return self._obs.reset(seen, qd), {}
+
+    def _base_thrust(self, t: float, seen: np.ndarray) -> np.ndarray:
+        return saturate(np.asarray(self.base.act(t, seen), dtype=float), self.params.f_max)
 
     def step(self, action):
         a = saturate(np.asarray(action, dtype=float), 1.0)
+        f_max = self.params.f_max
+        if self.base is not None:  # the base's thrusts plus the correction; the base is told what was sent
+            cmd = saturate(self._fb + self.base_scale * f_max * a, f_max)
+            self.base.applied(cmd)
+            a = cmd / f_max  # the observation's previous action: what the thrusters were asked for
+        else:
+            cmd = a * f_max
         # the model's f_max scales, the plant's saturates (a no-op, skipped, when the plant is at least as strong)
-        seen = self.loop.step(a * self.params.f_max, self.params.f_max <= self.plant.f_max)
+        seen = self.loop.step(cmd, f_max <= self.plant.f_max)
         f = self.loop.thrust
         self._k += 1
         qd = self._ref[self._k] if self._k < len(self._ref) else self.traj(self._k * self.dt)
@@ -190,7 +220,11 @@ class TrackingEnv(gym.Env):
         self._path.append((q[0], q[1]))
         r, out, terms = reward(q, qd, f, self._f_prev, self.reward_cfg)
         self._f_prev = f
-        obs = self._obs(seen, qd, a)
+        if self.base is not None:
+            self._fb = self._base_thrust(self._k * self.dt, seen)
+            obs = self._obs(seen, qd, a, self._fb / f_max)
+        else:
+            obs = self._obs(seen, qd, a)
         truncated = self._k >= self.episode_steps and not out
         f1, f2, f3, f4 = f.tolist()  # Python floats: the step is training's hot path
         info = {**terms, "t": self._k * self.dt, "thrust_abs_sum": abs(f1) + abs(f2) + abs(f3) + abs(f4),

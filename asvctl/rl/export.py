@@ -43,5 +43,7 @@ def actor_module(model, f_max: float):
 
 
 def export_policy(model, path: str | os.PathLike, meta: dict[str, Any]) -> Path:
-    """Write ``model``'s actor as a TorchScript policy with ``meta`` (must hold ``f_max``), atomically."""
-    return save_policy(actor_module(model, meta["f_max"]), path, meta)
+    """Write ``model``'s actor as a TorchScript policy with ``meta`` (must hold ``f_max``), atomically. A hybrid
+    policy's network outputs its correction: ``scale * f_max * action`` (``meta["hybrid"]["scale"]``)."""
+    scale = float(meta["hybrid"]["scale"]) if meta.get("hybrid") else 1.0
+    return save_policy(actor_module(model, meta["f_max"] * scale), path, meta)

@@ -64,6 +64,10 @@ class TrainConfig:
         l1-l5; :class:`asvctl.rl.reward.RewardConfig`), None for the paper's
     estimator : ``none`` (the policy sees the measurements) or ``ekf`` (it sees the EKF's estimate, in
         training and in the held-out evaluations; :mod:`asvctl.estimators`)
+    base : a controller spec (``nmpc-offset-free``): train a *hybrid* policy, a correction of up to
+        ``base_scale * f_max`` added to that controller's thrusts inside the loop (docs/hybrid.md); its
+        held-out evaluations run the hybrid, and the policy file records the base and the scale
+    base_scale : the largest correction, as a share of f_max, in (0, 2]
     eval_every : evaluate every this many episodes
     eval_duration : seconds of each evaluation run
     threads : torch threads (2: both cores of a small machine; a sweep gives each run 1 unless set)
@@ -104,6 +108,8 @@ class TrainConfig:
     reward_weights: dict | None = field(default=None, metadata={"group": "reward"})
     energy_norm: str = field(default="l2", metadata={"group": "reward"})
     select: str = field(default="error", metadata={"group": "evaluation"})
+    base: str | None = field(default=None, metadata={"group": "environment"})
+    base_scale: float = field(default=0.5, metadata={"group": "environment"})
 
     def __post_init__(self):
         from .. import checks
@@ -159,6 +165,14 @@ class TrainConfig:
 
         check_energy_norm(self.energy_norm)
         _check_select(self.select)
+        if self.base is not None:
+            if not isinstance(self.base, str) or not self.base.strip():
+                raise InputError(f"base must be a controller spec, e.g. nmpc-offset-free, got {self.base!r}",
+                                 argument="base")
+            from ..controllers import make_controller
+
+            make_controller(self.base)  # a bad spec is refused here, before anything runs
+        checks.number("base_scale", self.base_scale, low=0.0, low_open=True, high=2.0)
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -299,7 +313,7 @@ def make_env(cfg: TrainConfig):
     return TrackingEnv(vessel=cfg.vessel, scenario=cfg.scenario, reward=cfg.reward, history=cfg.history,
                        integral=cfg.integral, lookahead=cfg.lookahead, obs_noise=cfg.obs_noise,
                        randomize=cfg.randomize, estimator=cfg.estimator, reward_weights=cfg.reward_weights,
-                       energy_norm=cfg.energy_norm)
+                       energy_norm=cfg.energy_norm, base=cfg.base, base_scale=cfg.base_scale)
 
 
 def eval_trajectories():
@@ -355,12 +369,29 @@ def policy_meta(cfg: TrainConfig, env, extra: dict[str, Any]) -> dict[str, Any]:
     return {"algo": cfg.algo, "observation": env.obs_cfg.to_dict(), "f_max": env.params.f_max, "dt": DT,
             "vessel": env.params.to_dict(), "plant": cfg.plant, "randomize": cfg.randomize, "scenario": env.scenario.to_dict(), "reward": env.reward_cfg.to_dict(),
             "seed": cfg.seed, "obs_noise": cfg.obs_noise, "estimator": cfg.estimator, "train_config": cfg.to_dict(),
-            **extra}
+            **({"hybrid": {"base": cfg.base, "scale": cfg.base_scale}} if cfg.base else {}), **extra}
 
 
-def _sb3_controller(model, obs_cfg):
-    """The SB3 actor as an asvctl controller (same observation path as ``drl``), for evaluation."""
+def _sb3_controller(model, obs_cfg, base: str | None = None, scale: float = 1.0):
+    """The SB3 actor as an asvctl controller (same observation path as ``drl``, or ``hybrid``'s around ``base``),
+    for evaluation."""
     from ..controllers.policy import ObservationController
+
+    if base:
+        from ..controllers.hybrid import HybridCore
+
+        class SB3Hybrid(HybridCore):
+            def __init__(self):
+                self._setup(base, scale)
+
+            def reset(self, ctx):
+                super().reset(ctx)
+                self._start_hybrid(ctx, obs_cfg)
+
+            def _forward(self, obs):
+                return model.predict(obs, deterministic=True)[0] * (scale * self._f_max)
+
+        return SB3Hybrid()
 
     class SB3Controller(ObservationController):
         name = "drl"
@@ -381,7 +412,7 @@ def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]
     The runs simulate ``plant`` (the training model when None) and give the policy the model;
     with randomisation, also two fixed plants drawn from the spec around it.
     """
-    return evaluate_controller(lambda: _sb3_controller(model, env.obs_cfg), env, cfg, plant)
+    return evaluate_controller(lambda: _sb3_controller(model, env.obs_cfg, cfg.base, cfg.base_scale), env, cfg, plant)
 
 
 def evaluate_controller(make, env, cfg: TrainConfig, plant=None) -> dict[str, float]:
@@ -917,11 +948,28 @@ def _new_model(cfg: TrainConfig, monitored):
     policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net)}
     if cfg.fused_adam:
         policy_kwargs["optimizer_kwargs"] = {"fused": True}
-    return algorithm_class(cfg.algo)("MlpPolicy", monitored, learning_rate=cfg.learning_rate,
-                                     buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
-                                     batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
-                                     train_freq=(cfg.train_freq, "step"), gradient_steps=cfg.gradient_steps,
-                                     policy_kwargs=policy_kwargs, seed=cfg.seed, device="cpu", verbose=0, **kwargs)
+    model = algorithm_class(cfg.algo)("MlpPolicy", monitored, learning_rate=cfg.learning_rate,
+                                      buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+                                      batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
+                                      train_freq=(cfg.train_freq, "step"), gradient_steps=cfg.gradient_steps,
+                                      policy_kwargs=policy_kwargs, seed=cfg.seed, device="cpu", verbose=0, **kwargs)
+    if cfg.base:
+        _start_near_zero(model)
+    return model
+
+
+def _start_near_zero(model, gain: float = 0.01) -> None:
+    """A hybrid's actor starts with its last layer scaled by ``gain``: the correction starts near 0, so the
+    hybrid starts as its base controller and learns from there."""
+    import torch
+
+    with torch.no_grad():
+        for actor in (model.actor, getattr(model, "actor_target", None)):
+            if actor is None:
+                continue
+            last = [m for m in actor.mu.modules() if isinstance(m, torch.nn.Linear)][-1]
+            last.weight.mul_(gain)
+            last.bias.mul_(gain)
 
 
 def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress, stop,

@@ -1,0 +1,118 @@
+"""The ``hybrid`` controller: a model-based base controller plus a learned correction (docs/hybrid.md).
+
+Each step the base (by default ``nmpc-offset-free``) computes its thrusts ``f_b`` from the measured
+state; the policy sees the usual observation and ``f_b / f_max`` and outputs a correction ``c``;
+the thrusters get ``sat(f_b + c)``, and the base is told what was sent (:meth:`Controller.applied`:
+its commands in flight and its disturbance estimate then see the real command). The correction is
+bounded by the policy's ``scale`` (``|c_i| <= scale * f_max``, set at training).
+
+A hybrid policy is trained by ``asvctl train --base nmpc-offset-free``: the training environment hosts
+the same base inside its loop (:class:`asvctl.rl.env.TrackingEnv`), so the policy learns what the
+base leaves. Its file records the base spec and the scale; the same file drives this controller.
+One step costs the base's step plus the policy's.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PolicyError
+from ..model import saturate
+from .base import ControlContext
+from .policy import SHIPPED, ObservationController, shipped_policy_path
+
+DEFAULT_BASE = "nmpc-offset-free"
+DEFAULT_SCALE = 0.5
+
+
+def hybrid_meta(meta: dict, path) -> tuple[str, float]:
+    """The base spec and correction scale a hybrid policy's metadata records (refused when it has none)."""
+    h = meta.get("hybrid")
+    if not isinstance(h, dict) or not isinstance(h.get("base"), str) or not h["base"]:
+        raise PolicyError(f"{path} is not a hybrid policy (its metadata names no base controller); train one with "
+                          "`asvctl train --base nmpc-offset-free`, or run this policy as drl")
+    try:
+        scale = float(h.get("scale", DEFAULT_SCALE))
+    except (TypeError, ValueError):
+        scale = float("nan")
+    if not 0 < scale <= 2:
+        raise PolicyError(f"{path}: hybrid scale must be in (0, 2], got {h.get('scale')!r}; re-export it with "
+                          "`asvctl train`")
+    return h["base"], scale
+
+
+class HybridCore(ObservationController):
+    """The hybrid's step around any correction network ``_forward`` (obs -> correction thrusts [N]); the
+    ``hybrid`` controller and the training's evaluation share it."""
+
+    name = "hybrid"
+
+    def _setup(self, base_spec: str, scale: float) -> None:
+        from . import make_controller
+
+        self.base_spec, self.scale = base_spec, scale
+        self.base = make_controller(base_spec)
+
+    def _start_hybrid(self, ctx: ControlContext, cfg) -> None:
+        self.base.reset(ctx)
+        self._start(ctx, cfg, ctx.params.f_max)
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        fb = saturate(np.asarray(self.base.act(t, q), dtype=float), self._f_max)
+        b = fb / self._f_max
+        qd = self._reference(t)
+        if self._first:
+            obs = self._obs.reset(q, qd, b)
+            self._first = False
+        else:
+            obs = self._obs(q, qd, self._a_prev, b)
+        f = saturate(fb + self._forward(obs), self._f_max)
+        self.base.applied(f)
+        self.status = self.base.status
+        self._a_prev = f / self._f_max
+        return f
+
+
+class HybridController(HybridCore):
+    """``hybrid``: the base controller a hybrid policy names, plus that policy's correction."""
+
+    def __init__(self, policy: str | Path | None = None, base: str | None = None):
+        from ..policyfile import load_policy
+
+        if policy is None:
+            policy = shipped_policy_path("hybrid")
+        elif str(policy) in (*SHIPPED, "hybrid") and not Path(policy).exists():  # a shipped name
+            policy = shipped_policy_path(str(policy))
+        self.path = Path(policy)
+        if not self.path.is_file() and str(policy) == str(shipped_policy_path("hybrid")):
+            raise PolicyError(f"no hybrid policy is shipped at {self.path}; pass hybrid:policy=FILE")
+        self.module, self.meta = load_policy(self.path)
+        trained_base, scale = hybrid_meta(self.meta, self.path)
+        self._setup(base or trained_base, scale)
+        self.trained_base = trained_base
+
+    def reset(self, ctx: ControlContext) -> None:
+        import torch
+
+        from ..policyfile import check_meta
+        from .policy import _network
+
+        super().reset(ctx)
+        cfg = check_meta(self.meta, self.path, f_max=ctx.params.f_max, dt=ctx.dt)
+        if not cfg.base:
+            raise PolicyError(f"{self.path}: its observation has no base thrusts; re-export it with `asvctl train "
+                              "--base`")
+        self._mlp = _network(self.module, cfg.size, torch)
+        self._torch = torch
+        self._start_hybrid(ctx, cfg)
+
+    def _forward(self, obs: np.ndarray) -> np.ndarray:
+        return self._mlp(obs)
+
+    def settings(self) -> dict:
+        return {"policy": str(self.path), "base": self.base_spec, "trained_base": self.trained_base,
+                "scale": self.scale, "base_settings": self.base.settings(),
+                "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes",
+                                                          "estimator")}}

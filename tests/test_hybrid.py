@@ -1,0 +1,130 @@
+"""The hybrid controller: a base controller plus a learned correction, trained with the base in the loop."""
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from asvctl.cli import app
+from asvctl.controllers import make_controller
+from asvctl.controllers.hybrid import HybridCore
+from asvctl.logs import read_log
+from asvctl.loop import run_tracking
+from asvctl.model import CommandsInFlight, VesselParams
+from asvctl.observation import ObsConfig
+from asvctl.policyfile import load_policy
+from asvctl.rl.env import TrackingEnv
+from asvctl.trajectories import make_trajectory
+
+runner = CliRunner()
+BASE = "nmpc-offset-free:horizon=20"
+
+
+class Constant(HybridCore):
+    """A hybrid whose correction is a constant (0: the base alone)."""
+
+    def __init__(self, correction, base=BASE):
+        self._setup(base, 0.5)
+        self.correction = np.asarray(correction, dtype=float)
+        self.seen = []
+
+    def reset(self, ctx):
+        super().reset(ctx)
+        self._start_hybrid(ctx, ObsConfig(base=True))
+
+    def _forward(self, obs):
+        self.seen.append(obs[-4:].copy())
+        return self.correction
+
+
+def test_a_zero_correction_is_the_base_controller():
+    traj = make_trajectory("sinusoid")
+    alone = run_tracking(make_controller(BASE), traj, scenario="paper", seed=3, duration=15, estimator="ekf")
+    hybrid = Constant(np.zeros(4))
+    both = run_tracking(hybrid, traj, scenario="paper", seed=3, duration=15, estimator="ekf")
+    np.testing.assert_array_equal(both.data[["f1", "f2", "f3", "f4"]].to_numpy(),
+                                  alone.data[["f1", "f2", "f3", "f4"]].to_numpy())
+    # the observation ends with the base's thrusts / f_max: what was applied, since the correction is 0
+    np.testing.assert_allclose(np.array(hybrid.seen) * 6.0, alone.data[["f1", "f2", "f3", "f4"]].to_numpy(),
+                               atol=1e-5)
+
+
+def test_the_correction_is_added_and_the_base_told():
+    """With a constant surge correction, the thrust is the base's plus it; and the base, told what was sent,
+    does not mistake the correction for a disturbance (its own estimate stays what it is without it)."""
+    traj = make_trajectory("line")
+    c = np.array([0.4, 0.4, 0.0, 0.0])
+    hybrid = Constant(c, base="nmpc-offset-free:horizon=20,disturbance_gain=0.2")
+    log = run_tracking(hybrid, traj, scenario="calm", seed=0, duration=10)
+    f = log.data[["f1", "f2", "f3", "f4"]].to_numpy()
+    base_part = np.array(hybrid.seen) * 6.0
+    np.testing.assert_allclose(f, np.clip(base_part + c, -6, 6), atol=1e-5)
+    assert abs(hybrid.base._d[0]) < 0.05  # told: the 0.8 N of surge correction is not read as a disturbance
+
+
+def test_resend_replaces_the_last_command_in_flight():
+    p = VesselParams(actuation_delay=2, thrust_lag=0.3)
+    a, b = CommandsInFlight(p, 0.1), CommandsInFlight(p, 0.1)
+    for f in ([1.0, 0, 0, 0], [0, 2.0, 0, 0]):
+        a.sent(np.array(f))
+        b.sent(np.array(f))
+    a.sent(np.array([3.0, 3.0, 0, 0]))
+    got = a.resend(np.array([-1.0, 0.5, 0, 0]))
+    want = b.sent(np.array([-1.0, 0.5, 0, 0]))
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(a.delivered, b.delivered)
+    assert [list(x) for x in a._queue] == [list(x) for x in b._queue]
+
+
+def test_the_environment_hosts_the_base_in_its_loop():
+    """Zero actions in the hybrid environment follow the base controller's own run from the same start and seed."""
+    traj = make_trajectory("sinusoid")
+    env = TrackingEnv(scenario="paper", trajectory=traj, base=BASE, base_scale=0.5)
+    q0 = np.r_[traj(0.0)[:3], 0.0, 0.0, 0.0]
+    obs, _ = env.reset(seed=1, options={"q0": q0, "disturbance_seed": 11})
+    assert obs.shape == (34,) and env.observation_space.shape == (34,)  # 2 frames, integral, base
+    states = [env.loop.state.copy()]
+    for _ in range(60):
+        env.step(np.zeros(4))
+        states.append(env.loop.state.copy())
+    alone = run_tracking(make_controller(BASE), traj, scenario="paper", seed=11, duration=6.1)
+    np.testing.assert_allclose(np.array(states)[:61], alone.data[["x", "y", "psi", "u", "v", "r"]].to_numpy()[:61],
+                               atol=1e-9)
+
+
+def test_train_base_writes_a_hybrid_policy_that_only_hybrid_runs(tmp_path, tiny_train):
+    run = tmp_path / "h"
+    out = runner.invoke(app, ["train", "--base", BASE, "--base-scale", "0.25", "--episodes", "2", "--eval-every", "2",
+                              *tiny_train, "--out", str(run)])
+    assert out.exit_code == 0, out.output
+    _, meta = load_policy(run / "policy.pt")
+    assert meta["hybrid"] == {"base": BASE, "scale": 0.25}
+    assert meta["observation"]["base"] is True and meta["observation"]["layout"][-4:] == ["b1", "b2", "b3", "b4"]
+    assert "--base " + BASE in (run / "command.txt").read_text()
+    res = runner.invoke(app, ["track", "--controller", "drl", "--policy", str(run / "policy.pt"), "--duration", "2",
+                              "--out", str(tmp_path / "d.parquet")])
+    assert res.exit_code == 2 and "is a hybrid policy" in res.output and "run it as hybrid" in res.output
+    res = runner.invoke(app, ["track", "--controller", f"hybrid:policy={run / 'policy.pt'}", "--duration", "3",
+                              "--out", str(tmp_path / "h.parquet")])
+    assert res.exit_code == 0, res.output
+    settings = read_log(tmp_path / "h.parquet").meta["controller"]["settings"]
+    assert settings["base"] == BASE and settings["scale"] == 0.25
+    # the exported network outputs the correction in newtons, at most scale * f_max
+    module, _ = load_policy(run / "policy.pt")
+    assert float(module.f_max) == pytest.approx(0.25 * 6.0)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--base", "nosuch"], "unknown controller 'nosuch'"),
+    (["--base", BASE, "--base-scale", "0"], "--base-scale must be > 0, got 0"),
+    (["--base", BASE, "--base-scale", "3"], "--base-scale must be <= 2, got 3"),
+])
+def test_train_base_bad_input(tmp_path, args, message):
+    out = runner.invoke(app, ["train", *args, "--episodes", "1", "--out", str(tmp_path / "r")])
+    assert out.exit_code == 2 and message in out.output and "Traceback" not in out.output
+    assert not (tmp_path / "r").exists()
+
+
+def test_hybrid_refuses_a_plain_policy(tmp_path):
+    res = runner.invoke(app, ["track", "--controller", "hybrid:policy=robust", "--duration", "2",
+                              "--out", str(tmp_path / "h.parquet")])
+    assert res.exit_code == 2 and "is not a hybrid policy" in res.output
