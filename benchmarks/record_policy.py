@@ -2,6 +2,8 @@
 
     python benchmarks/record_policy.py RUN_DIR NAME [--target] [--selection FILE]   # e.g. runs/paper-seed0 paper-policy
 
+A hybrid policy (trained with ``--base``) is evaluated as ``hybrid``, any other as ``drl``.
+
 Evaluation: `asvctl compare drl --policy asvctl/data/NAME.pt --trajectory sinusoid --scenario paper
 --repeats 3 --seed 1 [--estimator E]` (repeat seeds that training never used; E the estimator the
 policy was trained behind). ``--target`` adds the energy round's target (issue 14): `asvctl compare
@@ -51,11 +53,12 @@ def main(run: Path, name: str, with_target: bool = False, selection: Path | None
     shutil.copy(run / "policy.pt", dst)
     _, meta = load_policy(dst)
     estimator = meta.get("estimator") or "none"
+    controller = "hybrid" if meta.get("hybrid") else "drl"  # a policy trained with --base runs as hybrid
     curve = pd.read_parquet(run / "learning_curve.parquet")
     with tempfile.TemporaryDirectory() as tmp:
-        res = compare(["drl"], "sinusoid", scenario="paper", repeats=3, seed=1, policy=dst, out_dir=tmp,
+        res = compare([controller], "sinusoid", scenario="paper", repeats=3, seed=1, policy=dst, out_dir=tmp,
                       estimator=estimator)
-    agg = res.summary.set_index("controller").loc["drl"]
+    agg = res.summary.set_index("controller").loc[controller]
     record = {
         "policy": dst.name,
         "command": (run / "command.txt").read_text().strip().splitlines()[0],
@@ -66,7 +69,8 @@ def main(run: Path, name: str, with_target: bool = False, selection: Path | None
         "wall_time_s": float(curve["wall_s"].max()),
         "selected_checkpoint": {k: meta.get(k) for k in ("episodes", "steps", "eval_mean_error", "eval_e_ave",
                                                          "eval_score")},
-        "evaluation_command": (f"asvctl compare drl --policy asvctl/data/{dst.name} --trajectory sinusoid "
+        **({"hybrid": meta["hybrid"]} if meta.get("hybrid") else {}),
+        "evaluation_command": (f"asvctl compare {controller} --policy asvctl/data/{dst.name} --trajectory sinusoid "
                                "--scenario paper --repeats 3 --seed 1"
                                + (f" --estimator {estimator}" if estimator != "none" else "")),
         "evaluation": {k: float(agg[k]) for k in ("mean_error", "rmse", "heading_rmse", "e_ave", "compute_median_s")},

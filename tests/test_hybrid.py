@@ -7,6 +7,7 @@ from typer.testing import CliRunner
 from asvctl.cli import app
 from asvctl.controllers import make_controller
 from asvctl.controllers.hybrid import HybridCore
+from asvctl.evaluate import policy_specs
 from asvctl.logs import read_log
 from asvctl.loop import run_tracking
 from asvctl.model import CommandsInFlight, VesselParams
@@ -108,6 +109,9 @@ def test_train_base_writes_a_hybrid_policy_that_only_hybrid_runs(tmp_path, tiny_
     assert res.exit_code == 0, res.output
     settings = read_log(tmp_path / "h.parquet").meta["controller"]["settings"]
     assert settings["base"] == BASE and settings["scale"] == 0.25
+    # in a compare of both kinds, the hybrid policy goes to hybrid and drl keeps its shipped default
+    specs = {a.spec: a.options for a in policy_specs(["hybrid", "drl"], policy=str(run / "policy.pt"))}
+    assert specs == {"hybrid": {"policy": str(run / "policy.pt")}, "drl": {}}
     # the exported network outputs the correction in newtons, at most scale * f_max
     module, _ = load_policy(run / "policy.pt")
     assert float(module.f_max) == pytest.approx(0.25 * 6.0)
@@ -128,3 +132,14 @@ def test_hybrid_refuses_a_plain_policy(tmp_path):
     res = runner.invoke(app, ["track", "--controller", "hybrid:policy=robust", "--duration", "2",
                               "--out", str(tmp_path / "h.parquet")])
     assert res.exit_code == 2 and "is not a hybrid policy" in res.output
+
+
+def test_the_shipped_hybrid_policy_runs_with_its_base(tmp_path):
+    res = runner.invoke(app, ["track", "--controller", "hybrid", "--estimator", "ekf", "--duration", "3",
+                              "--out", str(tmp_path / "h.parquet")])
+    assert res.exit_code == 0, res.output
+    log = read_log(tmp_path / "h.parquet")
+    settings = log.meta["controller"]["settings"]
+    assert settings["base"] == "nmpc-offset-free:config=tuned" and settings["scale"] == 0.3
+    assert settings["policy"].endswith("hybrid-policy.pt")
+    assert (log.data[["f1", "f2", "f3", "f4"]].abs() <= 6.0).all().all()

@@ -150,7 +150,7 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
     shutil.rmtree(out / "runs" / "reward-simple_seed-0")
     shutil.rmtree(out / "runs" / "reward-simple_seed-1")
     (out / "runs" / "reward-simple_seed-1").write_text("in the way")
-    res = asvctl(*args, cwd=tmp_path)
+    res = asvctl(*args, "--address", lab_cluster, cwd=tmp_path)  # the rerun joins the cluster: no Ray start-up
     assert res.returncode == 1, res.stderr  # one run failed; the other still finished
     assert "failed: reward-simple_seed-1: InputError: " in res.stderr
     runs = pd.read_csv(out / "runs.csv").set_index("run_id")
@@ -167,7 +167,7 @@ def test_smoke_sweep_then_a_failing_run_is_recorded_and_the_others_finish(tmp_pa
     md = (out / "report.md").read_text()
     assert "(eval/sinusoid/report.html)" in md and (out / "eval" / "sinusoid" / "report.html").is_file()
     assert "*Evaluation sinusoid: mean error and effort per group" in md
-    assert "| reward-simple_seed-1 | InputError: " in md and "Ray: local" in md
+    assert "| reward-simple_seed-1 | InputError: " in md and f"Ray: {lab_cluster}" in md
 
 
 @contextlib.contextmanager

@@ -1,0 +1,83 @@
+"""The hybrid controller against the tuned offset-free NMPC and the shipped policy (numbers for docs/hybrid.md).
+
+    python benchmarks/hybrid_table.py POLICY [POLICY ...] [--repeats 10] [--seed 1]
+
+The hybrid policies (several training seeds of one recipe) are pooled into one ``hybrid`` group: its
+intervals are over the seeds' means. Every controller behind the EKF; the three trajectories under
+`paper`, the sinusoid in calm water (against the offset-free NMPC with its default weights too), on a
+plant with a 0.4 s thrust lag the models do not have (`examples/plants/lag04.json`, `paper`) and on
+the river plant under `river`. Reporting seeds (base 1: training selected on its own held-out seeds,
+the tune on 2000001). Writes benchmarks/results/hybrid_table.json and prints Markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from asvctl.evaluate import compare
+
+ROOT = Path(__file__).resolve().parents[1]
+BASELINES = ["nmpc-offset-free:config=tuned", "drl"]
+SETTINGS = [("sinusoid", "paper", None, []), ("c-curve", "paper", None, []), ("line", "paper", None, []),
+            ("sinusoid", "calm", None, ["nmpc-offset-free"]),
+            ("sinusoid", "paper", str(ROOT / "examples" / "plants" / "lag04.json"), ["nmpc-offset-free"]),
+            ("sinusoid", "river", str(ROOT / "examples" / "plants" / "river.json"), ["nmpc-offset-free"])]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("policies", nargs="+")
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", default="hybrid_table.json")
+    args = ap.parse_args()
+    out: dict = {"repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
+                 "settings": {}}
+    t0 = time.time()
+    with tempfile.TemporaryDirectory() as tmp:
+        for traj, scenario, plant, extra in SETTINGS:
+            key = f"{traj}/{scenario}" + (f"/{Path(plant).stem}-plant" if plant else "")
+            controllers = ["hybrid", *BASELINES, *extra]
+            res = compare(controllers, traj, scenario=scenario, plant=plant, repeats=args.repeats, seed=args.seed,
+                          out_dir=Path(tmp) / key.replace("/", "_"), estimator="ekf", policy=args.policies)
+            s = res.summary.set_index("controller")
+            d = res.differences.set_index(["controller", "metric"])
+            group = res.settings["groups"][res.settings["controllers"][0]]
+            s = s.rename(index={group: "hybrid"})
+            d = d.rename(index={group: "hybrid"}, level="controller")
+            rows = {}
+            for c in controllers:
+                r = s.loc[c]
+                row = {k: float(r[k]) for k in ("mean_error", "mean_thrust", "e_ave")}
+                for k in ("mean_error", "mean_thrust"):
+                    row[f"{k}_ci"] = [float(r[f"{k}_ci_low"]), float(r[f"{k}_ci_high"])]
+                if c != "hybrid":  # minus the hybrid, paired by repeat
+                    for k in ("mean_error", "mean_thrust"):
+                        if (c, k) in d.index:
+                            e = d.loc[(c, k)]
+                            row[f"{k}_minus_hybrid"] = [float(e["mean_difference"]), float(e["ci_low"]),
+                                                        float(e["ci_high"])]
+                rows[c] = row
+            out["settings"][key] = {"controllers": rows, "verdict": res.verdict.as_dict()}
+            print(f"\n{key}")
+            print("| controller | mean error [mm] (95 %) | mean thrust [N] | minus hybrid: error [mm] | thrust [N] |")
+            print("| --- | --- | --- | --- | --- |")
+            for c, row in rows.items():
+                lo, hi = row["mean_error_ci"]
+                de = row.get("mean_error_minus_hybrid")
+                dt = row.get("mean_thrust_minus_hybrid")
+                fmt = (lambda v, m=1.0: f"{m * v[0]:+.2f} [{m * v[1]:+.2f}, {m * v[2]:+.2f}]" if v else "")
+                print(f"| {c} | {1e3 * row['mean_error']:.2f} [{1e3 * lo:.2f}, {1e3 * hi:.2f}] | "
+                      f"{row['mean_thrust']:.3f} | {fmt(de, 1e3)} | {fmt(dt)} |")
+    out["wall_s"] = time.time() - t0
+    path = ROOT / "benchmarks" / "results" / args.json
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"\nwritten {path} ({out['wall_s']:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
