@@ -433,13 +433,17 @@ def identify(
     res = run_identify(logs, a=a, b=b, f_max=f_max, method=method.value, validation_fraction=validation_fraction,
                        model=model.value, bias=bias, max_delay=max_delay, measured=measured.value, lag=lag.value,
                        actuator=actuator, target_width=target_width, residual=residual.value)
+    side = out.with_name(out.name.removesuffix(".json") + ".residual.json")
     if res.params.residual is not None:  # its file first: the vessel file names it
         from .fileio import atomic_write_text
 
-        side = out.with_name(out.name.removesuffix(".json") + ".residual.json")
         res.params.residual.path = str(side)
         atomic_write_text(side, res.params.residual.to_json())
     save_vessel(out, res.params, res.to_dict())
+    if res.params.residual is None and side.is_file():  # an earlier run's network, which this vessel file does not name
+        side.unlink()
+        console.print(f"note: removed {side}, an earlier identification's residual model (this one keeps none)",
+                      markup=False, highlight=False)
     lagged = res.actuator.get("thrust_lag", {}).get("status") == "estimated"
     title = (f"asvctl identify ({method.value}, {res.model} drag, delay {res.delay_steps} steps"
              f"{', thrust lag' if lagged else ''}): "
@@ -600,7 +604,12 @@ def train(
 
             try:
                 cfg = TrainConfig.from_dict(asked)
-            except InputError as exc:  # a value from the file: name the file's key, not a flag
+            except InputError as exc:
+                # a typed option that is wrong on its own is its own error; else it is the file's key
+                own = {n: v for n, v in asked.items() if n in typed}
+                if "base_scale" in own:  # it goes with the base, typed or the file's
+                    own["base"] = asked.get("base")
+                TrainConfig.from_dict(own)
                 raise InputError(f"--config {config}: {exc}") from None
         else:
             cfg = TrainConfig(**asked)

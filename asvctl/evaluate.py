@@ -239,9 +239,10 @@ def policy_specs(controllers: list[str], policy=None) -> list[ArmSpec]:
     entries = resolve_policies(policy)
     takers = [c for c in controllers if isinstance(c, str) and takes_policy(c)]
     if entries and not takers:
-        raise InputError("policy applies to a controller with a policy setting (drl); add drl to the controllers "
-                         "or drop policy", cli_message="--policy applies to a controller with a policy setting "
-                                                      "(drl); add drl to the controllers or drop --policy")
+        raise InputError("policy applies to a controller with a policy setting (drl, hybrid); add one to the "
+                         "controllers or drop policy", cli_message="--policy applies to a controller with a policy "
+                                                                   "setting (drl, hybrid); add one to the controllers "
+                                                                   "or drop --policy")
     # with both a hybrid and another policy-taker (drl) in the compare, each policy goes to its kind: a hybrid
     # policy (trained with --base) to hybrid, any other to the rest
     kinds = {_is_hybrid(c) for c in takers}
@@ -267,9 +268,14 @@ def _is_hybrid(spec: str) -> bool:
 
 
 def _hybrid_policy(path) -> bool:
-    """Whether the policy at ``path`` is a hybrid's (its metadata names a base controller)."""
+    """Whether the policy at ``path`` (a file or a shipped name) is a hybrid's (its metadata names a base)."""
+    from pathlib import Path
+
+    from .controllers.policy import SHIPPED, shipped_policy_path
     from .policyfile import load_policy
 
+    if not Path(path).exists() and str(path) in (*SHIPPED, "hybrid"):
+        path = shipped_policy_path(str(path))
     return bool(load_policy(path)[1].get("hybrid"))
 
 

@@ -756,6 +756,7 @@ def _validate(params: VesselParams, pieces: list[Piece], seg_len: int, window: i
 
 RESIDUALS = ("none", "mlp")
 RESIDUAL_GAIN = 0.02  # a residual model is kept when it lowers the held-out multi-step error by 2 %
+RESIDUAL_FLOOR = 1e-3  # below this held-out error (a share of the logs' variance) there is nothing left to learn
 RESIDUAL_RANGE = 3.0  # unstable: a held-out simulation leaves 3x the largest logged |velocity| (or overflows)
 
 
@@ -851,8 +852,13 @@ def judge_residual(params: VesselParams, model, val: list[Piece], seg_len: int,
                                 f"horizon ({CHANNELS[i]} {shown} in {seg_len} steps); the vessel file is written "
                                 "without it")
     before = _heldout_score(params, val, seg_len, window)
+    record.update(heldout_error_without=before)
+    if not before > RESIDUAL_FLOOR:
+        record.update(status="not kept", reason=f"held-out error {before:.3g}: below {RESIDUAL_FLOOR:g}, nothing left")
+        return params, record, (f"residual model not kept: the grey-box model already explains the held-out logs "
+                                f"(multi-step error {before:.3g} of their variance, under {RESIDUAL_FLOOR:g})")
     after = _heldout_score(params, val, seg_len, window, model)
-    record.update(heldout_error_without=before, heldout_error_with=after)
+    record.update(heldout_error_with=after)
     if not after < (1 - RESIDUAL_GAIN) * before:
         record.update(status="not kept", reason=f"held-out error {before:.4g} -> {after:.4g}, not "
                                                 f"{100 * RESIDUAL_GAIN:g} % lower")

@@ -581,7 +581,7 @@ def read_vessel_file(path: str | os.PathLike) -> tuple[VesselParams, dict[str, A
         raise VesselFileError(f"vessel file {path}: effects must be a list of plant-effect specs (strings)")
     effects = [_beside(path, e) for e in effects]
     residual = None
-    if "residual" in doc:
+    if doc.get("residual") is not None:  # null: no residual model
         name = doc["residual"]
         if not isinstance(name, str) or not name.strip():
             raise VesselFileError(f"vessel file {path}: residual must name a residual model file (a string), "

@@ -128,6 +128,9 @@ def read(path: str | Path) -> ResidualModel:
     doc = read_json_file(path, "residual model file", VesselFileError,
                          "; a vessel file's residual names a file written by `asvctl identify --residual mlp`")
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        if isinstance(doc, dict) and str(doc.get("schema", "")).startswith("asvctl.residual/"):
+            raise VesselFileError(f"residual model file {path} has schema {doc['schema']}; this asvctl reads {SCHEMA}: "
+                                  "identify again with this version")
         raise VesselFileError(f"residual model file {path} lacks \"schema\": \"{SCHEMA}\"; is it a residual model?")
     missing = [k for k in ("in_scale", "out_scale", "W1", "b1", "W2") if k not in doc]
     if missing:

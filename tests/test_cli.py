@@ -17,7 +17,7 @@ runner = CliRunner()
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--controller", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl "
+    (["--controller", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl, hybrid "
                               "or package.module:Class"),
     (["--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line, random-sinusoid "
                                  "or package.module:Class"),

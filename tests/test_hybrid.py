@@ -24,7 +24,7 @@ class Constant(HybridCore):
     """A hybrid whose correction is a constant (0: the base alone)."""
 
     def __init__(self, correction, base=BASE):
-        self._setup(base, 0.5)
+        self._setup(base, 0.5, make_controller)
         self.correction = np.asarray(correction, dtype=float)
         self.seen = []
 
@@ -121,11 +121,22 @@ def test_train_base_writes_a_hybrid_policy_that_only_hybrid_runs(tmp_path, tiny_
     (["--base", "nosuch"], "unknown controller 'nosuch'"),
     (["--base", BASE, "--base-scale", "0"], "--base-scale must be > 0, got 0"),
     (["--base", BASE, "--base-scale", "3"], "--base-scale must be <= 2, got 3"),
+    (["--base-scale", "0.3"], "--base-scale sizes a hybrid's correction; add base (--base nmpc-offset-free) or drop it"),
+    (["--base", "hybrid"], "--base cannot be hybrid (a correction of a correction)"),
+    (["--base", "nosuch", "--config", "CFG"], "error: unknown controller 'nosuch'"),  # typed, not the file's
 ])
 def test_train_base_bad_input(tmp_path, args, message):
+    (tmp_path / "cfg.toml").write_text("[train]\neval_duration = 3.0\n")
+    args = [str(tmp_path / "cfg.toml") if a == "CFG" else a for a in args]
     out = runner.invoke(app, ["train", *args, "--episodes", "1", "--out", str(tmp_path / "r")])
     assert out.exit_code == 2 and message in out.output and "Traceback" not in out.output
+    assert "--config" not in out.output
     assert not (tmp_path / "r").exists()
+
+
+def test_compare_gives_shipped_names_to_their_kind():
+    specs = {a.spec: a.options for a in policy_specs(["hybrid", "drl"], policy="robust")}
+    assert specs == {"hybrid": {}, "drl": {"policy": "robust"}}
 
 
 def test_hybrid_refuses_a_plain_policy(tmp_path):

@@ -171,9 +171,10 @@ def test_identify_learns_the_hull_force_the_model_lacks(tmp_path, monkeypatch):
 def test_identify_does_not_keep_a_residual_the_logs_do_not_need(tmp_path):
     log = _log(tmp_path, "roboat", duration=300)
     out = tmp_path / "boat.json"
+    (tmp_path / "boat.residual.json").write_text(random_residual().to_json())  # an earlier run's network
     res = runner.invoke(app, ["identify", str(log), "--out", str(out), "--residual", "mlp"])
     assert res.exit_code == 0, res.output
-    assert "residual model not kept" in res.output
+    assert "residual model not kept" in res.output and "removed" in res.output
     doc = json.loads(out.read_text())
     assert "residual" not in doc and doc["identification"]["residual"]["status"] == "not kept"
     assert not (tmp_path / "boat.residual.json").exists()
@@ -185,3 +186,14 @@ def test_identify_does_not_keep_a_residual_the_logs_do_not_need(tmp_path):
     kept, record, note = judge_residual(params, push, val, 100, 15)
     assert kept.residual is None and record["status"] == "refused: unstable"
     assert note.startswith("warning: residual model refused: it makes the model unstable over the held-out horizon (u ")
+
+
+def test_a_null_residual_is_none_and_a_newer_schema_is_named(tmp_path):
+    vessel = {"schema": "asvctl.vessel/1", **VesselParams().to_dict(), "residual": None}
+    (tmp_path / "v.json").write_text(json.dumps(vessel))
+    assert read_vessel_file(tmp_path / "v.json")[0].residual is None
+    doc = json.loads(random_residual().to_json())
+    doc["schema"] = "asvctl.residual/9"
+    (tmp_path / "r.json").write_text(json.dumps(doc))
+    with pytest.raises(VesselFileError, match="has schema asvctl.residual/9; this asvctl reads asvctl.residual/1"):
+        read(tmp_path / "r.json")

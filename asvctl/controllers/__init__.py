@@ -92,7 +92,7 @@ class HybridSettings:
 def _hybrid(settings: HybridSettings):
     from .hybrid import HybridController
 
-    return HybridController(settings.policy, base=settings.base)
+    return HybridController(settings.policy, settings.base, make_controller)
 
 
 def _register_builtins() -> None:

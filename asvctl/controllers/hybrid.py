@@ -49,11 +49,11 @@ class HybridCore(ObservationController):
 
     name = "hybrid"
 
-    def _setup(self, base_spec: str, scale: float) -> None:
-        from . import make_controller
-
+    def _setup(self, base_spec: str, scale: float, make) -> None:
+        """``make(spec)`` builds the base (:func:`asvctl.controllers.make_controller`, passed in: this module sits
+        below the registry)."""
         self.base_spec, self.scale = base_spec, scale
-        self.base = make_controller(base_spec)
+        self.base = make(base_spec)
 
     def _start_hybrid(self, ctx: ControlContext, cfg) -> None:
         self.base.reset(ctx)
@@ -78,7 +78,7 @@ class HybridCore(ObservationController):
 class HybridController(HybridCore):
     """``hybrid``: the base controller a hybrid policy names, plus that policy's correction."""
 
-    def __init__(self, policy: str | Path | None = None, base: str | None = None):
+    def __init__(self, policy: str | Path | None, base: str | None, make):
         from ..policyfile import load_policy
 
         if policy is None:
@@ -90,21 +90,29 @@ class HybridController(HybridCore):
             raise PolicyError(f"no hybrid policy is shipped at {self.path}; pass hybrid:policy=FILE")
         self.module, self.meta = load_policy(self.path)
         trained_base, scale = hybrid_meta(self.meta, self.path)
-        self._setup(base or trained_base, scale)
+        if base is not None and not base.strip():
+            raise PolicyError("hybrid setting base is empty; name a controller spec (e.g. nmpc-offset-free) or leave "
+                              "it out for the one the policy was trained with")
+        from ..registry import parse_spec
+
+        if parse_spec(base or trained_base)[0] == "hybrid":
+            raise PolicyError("hybrid setting base cannot be hybrid (a correction of a correction); name the "
+                              "controller under it, e.g. nmpc-offset-free")
+        self._setup(base or trained_base, scale, make)
         self.trained_base = trained_base
 
     def reset(self, ctx: ControlContext) -> None:
         import torch
 
         from ..policyfile import check_meta
-        from .policy import _network
+        from .policy import fast_network
 
         super().reset(ctx)
         cfg = check_meta(self.meta, self.path, f_max=ctx.params.f_max, dt=ctx.dt)
         if not cfg.base:
             raise PolicyError(f"{self.path}: its observation has no base thrusts; re-export it with `asvctl train "
                               "--base`")
-        self._mlp = _network(self.module, cfg.size, torch)
+        self._mlp = fast_network(self.module, cfg.size, torch)
         self._torch = torch
         self._start_hybrid(ctx, cfg)
 

@@ -128,7 +128,7 @@ class PolicyController(ObservationController):
                               "f1..f4; re-export it with `asvctl train`")
 
         # the network as compiled C, else float32 NumPy, each checked against TorchScript; else TorchScript
-        self._mlp = _network(self.module, cfg.size, torch)
+        self._mlp = fast_network(self.module, cfg.size, torch)
         self.network = getattr(self._mlp, "kind", "torchscript")
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
@@ -165,7 +165,7 @@ def _layers(module, n_obs: int):
     return f_max, layers
 
 
-def _network(module, n_obs: int, torch):
+def fast_network(module, n_obs: int, torch):
     """The fastest forward that equals the TorchScript module on random observations (within 1e-5 f_max:
     float32 rounding of 300-term sums in another order): compiled C, else NumPy; None: TorchScript."""
     found = _layers(module, n_obs)

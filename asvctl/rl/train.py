@@ -173,6 +173,15 @@ class TrainConfig:
 
             make_controller(self.base)  # a bad spec is refused here, before anything runs
         checks.number("base_scale", self.base_scale, low=0.0, low_open=True, high=2.0)
+        if self.base is None and self.base_scale != 0.5:
+            raise InputError("base_scale sizes a hybrid's correction; add base (--base nmpc-offset-free) or drop it",
+                             argument="base_scale")
+        if self.base is not None:
+            from ..registry import parse_spec
+
+            if parse_spec(self.base)[0] == "hybrid":
+                raise InputError("base cannot be hybrid (a correction of a correction); name the controller under "
+                                 "it, e.g. nmpc-offset-free", argument="base")
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -378,11 +387,12 @@ def _sb3_controller(model, obs_cfg, base: str | None = None, scale: float = 1.0)
     from ..controllers.policy import ObservationController
 
     if base:
+        from ..controllers import make_controller
         from ..controllers.hybrid import HybridCore
 
         class SB3Hybrid(HybridCore):
             def __init__(self):
-                self._setup(base, scale)
+                self._setup(base, scale, make_controller)
 
             def reset(self, ctx):
                 super().reset(ctx)
