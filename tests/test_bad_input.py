@@ -112,7 +112,7 @@ CASES = [
     (["track", "--vessel", "missing.json", *O], "vessel file missing.json does not exist"),
     (["track", "--controller", "drl", "--policy", "adir", *O], "policy file adir is a folder"),
     (["track", "--policy", "afile", *O], "--policy applies to a controller with a policy setting (drl), not 'pid'"),
-    (["compare", "pid", "--policy", "afile", *C], "--policy applies to a controller with a policy setting (drl); add drl"),
+    (["compare", "pid", "--policy", "afile", *C], "--policy applies to a controller with a policy setting (drl, hybrid); add one"),
     # files
     (["identify", "afile"], "afile is not a readable Parquet file"),
     (["track", "--vessel", "afile", *O], "vessel file afile is not valid JSON"),
