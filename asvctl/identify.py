@@ -271,6 +271,17 @@ def _forces(f: np.ndarray, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
     return tau(np.clip(f, 0, None)), tau(np.clip(f, None, 0))
 
 
+def _sample_forces(f: np.ndarray, p: VesselParams, lag: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The forward and reverse body forces at the samples of one piece's thrusts ``f``: with a ``lag`` [s] what
+    the lag delivers then (it is linear: the two parts pass it separately), else the mean of the steps on either
+    side (thrust is held over ``[t_k, t_k+1)``)."""
+    if lag > 1e-6:
+        return tuple(_lagged(part, np.array([0, len(f)]), lag, h)[0] for part in _forces(f, p.a, p.b))
+    g = f.copy()
+    g[1:] = 0.5 * (f[1:] + f[:-1])
+    return _forces(g, p.a, p.b)
+
+
 @dataclass
 class _Design:
     """Stage-1 rows of all pieces: per channel, regressors (n, P) and target (n,), and the segment of each row."""
@@ -303,12 +314,7 @@ def _design(pieces: list[Piece], p: VesselParams, window: int, seg_len: int, qua
         u, v, r = pc.nu.T
         cu, cv = (pc.cur.T if pc.cur is not None else (0.0, 0.0))
         ur, vr = u - cu, v - cv
-        if lag > 1e-6:  # the lag is linear: the forward and reverse parts pass it separately
-            pos, neg = (_lagged(part, np.array([0, n]), lag, h)[0] for part in _forces(pc.f, p.a, p.b))
-        else:
-            f = pc.f.copy()  # thrust held over [t_k, t_k+1): the force at sample k is the mean of the two sides
-            f[1:] = 0.5 * (pc.f[1:] + pc.f[:-1])
-            pos, neg = _forces(f, p.a, p.b)
+        pos, neg = _sample_forces(pc.f, p, lag, h)
         z = np.zeros(n)
         # X: m11 u' - m22 v r + d11 ur + dq11 |ur| ur - e X- = X+ ;  Y and N alike (C(nu) as in model.body_rhs)
         cols = [[acc[:, 0], -sm(v * r), z, sm(ur), z, z], [sm(u * r), acc[:, 1], z, z, sm(vr), z],
@@ -781,12 +787,7 @@ def _residual_data(pieces: list[Piece], p: VesselParams, window: int, seg_len: i
         acc = savgol_filter(pc.nu, w, order, deriv=1, delta=h, axis=0)
         nu = sm(pc.nu)
         f = np.where(np.abs(pc.f) < p.dead_band, 0.0, pc.f) if p.dead_band > 0 else pc.f
-        if p.thrust_lag > 1e-6:
-            pos, neg = (_lagged(part, np.array([0, n]), p.thrust_lag, h)[0] for part in _forces(f, p.a, p.b))
-        else:
-            g = f.copy()  # thrust held over [t_k, t_k+1): the force at sample k is the mean of the two sides
-            g[1:] = 0.5 * (f[1:] + f[:-1])
-            pos, neg = _forces(g, p.a, p.b)
+        pos, neg = _sample_forces(f, p, p.thrust_lag, h)
         tau = sm(pos + p.reverse_efficiency * neg)
         cur = None if pc.cur is None else sm(pc.cur).T
         model_acc = np.stack(body_rhs(nu.T, tau.T, cur, lin, np), axis=1)

@@ -89,10 +89,6 @@ class ResidualModel:
         return np.concatenate([self.in_scale, self.out_scale, self.W1.ravel(order="F"), self.b1,
                                self.W2.ravel(order="F")])
 
-    def bound(self) -> np.ndarray:
-        """The largest force each output can give, anywhere."""
-        return self.out_scale * 2.0 * np.abs(self.W2).sum(axis=1)
-
     def to_json(self) -> str:
         doc = {"schema": SCHEMA, "formula": FORMULA, "inputs": list(INPUTS), "outputs": list(OUTPUTS),
                "units": {"inputs": ["m/s", "m/s", "rad/s"], "outputs": ["N", "N", "N m"]},
@@ -181,15 +177,17 @@ def fit(z: np.ndarray, target: np.ndarray, segments: np.ndarray, *, hidden: int 
         W2 = torch.nn.Parameter(torch.zeros(3, hidden, dtype=torch.float64))
         bias = torch.nn.Parameter(torch.zeros(int(seg.max()) + 1 if seg.size else 1, 3, dtype=torch.float64))
         opt = torch.optim.Adam([W1, b1, W2, bias], lr=lr)
+
+        def misfit():  # the scaled network (the module's formula) plus each segment's bias, minus the targets
+            return (torch.tanh(Z @ W1.T + b1) - torch.tanh(b1)) @ W2.T + bias[S] - T
+
         for _ in range(int(steps)):
             opt.zero_grad()
-            g = (torch.tanh(Z @ W1.T + b1) - torch.tanh(b1)) @ W2.T
-            loss = torch.mean((g + bias[S] - T) ** 2) + weight_decay * (W1.square().mean() + W2.square().mean())
+            loss = torch.mean(misfit() ** 2) + weight_decay * (W1.square().mean() + W2.square().mean())
             loss.backward()
             opt.step()
         with torch.no_grad():
-            g = (torch.tanh(Z @ W1.T + b1) - torch.tanh(b1)) @ W2.T
-            rms = float(torch.sqrt(torch.mean((g + bias[S] - T) ** 2)))
+            rms = float(torch.sqrt(torch.mean(misfit() ** 2)))
             rms0 = float(torch.sqrt(torch.mean((T - _segment_means(T, S)) ** 2)))
     finally:
         torch.set_num_threads(threads)

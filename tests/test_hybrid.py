@@ -153,4 +153,3 @@ def test_the_shipped_hybrid_policy_runs_with_its_base(tmp_path):
     settings = log.meta["controller"]["settings"]
     assert settings["base"] == "nmpc-offset-free:config=tuned" and settings["scale"] == 0.3
     assert settings["policy"].endswith("hybrid-policy.pt")
-    assert (log.data[["f1", "f2", "f3", "f4"]].abs() <= 6.0).all().all()

@@ -61,14 +61,7 @@ class HybridCore(ObservationController):
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         fb = saturate(np.asarray(self.base.act(t, q), dtype=float), self._f_max)
-        b = fb / self._f_max
-        qd = self._reference(t)
-        if self._first:
-            obs = self._obs.reset(q, qd, b)
-            self._first = False
-        else:
-            obs = self._obs(q, qd, self._a_prev, b)
-        f = saturate(fb + self._forward(obs), self._f_max)
+        f = saturate(fb + self._forward(self._observation(t, q, fb / self._f_max)), self._f_max)
         self.base.applied(f)
         self.status = self.base.status
         self._a_prev = f / self._f_max

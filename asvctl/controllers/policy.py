@@ -72,14 +72,17 @@ class ObservationController(Controller):
             self._preview = self.ctx.trajectory((k + np.arange(256)) * dt)
         return self._preview[i]
 
-    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+    def _observation(self, t: float, q: np.ndarray, base=None) -> np.ndarray:
+        """This step's observation (the first of a run resets the builder); ``base``: a hybrid's base thrusts
+        / f_max."""
         qd = self._reference(t)
         if self._first:
-            obs = self._obs.reset(q, qd)
             self._first = False
-        else:
-            obs = self._obs(q, qd, self._a_prev)
-        f = self._forward(obs)
+            return self._obs.reset(q, qd, base)
+        return self._obs(q, qd, self._a_prev, base)
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        f = self._forward(self._observation(t, q))
         a = saturate(f, self._f_max) / self._f_max
         if self.action_filter:  # the filtered command is what the thrusters get and what the next step sees
             a = smooth_action(a, self._a_prev, self.action_filter)

@@ -144,7 +144,6 @@ class TrackingEnv(gym.Env):
             if not 0 < self.base_scale <= 2:
                 raise InputError(f"base_scale must be in (0, 2], got {base_scale:g}", argument="base_scale")
             self.base = make_controller(base)
-            self.base_spec = base
         self.dt = float(dt)
         self.episode_steps = int(round(episode_s / self.dt))
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)

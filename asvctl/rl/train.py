@@ -165,23 +165,21 @@ class TrainConfig:
 
         check_energy_norm(self.energy_norm)
         _check_select(self.select)
-        if self.base is not None:
-            if not isinstance(self.base, str) or not self.base.strip():
-                raise InputError(f"base must be a controller spec, e.g. nmpc-offset-free, got {self.base!r}",
-                                 argument="base")
-            from ..controllers import make_controller
-
-            make_controller(self.base)  # a bad spec is refused here, before anything runs
         checks.number("base_scale", self.base_scale, low=0.0, low_open=True, high=2.0)
         if self.base is None and self.base_scale != 0.5:
             raise InputError("base_scale sizes a hybrid's correction; add base (--base nmpc-offset-free) or drop it",
                              argument="base_scale")
         if self.base is not None:
+            from ..controllers import make_controller
             from ..registry import parse_spec
 
+            if not isinstance(self.base, str) or not self.base.strip():
+                raise InputError(f"base must be a controller spec, e.g. nmpc-offset-free, got {self.base!r}",
+                                 argument="base")
             if parse_spec(self.base)[0] == "hybrid":
                 raise InputError("base cannot be hybrid (a correction of a correction); name the controller under "
                                  "it, e.g. nmpc-offset-free", argument="base")
+            make_controller(self.base)  # a bad spec is refused here, before anything runs
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
