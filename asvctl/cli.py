@@ -514,6 +514,8 @@ def train(
     train_freq: int = typer.Option(4, help=H("Environment steps between two rounds of gradient steps "
                                              "(the paper's: 1).")),
     gradient_steps: int = typer.Option(1, help=H("Gradient steps per round (after every --train-freq steps).")),
+    n_envs: int = typer.Option(1, help=H("Episodes run at once on one batched simulator (--train-freq then counts "
+                                         "steps of the batch); above 1: no --randomize, --estimator or --base yet.")),
     fused_adam: bool = typer.Option(True, help=H("torch's fused Adam kernel (same algorithm, faster).")),
     eval_every: int = typer.Option(100, help=H("Evaluate (and checkpoint) every this many episodes.")),
     threads: int = typer.Option(2, help=H("torch threads of the training process.")),
@@ -565,7 +567,7 @@ def train(
              "plant": str(plant) if plant else None, "seed": seed, "obs_noise": obs_noise, "batch_size": batch_size,
              "eval_every": eval_every, "estimator": estimator,
              "reward_weights": _json_option("reward-weights", reward_weights), "train_freq": train_freq,
-             "gradient_steps": gradient_steps, "fused_adam": fused_adam, "select": select,
+             "gradient_steps": gradient_steps, "n_envs": n_envs, "fused_adam": fused_adam, "select": select,
              "energy_norm": energy_norm.value, "base": base, "base_scale": base_scale}
     if resume is not None:
         from dataclasses import replace
@@ -630,7 +632,7 @@ def train(
     command = _command("train", config=config, episodes=episodes if resume else cfg.episodes, algo=cfg.algo, reward=cfg.reward, scenario=cfg.scenario,
                        vessel=cfg.vessel, plant=cfg.plant, seed=cfg.seed, obs_noise=cfg.obs_noise,
                        batch_size=cfg.batch_size, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
-                       no_fused_adam=not cfg.fused_adam,
+                       n_envs=None if cfg.n_envs == 1 else cfg.n_envs, no_fused_adam=not cfg.fused_adam,
                        eval_every=cfg.eval_every, threads=cfg.threads,
                        randomize=randomize, time_budget=time_budget if resume else cfg.time_budget,
                        until_plateau=cfg.until_plateau or None,

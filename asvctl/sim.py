@@ -314,6 +314,37 @@ class Simulator:
         for i, effect in enumerate(self._plugins):  # each its own stream: the scenario's draws stay as they were
             effect.reset(np.random.default_rng(_effect_seed(seed, i)), self.n, self.dt)
 
+    def restart(self, i: int, q0: np.ndarray, seed: int) -> None:
+        """Start vessel ``i`` again at ``q0`` while the others go on (a batched environment's finished episode).
+
+        Its disturbances are drawn afresh from ``seed``, as :meth:`reset` of a one-vessel simulator draws
+        them (wind, wave and current directions, the wave state, the current speed); its actuator and
+        delay lines start empty. The per-step draws stay the batch's. Plug-in effects keep per-vessel
+        state this cannot restart: they are refused.
+        """
+        if self.env is None:
+            raise RuntimeError("reset() the simulator before restarting one of its vessels")
+        if self._plugins:
+            from .errors import InputError
+
+            raise InputError("a batched environment cannot restart a vessel with plug-in plant effects; use one "
+                             "environment (--n-envs 1)")
+        fresh, env = self.scenario.make(1, seed), self.env
+        env.wind.direction[i] = fresh.wind.direction[0]
+        env.waves.direction[i], env.waves.state[i] = fresh.waves.direction[0], fresh.waves.state[0]
+        env.current.direction[i], env.current.speed[i] = fresh.current.direction[0], fresh.current.speed[0]
+        if self.backend == "compiled":
+            self._directions[i] = (env.wind.direction[i], env.waves.direction[i], env.current.direction[i])
+        self._q[i] = q0
+        if self.backend == "float":
+            self._qs = [float(v) for v in q0]
+        self._f_act[:, i] = 0.0
+        self._commands = [c.copy() for c in self._commands]
+        for c in self._commands:
+            c[i] = 0.0
+        for past in self._past:  # copies already (state is a copy)
+            past[i] = q0
+
     def _reset_buffers(self) -> None:
         """The compiled step's buffers, holding this run's start (the processes' states live in them)."""
         env, b = self.env, _Buffers(self.n)

@@ -3,8 +3,9 @@
     python benchmarks/train_speed.py [--settings 1x1 4x1] [--seeds 0 1 2] [--target 0.02]
                                      [--max-episodes 400] [--jobs 2]
 
-A setting ``FxG[tT][f]`` is ``train_freq=F, gradient_steps=G`` (G gradient steps after every F
-environment steps), ``threads=T`` (default 1) and, with ``f``, ``fused_adam``; ``1x1`` (one thread, the
+A setting ``FxG[tT][f][nN]`` is ``train_freq=F, gradient_steps=G`` (G gradient steps after every F
+environment steps, or F steps of the batch), ``threads=T`` (default 1), with ``f``, ``fused_adam``, and with
+``nN``, ``n_envs=N`` (N episodes at once on the batched simulator); ``1x1`` (one thread, the
 loop-over-tensors Adam) is the paper's and the setting before this benchmark existed. Every (setting, seed)
 trains DDPG with the defaults otherwise (``paper`` scenario, full reward), evaluating every 10
 episodes (the training's own held-out evaluation, ``paper``), and stops at the first evaluation
@@ -26,18 +27,18 @@ import numpy as np
 from _results import emit
 
 
-def run(setting: str, seed: int, target: float, max_episodes: int) -> dict:
+def run(setting: str, seed: int, target: float, max_episodes: int, eval_every: int = 10) -> dict:
     import pandas as pd
 
     from asvctl.rl.train import TrainConfig, train
 
     import re
 
-    m = re.fullmatch(r"(\d+)x(\d+)(?:t(\d+))?(f?)", setting)
+    m = re.fullmatch(r"(\d+)x(\d+)(?:t(\d+))?(f?)(?:n(\d+))?", setting)
     if m is None:
-        raise SystemExit(f"setting {setting!r} is not FxG[tT][f], e.g. 1x1 or 4x1t2f")
-    cfg = TrainConfig(episodes=max_episodes, seed=seed, eval_every=10, train_freq=int(m[1]),
-                      gradient_steps=int(m[2]), threads=int(m[3] or 1), fused_adam=bool(m[4]))
+        raise SystemExit(f"setting {setting!r} is not FxG[tT][f][nN], e.g. 1x1, 4x1t2f or 1x1t2fn8")
+    cfg = TrainConfig(episodes=max_episodes, seed=seed, eval_every=eval_every, train_freq=int(m[1]),
+                      gradient_steps=int(m[2]), threads=int(m[3] or 1), fused_adam=bool(m[4]), n_envs=int(m[5] or 1))
     hit = {"row": None}
 
     def progress(row: dict) -> None:
@@ -66,11 +67,13 @@ def main() -> None:
     ap.add_argument("--target", type=float, default=0.02)
     ap.add_argument("--max-episodes", type=int, default=400)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--eval-every", type=int, default=10, help="episodes between held-out evaluations")
     args = ap.parse_args()
     jobs = [(s, seed) for seed in args.seeds for s in args.settings]  # interleaved
     with ProcessPoolExecutor(args.jobs) as pool:
-        rows = list(pool.map(run, *zip(*jobs), [args.target] * len(jobs), [args.max_episodes] * len(jobs)))
-    out = {"target_m": args.target, "runs": rows, "settings": {}}
+        rows = list(pool.map(run, *zip(*jobs), [args.target] * len(jobs), [args.max_episodes] * len(jobs),
+                             [args.eval_every] * len(jobs)))
+    out = {"target_m": args.target, "eval_every": args.eval_every, "runs": rows, "settings": {}}
     print(f"{'setting':<8}{'seed':>5}{'steps/s':>9}{'to target [s]':>15}{'steps':>8}{'episodes':>10}")
     for r in rows:
         t = f"{r['time_to_target_s']:.0f}" if r["reached"] else "not reached"

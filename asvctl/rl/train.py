@@ -68,6 +68,10 @@ class TrainConfig:
         ``base_scale * f_max`` added to that controller's thrusts inside the loop (docs/hybrid.md); its
         held-out evaluations run the hybrid, and the policy file records the base and the scale
     base_scale : the largest correction, as a share of f_max, in (0, 2]
+    n_envs : episodes run at once (:class:`asvctl.rl.vecenv.BatchTrackingEnv`: one batched simulator step moves
+        them all, one forward pass of the actor acts for them all); ``train_freq`` counts steps of the batch.
+        1 is the single :class:`~asvctl.rl.env.TrackingEnv` of every run before it (docs/speed.md). Above 1:
+        no randomisation, no estimator, no base controller yet
     eval_every : evaluate every this many episodes
     eval_duration : seconds of each evaluation run
     threads : torch threads (2: both cores of a small machine; a sweep gives each run 1 unless set)
@@ -93,6 +97,7 @@ class TrainConfig:
     tau: float = field(default=0.005, metadata={"group": "algorithm"})
     train_freq: int = field(default=4, metadata={"group": "algorithm"})
     gradient_steps: int = field(default=1, metadata={"group": "algorithm"})
+    n_envs: int = field(default=1, metadata={"group": "algorithm"})
     fused_adam: bool = field(default=True, metadata={"group": "algorithm"})
     ou_theta: float = field(default=0.2, metadata={"group": "algorithm"})
     ou_sigma: float = field(default=0.15, metadata={"group": "algorithm"})
@@ -130,7 +135,8 @@ class TrainConfig:
         checks.seed(self.seed)
         for name, low, high in (("episodes", 1, 10 ** 7), ("history", 1, 100), ("batch_size", 1, 1 << 16),
                                 ("buffer_size", 1, 10 ** 8), ("learning_starts", 0, None), ("eval_every", 1, None),
-                                ("threads", 1, 1024), ("train_freq", 1, 10 ** 6), ("gradient_steps", 1, 10 ** 6)):
+                                ("threads", 1, 1024), ("train_freq", 1, 10 ** 6), ("gradient_steps", 1, 10 ** 6),
+                                ("n_envs", 1, 1024)):
             checks.integer(name, getattr(self, name), low=low, high=high)
         if self.max_steps is not None:
             checks.integer("max_steps", self.max_steps, low=1, high=10 ** 12)
@@ -180,6 +186,14 @@ class TrainConfig:
                 raise InputError("base cannot be hybrid (a correction of a correction); name the controller under "
                                  "it, e.g. nmpc-offset-free", argument="base")
             make_controller(self.base)  # a bad spec is refused here, before anything runs
+        if self.n_envs > 1:
+            for name, why in (("randomize", "randomise the plant"), ("base", "run a hybrid's base controller")):
+                if getattr(self, name) is not None:
+                    raise InputError(f"n_envs above 1 does not {why} yet; use n_envs 1 with {name}",
+                                     argument="n_envs")
+            if self.estimator != "none":
+                raise InputError("n_envs above 1 runs without an estimator yet; use n_envs 1 with estimator",
+                                 argument="n_envs")
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -748,9 +762,10 @@ class RunState:
     prior_wall: float = 0.0
     t0: float = field(default_factory=time.time)
     episodes: int = 0
-    episode_return: float = 0.0
-    length: int = 0
-    episode_seed: int | None = None
+    collect: Any = None  # the batched environment the episodes run in (n_envs > 1); None: ``env`` itself
+    returns: Any = None  # per row of the batch: the episode's return so far, its length, its seed
+    lengths: Any = None
+    seeds: Any = None
     budget_hit: bool = False
     evaluated: bool = False
     curve: list = field(default_factory=list)
@@ -772,7 +787,7 @@ class RunState:
     def checkpoint(self) -> None:
         _write_curve(self.run_dir, self.curve)
         _plot_curve(self.run_dir, self.curve)
-        _checkpoint(self.model, self.env, self.run_dir, {"episodes": self.episodes,
+        _checkpoint(self.model, self.collect or self.env, self.run_dir, {"episodes": self.episodes,
                                                          "steps": int(self.model.num_timesteps),
                                                          "wall_s": self.wall()})
 
@@ -915,24 +930,31 @@ def _episodes_callback(state: RunState, callbacks: list[EpisodeCallback], stop):
 
     class Episodes(BaseCallback):
         def _on_training_start(self) -> None:
-            state.episode_seed = state.env.episode_seed  # the first episode, drawn by SB3's reset in learn()
+            n = state.cfg.n_envs
+            state.returns, state.lengths = np.zeros(n), np.zeros(n, dtype=int)
+            # the first episodes, drawn by SB3's reset in learn()
+            state.seeds = (list(state.collect.episode_seeds) if state.collect is not None
+                           else [state.env.episode_seed])
 
         def _on_step(self) -> bool:
             if stop is not None and stop():  # the same stop as Ctrl-C, asked for between two steps
                 raise _StopRequested
             interrupts.check_since(signals)  # a Ctrl-C some library swallowed still stops at the next step
-            state.episode_return += float(self.locals["rewards"][0])
-            state.length += 1
-            if self.locals["dones"][0]:
+            dones = self.locals["dones"]
+            state.returns += self.locals["rewards"]
+            state.lengths += 1
+            go_on = True
+            for i in np.flatnonzero(dones):
                 state.episodes += 1
-                row = {"episode": state.episodes, "steps": int(self.num_timesteps), "return": state.episode_return,
-                       "length": state.length, "wall_s": state.wall(), "episode_seed": state.episode_seed,
+                row = {"episode": state.episodes, "steps": int(self.num_timesteps), "return": float(state.returns[i]),
+                       "length": int(state.lengths[i]), "wall_s": state.wall(), "episode_seed": state.seeds[i],
                        "eval_mean_error": math.nan, "eval_e_ave": math.nan}
                 # in the curve before the evaluation: Ctrl-C during it keeps the counter and the curve agreeing
                 state.curve.append(row)
-                state.episode_return, state.length = 0.0, 0
-                state.episode_seed = state.env.episode_seed  # the VecEnv has already reset for the next episode
-                go_on = True
+                state.returns[i], state.lengths[i] = 0.0, 0
+                # the VecEnv has already reset the row for its next episode
+                state.seeds[i] = (int(state.collect.episode_seeds[i]) if state.collect is not None
+                                  else state.env.episode_seed)
                 for cb in callbacks:
                     if cb.on_episode(state, row) is False:
                         go_on = False
@@ -997,11 +1019,23 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     plant = load_vessel(cfg.plant) if cfg.plant is not None else None
     selection = Selection(cfg, env, plant)  # a baseline's held-out runs, once (deterministic: again on resume)
     # SB3 sees the Monitor wrapper (episode stats to monitor.csv); asvctl keeps the TrackingEnv for its streams
-    monitored = Monitor(env, str(run_dir / folders.MONITOR), override_existing=not resume)
-    state = RunState(cfg, run_dir, None, env, plant, selection, target=cfg.episodes)
+    collect = None
+    if cfg.n_envs > 1:  # the episodes run in one batched environment; the TrackingEnv evaluates and names things
+        from stable_baselines3.common.monitor import ResultsWriter
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from .vecenv import BatchTrackingEnv
+
+        collect = BatchTrackingEnv(env, cfg.n_envs, seed=cfg.seed)
+        monitored = VecMonitor(collect)
+        monitored.results_writer = ResultsWriter(str(run_dir / folders.MONITOR), header={"t_start": monitored.t_start},
+                                                 override_existing=not resume)
+    else:
+        monitored = Monitor(env, str(run_dir / folders.MONITOR), override_existing=not resume)
+    state = RunState(cfg, run_dir, None, env, plant, selection, target=cfg.episodes, collect=collect)
     if resume:
         state.model = algorithm_class(cfg.algo).load(run_dir / folders.MODEL_LAST, env=monitored, device="cpu")
-        counters = _restore(state.model, env, run_dir)
+        counters = _restore(state.model, collect or env, run_dir)
         state.episodes, state.prior_wall = int(counters["episodes"]), float(counters["wall_s"])
         if (run_dir / folders.CURVE).is_file():  # rows past the checkpoint were lost with the kill
             old = pd.read_parquet(run_dir / folders.CURVE)
@@ -1015,6 +1049,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     else:
         state.model = _new_model(cfg, monitored)
         env.reset(seed=cfg.seed)
+        if collect is not None:
+            collect.seed(cfg.seed)
     model = state.model
     model.set_logger(_sb3_logger(run_dir))
     atomic_write_text(run_dir / folders.CONFIG, json.dumps(cfg.to_dict(), indent=2) + "\n")
