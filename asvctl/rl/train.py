@@ -393,9 +393,24 @@ def policy_meta(cfg: TrainConfig, env, extra: dict[str, Any]) -> dict[str, Any]:
             **({"hybrid": {"base": cfg.base, "scale": cfg.base_scale}} if cfg.base else {}), **extra}
 
 
-def _sb3_controller(model, obs_cfg, base: str | None = None, scale: float = 1.0):
-    """The SB3 actor as an asvctl controller (same observation path as ``drl``, or ``hybrid``'s around ``base``),
-    for evaluation."""
+def fast_actor(model, n_obs: int):
+    """``obs -> action in [-1, 1]`` of ``model``'s deterministic actor, for the held-out runs: the network the
+    ``drl`` controller runs (:func:`asvctl.controllers.policy.fast_network`: compiled C or NumPy, checked against
+    the TorchScript export), about 20x faster a step than SB3's ``predict``; ``predict`` where it does not apply."""
+    import torch
+
+    from ..controllers.policy import fast_network
+    from .export import actor_module
+
+    forward = fast_network(actor_module(model, 1.0), n_obs, torch)
+    if forward is None:
+        return lambda obs: model.predict(obs, deterministic=True)[0]
+    return forward
+
+
+def _sb3_controller(actor, obs_cfg, base: str | None = None, scale: float = 1.0):
+    """The actor (:func:`fast_actor`) as an asvctl controller (same observation path as ``drl``, or ``hybrid``'s
+    around ``base``), for evaluation."""
     from ..controllers.policy import ObservationController
 
     if base:
@@ -411,7 +426,7 @@ def _sb3_controller(model, obs_cfg, base: str | None = None, scale: float = 1.0)
                 self._start_hybrid(ctx, obs_cfg)
 
             def _forward(self, obs):
-                return model.predict(obs, deterministic=True)[0] * (scale * self._f_max)
+                return actor(obs) * (scale * self._f_max)
 
         return SB3Hybrid()
 
@@ -423,7 +438,7 @@ def _sb3_controller(model, obs_cfg, base: str | None = None, scale: float = 1.0)
             self._start(ctx, obs_cfg, ctx.params.f_max)
 
         def _forward(self, obs):
-            return model.predict(obs, deterministic=True)[0] * self._f_max
+            return actor(obs) * self._f_max
 
     return SB3Controller()
 
@@ -434,7 +449,8 @@ def evaluate_model(model, env, cfg: TrainConfig, plant=None) -> dict[str, float]
     The runs simulate ``plant`` (the training model when None) and give the policy the model;
     with randomisation, also two fixed plants drawn from the spec around it.
     """
-    return evaluate_controller(lambda: _sb3_controller(model, env.obs_cfg, cfg.base, cfg.base_scale), env, cfg, plant)
+    actor = fast_actor(model, env.obs_cfg.size)  # extracted once, for every held-out run
+    return evaluate_controller(lambda: _sb3_controller(actor, env.obs_cfg, cfg.base, cfg.base_scale), env, cfg, plant)
 
 
 def evaluate_controller(make, env, cfg: TrainConfig, plant=None) -> dict[str, float]:
@@ -744,6 +760,9 @@ class _StopRequested(Exception):
 
 # ---------------------------------------------------------------- training as composed callbacks
 
+PLOT_EVERY_S = 60.0  # learning_curve.png is redrawn at a checkpoint at most this often (and always at the end)
+
+
 @dataclass
 class RunState:
     """What the callbacks of one training run share: the counters, the curve, the chosen policy's score.
@@ -773,6 +792,7 @@ class RunState:
     best_error: float = math.inf  # and its held-out mean error
     trend: dict | None = None  # the held-out curve's trend (learning_trend), after each evaluation
     plateau_hit: bool = False
+    plotted: float = -math.inf  # when learning_curve.png was last drawn (time.time())
 
     def wall(self) -> float:
         return self.prior_wall + time.time() - self.t0
@@ -784,9 +804,12 @@ class RunState:
         export_policy(self.model, self.run_dir / (folders.POLICY if not tag else folders.POLICY_LAST),
                       policy_meta(self.cfg, self.env, {**self.selection.meta(), **extra}))
 
-    def checkpoint(self) -> None:
+    def checkpoint(self, final: bool = False) -> None:
         _write_curve(self.run_dir, self.curve)
-        _plot_curve(self.run_dir, self.curve)
+        # the figure (about 0.5 s to draw) at the end and at most once a minute on the way, not at every evaluation
+        if final or time.time() - self.plotted >= PLOT_EVERY_S:
+            _plot_curve(self.run_dir, self.curve)
+            self.plotted = time.time()
         _checkpoint(self.model, self.collect or self.env, self.run_dir, {"episodes": self.episodes,
                                                          "steps": int(self.model.num_timesteps),
                                                          "wall_s": self.wall()})
@@ -1068,7 +1091,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         # stopped by max_steps between evaluations: the final policy is evaluated too
         curve[-1].update(evaluate_model(model, env, cfg, plant))
         SelectPolicy.consider(state, curve[-1])
-    state.checkpoint()
+    state.checkpoint(final=True)
     last = curve[-1] if curve else {}
     state.export("_last", {"episodes": state.episodes, "steps": int(model.num_timesteps),
                            "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
