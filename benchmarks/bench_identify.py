@@ -1,9 +1,12 @@
 """Identification time for one hour of 10 Hz logs.
 
-    python benchmarks/bench_identify.py [--repeats 3]
+    python benchmarks/bench_identify.py [--repeats 3] [--skip-recovery]
 
-Writes benchmarks/results/identify.json with ``seconds_per_hour_of_data``
-(median over repeats, simulation-error method, measurement noise on u, v, r).
+Writes benchmarks/results/identify.json with ``seconds_per_hour_of_data`` (median over repeats,
+simulation-error method, measurement noise on u, v, r: six 600 s excitation logs) and
+``field_seconds_per_hour`` (six 600 s ``--field-log`` logs of the multilevel excitation under
+``paper``, written by ``asvctl track``: the issue's "one hour of paper field log"), each the whole
+``identify`` including its intervals.
 """
 
 from __future__ import annotations
@@ -50,9 +53,22 @@ def recovery(tmp: Path) -> dict[str, float]:
     return out
 
 
+def field_log(path: Path, seed: int) -> Path:
+    """A 600 s field log (measured states, thrust; what a boat records) under ``paper``, by ``asvctl track``."""
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("asvctl")
+    subprocess.run([str(exe), "track", "--controller", "excitation:signal=multilevel", "--scenario", "paper",
+                    "--duration", "600", "--field-log", "--seed", str(seed), "--out", str(path)], check=True,
+                   capture_output=True)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--skip-recovery", action="store_true", help="time only (no recovery table)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         # six 10-minute noisy logs = one hour
@@ -63,10 +79,17 @@ def main() -> None:
             res = identify(paths)
             times.append(time.perf_counter() - tic)
             errs.append(float(np.abs(res.theta / VesselParams().theta - 1).max()))
-        rec = recovery(Path(tmp))
+        field = [field_log(Path(tmp) / f"field{k}.parquet", seed=k + 1) for k in range(6)]
+        field_times = []
+        for _ in range(args.repeats):
+            tic = time.perf_counter()
+            identify(field)
+            field_times.append(time.perf_counter() - tic)
+        rec = {} if args.skip_recovery else recovery(Path(tmp))
     out = {"seconds_per_hour_of_data": float(np.median(times)), "runs_s": times,
+           "field_seconds_per_hour": float(np.median(field_times)), "field_runs_s": field_times,
            "max_relative_error": float(np.median(errs)), "rows": 36000, **rec}
-    emit("identify", out, ["seconds_per_hour_of_data", "max_relative_error", "rows", *rec])
+    emit("identify", out, ["seconds_per_hour_of_data", "field_seconds_per_hour", "max_relative_error", "rows", *rec])
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@
 
 A setting ``FxG[tT][f][nN]`` is ``train_freq=F, gradient_steps=G`` (G gradient steps after every F
 environment steps, or F steps of the batch), ``threads=T`` (default 1), with ``f``, ``fused_adam``, and with
-``nN``, ``n_envs=N`` (N episodes at once on the batched simulator); ``1x1`` (one thread, the
+``nN``, ``n_envs=N`` (N episodes at once on the batched simulator), with ``bB``, ``batch_size=B``; ``1x1`` (one thread, the
 loop-over-tensors Adam) is the paper's and the setting before this benchmark existed. Every (setting, seed)
 trains DDPG with the defaults otherwise (``paper`` scenario, full reward), evaluating every 10
 episodes (the training's own held-out evaluation, ``paper``), and stops at the first evaluation
@@ -34,11 +34,12 @@ def run(setting: str, seed: int, target: float, max_episodes: int, eval_every: i
 
     import re
 
-    m = re.fullmatch(r"(\d+)x(\d+)(?:t(\d+))?(f?)(?:n(\d+))?", setting)
+    m = re.fullmatch(r"(\d+)x(\d+)(?:t(\d+))?(f?)(?:n(\d+))?(?:b(\d+))?", setting)
     if m is None:
-        raise SystemExit(f"setting {setting!r} is not FxG[tT][f][nN], e.g. 1x1, 4x1t2f or 1x1t2fn8")
+        raise SystemExit(f"setting {setting!r} is not FxG[tT][f][nN][bB], e.g. 1x1, 4x1t2f or 1x1t2fn8")
     cfg = TrainConfig(episodes=max_episodes, seed=seed, eval_every=eval_every, train_freq=int(m[1]),
-                      gradient_steps=int(m[2]), threads=int(m[3] or 1), fused_adam=bool(m[4]), n_envs=int(m[5] or 1))
+                      gradient_steps=int(m[2]), threads=int(m[3] or 1), fused_adam=bool(m[4]), n_envs=int(m[5] or 1),
+                      batch_size=int(m[6] or 64))
     hit = {"row": None}
 
     def progress(row: dict) -> None:
