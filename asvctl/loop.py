@@ -105,6 +105,42 @@ class Loop:
         return self.sim.current_body[0]
 
 
+class BatchLoop:
+    """``n`` vessels' loops stepped together, each with an empty controller seat and no estimator: a batched
+    training environment's (:class:`asvctl.rl.vecenv.BatchTrackingEnv`). One batched simulator step moves
+    them all; :meth:`restart` starts one vessel's next run while the others go on.
+
+    The model is the plant (commands within ``f_max`` reach it unsaturated, as :meth:`Loop.step` with
+    ``within_limits``); the measurement is the scenario's noisy state.
+    """
+
+    def __init__(self, plant: VesselParams, scenario: Scenario, n: int, dt: float = DT):
+        self.plant, self.scenario, self.dt = plant, load_scenario(scenario), float(dt)
+        self.sim = Simulator(plant, self.scenario, n=n, dt=self.dt)
+
+    def reset(self, q0: np.ndarray, seed) -> np.ndarray:
+        """Start every vessel (``q0`` of shape (n, 6)); the per-step draws seeded by ``seed``. The measurements."""
+        self.sim.reset(q0, seed)
+        return self.sim.measure()
+
+    def restart(self, i: int, q0: np.ndarray, seed: int) -> None:
+        """Start vessel ``i`` again at ``q0`` with its disturbances drawn from ``seed`` (:meth:`Simulator.restart`)."""
+        self.sim.restart(i, q0, seed)
+
+    def step(self, commands: np.ndarray) -> None:
+        """Apply ``commands (n, 4)`` [N, within f_max] for one control period (then read :attr:`state`, :meth:`measure`)."""
+        self.sim.step(commands)
+
+    def measure(self) -> np.ndarray:
+        """What each vessel's controller would see now, ``(n, 6)``."""
+        return self.sim.measure()
+
+    @property
+    def state(self) -> np.ndarray:
+        """The plants' true states, ``(n, 6)`` (a copy)."""
+        return self.sim.state
+
+
 def _checked(estimator, est) -> np.ndarray:
     """An estimate as six floats, or a one-line error naming the estimator that gave something else."""
     name = label(estimator)

@@ -34,7 +34,7 @@ def test_each_row_is_the_single_environment_it_batches(history, integral, reward
     for i in range(3):  # the same episode, run by TrackingEnv on its own
         env = TrackingEnv(scenario="calm", trajectory=batch.trajectories[i], history=history, integral=integral,
                           reward=reward)
-        firsts.append(env.reset(seed=0, options={"q0": batch.sim.state[i]})[0])
+        firsts.append(env.reset(seed=0, options={"q0": batch.loop.state[i]})[0])
         singles.append(env)
     np.testing.assert_allclose(obs, np.stack(firsts), atol=1e-6)
     rng = np.random.default_rng(1)

@@ -2,8 +2,8 @@
 
 :class:`BatchTrackingEnv` is an SB3 ``VecEnv`` whose ``N`` rows are the episodes of
 :class:`asvctl.rl.env.TrackingEnv` (same trajectories, starts, reward, observation and episode end),
-stepped together: one call of the batched simulator (:class:`asvctl.sim.Simulator` with ``n = N``,
-compiled C where it applies) moves every vessel, and the observation and the reward are computed
+stepped together: one call of the batched simulator (:class:`asvctl.loop.BatchLoop`, compiled C where it
+applies) moves every vessel, and the observation and the reward are computed
 for all rows in NumPy. A row whose episode ends starts its next one at once (SB3's convention: the
 finished episode's last observation is in ``infos[i]["terminal_observation"]``), while the others
 go on; :meth:`asvctl.sim.Simulator.restart` draws that row's disturbances afresh.
@@ -26,7 +26,6 @@ from stable_baselines3.common.vec_env import VecEnv
 from ..errors import InputError
 from ..model import saturate, to_body, wrap_angle
 from ..observation import FRAME, ObsConfig
-from ..sim import Simulator
 from ..trajectories import random_sinusoid
 from .reward import RewardConfig
 
@@ -114,7 +113,9 @@ class BatchTrackingEnv(VecEnv):
         self.obs_cfg, self.reward_cfg = template.obs_cfg, template.reward_cfg
         self.randomize = None
         self.episode_steps = template.episode_steps
-        self.sim = Simulator(self.params, self.scenario, n=n, dt=self.dt)
+        from ..loop import BatchLoop
+
+        self.loop = BatchLoop(self.params, self.scenario, n, self.dt)
         self._obs = BatchObservations(self.obs_cfg, self.dt, n)
         self._ref = np.zeros((n, self.episode_steps + 1, 6))
         self.trajectories: list = [None] * n  # each row's episode now
@@ -149,12 +150,12 @@ class BatchTrackingEnv(VecEnv):
     def reset(self):
         rows = np.arange(self.num_envs)
         q0 = self._draw(rows)
-        self.sim.reset(q0, int(self.np_random.integers(2 ** 63)))  # the batch's per-step draws
+        self.loop.reset(q0, int(self.np_random.integers(2 ** 63)))  # the batch's per-step draws
         for i in rows:
-            self.sim.restart(i, q0[i], int(self.episode_seeds[i]))
+            self.loop.restart(i, q0[i], int(self.episode_seeds[i]))
         self._k[:] = 0
         self._f_prev[:] = 0.0
-        self._obs.restart(rows, self.sim.measure(), self._ref[:, 0])
+        self._obs.restart(rows, self.loop.measure(), self._ref[:, 0])
         self._started = True
         return self._obs.out.copy()
 
@@ -166,15 +167,15 @@ class BatchTrackingEnv(VecEnv):
             raise RuntimeError("reset() the batched environment before stepping it")
         a = saturate(self._actions, 1.0)
         f = a * self.params.f_max  # within the plant's limit: the model is the plant
-        self.sim.step(f)
+        self.loop.step(f)
         self._k += 1
         rows = np.arange(self.num_envs)
         k = np.minimum(self._k, self.episode_steps)
         qd = self._ref[rows, k]
-        q = self.sim.state
+        q = self.loop.state
         rewards, out, e_p = batch_reward(q, qd, f, self._f_prev, self.reward_cfg)
         self._f_prev = f
-        seen = self.sim.measure()
+        seen = self.loop.measure()
         self._obs.step(seen, qd, a)
         truncated = (self._k >= self.episode_steps) & ~out
         dones = out | truncated
@@ -190,10 +191,10 @@ class BatchTrackingEnv(VecEnv):
                 infos[i]["episode_seed"] = int(self.episode_seeds[i])
             q0 = self._draw(ended)
             for j, i in enumerate(ended):
-                self.sim.restart(i, q0[j], int(self.episode_seeds[i]))
+                self.loop.restart(i, q0[j], int(self.episode_seeds[i]))
             self._k[ended] = 0
             self._f_prev[ended] = 0.0
-            self._obs.restart(ended, self.sim.measure()[ended], self._ref[ended, 0])
+            self._obs.restart(ended, self.loop.measure()[ended], self._ref[ended, 0])
             obs[ended] = self._obs.out[ended]
         return obs, rewards.astype(np.float32), dones, infos
 
