@@ -487,6 +487,116 @@ def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray) -> np.ndar
     return np.sqrt(np.clip(np.diag(cov), 0, None))
 
 
+def _segment_se(theta: np.ndarray, own: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """:func:`_cluster_se` of the shared unknowns of a simulation-error fit, segment by segment.
+
+    ``theta (S, n, P)``: each segment's rows of the Jacobian in the ``P`` shared unknowns; ``own (S, n, q)``:
+    in that segment's own unknowns (initial velocities, biases), which no other segment's rows touch;
+    ``r (S, n)``: the residuals. With clusters = segments, the shared unknowns' block of the sandwich
+    ``A^-1 M A^-1`` (A = J'J) is exactly the sandwich of the *profiled* Jacobian: each segment's shared
+    columns minus their projection on its own columns (the Schur complement of the block-diagonal part),
+    so it costs S small solves, not a pseudo-inverse of the whole normal matrix (tested against
+    :func:`_cluster_se` of the full Jacobian).
+    """
+    S = theta.shape[0]
+    gram = np.einsum("sri,srj->sij", own, own)
+    tilde = theta - own @ (np.linalg.pinv(gram) @ np.einsum("sri,srj->sij", own, theta))
+    bread = np.linalg.pinv(np.einsum("sri,srj->ij", tilde, tilde))
+    g = np.einsum("srp,sr->sp", tilde, r)
+    meat = g.T @ g * (S / max(S - 1, 1))  # small-sample factor, as _cluster_se
+    return np.sqrt(np.clip(np.diag(bread @ meat @ bread), 0, None))
+
+
+def _block_lm(resid, blocks, x: np.ndarray, lower: np.ndarray, upper: np.ndarray, P: int, S: int, q: int,
+              ftol: float = 1e-8, max_iter: int = 100):
+    """Levenberg–Marquardt for a simulation-error fit: ``P`` shared unknowns, then ``q`` per segment.
+
+    The unknowns are ``[shared (P), initial velocities (S x 3), biases (S x (q - 3))]``; ``blocks(x)`` gives
+    each segment's residuals' Jacobian in the shared unknowns ``(S, n, P)`` and in its own ``(S, n, q)``.
+    The normal equations are block-arrow shaped (each segment's own unknowns touch only its rows), so each
+    step is solved *exactly* through the Schur complement: S small q x q solves and one P x P solve,
+    instead of an iterative sparse solver (whose inexact steps crawl on this ill-conditioned problem:
+    50 iterations where these take about 10). Marquardt's scaling (the diagonal of J'J), Nielsen's damping
+    update; the shared unknowns are kept within ``[lower, upper]`` (one on its bound that the gradient pushes
+    out is held there for the step, the others projected). Stops when a step lowers the cost by less than
+    ``ftol`` of it (scipy's ``least_squares`` default). A projection method: a bound that an early step
+    overshoots holds its unknown there, so it suits bounds the data do not cross on the way (the physical
+    ones here: positive masses and drags, a lag of at least 0, a reverse efficiency of at most 1). Returns ``x``, the residuals and the last Jacobian blocks.
+    """
+    def own_index():
+        idx = np.empty((S, q), dtype=int)
+        idx[:, :3] = P + np.arange(S)[:, None] * 3 + np.arange(3)
+        if q > 3:
+            idx[:, 3:] = P + 3 * S + np.arange(S)[:, None] * (q - 3) + np.arange(q - 3)
+        return idx
+
+    own_at = own_index()
+    x = x.copy()
+    x[:P] = np.clip(x[:P], lower, upper)
+    r = resid(x)
+    cost = 0.5 * float(r @ r)
+    lam, nu = 1e-2, 2.0
+    jt = je = None
+    for _ in range(max_iter):
+        jt, je = blocks(x)
+        rs = _per_segment(r, S)
+        flat = jt.reshape(-1, P) if P else np.zeros((jt.shape[0] * jt.shape[1], 0))
+        jt_t, je_t = jt.transpose(0, 2, 1), je.transpose(0, 2, 1)  # batched BLAS products, not einsum loops
+        a_tt, g_t = flat.T @ flat, flat.T @ rs.ravel()
+        a_te, a_ee = jt_t @ je, je_t @ je
+        g_e = (je_t @ rs[:, :, None])[:, :, 0]
+        d_t = np.maximum(np.diag(a_tt), 1e-12 * max(np.diag(a_tt).max(initial=0.0), 1e-300))
+        d_e = np.maximum(np.einsum("sii->si", a_ee), 1e-12 * max(np.einsum("sii->si", a_ee).max(initial=0.0), 1e-300))
+        # a shared unknown on its bound that the gradient pushes outward stays there this step (an active set:
+        # a projected step would drag the others along a direction it cannot take, and crawl)
+        held = ((x[:P] <= lower) & (g_t > 0)) | ((x[:P] >= upper) & (g_t < 0))
+        free = ~held
+        accepted = False
+        while not accepted and lam < 1e16:
+            inv = np.linalg.inv(a_ee + lam * d_e[:, :, None] * np.eye(q))
+            w = a_te @ inv  # (S, P, q)
+            schur = a_tt + lam * np.diag(d_t) - np.einsum("spq,srq->pr", w, a_te)
+            rhs = -(g_t - np.einsum("spq,sq->p", w, g_e))
+            d_theta = np.zeros(P)
+            if free.any():
+                d_theta[free] = np.linalg.solve(schur[np.ix_(free, free)], rhs[free])
+            d_own = np.einsum("sij,sj->si", inv, -g_e - np.einsum("spq,p->sq", a_te, d_theta))
+            step = np.zeros_like(x)
+            step[:P] = d_theta
+            step[own_at] = d_own
+            trial = x + step
+            trial[:P] = np.clip(trial[:P], lower, upper)
+            r_new = resid(trial)
+            cost_new = 0.5 * float(r_new @ r_new) if np.all(np.isfinite(r_new)) else math.inf
+            if cost_new < cost:
+                accepted = True
+                gain = cost - cost_new
+                # predicted reduction of the damped step (Nielsen): rho near 1 means the model holds, less damping
+                real = trial - x
+                predicted = -(g_t @ real[:P] + np.einsum("sq,sq->", g_e, real[own_at])) - 0.5 * (
+                    real[:P] @ a_tt @ real[:P] + 2 * np.einsum("p,spq,sq->", real[:P], a_te, real[own_at])
+                    + np.einsum("si,sij,sj->", real[own_at], a_ee, real[own_at]))
+                rho = gain / predicted if predicted > 0 else 0.0
+                lam *= max(1 / 3, 1 - (2 * rho - 1) ** 3)
+                nu = 2.0
+                x, r = trial, r_new
+                done = gain <= ftol * cost
+                cost = cost_new
+                if done:
+                    return x, r, blocks(x)
+            else:
+                lam *= nu
+                nu *= 2.0
+        if not accepted:  # no step lowers the cost: a minimum to the solver's precision
+            break
+    return x, r, (jt, je) if jt is not None else blocks(x)
+
+
+def _per_segment(a: np.ndarray, S: int) -> np.ndarray:
+    """Residual-ordered values (sample k, segment s, channel c) regrouped per segment: ``(S, 3 L)``."""
+    return a.reshape(-1, S, 3).transpose(1, 0, 2).reshape(S, -1)
+
+
 def _simulate(x: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams, names: list[str],
               residual=None) -> np.ndarray:
     """Simulate all segments at once: velocities (L, S, 3) for L steps of S segments (see :func:`_simulate_many`)."""
@@ -652,9 +762,6 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
     Estimating the initial states (true multiple shooting) and the biases keeps the residuals close
     to white; the standard errors are cluster-robust over segments all the same.
     """
-    from scipy.optimize import least_squares
-    from scipy.sparse import coo_matrix
-
     meas = segs["meas"]
     L, S, _ = meas.shape
     P = 0 if fixed else len(names)
@@ -671,21 +778,12 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
         unpack(x)
         return ((_simulate(theta if fixed else x[:P], segs, base, names, residual) - meas) / sd).ravel()
 
-    # residual (k, s, c) depends on the unknowns and on segment s's initial states (and bias)
-    k, s_, c, j = np.meshgrid(np.arange(L), np.arange(S), np.arange(3), np.arange(3), indexing="ij")
-    rows = ((k * S + s_) * 3 + c).ravel()
-    m = L * S * 3
-    r_all = [np.repeat(np.arange(m), P), rows]
-    c_all = [np.tile(np.arange(P), m), (P + s_ * 3 + j).ravel()]
-    if bias:
-        r_all.append(rows)
-        c_all.append((P + 3 * S + s_ * 3 + j).ravel())
-    rr, cc = np.concatenate(r_all), np.concatenate(c_all)
-    n_x = P + 3 * S + nb * S
-    groups = P + 3 + nb  # each unknown, then the initial velocity (and bias) of one channel in every segment
+    q = 3 + nb
+    groups = P + q  # each unknown, then the initial velocity (and bias) of one channel in every segment
 
-    def jac(x):
-        """Forward differences, every column group in one batched simulation (:func:`_simulate_many`)."""
+    def blocks(x):
+        """Forward differences, every column group in one batched simulation (:func:`_simulate_many`): the
+        Jacobian per segment in the shared unknowns ``(S, 3 L, P)`` and in the segment's own ``(S, 3 L, q)``."""
         th = theta if fixed else x[:P]
         nu0 = x[P:P + 3 * S].reshape(S, 3)
         b0 = x[P + 3 * S:].reshape(S, 3) if bias else np.zeros((S, 3))
@@ -701,27 +799,24 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
             if bias:
                 B0[1 + P + 3 + ch, :, ch] += step_b[:, ch]
         sim = (_simulate_many(X, NU0, B0, segs, names, residual) - meas[:, None]) / sd  # (L, 1 + groups, S, 3)
-        dif = sim[:, 1:] - sim[:, :1]
-        data = [(dif[:, :P] / step_p[None, :, None, None]).transpose(0, 2, 3, 1).reshape(-1)]
-        # (L, ch, S, c) -> the (k, s, c, j) order of the rows/cols above
-        data.append((dif[:, P:P + 3] / step_nu.T[None, :, :, None]).transpose(0, 2, 3, 1).reshape(-1))
+        dif = sim[:, 1:] - sim[:, :1]  # (L, group, S, c)
+        jt = (dif[:, :P] / step_p[None, :, None, None]).transpose(2, 0, 3, 1).reshape(S, 3 * L, P)
+        parts = [dif[:, P:P + 3] / step_nu.T[None, :, :, None]]
         if bias:
-            data.append((dif[:, P + 3:] / step_b.T[None, :, :, None]).transpose(0, 2, 3, 1).reshape(-1))
-        return coo_matrix((np.concatenate(data), (rr, cc)), shape=(m, n_x)).tocsr()
+            parts.append(dif[:, P + 3:] / step_b.T[None, :, :, None])
+        je = np.concatenate(parts, axis=1).transpose(2, 0, 3, 1).reshape(S, 3 * L, q)
+        return jt, je
 
     x_init = np.concatenate([x0[:P], segs["nu0"].ravel(), np.zeros(nb * S)])
     low = {"reverse_efficiency": 0.05, "thrust_lag": 0.0}
     high = {"reverse_efficiency": 1.0, "thrust_lag": MAX_LAG}
-    lower = np.concatenate([[low.get(n, 1e-9 * abs(v)) for n, v in zip(names[:P], x0)], np.full(3 * S + nb * S, -np.inf)])
-    upper = np.concatenate([[high.get(n, np.inf) for n in names[:P]], np.full(3 * S + nb * S, np.inf)])
-    x_init[:P] = np.clip(x_init[:P], lower[:P] + 1e-9, upper[:P])
-    sol = least_squares(resid, x_init, jac=jac, method="trf", bounds=(lower, upper), x_scale="jac",
-                        tr_solver="lsmr")
-    unpack(sol.x)
-    J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else sol.jac
-    clusters = np.broadcast_to(np.arange(S)[None, :, None], (L, S, 3)).ravel()
-    se = _cluster_se(J, sol.fun, clusters)
-    return sol.x[:P], se[:P], float(np.mean(sol.fun ** 2))
+    lower = np.array([low.get(n, 1e-9 * abs(v)) for n, v in zip(names[:P], x0)])
+    upper = np.array([high.get(n, np.inf) for n in names[:P]])
+    x_init[:P] = np.clip(x_init[:P], lower + 1e-9, upper)
+    x, r, (jt, je) = _block_lm(resid, blocks, x_init, lower, upper, P, S, q)
+    unpack(x)
+    se = _segment_se(jt, je, _per_segment(r, S)) if P else np.zeros(0)
+    return x[:P], se, float(np.mean(r ** 2))
 
 
 def _noise_std(pieces: list[Piece]) -> np.ndarray:

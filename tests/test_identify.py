@@ -250,3 +250,72 @@ def test_identify_says_how_long_a_log_the_target_width_needs(tmp_path):
         assert 0.5 * t_long < predicted < 2.0 * t_long, (name, predicted)
     doc = short.to_dict()["log_needed"]
     assert doc["m11"]["target"] == 0.1 and doc["m11"]["enough"] == (doc["m11"]["relative_half_width"] <= 0.1)
+
+
+def test_the_segment_sandwich_equals_the_full_sandwich_of_the_whole_jacobian():
+    """The profiled, segment-by-segment sandwich (identify._segment_se) against the textbook one on the dense
+    Jacobian (identify._cluster_se): shared columns dense, each segment's own columns only in its rows."""
+    from asvctl.identify import _cluster_se, _segment_se
+
+    rng = np.random.default_rng(3)
+    S, n, P, q = 12, 30, 4, 6
+    theta = rng.normal(size=(S, n, P))
+    own = rng.normal(size=(S, n, q))
+    r = rng.normal(size=(S, n)) * rng.uniform(0.5, 2.0, size=(S, 1))  # unequal segment variances
+    J = np.zeros((S * n, P + S * q))
+    for s in range(S):
+        J[s * n:(s + 1) * n, :P] = theta[s]
+        J[s * n:(s + 1) * n, P + s * q:P + (s + 1) * q] = own[s]
+    full = _cluster_se(J, r.ravel(), np.repeat(np.arange(S), n))[:P]
+    np.testing.assert_allclose(_segment_se(theta, own, r), full, rtol=1e-9)
+
+
+def test_the_block_levenberg_marquardt_finds_scipys_least_squares_optimum():
+    """identify._block_lm on a small nonlinear fit with the same block-arrow shape (a shared decay rate and
+    gain, three start values per segment) against scipy.optimize.least_squares run to a tight tolerance;
+    the bounded case holds the gain at its upper bound, as least_squares does."""
+    from scipy.optimize import least_squares
+
+    from asvctl.identify import _block_lm, _per_segment
+
+    rng = np.random.default_rng(7)
+    S, L, P, q = 9, 20, 2, 3
+    t = np.linspace(0.0, 2.0, L)
+    true = np.array([1.3, 0.8])
+    own_true = rng.normal(size=(S, q))
+
+    def model(x):  # residual order (sample, segment, channel) as identify's
+        rate, gain = x[:2]
+        nu = x[P:P + 3 * S].reshape(S, 3)
+        wave = np.sin(t[:, None] + np.arange(3)[None, :])[:, None, :]  # (L, 1, 3)
+        return np.exp(-rate * t)[:, None, None] * nu[None] + gain * wave + 0.2 * gain ** 2 * wave ** 2
+
+    data = model(np.concatenate([true, own_true.ravel()])) + 0.01 * rng.normal(size=(L, S, 3))
+
+    def resid(x):
+        return (model(x) - data).ravel()
+
+    def blocks(x):
+        eps = 1e-7
+        base = resid(x)
+        cols = []
+        for j in range(len(x)):
+            d = np.zeros_like(x)
+            d[j] = eps
+            cols.append((resid(x + d) - base) / eps)
+        J = np.stack(cols, axis=1)  # (m, n_x)
+        jt = np.stack([_per_segment(J[:, j], S) for j in range(P)], axis=-1)
+        je = np.stack([np.stack([_per_segment(J[:, P + 3 * s + c], S)[s] for c in range(3)], axis=-1)
+                       for s in range(S)])
+        return jt, je
+
+    x0 = np.concatenate([[1.0, 1.0], np.ones(3 * S)])
+    for upper in (np.array([np.inf, np.inf]), np.array([np.inf, 0.7])):
+        lower = np.array([1e-6, 1e-6])
+        x, r, _ = _block_lm(resid, blocks, x0, lower, upper, P, S, q)
+        ref = least_squares(resid, np.clip(x0, np.r_[lower, [-np.inf] * 3 * S], np.r_[upper, [np.inf] * 3 * S]),
+                            bounds=(np.r_[lower, [-np.inf] * 3 * S], np.r_[upper, [np.inf] * 3 * S]),
+                            ftol=1e-14, xtol=1e-14, gtol=1e-14)
+        assert 0.5 * r @ r <= ref.cost * (1 + 1e-8), (0.5 * r @ r, ref.cost)
+        np.testing.assert_allclose(x[:P], ref.x[:P], rtol=1e-5)
+    assert x[1] == 0.7  # held on its bound
