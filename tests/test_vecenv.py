@@ -56,12 +56,13 @@ def test_each_row_is_the_single_environment_it_batches(history, integral, reward
                 np.testing.assert_allclose(obs[i], o, atol=1e-5)
 
 
-def test_a_restarted_vessel_moves_as_a_fresh_one_vessel_simulator_seeded_alike():
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_a_restarted_vessel_moves_as_a_fresh_one_vessel_simulator_seeded_alike(backend):
     # wind and a steady current only: no per-step draws, so the directions drawn from the seed decide everything
     sc = Scenario("steady", wind=Wind(speed=3.0), current=Current(steady=0.2))
-    batch = Simulator(scenario=sc, n=4)
+    batch = Simulator(scenario=sc, n=4, backend=backend)
     batch.reset(np.zeros(6), seed=1)
-    lone = Simulator(scenario=sc, n=1)
+    lone = Simulator(scenario=sc, n=1, backend=backend)
     q0 = np.array([1.0, -2.0, 0.3, 0.1, 0.0, 0.0])
     f = np.array([1.0, 2.0, -0.5, 0.5])
     for _ in range(5):
@@ -109,3 +110,17 @@ def test_what_the_batch_does_not_do_yet_is_refused_in_one_line(tmp_path, extra, 
     assert not (tmp_path / "r").exists()
     with pytest.raises(InputError, match="n_envs must be"):
         TrainConfig(n_envs=0)
+
+
+def test_a_vessel_with_plug_in_effects_is_not_restarted_half_way():
+    from pathlib import Path
+
+    from asvctl.model import load_vessel
+
+    hull = load_vessel(Path(__file__).resolve().parents[1] / "examples" / "plants" / "hull.json")  # a plug-in effect
+    sim = Simulator(hull, n=2)
+    sim.reset(np.zeros(6), seed=0)
+    before = sim.state
+    with pytest.raises(InputError, match="cannot restart a vessel with plug-in plant effects; use one environment"):
+        sim.restart(0, np.ones(6), seed=1)
+    np.testing.assert_array_equal(sim.state, before)  # refused before anything changed
