@@ -511,11 +511,13 @@ def train(
     obs_noise: Optional[float] = typer.Option(None, help=H("Training measurement-noise std on all six state "
                                                            "components (default: the scenario's).")),
     batch_size: int = typer.Option(64, help=H("Minibatch size.")),
-    train_freq: int = typer.Option(4, help=H("Environment steps between two rounds of gradient steps "
-                                             "(the paper's: 1).")),
+    train_freq: int = typer.Option(4, help=H("Environment steps (with --n-envs above 1: steps of the batch) "
+                                             "between two rounds of gradient steps (the paper's: 1).")),
     gradient_steps: int = typer.Option(1, help=H("Gradient steps per round (after every --train-freq steps).")),
-    n_envs: int = typer.Option(1, help=H("Episodes run at once on one batched simulator (--train-freq then counts "
-                                         "steps of the batch); above 1: no --randomize, --estimator or --base yet.")),
+    n_envs: int = typer.Option(1, help=H("Episodes run at once on one batched simulator, 1-1024 (fixed for a run). "
+                                         "--train-freq then counts steps of the batch: --n-envs 8 --train-freq 1 "
+                                         "was the fastest to quality (docs/speed.md). Above 1: no --randomize, "
+                                         "--estimator, --base or plug-in plant effects yet.")),
     fused_adam: bool = typer.Option(True, help=H("torch's fused Adam kernel (same algorithm, faster).")),
     eval_every: int = typer.Option(100, help=H("Evaluate (and checkpoint) every this many episodes.")),
     threads: int = typer.Option(2, help=H("torch threads of the training process.")),
@@ -527,8 +529,9 @@ def train(
     until_plateau: bool = typer.Option(False, "--until-plateau", help=H("Also stop cleanly once the held-out error "
                                                                         "has stopped falling (the slope of the last 8 "
                                                                         "evaluations, its 95 % interval not below 0).")),
-    max_steps: Optional[int] = typer.Option(None, help=H("Stop after this many environment steps in all "
-                                                         "(a step budget, e.g. to match another run).")),
+    max_steps: Optional[int] = typer.Option(None, help=H("Stop after this many environment steps in all, over "
+                                                         "every row of a batch (rounded up to a whole batch step; "
+                                                         "a step budget, e.g. to match another run).")),
     estimator: str = typer.Option("none", autocompletion=_complete_estimators, help=H("State estimator the policy sees the "
                                                                        "vessel through, in training and "
                                                                        "evaluation: none | ekf.")),

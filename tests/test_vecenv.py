@@ -98,10 +98,12 @@ def test_train_n_envs_writes_a_run_that_resumes_and_repeats(tmp_path, tiny_train
 
 
 @pytest.mark.parametrize("extra, message", [
-    (["--randomize", "examples/randomize.json"], "error: --n-envs above 1 does not randomise the plant yet; use "
-                                                  "n_envs 1 with randomize\n"),
-    (["--estimator", "ekf"], "error: --n-envs above 1 runs without an estimator yet; use n_envs 1 with estimator\n"),
-    (["--base", "pid"], "error: --n-envs above 1 does not run a hybrid's base controller yet; use n_envs 1 with base\n"),
+    (["--randomize", "examples/randomize.json"], "error: --n-envs above 1 does not randomise the plant yet; drop "
+                                                  "--randomize or use --n-envs 1\n"),
+    (["--estimator", "ekf"], "error: --n-envs above 1 runs without an estimator yet; drop --estimator or use "
+                             "--n-envs 1\n"),
+    (["--base", "pid"], "error: --n-envs above 1 does not run a hybrid's base controller yet; drop --base or use "
+                        "--n-envs 1\n"),
 ])
 def test_what_the_batch_does_not_do_yet_is_refused_in_one_line(tmp_path, extra, message):
     res = runner.invoke(app, ["train", "--n-envs", "4", *extra, "--out", str(tmp_path / "r")])
@@ -124,3 +126,32 @@ def test_a_vessel_with_plug_in_effects_is_not_restarted_half_way():
     with pytest.raises(InputError, match="cannot restart a vessel with plug-in plant effects; use one environment"):
         sim.restart(0, np.ones(6), seed=1)
     np.testing.assert_array_equal(sim.state, before)  # refused before anything changed
+
+
+def test_a_refusal_found_while_building_the_batch_leaves_a_forced_folder_alone(tmp_path):
+    """--force deletes the old run only once everything that can fail before training has passed (the batch's
+    plug-in effect refusal included); a whole-number float from a config file is taken as the integer."""
+    from pathlib import Path
+
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "keep.txt").write_text("an earlier run")
+    hull = Path(__file__).resolve().parents[1] / "examples" / "plants" / "hull.json"
+    res = runner.invoke(app, ["train", "--n-envs", "4", "--vessel", str(hull), "--force", "--out", str(old)])
+    assert res.exit_code == 2
+    assert res.output == ("error: a batched environment cannot restart a vessel with plug-in plant effects; use one "
+                          "environment (--n-envs 1)\n")
+    assert (old / "keep.txt").read_text() == "an earlier run"
+    assert TrainConfig.from_dict({"n_envs": 4.0, "train_freq": 1.0}).n_envs == 4
+
+
+def test_episodes_ending_in_one_batch_step_are_evaluated_once(tmp_path, tiny_train):
+    """64 rows, an evaluation due at every episode: the network is evaluated once per batch step, not once per
+    episode that ended in it (each evaluation row has its own step count)."""
+    res = runner.invoke(app, ["train", "--episodes", "70", "--n-envs", "64", "--eval-every", "1", *tiny_train,
+                              "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0, res.output
+    curve = pd.read_parquet(tmp_path / "r" / "learning_curve.parquet")
+    evaluated = curve[curve["eval_mean_error"].notna()]
+    assert len(evaluated) >= 2 and evaluated["steps"].is_unique
+    assert len(evaluated) == curve["steps"].nunique()  # one per batch step in which an episode ended

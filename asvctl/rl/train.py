@@ -137,7 +137,8 @@ class TrainConfig:
                                 ("buffer_size", 1, 10 ** 8), ("learning_starts", 0, None), ("eval_every", 1, None),
                                 ("threads", 1, 1024), ("train_freq", 1, 10 ** 6), ("gradient_steps", 1, 10 ** 6),
                                 ("n_envs", 1, 1024)):
-            checks.integer(name, getattr(self, name), low=low, high=high)
+            # the checked value kept: 4.0 from a config file becomes 4 (frozen dataclass)
+            object.__setattr__(self, name, checks.integer(name, getattr(self, name), low=low, high=high))
         if self.max_steps is not None:
             checks.integer("max_steps", self.max_steps, low=1, high=10 ** 12)
         if self.obs_noise is not None:
@@ -189,10 +190,10 @@ class TrainConfig:
         if self.n_envs > 1:
             for name, why in (("randomize", "randomise the plant"), ("base", "run a hybrid's base controller")):
                 if getattr(self, name) is not None:
-                    raise InputError(f"n_envs above 1 does not {why} yet; use n_envs 1 with {name}",
+                    raise InputError(f"n_envs above 1 does not {why} yet; drop --{name} or use --n-envs 1",
                                      argument="n_envs")
             if self.estimator != "none":
-                raise InputError("n_envs above 1 runs without an estimator yet; use n_envs 1 with estimator",
+                raise InputError("n_envs above 1 runs without an estimator yet; drop --estimator or use --n-envs 1",
                                  argument="n_envs")
         for name in ("integral", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
@@ -745,6 +746,12 @@ def _preflight(cfg: TrainConfig) -> None:
         if blame is None:
             raise
         raise blame from None
+    if cfg.n_envs > 1:  # the batch itself (a plug-in plant effect is refused there), before a folder is touched
+        from .vecenv import BatchTrackingEnv
+
+        batch = BatchTrackingEnv(env, 2, seed=cfg.seed)
+        batch.reset()
+        batch.step(np.zeros((2, 4), dtype=np.float32))
     if env.randomize is not None:
         env.randomize.evaluation_plants(env.params)
         rng = np.random.default_rng(cfg.seed)
@@ -793,6 +800,7 @@ class RunState:
     trend: dict | None = None  # the held-out curve's trend (learning_trend), after each evaluation
     plateau_hit: bool = False
     plotted: float = -math.inf  # when learning_curve.png was last drawn (time.time())
+    evaluated_at: int = -1  # the step count of the last held-out evaluation
 
     def wall(self) -> float:
         return self.prior_wall + time.time() - self.t0
@@ -838,9 +846,11 @@ class Evaluation(EpisodeCallback):
     """The held-out evaluation every ``eval_every`` episodes, at the last episode and when the budget ends."""
 
     def on_episode(self, state, row):
-        state.evaluated = (state.episodes % state.cfg.eval_every == 0 or state.episodes == state.target
-                           or state.budget_hit)
+        due = state.episodes % state.cfg.eval_every == 0 or state.episodes == state.target or state.budget_hit
+        # several episodes of a batch may end in one step: the network is evaluated once per step
+        state.evaluated = due and state.model.num_timesteps != state.evaluated_at
         if state.evaluated:
+            state.evaluated_at = state.model.num_timesteps
             ev = evaluate_model(state.model, state.env, state.cfg, state.plant)
             row.update(ev)
             logger = state.model.logger
@@ -1087,7 +1097,8 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
     except (KeyboardInterrupt, _StopRequested):
         interrupted = True
     curve = state.curve
-    if not interrupted and curve and curve[-1]["eval_mean_error"] != curve[-1]["eval_mean_error"]:
+    if (not interrupted and curve and curve[-1]["eval_mean_error"] != curve[-1]["eval_mean_error"]
+            and state.evaluated_at != model.num_timesteps):
         # stopped by max_steps between evaluations: the final policy is evaluated too
         curve[-1].update(evaluate_model(model, env, cfg, plant))
         SelectPolicy.consider(state, curve[-1])
