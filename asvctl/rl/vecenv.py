@@ -9,8 +9,9 @@ finished episode's last observation is in ``infos[i]["terminal_observation"]``),
 go on; :meth:`asvctl.sim.Simulator.restart` draws that row's disturbances afresh.
 
 What it does not do (``train`` refuses these with ``--n-envs`` above 1): domain randomisation (one
-plant per row would need a kernel per row), an estimator between measurement and policy, and a
-hybrid's base controller (each is a per-vessel Python object). The random streams: one generator,
+plant per row would need a kernel per row), an estimator between measurement and policy, a hybrid's
+base controller (each is a per-vessel Python object), and plug-in plant effects (their per-vessel state
+cannot be restarted for one row). The random streams: one generator,
 seeded by ``seed``, draws every row's episode (trajectory, start, disturbance seed) in the order the
 rows start them; the per-step draws (waves, current, noise) come from the batch's own processes.
 So a seed gives the same run, but not the episodes a single ``TrackingEnv`` with that seed gives.
@@ -24,6 +25,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from ..errors import InputError
+from ..loop import BatchLoop
 from ..model import saturate, to_body, wrap_angle
 from ..observation import FRAME, ObsConfig
 from ..trajectories import random_sinusoid
@@ -98,23 +100,20 @@ class BatchTrackingEnv(VecEnv):
 
     def __init__(self, template, n: int, seed: int = 0):
         if template.randomize is not None:
-            raise InputError("--n-envs above 1 does not randomise the plant yet; drop --randomize or use --n-envs 1",
+            raise InputError("n_envs above 1 does not randomise the plant yet; drop --randomize or use --n-envs 1",
                              argument="n_envs")
         if template.base is not None:
-            raise InputError("--n-envs above 1 does not run a hybrid's base controller yet; use --n-envs 1 with "
-                             "--base", argument="n_envs")
+            raise InputError("n_envs above 1 does not run a hybrid's base controller yet; drop --base or use "
+                             "--n-envs 1", argument="n_envs")
         if getattr(template.estimator, "name", "none") != "none":
-            raise InputError("--n-envs above 1 runs without an estimator yet; drop --estimator or use --n-envs 1",
+            raise InputError("n_envs above 1 runs without an estimator yet; drop --estimator or use --n-envs 1",
                              argument="n_envs")
         self.render_mode = None  # SB3 asks; the batch does not render (a TrackingEnv does)
         super().__init__(n, template.observation_space, template.action_space)
         self.template = template
         self.params, self.scenario, self.dt = template.params, template.scenario, template.dt
         self.obs_cfg, self.reward_cfg = template.obs_cfg, template.reward_cfg
-        self.randomize = None
         self.episode_steps = template.episode_steps
-        from ..loop import BatchLoop
-
         self.loop = BatchLoop(self.params, self.scenario, n, self.dt)
         self._obs = BatchObservations(self.obs_cfg, self.dt, n)
         self._ref = np.zeros((n, self.episode_steps + 1, 6))
