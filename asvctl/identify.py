@@ -515,13 +515,14 @@ def _block_lm(resid, blocks, x: np.ndarray, lower: np.ndarray, upper: np.ndarray
     each segment's residuals' Jacobian in the shared unknowns ``(S, n, P)`` and in its own ``(S, n, q)``.
     The normal equations are block-arrow shaped (each segment's own unknowns touch only its rows), so each
     step is solved *exactly* through the Schur complement: S small q x q solves and one P x P solve,
-    instead of an iterative sparse solver (whose inexact steps crawl on this ill-conditioned problem:
-    50 iterations where these take about 10). Marquardt's scaling (the diagonal of J'J), Nielsen's damping
+    instead of an iterative sparse solver (whose inexact steps crawl on this ill-conditioned problem: TRF
+    with lsmr took 52 iterations for an hour of field log where these take 28, 8 for a 16-segment fit). Marquardt's scaling (the diagonal of J'J), Nielsen's damping
     update; the shared unknowns are kept within ``[lower, upper]`` (one on its bound that the gradient pushes
     out is held there for the step, the others projected). Stops when a step lowers the cost by less than
     ``ftol`` of it (scipy's ``least_squares`` default). A projection method: a bound that an early step
     overshoots holds its unknown there, so it suits bounds the data do not cross on the way (the physical
-    ones here: positive masses and drags, a lag of at least 0, a reverse efficiency of at most 1). Returns ``x``, the residuals and the last Jacobian blocks.
+    ones here: positive masses and drags, a lag of at least 0, a reverse efficiency of at most 1).
+    Returns ``x``, its residuals and the Jacobian blocks at ``x``.
     """
     def own_index():
         idx = np.empty((S, q), dtype=int)
@@ -587,9 +588,9 @@ def _block_lm(resid, blocks, x: np.ndarray, lower: np.ndarray, upper: np.ndarray
             else:
                 lam *= nu
                 nu *= 2.0
-        if not accepted:  # no step lowers the cost: a minimum to the solver's precision
-            break
-    return x, r, (jt, je) if jt is not None else blocks(x)
+        if not accepted:  # no step lowers the cost: a minimum to the solver's precision (jt, je are at x)
+            return x, r, (jt, je)
+    return x, r, blocks(x)  # the iteration budget ran out after a step: the blocks at the last x
 
 
 def _per_segment(a: np.ndarray, S: int) -> np.ndarray:
