@@ -206,6 +206,27 @@ def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path, tiny_trai
     assert (run_dir / "policy_last.pt").is_file() and not list(tmp_path.glob(".r.lock"))
 
 
+def test_a_second_ctrl_c_while_the_run_is_saved_is_held_until_it_is_saved(tmp_path, tiny_train):
+    """Two SIGINTs 50 ms apart (an impatient user): the first stops training, the second lands while the last
+    checkpoint and policies are written and is held until they are; the run says how to continue."""
+    import pandas as pd
+
+    run_dir = tmp_path / "r"
+    proc = subprocess.Popen([*CLI, "train", *tiny_train, "--episodes", "100000", "--eval-every", "2",
+                             "--out", str(run_dir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _wait_for("r/checkpoint.json", tmp_path)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, text
+    assert "interrupted, checkpoint saved" in " ".join(text.split()) and "Traceback" not in text
+    assert (run_dir / "policy_last.pt").is_file() and (run_dir / "policy.pt").is_file()
+    done = json.loads((run_dir / "checkpoint.json").read_text())["episodes"]
+    assert len(pd.read_parquet(run_dir / "learning_curve.parquet")) == done  # the last checkpoint is the run's end
+
+
 LATE = [  # what used to be found only after work had started (or never): refused first
     (["track", "--trajectory", "c-curve:speed=0.0001", *O], "implies a 9.42e+04 s run (its default duration)"),
     (["track", "--trajectory", "line:speed=1e-200", *O], "speed must be in [0.0001, 100] m/s, got 1e-200"),

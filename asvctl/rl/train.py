@@ -1102,11 +1102,19 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         # stopped by max_steps between evaluations: the final policy is evaluated too
         curve[-1].update(evaluate_model(model, env, cfg, plant))
         SelectPolicy.consider(state, curve[-1])
-    state.checkpoint(final=True)
-    last = curve[-1] if curve else {}
-    state.export("_last", {"episodes": state.episodes, "steps": int(model.num_timesteps),
-                           "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
-    if not (run_dir / folders.POLICY).exists():  # no evaluation happened yet: the last policy is the best we have
-        state.export("", {"episodes": state.episodes, "steps": int(model.num_timesteps)})
+    from ..interrupts import protected
+
+    try:
+        # the run's last files are written whole: a second Ctrl-C now is held until they are (then the run
+        # stops as the first one asked), not raised half-way through the checkpoint or the exports
+        with protected():
+            state.checkpoint(final=True)
+            last = curve[-1] if curve else {}
+            state.export("_last", {"episodes": state.episodes, "steps": int(model.num_timesteps),
+                                   "eval_mean_error": last.get("eval_mean_error"), "interrupted": interrupted})
+            if not (run_dir / folders.POLICY).exists():  # no evaluation yet: the last policy is the best we have
+                state.export("", {"episodes": state.episodes, "steps": int(model.num_timesteps)})
+    except KeyboardInterrupt:
+        interrupted = True  # asked again while saving: everything is saved, and the run stops
     return TrainResult(run_dir, state.episodes, int(model.num_timesteps), state.wall(), state.best_error, interrupted,
                        state.budget_hit, learning_trend(state.curve), state.plateau_hit)
