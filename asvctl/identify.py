@@ -1040,12 +1040,14 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     # ---- the actuator structure: delay and lag, by held-out multi-step simulation error ----------------
     quadratic = model != "linear"
     d0 = _input_delay(est, base, window, max_delay)  # a lag smears it: the true delay lies at or below it
-    # without a lag the delay lies at or beyond the correlation's peak; with one, at or before it
+    # without a lag the delay lies at or beyond the correlation's peak; with one, at or before it, or one step
+    # beyond (the smoothed correlation's peak can fall a step short: the river plant, 2 steps and a 0.15 s lag,
+    # peaks at 1, and without (2, lag) among the candidates its delay and lag came out as 1 step and 0.26 s)
     # (no delay found: no lag-free delay to search; a lag, if any, sits at delay 0)
     if not actuator:
         lag = "no"
     pairs = ([(d, False) for d in range(d0, max_delay + 1 if d0 else 1)] if lag != "yes" else []) + \
-        ([(d, True) for d in range(0, d0 + 1)] if lag != "no" else [])
+        ([(d, True) for d in range(0, min(d0 + 1, max_delay) + 1)] if lag != "no" else [])
     tried: list[Candidate] = []
     if method == "simulation" and (len(pairs) > 1 or lag == "yes"):  # equation error only: no simulation at all
         tried = _structures(est, val, base, window, seg_len, quadratic, reverse, pairs, d0)
