@@ -123,10 +123,13 @@ class IdentificationResult:
     interval_factor: float = 1.96
 
     def intervals(self) -> dict[str, tuple[float, float]]:
-        """The 95 % interval of every estimate (M, D and the extra ones)."""
+        """The 95 % interval of every estimate (M, D and the extra ones), within the values the quantity can take
+        (a reverse efficiency of at most 1, a lag of at least 0: as the actuator record's intervals)."""
         z = self.interval_factor
         pairs = list(zip(THETA_NAMES, self.theta, self.stderr)) + [(k, v, se) for k, (v, se) in self.extra.items()]
-        return {k: (float(v - z * se), float(v + z * se)) for k, v, se in pairs}
+        low, high = {"thrust_lag": 0.0, "reverse_efficiency": 0.0}, {"reverse_efficiency": 1.0}
+        return {k: (float(max(v - z * se, low.get(k, -math.inf))), float(min(v + z * se, high.get(k, math.inf))))
+                for k, v, se in pairs}
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -140,7 +143,8 @@ class IdentificationResult:
             "standard_errors_kind": "cluster-robust (segments as clusters)",
             "clusters": self.clusters,
             "interval_95_factor": self.interval_factor,
-            "interval_95_factor_note": "Student t with clusters - 1 degrees of freedom: estimate +- factor * se",
+            "interval_95_factor_note": "Student t with clusters - 1 degrees of freedom: estimate +- factor * se, "
+                                       "within the quantity's range (reverse efficiency <= 1, lag >= 0)",
             "intervals_95": {k: list(v) for k, v in self.intervals().items()},
             "extra_estimates": {k: {"estimate": float(v), "standard_error": float(se)}
                                 for k, (v, se) in self.extra.items()},

@@ -319,3 +319,19 @@ def test_the_block_levenberg_marquardt_finds_scipys_least_squares_optimum():
         assert 0.5 * r @ r <= ref.cost * (1 + 1e-8), (0.5 * r @ r, ref.cost)
         np.testing.assert_allclose(x[:P], ref.x[:P], rtol=1e-5)
     assert x[1] == 0.7  # held on its bound
+
+
+def test_the_written_intervals_stay_within_what_the_quantity_can_be():
+    """intervals_95 of a reverse efficiency near 1 ends at 1 and a lag's starts at 0, as the actuator record's."""
+    from asvctl.identify import IdentificationResult
+    from asvctl.model import VesselParams
+
+    p = VesselParams()
+    res = IdentificationResult(p, p.theta, p.theta * 0.01, p.theta, {}, 1.0, "simulation", [], [],
+                               {"reverse_efficiency": (0.99, 0.05), "thrust_lag": (0.02, 0.05)}, "linear", 0, True,
+                               False)
+    res.interval_factor = 2.0
+    iv = res.intervals()
+    assert iv["reverse_efficiency"] == pytest.approx((0.89, 1.0))
+    assert iv["thrust_lag"] == pytest.approx((0.0, 0.12))
+    assert iv["m11"] == pytest.approx((p.m11 * 0.98, p.m11 * 1.02))
