@@ -512,7 +512,7 @@ def _segment_se(theta: np.ndarray, own: np.ndarray, r: np.ndarray) -> np.ndarray
 
 
 def _block_lm(resid, blocks, x: np.ndarray, lower: np.ndarray, upper: np.ndarray, P: int, S: int, q: int,
-              ftol: float = 1e-8, max_iter: int = 100):
+              ftol: float = 1e-7, max_iter: int = 100):
     """Levenberg–Marquardt for a simulation-error fit: ``P`` shared unknowns, then ``q`` per segment.
 
     The unknowns are ``[shared (P), initial velocities (S x 3), biases (S x (q - 3))]``; ``blocks(x)`` gives
@@ -520,10 +520,11 @@ def _block_lm(resid, blocks, x: np.ndarray, lower: np.ndarray, upper: np.ndarray
     The normal equations are block-arrow shaped (each segment's own unknowns touch only its rows), so each
     step is solved *exactly* through the Schur complement: S small q x q solves and one P x P solve,
     instead of an iterative sparse solver (whose inexact steps crawl on this ill-conditioned problem: TRF
-    with lsmr took 52 iterations for an hour of field log where these take 28, 8 for a 16-segment fit). Marquardt's scaling (the diagonal of J'J), Nielsen's damping
+    with lsmr took 52 iterations for an hour of field log where these take 24, 8 for a 16-segment fit). Marquardt's scaling (the diagonal of J'J), Nielsen's damping
     update; the shared unknowns are kept within ``[lower, upper]`` (one on its bound that the gradient pushes
     out is held there for the step, the others projected). Stops when a step lowers the cost by less than
-    ``ftol`` of it (scipy's ``least_squares`` default). A projection method: a bound that an early step
+    ``ftol`` of it (1e-7: the tail converges linearly, about 0.6 a step on an hour of field log, so the cost is
+    then within about 2e-7 of its minimum; scipy's 1e-8 takes 4 steps more for 1e-6 relative in the estimates). A projection method: a bound that an early step
     overshoots holds its unknown there, so it suits bounds the data do not cross on the way (the physical
     ones here: positive masses and drags, a lag of at least 0, a reverse efficiency of at most 1).
     Returns ``x``, its residuals and the Jacobian blocks at ``x``.
@@ -1043,7 +1044,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     reverse = bool(np.abs(np.clip(f_all, None, 0)).sum() >= REVERSE_MIN_SHARE * np.abs(f_all).sum())
     # ---- the actuator structure: delay and lag, by held-out multi-step simulation error ----------------
     quadratic = model != "linear"
-    d0 = _input_delay(est, base, window, max_delay)  # a lag smears it: the true delay lies at or below it
+    d0 = _input_delay(est, base, window, max_delay)  # the correlation's peak: a lag smears it (see below)
     # without a lag the delay lies at or beyond the correlation's peak; with one, at or before it, or one step
     # beyond (the smoothed correlation's peak can fall a step short: the river plant, 2 steps and a 0.15 s lag,
     # peaks at 1, and without (2, lag) among the candidates its delay and lag came out as 1 step and 0.26 s)

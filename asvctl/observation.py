@@ -113,3 +113,47 @@ class ObservationBuilder:
         if self.cfg.integral:
             self._out[end - 2], self._out[end - 1] = to_body(q[2], self._ix, self._iy)
         return self._out.copy()
+
+
+class BatchObservations:
+    """:class:`ObservationBuilder` for ``n`` rows at once, a batched training environment's: the same numbers,
+    row by row (tested against it through the environments, ``tests/test_vecenv.py``); a change to one is a
+    change to both."""
+
+    def __init__(self, cfg: ObsConfig, dt: float, n: int):
+        if cfg.base:
+            from .errors import InputError
+
+            raise InputError("the batched environment has no base controller; train a hybrid with --n-envs 1")
+        self.cfg, self.dt, self.n = cfg, dt, n
+        self._nf = len(FRAME)
+        self.out = np.zeros((n, cfg.size), dtype=np.float32)
+        self._integral = np.zeros((n, 2))
+        self._leak = math.exp(-dt / cfg.integral_tau)
+
+    def _frame(self, q, qd, a_prev) -> np.ndarray:
+        exb, eyb = to_body(q[:, 2], qd[:, 0] - q[:, 0], qd[:, 1] - q[:, 1], np)
+        de = qd[:, 2] - q[:, 2]
+        return np.column_stack([exb, eyb, np.sin(de), np.cos(de), q[:, 3:6], qd[:, 3:6], a_prev])
+
+    def restart(self, rows: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+        """Rows ``rows`` start a run: history filled with the first frame, no previous action, no integral."""
+        frame = self._frame(q, qd, np.zeros((len(rows), 4)))
+        self.out[rows, :self.cfg.history * self._nf] = np.tile(frame, self.cfg.history)
+        self._integral[rows] = 0.0
+        self._write_integral(rows, q)
+
+    def step(self, q: np.ndarray, qd: np.ndarray, a_prev: np.ndarray) -> None:
+        """Every row after a step: measured states ``q (n, 6)``, references ``qd``, previous actions in [-1, 1]."""
+        nf, H = self._nf, self.cfg.history
+        if H > 1:
+            self.out[:, nf:H * nf] = self.out[:, :(H - 1) * nf]
+        self.out[:, :nf] = self._frame(q, qd, a_prev)
+        if self.cfg.integral:
+            self._integral = self._leak * self._integral + self.dt * (qd[:, :2] - q[:, :2])
+        self._write_integral(slice(None), q)
+
+    def _write_integral(self, rows, q) -> None:
+        if self.cfg.integral:
+            ix, iy = self._integral[rows, 0], self._integral[rows, 1]
+            self.out[rows, -2], self.out[rows, -1] = to_body(q[:, 2], ix, iy, np)

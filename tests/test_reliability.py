@@ -193,12 +193,17 @@ def test_sigterm_during_compare_keeps_the_finished_repeats_and_leaves_no_lock(tm
     assert not list(tmp_path.glob(".cmp.*"))  # no staging folder, no lock
 
 
-def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path, tiny_train):
-    run_dir = tmp_path / "r"
+def _train_to_a_checkpoint(tmp_path, tiny_train):
+    """A long ``asvctl train`` into ``tmp_path/r``, running, once it has written its first checkpoint."""
     proc = subprocess.Popen([*CLI, "train", *tiny_train, "--episodes", "100000", "--eval-every", "2",
-                             "--out", str(run_dir)],
+                             "--out", str(tmp_path / "r")],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     _wait_for("r/checkpoint.json", tmp_path)
+    return proc, tmp_path / "r"
+
+
+def test_sigterm_during_train_checkpoints_and_leaves_no_lock(tmp_path, tiny_train):
+    proc, run_dir = _train_to_a_checkpoint(tmp_path, tiny_train)
     proc.send_signal(signal.SIGTERM)
     text, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, text
@@ -211,11 +216,7 @@ def test_a_second_ctrl_c_while_the_run_is_saved_is_held_until_it_is_saved(tmp_pa
     checkpoint and policies are written and is held until they are; the run says how to continue."""
     import pandas as pd
 
-    run_dir = tmp_path / "r"
-    proc = subprocess.Popen([*CLI, "train", *tiny_train, "--episodes", "100000", "--eval-every", "2",
-                             "--out", str(run_dir)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    _wait_for("r/checkpoint.json", tmp_path)
+    proc, run_dir = _train_to_a_checkpoint(tmp_path, tiny_train)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.05)
     proc.send_signal(signal.SIGINT)

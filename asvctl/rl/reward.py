@@ -157,3 +157,25 @@ def reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: 
         total += c.l3 * terms["r_w"] + c.l4 * terms["r_a"] + c.l5 * terms["r_e"]
     terms["e_p"] = e_p
     return total, False, terms
+
+
+def batch_reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: RewardConfig):
+    """:func:`reward` for rows ``(n, 6)`` / ``(n, 4)``: rewards ``(n,)``, out of bound ``(n,)``, e_p ``(n,)``.
+
+    The same terms in NumPy over rows (a batched training environment's); tested against :func:`reward`
+    through the environments (``tests/test_vecenv.py``): a change to one is a change to both."""
+    e_p = np.hypot(q[:, 0] - qd[:, 0], q[:, 1] - qd[:, 1])
+    e_v = np.hypot(q[:, 3] - qd[:, 3], q[:, 4] - qd[:, 4])
+    r_p = 2.0 ** (-c.k1 * (c.mu * e_v + 1.0) * e_p) - 1.0
+    sight = np.arctan2(qd[:, 1] + c.lookahead * np.sin(qd[:, 2]) - q[:, 1],
+                       qd[:, 0] + c.lookahead * np.cos(qd[:, 2]) - q[:, 0])
+    e = np.abs(wrap_angle(q[:, 2] - sight))
+    r_psi = np.where(e <= 0.5 * math.pi, np.exp(-c.k2 * e), -np.exp(c.k2 * (e - math.pi)))
+    total = c.l1 * r_p + c.l2 * r_psi
+    if c.kind == "paper":
+        energy = np.abs(f).sum(axis=1) if c.energy_norm == "l1" else (f * f).sum(axis=1)
+        total = total + (c.l3 * (np.exp(-c.k3 * np.abs(q[:, 5] - qd[:, 5])) - 1.0)
+                         + c.l4 * (np.exp(-c.k4 * np.abs(f - f_prev).sum(axis=1)) - 1.0)
+                         + c.l5 * (np.exp(-c.k5 * energy) - 1.0))
+    out = e_p > c.e_bound
+    return np.where(out, c.out_of_bound, total), out, e_p

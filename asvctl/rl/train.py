@@ -961,13 +961,14 @@ def _episodes_callback(state: RunState, callbacks: list[EpisodeCallback], stop):
 
     signals = interrupts.received()
 
+    def seeds() -> list:  # the seed of each row's episode now
+        return [int(s) for s in state.collect.episode_seeds] if state.collect is not None else [state.env.episode_seed]
+
     class Episodes(BaseCallback):
         def _on_training_start(self) -> None:
             n = state.cfg.n_envs
             state.returns, state.lengths = np.zeros(n), np.zeros(n, dtype=int)
-            # the first episodes, drawn by SB3's reset in learn()
-            state.seeds = (list(state.collect.episode_seeds) if state.collect is not None
-                           else [state.env.episode_seed])
+            state.seeds = seeds()  # the first episodes, drawn by SB3's reset in learn()
 
         def _on_step(self) -> bool:
             if stop is not None and stop():  # the same stop as Ctrl-C, asked for between two steps
@@ -985,9 +986,7 @@ def _episodes_callback(state: RunState, callbacks: list[EpisodeCallback], stop):
                 # in the curve before the evaluation: Ctrl-C during it keeps the counter and the curve agreeing
                 state.curve.append(row)
                 state.returns[i], state.lengths[i] = 0.0, 0
-                # the VecEnv has already reset the row for its next episode
-                state.seeds[i] = (int(state.collect.episode_seeds[i]) if state.collect is not None
-                                  else state.env.episode_seed)
+                state.seeds[i] = seeds()[i]  # the VecEnv has already reset the row for its next episode
                 for cb in callbacks:
                     if cb.on_episode(state, row) is False:
                         go_on = False
@@ -1081,9 +1080,7 @@ def _train(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, progress
         state.target = cfg.episodes
     else:
         state.model = _new_model(cfg, monitored)
-        env.reset(seed=cfg.seed)
-        if collect is not None:
-            collect.seed(cfg.seed)
+        env.reset(seed=cfg.seed)  # (the batch was seeded when it was made)
     model = state.model
     model.set_logger(_sb3_logger(run_dir))
     atomic_write_text(run_dir / folders.CONFIG, json.dumps(cfg.to_dict(), indent=2) + "\n")

@@ -3,8 +3,9 @@
 :class:`BatchTrackingEnv` is an SB3 ``VecEnv`` whose ``N`` rows are the episodes of
 :class:`asvctl.rl.env.TrackingEnv` (same trajectories, starts, reward, observation and episode end),
 stepped together: one call of the batched simulator (:class:`asvctl.loop.BatchLoop`, compiled C where it
-applies) moves every vessel, and the observation and the reward are computed
-for all rows in NumPy. A row whose episode ends starts its next one at once (SB3's convention: the
+applies) moves every vessel, and the observation and the reward are computed for all rows in NumPy
+(:class:`asvctl.observation.BatchObservations`, :func:`asvctl.rl.reward.batch_reward`, each beside the
+one-row definition it restates). A row whose episode ends starts its next one at once (SB3's convention: the
 finished episode's last observation is in ``infos[i]["terminal_observation"]``), while the others
 go on; :meth:`asvctl.sim.Simulator.restart` draws that row's disturbances afresh.
 
@@ -26,69 +27,10 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from ..errors import InputError
 from ..loop import BatchLoop
-from ..model import saturate, to_body, wrap_angle
-from ..observation import FRAME, ObsConfig
+from ..model import saturate
+from ..observation import BatchObservations
 from ..trajectories import random_sinusoid
-from .reward import RewardConfig
-
-
-class BatchObservations:
-    """:class:`asvctl.observation.ObservationBuilder` for ``n`` rows at once (the same numbers, row by row)."""
-
-    def __init__(self, cfg: ObsConfig, dt: float, n: int):
-        if cfg.base:
-            raise InputError("the batched environment has no base controller; train a hybrid with --n-envs 1")
-        self.cfg, self.dt, self.n = cfg, dt, n
-        self._nf = len(FRAME)
-        self.out = np.zeros((n, cfg.size), dtype=np.float32)
-        self._integral = np.zeros((n, 2))
-        self._leak = math.exp(-dt / cfg.integral_tau)
-
-    def _frame(self, q, qd, a_prev) -> np.ndarray:
-        exb, eyb = to_body(q[:, 2], qd[:, 0] - q[:, 0], qd[:, 1] - q[:, 1], np)
-        de = qd[:, 2] - q[:, 2]
-        return np.column_stack([exb, eyb, np.sin(de), np.cos(de), q[:, 3:6], qd[:, 3:6], a_prev])
-
-    def restart(self, rows: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
-        """Rows ``rows`` start a run: history filled with the first frame, no previous action, no integral."""
-        frame = self._frame(q, qd, np.zeros((len(rows), 4)))
-        self.out[rows, :self.cfg.history * self._nf] = np.tile(frame, self.cfg.history)
-        self._integral[rows] = 0.0
-        self._write_integral(rows, q)
-
-    def step(self, q: np.ndarray, qd: np.ndarray, a_prev: np.ndarray) -> None:
-        """Every row after a step: measured states ``q (n, 6)``, references ``qd``, previous actions in [-1, 1]."""
-        nf, H = self._nf, self.cfg.history
-        if H > 1:
-            self.out[:, nf:H * nf] = self.out[:, :(H - 1) * nf]
-        self.out[:, :nf] = self._frame(q, qd, a_prev)
-        if self.cfg.integral:
-            self._integral = self._leak * self._integral + self.dt * (qd[:, :2] - q[:, :2])
-        self._write_integral(slice(None), q)
-
-    def _write_integral(self, rows, q) -> None:
-        if self.cfg.integral:
-            ix, iy = self._integral[rows, 0], self._integral[rows, 1]
-            self.out[rows, -2], self.out[rows, -1] = to_body(q[:, 2], ix, iy, np)
-
-
-def batch_reward(q: np.ndarray, qd: np.ndarray, f: np.ndarray, f_prev: np.ndarray, c: RewardConfig):
-    """:func:`asvctl.rl.reward.reward` for rows ``(n, 6)`` / ``(n, 4)``: rewards ``(n,)``, out of bound ``(n,)``, e_p."""
-    e_p = np.hypot(q[:, 0] - qd[:, 0], q[:, 1] - qd[:, 1])
-    e_v = np.hypot(q[:, 3] - qd[:, 3], q[:, 4] - qd[:, 4])
-    r_p = 2.0 ** (-c.k1 * (c.mu * e_v + 1.0) * e_p) - 1.0
-    sight = np.arctan2(qd[:, 1] + c.lookahead * np.sin(qd[:, 2]) - q[:, 1],
-                       qd[:, 0] + c.lookahead * np.cos(qd[:, 2]) - q[:, 0])
-    e = np.abs(wrap_angle(q[:, 2] - sight))
-    r_psi = np.where(e <= 0.5 * math.pi, np.exp(-c.k2 * e), -np.exp(c.k2 * (e - math.pi)))
-    total = c.l1 * r_p + c.l2 * r_psi
-    if c.kind == "paper":
-        energy = np.abs(f).sum(axis=1) if c.energy_norm == "l1" else (f * f).sum(axis=1)
-        total = total + (c.l3 * (np.exp(-c.k3 * np.abs(q[:, 5] - qd[:, 5])) - 1.0)
-                         + c.l4 * (np.exp(-c.k4 * np.abs(f - f_prev).sum(axis=1)) - 1.0)
-                         + c.l5 * (np.exp(-c.k5 * energy) - 1.0))
-    out = e_p > c.e_bound
-    return np.where(out, c.out_of_bound, total), out, e_p
+from .reward import batch_reward
 
 
 class BatchTrackingEnv(VecEnv):
