@@ -189,6 +189,7 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
     try:
         encode_thrust(np.zeros(4)), decode_odometry(encode_odometry(0, np.zeros(6)))  # the codec warmed up
         ctrl.reset(ControlContext(model, traj, dt, 0))  # before the first odometry: its step is then on time
+        prepare = getattr(ctrl, "prepare", None)  # a plug-in controller need not have it
         session.declare_subscriber(odom_key, on_odom)
         pub = session.declare_publisher(thrust_key)
         if say is not None:
@@ -239,6 +240,10 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
             thrust = np.asarray(saturate(np.asarray(f, dtype=float), model.f_max), dtype=float)
             pub.put(encode_thrust(thrust))
             feedback = time.monotonic() - arrival
+            tic = time.perf_counter()
+            if prepare is not None:  # the thrust is out: the next step's preparation (an NMPC's next QP)
+                prepare()
+            compute += time.perf_counter() - tic
             is_late = feedback > dt
             if is_late:
                 late += 1

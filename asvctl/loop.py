@@ -210,7 +210,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     seens = np.empty((steps, 6))
     thrust = np.empty((steps, 4))
     env = np.empty((steps, 5))
-    ctime = np.empty(steps)
+    ctime = np.empty((steps, 2))  # the whole step, and its feedback (measurement to thrust)
     status: list[str] = []
     try:
         seen = loop.reset(q0, seed)
@@ -230,6 +230,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
 
 def _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, status, seen, dt) -> None:
     """The loop of :func:`run_tracking`, writing into its arrays."""
+    prepare = getattr(controller, "prepare", None)  # a plug-in controller need not have it
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is one error below, not NumPy warnings
         for k in range(steps):
             states[k] = loop.state
@@ -242,12 +243,16 @@ def _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, st
             seens[k] = seen
             tic = time.perf_counter()
             f = controller.act(float(t[k]), seen)
-            ctime[k] = time.perf_counter() - tic
+            feedback = time.perf_counter() - tic
             if k == 0 and np.shape(f) != (4,):
                 raise PluginError(f"the controller '{label(controller)}' returned shape "
                                   f"{np.shape(f)}, not the 4 thrusts f1..f4; fix the controller")
             status.append(controller.status)
             seen = loop.step(f) if k + 1 < steps else _last_step(loop, f)
+            tic = time.perf_counter()
+            if prepare is not None:  # the thrust is sent: what needs no new measurement (an NMPC's next QP)
+                prepare()
+            ctime[k] = feedback + time.perf_counter() - tic, feedback
             thrust[k] = loop.thrust
             env[k, :3] = loop.tau_env
             env[k, 3:] = loop.current_body
@@ -266,7 +271,8 @@ def _log(loop, controller, trajectory, scenario, seed, duration, dt, plant, mode
     if est.name != "none":
         cols.update(zip(EST, seens.T))
     cols.update(zip(ENV, env.T))
-    cols["compute_time_s"] = ctime
+    cols["compute_time_s"] = ctime[:, 0]
+    cols["feedback_time_s"] = ctime[:, 1]
     if any(status):
         cols["solver_status"] = status
     meta = make_meta(controller={"name": controller.name, "settings": controller.settings()},

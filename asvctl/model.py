@@ -467,10 +467,25 @@ class CommandsInFlight:
         """``(q, delivered)`` one step later under command ``f`` and body-frame disturbance ``d``."""
         if self._fn is None:
             self._fn = casadi_model_step(self._dt, self.lag, residual_hidden(self._p))
-            self._theta = model_vector(self._p, "all", self._dt)
-        x = np.concatenate([q, np.zeros(4), delivered] if self.lag else [q, np.zeros(4)])
-        out = np.asarray(self._fn(x, f, self._zero if d is None else d, self._theta)).ravel()
-        return out[:6], (out[10:14] if self.lag else delivered)
+            theta = model_vector(self._p, "all", self._dt)
+            nx = 14 if self.lag else 10
+            # called through CasADi's buffer interface (these arrays in and out): a plain call converts each
+            # argument to a DM and back, about ten times the model step's own cost
+            self._args = [np.zeros(nx), np.zeros(4), np.zeros(3), np.asarray(theta, dtype=float)]
+            self._res = np.zeros(nx)
+            self._buffer, self._trigger = self._fn.buffer()
+            for i, a in enumerate(self._args):
+                self._buffer.set_arg(i, memoryview(a))
+            self._buffer.set_res(0, memoryview(self._res))
+        x, u, dist = self._args[:3]
+        x[:6] = q
+        if self.lag:
+            x[10:14] = delivered
+        u[:] = f
+        dist[:] = 0.0 if d is None else d
+        self._trigger()
+        out = self._res
+        return out[:6].copy(), (out[10:14].copy() if self.lag else delivered)
 
     def ahead(self, q: np.ndarray, d: np.ndarray | None = None):
         """The measured state ``q`` (and the delivered thrust) run through the commands in flight."""

@@ -74,8 +74,10 @@ class Trajectory:
         if np.ndim(t) == 0:  # one time: skip the array machinery (controllers call this every step)
             return np.array([x, y, math.atan2(dy, dx), math.sqrt(speed2), 0.0, (dx * ddy - dy * ddx) / speed2])
         t = np.asarray(t, dtype=float)  # families return scalars for what does not depend on t
-        parts = (x, y, np.arctan2(dy, dx), np.sqrt(speed2), 0.0, (dx * ddy - dy * ddx) / speed2)
-        return np.stack([np.broadcast_to(v, t.shape) for v in parts], axis=-1)
+        out = np.empty(t.shape + (6,))
+        out[..., 0], out[..., 1], out[..., 2] = x, y, np.arctan2(dy, dx)
+        out[..., 3], out[..., 4], out[..., 5] = np.sqrt(speed2), 0.0, (dx * ddy - dy * ddx) / speed2
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return {"family": self.family, **asdict(self)}

@@ -99,11 +99,11 @@ def _track(tmp_path, name, seed):
 
 def test_track_is_seeded(tmp_path):
     a, b, c = _track(tmp_path, "a.parquet", 1), _track(tmp_path, "b.parquet", 1), _track(tmp_path, "c.parquet", 2)
-    data_cols = [col for col in a.data.columns if col != "compute_time_s"]
+    data_cols = [col for col in a.data.columns if col not in ("compute_time_s", "feedback_time_s")]
     assert a.data[data_cols].equals(b.data[data_cols])
     assert np.abs(a.data[ENV].to_numpy() - c.data[ENV].to_numpy()).max() > 1e-3
     assert a.meta["seed"] == 1 and a.meta["scenario"]["name"] == "paper"
-    for col in ["x_ref", "r_ref", "x_meas", "tau_env_x", "current_v", "compute_time_s"]:
+    for col in ["x_ref", "r_ref", "x_meas", "tau_env_x", "current_v", "compute_time_s", "feedback_time_s"]:
         assert col in a.data
 
 

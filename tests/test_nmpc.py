@@ -92,7 +92,7 @@ class FailingNMPC(type(make_controller("nmpc"))):
 
 
 def test_a_failed_solve_applies_the_shifted_plan_and_is_logged():
-    ctrl = FailingNMPC(NMPCSettings())
+    ctrl = FailingNMPC(NMPCSettings(solver="sqp-rti"))
     ctrl.reset(ControlContext(VesselParams(), SIN, DT))
     q = np.array([*SIN(0.0)[:3], 0, 0, 0])
     ctrl.act(0.0, q)
@@ -114,7 +114,7 @@ def test_a_run_survives_solver_failures():
                 self.fail_next = 5
             return super().act(t, q)
 
-    log = run_tracking(Flaky(NMPCSettings()), SIN, scenario="calm", duration=20)
+    log = run_tracking(Flaky(NMPCSettings(solver="sqp-rti")), SIN, scenario="calm", duration=20)
     status = log.data["solver_status"]
     assert (status == "error: injected solver failure").sum() == 5 and (status == "ok").sum() == 195
     assert metrics(log.data, t_start=5.0).mean_error < 0.02
@@ -140,7 +140,7 @@ def test_settings_file_and_errors(tmp_path):
     path.write_text(json.dumps({"horizn": 20}))
     with pytest.raises(InputError, match="unknown keys horizn"):
         NMPCSettings.from_file(path)
-    with pytest.raises(InputError, match="unknown NMPC solver 'acados'; use one of fatrop, sqp-rti, ipopt"):
+    with pytest.raises(InputError, match="unknown NMPC solver 'acados'; use one of rti, sqp-rti, fatrop, ipopt"):
         NMPCSettings(solver="acados")
     with pytest.raises(InputError, match="NMPC hessian must be gauss-newton or exact, got 'bfgs'"):
         NMPCSettings(hessian="bfgs")

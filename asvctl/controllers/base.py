@@ -40,7 +40,8 @@ class ControlContext:
 
 
 class Controller:
-    """Base class: ``reset(ctx)`` once per run, then ``act(t, q)`` every control step.
+    """Base class: ``reset(ctx)`` once per run, then ``act(t, q)`` every control step (and ``prepare()`` once
+    its thrust is sent).
 
     ``act`` gets the *measured* state ``q = [x, y, psi, u, v, r]`` (shape (6,))
     and returns four thrusts [N]; the simulator saturates them. After each
@@ -63,6 +64,11 @@ class Controller:
         """Told, after ``act``, the thrust actually sent when it differs from what ``act`` returned (a hybrid
         controller adds its correction to its base's command). A controller that keeps what it sent (a
         disturbance estimate, the commands in flight) replaces it; by default nothing."""
+
+    def prepare(self) -> None:
+        """Called after the thrust of ``act`` has been sent: work for the next step that needs no new
+        measurement (the NMPC's real-time iteration prepares its next QP here). A loop that never calls it
+        loses only time: the controller then prepares at the start of its next ``act``. By default nothing."""
 
     def settings(self) -> dict[str, Any]:
         """Resolved settings, recorded in log metadata."""

@@ -67,6 +67,9 @@ class HybridCore(ObservationController):
         self._a_prev = f / self._f_max
         return f
 
+    def prepare(self) -> None:
+        self.base.prepare()
+
 
 class HybridController(HybridCore):
     """``hybrid``: the base controller a hybrid policy names, plus that policy's correction."""

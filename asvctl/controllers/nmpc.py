@@ -13,9 +13,11 @@ Formulation (built once per run, solved through one CasADi ``Function``):
   with the stage terms on states weighted by ``q_terminal`` at k = N,
 * warm start by shifting the last solution (primal and, for interior-point solvers, dual).
 
-Solvers: ``fatrop`` (structure-exploiting interior point, stage-wise ordering
-detected automatically), ``sqp-rti`` (``sqpmethod`` with one SQP iteration per
-control step, QP by ``qrqp``), and ``ipopt`` (the slow reference).
+Solvers: ``rti`` (the default: one Gauss-Newton SQP step per control step, split into a preparation after
+the thrust is sent and a feedback phase once the measurement arrives, :mod:`.rti`; without a C compiler it runs
+as ``sqp-rti``), ``sqp-rti`` (``sqpmethod`` with one SQP iteration per control step, QP by HPIPM or ``qrqp``),
+``fatrop`` (structure-exploiting interior point, stage-wise ordering detected automatically) and ``ipopt``
+(the slow reference).
 
 A failed or non-converged solve never stops a run: the previous plan shifted
 by one step is applied and the status is logged.
@@ -41,7 +43,7 @@ from ..model import (MODEL_PARAMS, CommandsInFlight, casadi_model_step, model_ve
 from ..residual import vector_size
 from .base import ControlContext, Controller
 
-SOLVERS = ("fatrop", "sqp-rti", "ipopt")
+SOLVERS = ("rti", "sqp-rti", "fatrop", "ipopt")
 L1_EPS = 0.05  # [N]: sqrt(f^2 + eps^2) differs from |f| by at most eps, and by < 1 % of |f| above 0.35 N
 NX, NS = 10, 14  # stage state (vessel state + previous thrust), stage size (state + thrust); without a lag
 NX_PLAIN = NX
@@ -54,7 +56,7 @@ class NMPCSettings:
     """NMPC options (CLI: ``--nmpc-config FILE.json`` with any of these keys)."""
 
     horizon: int = 40  # steps of dt (40 = 4 s)
-    solver: str = "sqp-rti"
+    solver: str = "rti"
     q_pos: float = 20.0
     q_psi: float = 2.0
     q_vel: float = 1.0
@@ -142,6 +144,25 @@ def _shift(v: np.ndarray, block: int) -> np.ndarray:
 FORMULATION_VERSION = "5"  # bump when _nlp changes, so cached compiled libraries are rebuilt
 
 
+def _stage_functions(nx: int):
+    """The cost of one stage and of the last state as sums of squared residuals, ``J = |R|^2`` (``2 (1 - cos e) =
+    (2 sin(e / 2))^2``), for the Gauss-Newton Hessian ``2 J_R' J_R``: no second derivatives, positive
+    semi-definite by construction. ``Function('stage_res', [x, u, r, wq])`` and ``Function('term_res', [x, r,
+    wq])``; the NLP and the real-time iteration's preparation (:mod:`.rti`) share them."""
+    import casadi as ca
+
+    x, u, r = ca.SX.sym("x", nx), ca.SX.sym("u", 4), ca.SX.sym("r", 6)
+    wq = ca.SX.sym("wq", 8)
+    sq = ca.sqrt
+    res = ca.vertcat(sq(wq[0]) * (x[0] - r[0]), sq(wq[0]) * (x[1] - r[1]), sq(wq[1]) * 2 * ca.sin((x[2] - r[2]) / 2),
+                     sq(wq[2]) * (x[3] - r[3]), sq(wq[2]) * (x[4] - r[4]), sq(wq[3]) * (x[5] - r[5]))
+    smooth_abs = ca.sqrt(u ** 2 + L1_EPS ** 2)
+    stage_res = ca.Function("stage_res", [x, u, r, wq], [ca.vertcat(res, sq(wq[4]) * u, sq(wq[5]) * (u - x[6:10]),
+                                                                     sq(wq[7]) * smooth_abs ** 0.5)])
+    term_res = ca.Function("term_res", [x, r, wq], [sq(wq[6]) * res])
+    return stage_res, term_res
+
+
 def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
 
@@ -164,14 +185,7 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     stage = ca.Function("stage", [x, u, r, wq], [track + wq[4] * ca.sumsqr(u) + wq[5] * ca.sumsqr(u - x[6:10])
                                                  + wq[7] * ca.sum1(smooth_abs)])
     term = ca.Function("term", [x, r, wq], [wq[6] * track])
-    # the same cost as a sum of squared residuals, J = |R|^2 (2 (1 - cos e) = (2 sin(e / 2))^2), for the
-    # Gauss-Newton Hessian 2 J_R' J_R: no second derivatives, positive semi-definite by construction
-    sq = ca.sqrt
-    res = ca.vertcat(sq(wq[0]) * (x[0] - r[0]), sq(wq[0]) * (x[1] - r[1]), sq(wq[1]) * 2 * ca.sin((x[2] - r[2]) / 2),
-                     sq(wq[2]) * (x[3] - r[3]), sq(wq[2]) * (x[4] - r[4]), sq(wq[3]) * (x[5] - r[5]))
-    stage_res = ca.Function("stage_res", [x, u, r, wq], [ca.vertcat(res, sq(wq[4]) * u, sq(wq[5]) * (u - x[6:10]),
-                                                                     sq(wq[7]) * smooth_abs ** 0.5)])
-    term_res = ca.Function("term_res", [x, r, wq], [sq(wq[6]) * res])
+    stage_res, term_res = _stage_functions(nx)
     W = ca.MX.sym("w", NS * N + NX)
     P = ca.MX.sym("p", 6 * (N + 1) + 3 + nth + 8)
     o = 6 * (N + 1)
@@ -228,6 +242,22 @@ class NMPCController(Controller):
         s = self.s
         N = s.horizon
         NX, NS = nx, nx + 4  # noqa: N806
+        self._rti = None
+        if s.solver == "rti" and s.compile != "never":
+            from .rti import RealTimeIteration
+
+            try:
+                self._rti = RealTimeIteration(N, ctx.dt, nx, hidden, s.compile, FORMULATION_VERSION,
+                                              _stage_functions(nx), with_disturbance=s.offset_free)
+            except InputError:
+                if s.compile == "always":
+                    raise
+            if self._rti is not None:  # no NLP solver to build
+                self.compiled = True
+                self._nw, self._nx, self._ns = NS * N + NX, NX, NS
+                self._built_for = (ctx.dt, s, nx, hidden)
+                self._lbx, self._ubx = np.zeros(self._nw), np.zeros(self._nw)
+                return
         nlp = _nlp(N, ctx.dt, nx, hidden)
         gauss_newton = nlp.pop("gauss_newton")
         ng = NX * N
@@ -292,7 +322,10 @@ class NMPCController(Controller):
             self._build(ctx, nx, hidden)
         N = self.s.horizon
         NX, NS = self._nx, self._ns  # noqa: N806
-        self._lbx, self._ubx = self._io_in["lbx"], self._io_in["ubx"]
+        if self._rti is not None:
+            self._rti.active[:] = 0  # no bound assumed active at the start of a run
+        else:
+            self._lbx, self._ubx = self._io_in["lbx"], self._io_in["ubx"]
         self._lbx[:] = -np.inf
         self._ubx[:] = np.inf
         for k in range(N):
@@ -319,17 +352,27 @@ class NMPCController(Controller):
         if s.offset_free and s.disturbance_source == "estimator" and ctx.disturbance is None:
             raise InputError("NMPC setting disturbance_source=estimator needs an estimator with a disturbance "
                              "estimate in the loop; pass --estimator ekf (or ukf)", argument="estimator")
+        self._pending = None  # what the preparation after this step's thrust needs (the rti solver)
+        self._pred = None  # the state the last command was predicted to reach (the rti solver's disturbance update)
+        self._t_next = None  # the time the prepared QP is for
         self.status = ""
 
     # -- control --------------------------------------------------------------
-    def _update_disturbance(self, q: np.ndarray) -> None:
-        if self._last is None:
-            return
-        q_prev, a_prev, f_prev = self._last
-        pred = self._inflight.step(q_prev, a_prev, f_prev, self._d)[0]  # one step of the NLP's own model
+    def _predicted(self, last) -> np.ndarray:
+        """The state one step after ``last`` = (state, delivered thrust, acting command) under the NLP's own
+        model and the disturbance estimate."""
+        q_prev, a_prev, f_prev = last
+        return self._inflight.step(q_prev, a_prev, f_prev, self._d)[0]
+
+    def _correct_disturbance(self, q: np.ndarray, pred: np.ndarray) -> None:
+        """``d <- d + gain M (nu_meas - nu_pred) / dt``, clamped."""
         force = self._m * (q[3:] - pred[3:6]) / self.ctx.dt
         lim = self.s.disturbance_max
         self._d = np.clip(self._d + self.s.disturbance_gain * force, -lim, lim)
+
+    def _update_disturbance(self, q: np.ndarray) -> None:
+        if self._last is not None:
+            self._correct_disturbance(q, self._predicted(self._last))
 
     def _solve(self, w0: np.ndarray, params: np.ndarray):
         """One call of the solver; returns the primal/dual solution or None when it failed."""
@@ -344,7 +387,7 @@ class NMPCController(Controller):
         stats = self._buffer.stats()
         status = str(stats.get("return_status", ""))
         w = sol["x"].copy()
-        if self.s.solver == "sqp-rti":
+        if self.s.solver in ("sqp-rti", "rti"):  # rti without a C compiler runs as sqp-rti
             # one SQP iteration by design: "maximum iterations" is the normal outcome
             ok = status.lower() in ("solve_succeeded", "maximum_iterations_exceeded") and bool(np.all(np.isfinite(w)))
         else:
@@ -352,44 +395,71 @@ class NMPCController(Controller):
         self.status = "ok" if ok else (status or "failed")
         return (w, sol) if ok else None
 
-    def act(self, t: float, q: np.ndarray) -> np.ndarray:
-        s, N = self.s, self.s.horizon
-        NX, NS = self._nx, self._ns  # noqa: N806
-        if s.offset_free and s.disturbance_source == "estimator":
-            lim = s.disturbance_max
-            try:
-                d = np.asarray(self.ctx.disturbance(), dtype=float).reshape(3)
-            except (TypeError, ValueError):
-                from ..errors import PluginError
+    def _estimator_disturbance(self) -> None:
+        lim = self.s.disturbance_max
+        try:
+            d = np.asarray(self.ctx.disturbance(), dtype=float).reshape(3)
+        except (TypeError, ValueError):
+            from ..errors import PluginError
 
-                raise PluginError("the estimator's disturbance estimate is not three numbers (X, Y, N); fix the "
-                                  "estimator") from None
-            self._d = np.clip(d, -lim, lim)
-        elif s.offset_free:
-            self._update_disturbance(q)
-        # The measurement arrives wrapped to [-pi, pi); the prediction (warm start, shooting
-        # gaps) needs a continuous heading, so unwrap it against the previous step's heading.
+            raise PluginError("the estimator's disturbance estimate is not three numbers (X, Y, N); fix the "
+                              "estimator") from None
+        self._d = np.clip(d, -lim, lim)
+
+    def _unwrapped(self, q: np.ndarray) -> np.ndarray:
+        """The measurement arrives wrapped to [-pi, pi); the prediction (warm start, shooting gaps) needs a
+        continuous heading, so it is unwrapped against the previous step's heading."""
         q = np.array(q, dtype=float)
         if self._psi is not None:
             q[2] = self._psi + wrap_angle(q[2] - self._psi)
         self._psi = q[2]
-        # the plan starts where the next command acts: the state run through the commands in flight (the
-        # newest of which, or with none in flight the last command, is the previous thrust of stage 0)
+        return q
+
+    def _start_state(self, q: np.ndarray) -> np.ndarray:
+        """The plan starts where the next command acts: the state run through the commands in flight (the newest
+        of which, or with none in flight the last command, is the previous thrust of stage 0)."""
+        q0, a0 = self._inflight.ahead(q, self._d)
+        return np.concatenate([q0, self._u_prev] + ([a0] if self._nx == NX_LAG else []))
+
+    def _reference(self, t: float, x0: np.ndarray) -> np.ndarray:
+        """The reference over the horizon from where the next command acts, its heading continuous along the
+        horizon and on the vessel's branch at stage 0; (N+1, 6)."""
+        ref = self.ctx.trajectory(t + self._inflight.steps * self.ctx.dt + self._t_ref)
+        psi = ref[:, 2]
+        steps = np.diff(psi)
+        steps += np.pi
+        np.mod(steps, 2 * np.pi, out=steps)
+        steps -= np.pi  # each step wrapped to [-pi, pi): np.unwrap's result, at a third of its cost
+        start = x0[2] + wrap_angle(float(psi[0] - x0[2]))
+        psi[0] = start
+        np.cumsum(steps, out=psi[1:])
+        psi[1:] += start
+        return ref
+
+    def _warm_start(self, ref: np.ndarray) -> np.ndarray:
+        """The shifted last solution, or on the first step the reference's states and no thrust."""
+        if self._w is not None:
+            return self._w
+        w0 = np.zeros(self._nw)
+        for k in range(self.s.horizon + 1):
+            w0[self._ns * k:self._ns * k + 6] = ref[k]
+        return w0
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        if self._rti is not None:
+            return self._feedback(t, q)
+        s, N = self.s, self.s.horizon
+        NX, NS = self._nx, self._ns  # noqa: N806
+        if s.offset_free and s.disturbance_source == "estimator":
+            self._estimator_disturbance()
+        elif s.offset_free:
+            self._update_disturbance(q)
+        q = self._unwrapped(q)
         inflight = self._inflight
         delivered = inflight.delivered
-        q0, a0 = inflight.ahead(q, self._d)
-        x0 = np.concatenate([q0, self._u_prev] + ([a0] if NX == NX_LAG else []))
-        ahead = inflight.steps * self.ctx.dt
-        ref = self.ctx.trajectory(t + ahead + self._t_ref)  # (N+1, 6)
-        # the reference heading, continuous along the horizon, on the vessel's branch at stage 0
-        ref[:, 2] = np.unwrap(ref[:, 2])
-        ref[:, 2] += x0[2] + wrap_angle(ref[0, 2] - x0[2]) - ref[0, 2]
-        if self._w is None:
-            w0 = np.zeros(self._nw)
-            for k in range(N + 1):
-                w0[NS * k:NS * k + 6] = ref[k]
-        else:
-            w0 = self._w
+        x0 = self._start_state(q)
+        ref = self._reference(t, x0)
+        w0 = self._warm_start(ref)
         w0[:NX] = x0
         self._lbx[:NX] = x0
         self._ubx[:NX] = x0
@@ -415,6 +485,78 @@ class NMPCController(Controller):
         self._u_prev = f
         self._last = (q, delivered, acting)
         return f
+
+    # -- the real-time iteration's two phases (solver rti) ---------------------
+    def _prepare_for(self, t: float, x0: np.ndarray, w: np.ndarray | None) -> None:
+        """Linearise along ``w`` (the shifted plan, or None on the first step) from the predicted start ``x0``
+        for the step at ``t`` and solve its QP there (:meth:`.rti.RealTimeIteration.prepare`)."""
+        ref = self._reference(t, x0)
+        wbar = self._warm_start(ref) if w is None else w
+        wbar[:self._nx] = x0
+        self._wbar, self._d_bar = wbar, self._d.copy()
+        self._t_next = t
+        self._prep_code = self._rti.prepare(wbar, np.concatenate([ref.ravel(), self._d, self._fixed]),
+                                            self.ctx.params.f_max)
+
+    def _feedback(self, t: float, q: np.ndarray) -> np.ndarray:
+        """The feedback phase: the disturbance estimate corrected by the measurement, the prepared QP solved for
+        the measured start (and disturbance); the thrust."""
+        s = self.s
+        self.prepare()  # if the loop did not call it after the last thrust
+        if s.offset_free and s.disturbance_source == "estimator":
+            self._estimator_disturbance()
+        elif s.offset_free and self._pred is not None:
+            self._correct_disturbance(q, self._pred)
+        q = self._unwrapped(q)
+        inflight = self._inflight
+        delivered = inflight.delivered
+        x0 = self._start_state(q)
+        if self._t_next is None or abs(t - self._t_next) > 0.25 * self.ctx.dt:  # first step, or a step missed
+            self._prepare_for(t, x0, self._w)
+        nx = self._nx
+        e = x0 - self._wbar[:nx]
+        e[2] = wrap_angle(float(e[2]))
+        if s.offset_free:
+            e = np.concatenate([e, self._d - self._d_bar])
+        code = self._rti.feedback(e) if self._prep_code != 0 else 0
+        if code != 0 and np.isfinite(self._rti.u[:4]).all():
+            f = self._wbar[nx:nx + 4] + self._rti.u[:4]
+            self.status = "ok" if code > 0 else "max_iter"
+        else:
+            f = self._plan[1]  # the previous plan, one step on (no thrust before the first plan)
+            self.status = "failed"
+        f = saturate(f, self.ctx.params.f_max)
+        acting = inflight.sent(f)
+        self._pending = (t, code)
+        self._u_prev = f
+        self._last = (q, delivered, acting)
+        return f
+
+    def prepare(self) -> None:
+        """The preparation phase, after the thrust has been sent: the new plan, the prediction the next
+        disturbance correction needs, and the next step's QP linearised and solved for the predicted start (a
+        no-op unless solver rti)."""
+        if self._pending is None:
+            return
+        t, code = self._pending
+        self._pending = None
+        s, N, nx, ns = self.s, self.s.horizon, self._nx, self._ns
+        if code != 0:
+            w = self._rti.step(self._wbar)
+            self._plan = w[:-nx].reshape(N, ns)[:, nx:].copy()
+            self._w = _shift(w, ns)
+        else:
+            self._plan = _shift(self._plan, 1)
+            self._w = None if self._w is None else _shift(self._w, ns)
+        if s.offset_free and s.disturbance_source == "own":
+            self._pred = self._predicted(self._last)  # with the command actually sent (after applied())
+        if self._w is None:
+            self._t_next = None
+            return
+        # the predicted start of the next step: the new plan's stage 1, with the thrust actually sent
+        x_next = self._w[:nx].copy()
+        x_next[6:10] = self._u_prev
+        self._prepare_for(t + self.ctx.dt, x_next, self._w)
 
     def applied(self, f: np.ndarray) -> None:
         """The thrust sent after all (a hybrid's base): the commands in flight, the disturbance estimate's
