@@ -24,7 +24,7 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=5)
     args = ap.parse_args()
     traj = make_trajectory("sinusoid")
-    ctrls = {h: make_controller("nmpc", hessian=h) for h in ("gauss-newton", "exact")}
+    ctrls = {h: make_controller("nmpc", solver="sqp-rti", hessian=h) for h in ("gauss-newton", "exact")}
     for c in ctrls.values():  # build (or load) the compiled solvers before timing
         run_tracking(c, traj, scenario="paper", seed=0, duration=3)
     runs = {h: [] for h in ctrls}

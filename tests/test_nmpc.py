@@ -38,8 +38,9 @@ def test_chosen_solver_matches_converged_ipopt(seed):
 def test_the_gauss_newton_hessian_tracks_within_1_percent_of_the_exact_one():
     """The default real-time iteration with the Gauss-Newton Hessian against the exact Lagrangian Hessian,
     both under paper on the same draws: the errors agree to 1 %, the thrusts closely."""
-    gn = run_tracking(make_controller("nmpc"), SIN, scenario="paper", seed=3, duration=30).data
-    exact = run_tracking(make_controller("nmpc", hessian="exact"), SIN, scenario="paper", seed=3, duration=30).data
+    gn = run_tracking(make_controller("nmpc", solver="sqp-rti"), SIN, scenario="paper", seed=3, duration=30).data
+    exact = run_tracking(make_controller("nmpc", solver="sqp-rti", hessian="exact"), SIN, scenario="paper", seed=3,
+                         duration=30).data
     assert metrics(gn, t_start=5.0).mean_error == pytest.approx(metrics(exact, t_start=5.0).mean_error, rel=0.01)
     assert not gn.solver_status.str.startswith("error").any()
     f = ["f1", "f2", "f3", "f4"]

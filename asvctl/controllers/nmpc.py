@@ -67,8 +67,9 @@ class NMPCSettings:
     r_l1: float = 0.0  # weight of sum_i |f_i| (the mean thrust and E_ave's own term), smoothed by L1_EPS
     max_iter: int = 30  # interior-point iterations per step (fatrop / ipopt)
     tol: float = 1e-6
-    qpsol: str = "hpipm"  # QP solver of sqp-rti: hpipm (Riccati, structure-exploiting) or qrqp
+    qpsol: str = "hpipm"  # QP solver of sqp-rti: hpipm (Riccati, structure-exploiting) or qrqp (rti has its own)
     hessian: str = "gauss-newton"  # sqp-rti's Hessian: gauss-newton (2 J_r' J_r of the cost's residuals) | exact
+    # (rti: always gauss-newton)
     compile: str = "auto"  # C-compile the NLP functions: auto (when a C compiler is found) | always | never
     offset_free: bool = False
     disturbance_gain: float = 0.05  # per-step gain of the disturbance estimator
@@ -109,6 +110,9 @@ class NMPCSettings:
             raise InputError(f"NMPC horizon must be at least 2 steps, got {self.horizon}")
         if self.hessian not in ("gauss-newton", "exact"):
             raise InputError(f"NMPC hessian must be gauss-newton or exact, got '{self.hessian}'")
+        if self.hessian == "exact" and self.solver == "rti":
+            raise InputError("NMPC hessian exact needs solver sqp-rti (rti prepares a Gauss-Newton QP); set "
+                             "solver to sqp-rti or drop hessian")
         if self.qpsol not in ("hpipm", "qrqp"):
             raise InputError(f"unknown NMPC QP solver '{self.qpsol}'; use hpipm or qrqp")
         if self.disturbance_source not in ("own", "estimator"):
