@@ -209,7 +209,7 @@ def track(
     nmpc_config: Optional[Path] = typer.Option(None, help=H("JSON file of NMPC settings (horizon, weights, "
                                                             "solver, ...).")),
     horizon: Optional[int] = typer.Option(None, help=H("NMPC horizon in control steps (default: 40, i.e. 4 s).")),
-    solver: Optional[Solver] = typer.Option(None, help=H("NMPC solver (default: sqp-rti).")),
+    solver: Optional[Solver] = typer.Option(None, help=H("NMPC solver (default: rti, the real-time iteration split into preparation and feedback).")),
     policy: Optional[Path] = typer.Option(None, help=H("TorchScript policy for --controller drl, or a shipped one "
                                                        "by name: default, paper, simple, robust (default: default).")),
     field_log: bool = typer.Option(False, "--field-log", help=H("Write the log as a boat would: measured states "
