@@ -62,3 +62,22 @@ def build_library(tag: str, key: str, write_source: Callable[[Path], list[Path]]
         with atomic_output(lib) as tmp_lib:
             shutil.copy(out, tmp_lib)
     return lib
+
+
+def c_library(tag: str, source: Path, required: bool = False):
+    """A hand-written C file of the package (``source``) compiled with ``-O3`` and cached, as a
+    :class:`ctypes.CDLL`; None without a C compiler (callers then use their NumPy path). No fused
+    multiply-adds (``-ffp-contract=off``), so a kernel that repeats a NumPy computation gives its numbers on
+    every CPU."""
+    import ctypes
+
+    text = Path(source).read_text()
+
+    def write(folder: Path) -> list[Path]:
+        out = folder / Path(source).name
+        out.write_text(text)
+        return [out]
+
+    key = f"{tag}|{hashlib.sha256(text.encode()).hexdigest()}"
+    lib = build_library(tag, key, write, required=required, flags=("-O3", "-ffp-contract=off"))
+    return None if lib is None else ctypes.CDLL(str(lib))

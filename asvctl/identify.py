@@ -29,6 +29,7 @@ and lowers that.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 from dataclasses import dataclass, field, replace
@@ -610,6 +611,45 @@ def _simulate(x: np.ndarray, segs: dict[str, np.ndarray], p: VesselParams, names
                           residual)[:, 0]
 
 
+_RK4 = []  # the compiled simulate_many, loaded on first use ([None] without a C compiler)
+
+
+def _rk4_kernel():
+    if not _RK4:
+        from .compiled import c_library
+
+        so = c_library("identify-rk4", Path(__file__).with_name("identify_rk4.c"))
+        if so is not None:
+            dp, i = ctypes.POINTER(ctypes.c_double), ctypes.c_int
+            # L, G, S, par, y0, bias, forces, which, h, cur, quadratic, out
+            so.simulate_many.argtypes = [i, i, i] + [dp] * 4 + [ctypes.POINTER(i), dp, dp, i, dp]
+            so.simulate_many.restype = None
+        _RK4.append(so)
+    return _RK4[0]
+
+
+def _stage_forces(e_all: np.ndarray, lag_all: np.ndarray, segs: dict[str, np.ndarray], h: float):
+    """The thrusts' body forces at the RK4 stage times (start, middle, end of each step), ``(K, 3, L, 3, S)``
+    for the K distinct (reverse efficiency, lag) pairs of the parameter sets, and each set's pair ``(G,)``:
+    the forces depend on those two only, so they are computed once per pair."""
+    keys: dict[tuple[float, float], int] = {}
+    which = np.empty(len(e_all), dtype=np.intc)
+    forces = []
+    for g, key in enumerate(zip(e_all.tolist(), lag_all.tolist())):
+        if key not in keys:
+            keys[key] = len(forces)
+            e, lag = key
+            tau = segs["tau_pos"] + e * segs["tau_neg"]  # (L, 3, S)
+            if lag > 1e-6:
+                a, half = _lagged(segs["cmd_pos"] + e * segs["cmd_neg"], segs["starts"], lag, h)
+                a = a[segs["index"]].transpose(0, 2, 1)
+                forces.append((a, tau + (a - tau) * half, tau + (a - tau) * half * half))
+            else:
+                forces.append((tau, tau, tau))
+        which[g] = keys[key]
+    return np.array(forces), which
+
+
 def _simulate_many(X: np.ndarray, NU0: np.ndarray, BIAS: np.ndarray, segs: dict[str, np.ndarray],
                    names: list[str], residual=None) -> np.ndarray:
     """Simulate G parameter sets at once: ``X (G, P)``, initial velocities and biases ``(G, S, 3)``.
@@ -623,13 +663,6 @@ def _simulate_many(X: np.ndarray, NU0: np.ndarray, BIAS: np.ndarray, segs: dict[
     """
     G, S = NU0.shape[:2]
     col = {n: i for i, n in enumerate(names)}
-
-    def par(name, default):  # (G * S,) per vessel copy
-        v = X[:, col[name]] if name in col else np.full(G, default)
-        return np.repeat(v, S)
-
-    m11, m22, m33, d11, d22, d33 = (par(n, 0.0) for n in THETA_NAMES)
-    dq = [par(n, 0.0) for n in QUAD_NAMES]
     quadratic = any(n in col for n in QUAD_NAMES)
     e_all = X[:, col["reverse_efficiency"]] if "reverse_efficiency" in col else np.ones(G)
     lag_all = X[:, col["thrust_lag"]] if "thrust_lag" in col else np.zeros(G)
@@ -637,26 +670,29 @@ def _simulate_many(X: np.ndarray, NU0: np.ndarray, BIAS: np.ndarray, segs: dict[
     L = h.shape[0]
     hh = float(np.median(h))
     bias = BIAS.transpose(0, 2, 1)  # (G, 3, S)
+    forces, which = _stage_forces(e_all, lag_all, segs, hh)
+    per_set = np.column_stack([X[:, col[n]] if n in col else np.zeros(G) for n in (*THETA_NAMES, *QUAD_NAMES)])
+    so = _rk4_kernel() if residual is None else None
+    if so is not None:  # the same RK4 in C, the sets' forces shared (no G-fold copies, no NumPy temporaries)
+        out = np.empty((L, 3, G * S))
+        dp = ctypes.POINTER(ctypes.c_double)
+        ptr = lambda a: a.ctypes.data_as(dp)  # noqa: E731  (each array lives until the call returns)
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (per_set, NU0, bias, forces, h)]
+        cur = None if segs["cur"] is None else np.ascontiguousarray(segs["cur"], dtype=float)
+        so.simulate_many(L, G, S, *map(ptr, arrays[:4]), which.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+                         ptr(arrays[4]), None if cur is None else ptr(cur), int(quadratic), ptr(out))
+        return out.reshape(L, 3, G, S).transpose(0, 2, 3, 1)
     stages = [np.empty((L, 3, G, S)) for _ in range(3)]
-    done: dict[tuple[float, float], int] = {}
-    for g in range(G):  # the thrust forces depend on e and the lag only: computed once per distinct pair
-        key = (float(e_all[g]), float(lag_all[g]))
-        if key in done:
-            for st in stages:
-                st[:, :, g] = st[:, :, done[key]] - bias[done[key]] + bias[g]
-            continue
-        done[key] = g
-        e, lag = key
-        tau = segs["tau_pos"] + e * segs["tau_neg"]  # (L, 3, S)
-        if lag > 1e-6:
-            a, half = _lagged(segs["cmd_pos"] + e * segs["cmd_neg"], segs["starts"], lag, hh)
-            a = a[segs["index"]].transpose(0, 2, 1)
-            parts = (a, tau + (a - tau) * half, tau + (a - tau) * half * half)
-        else:
-            parts = (tau, tau, tau)
-        for st, part in zip(stages, parts):
-            st[:, :, g] = part + bias[g]
+    for g in range(G):
+        for i, st in enumerate(stages):
+            st[:, :, g] = forces[which[g], i] + bias[g]
     stages = [st.reshape(L, 3, G * S) for st in stages]
+
+    def par(i):  # (G * S,) per vessel copy
+        return np.repeat(per_set[:, i], S)
+
+    m11, m22, m33, d11, d22, d33 = (par(i) for i in range(6))
+    dq = [par(i) for i in range(6, 9)]
     cur = segs["cur"]
     hs = np.tile(h, (1, G))  # (L, G * S)
     cu_all = None if cur is None else np.tile(cur, (1, 1, G))  # (L, 2, G * S)

@@ -335,3 +335,33 @@ def test_the_written_intervals_stay_within_what_the_quantity_can_be():
     assert iv["reverse_efficiency"] == pytest.approx((0.89, 1.0))
     assert iv["thrust_lag"] == pytest.approx((0.0, 0.12))
     assert iv["m11"] == pytest.approx((p.m11 * 0.98, p.m11 * 1.02))
+
+
+def test_the_compiled_batch_simulation_is_the_numpy_one(monkeypatch):
+    """identify's batched RK4 in C (identify_rk4.c) against its NumPy path, on parameter sets with different
+    masses, drags, quadratic drag, reverse efficiencies and lags, bias forces and a current: the same numbers."""
+    import asvctl.identify as idf
+
+    rng = np.random.default_rng(0)
+    G, S, L = 6, 30, 40
+    names = [*idf.THETA_NAMES, *idf.QUAD_NAMES, "reverse_efficiency", "thrust_lag"]
+    X = np.column_stack([rng.uniform(20, 40, G), rng.uniform(30, 50, G), rng.uniform(3, 6, G), rng.uniform(5, 10, G),
+                         rng.uniform(5, 10, G), rng.uniform(1, 3, G), rng.uniform(0, 3, (G, 3)),
+                         [0.8, 0.8, 0.6, 0.6, 1.0, 0.8], [0.2, 0.2, 0.2, 0.0, 0.3, 0.2]])
+    starts = np.arange(S + 1) * L
+    segs = {"h": rng.uniform(0.09, 0.11, (L, S)), "tau_pos": rng.normal(0, 3, (L, 3, S)),
+            "tau_neg": rng.normal(0, 1, (L, 3, S)), "cmd_pos": rng.normal(0, 2, (L * S, 3)),
+            "cmd_neg": rng.normal(0, 1, (L * S, 3)), "starts": starts,
+            "index": starts[None, :S] + np.arange(L)[:, None], "cur": rng.normal(0, 0.05, (L, 2, S))}
+    NU0, B = rng.normal(0, 0.2, (G, S, 3)), rng.normal(0, 0.3, (G, S, 3))
+    assert idf._rk4_kernel() is not None  # a C compiler is on this machine
+    for cur in (segs["cur"], None):
+        for cols in (6, 9, 11):
+            sg = {**segs, "cur": cur}
+            compiled = idf._simulate_many(X[:, :cols], NU0, B, sg, names[:cols])
+            monkeypatch.setattr(idf, "_RK4", [None])
+            numpy_path = idf._simulate_many(X[:, :cols], NU0, B, sg, names[:cols])
+            monkeypatch.undo()
+            assert compiled.shape == (L, G, S, 3)
+            np.testing.assert_allclose(compiled, numpy_path, rtol=0, atol=1e-12)
+            assert np.abs(numpy_path).max() > 0.1

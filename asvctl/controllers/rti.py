@@ -26,28 +26,16 @@ from ..residual import vector_size
 from ..model import MODEL_PARAMS
 
 SOURCE = Path(__file__).with_name("riccati_qp.c")
-KERNEL_VERSION = "1"  # bump when riccati_qp.c changes (it is also hashed)
 MAX_ITER = 30  # active-set corrections per solve; each is one backward and one forward pass
 
 
 def _kernel(required: bool):
     """The compiled Riccati kernel (cached), or None without a C compiler."""
-    import hashlib
+    from ..compiled import c_library
 
-    from ..compiled import build_library
-
-    text = SOURCE.read_text()
-
-    def write(folder: Path) -> list[Path]:
-        out = folder / "riccati_qp.c"
-        out.write_text(text)
-        return [out]
-
-    key = f"riccati|{KERNEL_VERSION}|{hashlib.sha256(text.encode()).hexdigest()}"
-    lib = build_library("riccati-qp", key, write, required=required, flags=("-O3",))
-    if lib is None:
+    so = c_library("riccati-qp", SOURCE, required=required)
+    if so is None:
         return None
-    so = ctypes.CDLL(str(lib))
     dp, ip, i = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int), ctypes.c_int
     so.rti_solve.argtypes = [i, i, i] + [dp] * 10 + [ip, dp, dp, dp, dp, i, i]  # dims, A..ub, e, active, work, x, u, mu
     so.rti_solve.restype = i
