@@ -58,6 +58,9 @@ CLEAN_RESIDUAL = 0.05  # relative stage-1 residual of noise-free, undisturbed lo
 MAX_LAG = 3.0  # [s]: the largest thrust lag a fit may find (a 0.9 m boat's thrusters settle in 0.1-0.5 s)
 FD_STEP = 1.5e-8  # relative forward-difference step of the simulation-error Jacobian (about sqrt(machine eps))
 LAG_GAIN = 0.01  # a thrust lag is kept when it lowers the held-out simulation error by 1 %
+JACKKNIFE = True  # delete-one-segment jackknife standard errors (docs/identification.md), not the sandwich
+STRUCTURE_TOL = 0.05  # other (delay, lag) structures this close in held-out error widen the intervals
+DEFAULT_MAX_DELAY = 4  # the input delays tried [steps]: 0.4 s at 10 Hz
 ADEQUACY_GAIN = 0.05  # a ruled-out richer structure that lowers the held-out NRMSE by 5 % means a wrong one
 QUAD_GAIN = 0.01  # model="auto": quadratic drag kept when significant and it lowers the worst held-out NRMSE by 1 %
 
@@ -492,7 +495,7 @@ def _cluster_se(J: np.ndarray, res: np.ndarray, clusters: np.ndarray) -> np.ndar
     return np.sqrt(np.clip(np.diag(cov), 0, None))
 
 
-def _segment_se(theta: np.ndarray, own: np.ndarray, r: np.ndarray) -> np.ndarray:
+def _segment_se(theta: np.ndarray, own: np.ndarray, r: np.ndarray, jackknife: bool = False) -> np.ndarray:
     """:func:`_cluster_se` of the shared unknowns of a simulation-error fit, segment by segment.
 
     ``theta (S, n, P)``: each segment's rows of the Jacobian in the ``P`` shared unknowns; ``own (S, n, q)``:
@@ -502,12 +505,25 @@ def _segment_se(theta: np.ndarray, own: np.ndarray, r: np.ndarray) -> np.ndarray
     columns minus their projection on its own columns (the Schur complement of the block-diagonal part),
     so it costs S small solves, not a pseudo-inverse of the whole normal matrix (tested against
     :func:`_cluster_se` of the full Jacobian).
+
+    ``jackknife``: the delete-one-segment jackknife instead (Efron's, with each fit without segment ``g`` one
+    Gauss-Newton step from the whole fit, ``delta_g = (A - A_g)^-1 s_g``: exact for a linear least-squares
+    problem, tested against refits), ``(S - 1) / S sum_g (delta_g - mean)(delta_g - mean)'``. With few
+    segments for the unknowns (24 segments of a 300 s log for 11 unknowns) the sandwich is too small — each
+    segment's own residuals are pulled towards the fit by its leverage — and the jackknife undoes that
+    (its variance is the sandwich with each segment's score divided by ``1 - leverage``, about).
     """
     S = theta.shape[0]
     gram = np.einsum("sri,srj->sij", own, own)
     tilde = theta - own @ (np.linalg.pinv(gram) @ np.einsum("sri,srj->sij", own, theta))
-    bread = np.linalg.pinv(np.einsum("sri,srj->ij", tilde, tilde))
+    per = np.einsum("sri,srj->sij", tilde, tilde)
+    A = per.sum(0)
     g = np.einsum("srp,sr->sp", tilde, r)
+    if jackknife and S > 1:
+        delta = np.einsum("sij,sj->si", np.linalg.pinv(A[None] - per), g)
+        dev = delta - delta.mean(0)
+        return np.sqrt(np.clip(np.diag(dev.T @ dev) * (S - 1) / S, 0, None))
+    bread = np.linalg.pinv(A)
     meat = g.T @ g * (S / max(S - 1, 1))  # small-sample factor, as _cluster_se
     return np.sqrt(np.clip(np.diag(bread @ meat @ bread), 0, None))
 
@@ -857,7 +873,7 @@ def _simulation_error(x0: np.ndarray, names: list[str], segs: dict[str, np.ndarr
     x_init[:P] = np.clip(x_init[:P], lower + 1e-9, upper)
     x, r, (jt, je) = _block_lm(resid, blocks, x_init, lower, upper, P, S, q)
     unpack(x)
-    se = _segment_se(jt, je, _per_segment(r, S)) if P else np.zeros(0)
+    se = _segment_se(jt, je, _per_segment(r, S), jackknife=JACKKNIFE) if P else np.zeros(0)
     return x[:P], se, float(np.mean(r ** 2))
 
 
@@ -1012,7 +1028,7 @@ def judge_residual(params: VesselParams, model, val: list[Piece], seg_len: int,
 
 def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f_max: float = 6.0,
              method: str = "simulation", validation_fraction: float = 0.2, segment_s: float = 10.0,
-             window: int = 15, model: str = "auto", bias: bool = True, max_delay: int = 4,
+             window: int = 15, model: str = "auto", bias: bool = True, max_delay: int = DEFAULT_MAX_DELAY,
              measured: str = "auto", lag: str = "auto", actuator: bool = True,
              target_width: float = 0.1, residual: str = "none") -> IdentificationResult:
     """Identify M and D (and what else the data supports) from Parquet logs.
@@ -1093,6 +1109,11 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     if method == "simulation" and (len(pairs) > 1 or lag == "yes"):  # equation error only: no simulation at all
         tried = _structures(est, val, base, window, seg_len, quadratic, reverse, pairs, d0)
     structure = _pick(tried, d0)
+    if method == "simulation" and (not actuator or lag == "no" or max_delay < DEFAULT_MAX_DELAY):
+        said = _actuator_adequacy(est, val, base, window, seg_len, quadratic, reverse, structure, tried,
+                                  actuator, lag)
+        if said:
+            notes.append(said)
     delay, lag_start = structure.delay, structure.lag_s
     with_lag = structure.lag
     est_d = [_shift(pc, delay) for pc in est if len(pc.t) - delay >= 15]
@@ -1165,6 +1186,12 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
             notes.append(f"clean data (equation-error residual {res_rms:.3f} < {CLEAN_RESIDUAL:g}): no bias force "
                          "in the simulation-error stage")
         x, se, _ = _simulation_error(x_start, names_fit, segs, base, bias and not clean)
+        se, also = _structure_spread(x, se, names_fit, structure, tried, est, base, window, seg_len, dead_band,
+                                     bias and not clean, h)
+        if also:
+            notes.append("the intervals also cover " + "; ".join(also) + f": held-out errors within "
+                         f"{100 * STRUCTURE_TOL:.0f} % of the chosen structure's, which these logs do not separate "
+                         "from it (docs/identification.md)")
     elif method == "simulation":
         notes.append(f"no piece is longer than one {segment_s:g} s segment: equation-error estimate only")
     names = names_fit
@@ -1332,6 +1359,69 @@ def _actuator_record(params: VesselParams, extra: dict, structure: Candidate, tr
                                      "reason": f"reverse thrust carries under {REVERSE_MIN_SHARE:.0%} of the thrust in "
                                                "these logs"}
     return rec
+
+
+def _actuator_adequacy(est, val, base: VesselParams, window: int, seg_len: int, quadratic: bool, reverse: bool,
+                       structure: Candidate, tried: list[Candidate], actuator: bool, lag: str) -> str:
+    """The structural-adequacy check of an actuator the options ruled out (``actuator=False``, ``lag="no"``, a
+    smaller ``max_delay``): the whole (delay, lag) search is run as ``actuator=True`` would run it, and a
+    structure it finds that predicts the held-out data ``ADEQUACY_GAIN`` better than the one kept is a warning
+    (the rule the drag model's check uses). Returns the warning, or "" when the ruled-out structures do not
+    predict better."""
+    d0 = _input_delay(est, base, window, DEFAULT_MAX_DELAY)
+    pairs = sorted({(structure.delay, False), *((d, False) for d in range(d0, DEFAULT_MAX_DELAY + 1)),
+                    *((d, True) for d in range(0, min(d0 + 1, DEFAULT_MAX_DELAY) + 1))})
+    full = _structures(est, val, base, window, seg_len, quadratic, reverse, pairs, d0)
+    kept = [c for c in full if c.delay == structure.delay and not c.lag]
+    if not kept or not full:
+        return ""
+    best = min(full, key=lambda c: c.heldout)
+    if not best.heldout < (1 - ADEQUACY_GAIN) * kept[0].heldout:
+        return ""
+    what = f"a {best.delay}-step delay" + (f" with a {best.lag_s:.2f} s thrust lag" if best.lag else "")
+    option = "--no-actuator" if not actuator else ("--lag no" if lag == "no" else "--max-delay")
+    return (f"warning: poor held-out fit for this structure: {what}, which {option} rules out, lowers the held-out "
+            f"simulation error by {100 * (1 - best.heldout / kept[0].heldout):.0f} %; the intervals assume the "
+            "actuator kept is right: identify with the actuator (docs/identification.md)")
+
+
+def _structure_spread(x: np.ndarray, se: np.ndarray, names: list[str], structure: Candidate,
+                      tried: list[Candidate], est: list[Piece], base: VesselParams, window: int, seg_len: int,
+                      dead_band: float, bias: bool, h: float) -> tuple[np.ndarray, list[str]]:
+    """Standard errors that carry the structure choice: every other (delay, lag) structure whose held-out
+    error is within ``STRUCTURE_TOL`` of the chosen one's is fitted as the chosen one was (all segments,
+    same dead band), and each unknown's ``se`` grows until ``x +- z se`` (z = 2) holds that structure's
+    interval ``x_c +- z se_c`` too. Returns the standard errors and what was covered, for the notes.
+
+    Measured on the structure table of docs/identification.md: the misses of right structures were fits
+    whose delay and lag traded against each other (3 steps + 0.37 s chosen for 2 steps + 0.5 s, held-out
+    errors 1.7 % apart), so an interval conditioned on the chosen delay held the truth for 2 of 6.
+    """
+    def kind(c: Candidate):
+        return c.delay, bool(c.lag and c.lag_s >= 0.5 * h)
+
+    close = [c for c in tried if math.isfinite(c.heldout) and c.heldout <= (1 + STRUCTURE_TOL) * structure.heldout
+             and kind(c) != kind(structure)]
+    seen, se, also = {kind(structure)}, se.copy(), []
+    start = dict(zip(names, x))
+    for c in sorted(close, key=lambda c: c.heldout):
+        if kind(c) in seen:
+            continue
+        seen.add(kind(c))
+        pcs = [_shift(pc, c.delay) for pc in est if len(pc.t) - c.delay >= 15]
+        segs = _segments(pcs, seg_len, window, base.a, base.b, dead_band)
+        if segs is None:
+            continue
+        names_c = [n for n in names if n != "thrust_lag"] + (["thrust_lag"] if c.lag else [])
+        guess = {**start, "thrust_lag": max(c.lag_s, 1e-3)}
+        x_c, se_c, _ = _simulation_error(np.array([guess[n] for n in names_c]), names_c, segs, base, bias)
+        for i, n in enumerate(names):
+            if n in names_c and math.isfinite(se[i]):
+                j = names_c.index(n)
+                se[i] = max(se[i], (abs(x_c[j] - x[i]) + 2.0 * se_c[j]) / 2.0)
+        also.append(f"a {c.delay}-step delay" + (f" with a {c.lag_s:.2f} s lag" if kind(c)[1] else " without lag")
+                    + f" (held-out error +{100 * (c.heldout / structure.heldout - 1):.1f} %)")
+    return se, also
 
 
 def _ambiguous(structure: Candidate, tried: list[Candidate], h: float) -> bool:

@@ -6,7 +6,11 @@ identified) and with a wrong one (the actuator assumed ideal, or linear drag for
 quadratic drag). Per run: the share of m11..d33 whose 95 % interval holds the truth, and whether the
 poor-fit warning fired. Prints a table and writes JSON:
 
-    python benchmarks/identify_structures.py [--seeds 2] [--duration 300] [--json benchmarks/results/identify_structures.json]
+    python benchmarks/identify_structures.py [--seeds 2] [--first-seed 500] [--duration 300]
+                                             [--json benchmarks/results/identify_structures.json]
+
+Seeds ``first-seed .. first-seed + seeds - 1``: 500-503 were the ones looked at while choosing the
+identification's rules (the structure spread's 5 %, the actuator's adequacy check); 504 on report.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ CASES = [("roboat", {}, True), ("laggy", {}, True), ("sluggish", {}, True), ("qu
          ("quadratic", {"model": "linear"}, False)]
 
 
-def run(seeds: int, duration: float) -> list[dict]:
+def run(seeds: int, duration: float, first_seed: int = 500) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for scenario in ("noise", "paper"):
@@ -48,12 +52,12 @@ def run(seeds: int, duration: float) -> list[dict]:
                 plant = PLANTS[plant_name]
                 for seed in range(seeds):
                     log = run_tracking(make_controller("excitation:signal=multilevel"), make_trajectory("line"),
-                                       plant=plant, scenario=_scenario(scenario), seed=500 + seed,
+                                       plant=plant, scenario=_scenario(scenario), seed=first_seed + seed,
                                        duration=duration)
                     field = to_field_log(log)
                     path = write_log(Path(tmp) / f"{plant_name}-{scenario}-{seed}.parquet", field.data, field.meta)
                     t0 = time.perf_counter()
-                    row = {"plant": plant_name, "scenario": scenario, "seed": seed, "options": options,
+                    row = {"plant": plant_name, "scenario": scenario, "seed": first_seed + seed, "options": options,
                            "right_structure": right}
                     try:
                         res = identify([path], **options)
@@ -85,10 +89,11 @@ def _scenario(name: str):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--first-seed", type=int, default=500)
     ap.add_argument("--duration", type=float, default=300.0)
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "identify_structures.json"))
     args = ap.parse_args()
-    rows = run(args.seeds, args.duration)
+    rows = run(args.seeds, args.duration, args.first_seed)
     right = [r for r in rows if r["right_structure"]]
     wrong = [r for r in rows if not r["right_structure"]]
     summary = {
@@ -111,7 +116,8 @@ def main() -> None:
     print("\n" + "\n".join(f"{k}: {v:.3f}" for k, v in summary.items()))
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps({"command": f"python benchmarks/identify_structures.py --seeds {args.seeds} "
-                                                      f"--duration {args.duration:g}", "summary": summary,
+                                                      f"--first-seed {args.first_seed} --duration {args.duration:g}",
+                                           "summary": summary,
                                            "runs": rows}, indent=2) + "\n")
 
 

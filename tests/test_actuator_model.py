@@ -143,3 +143,44 @@ def test_forcing_linear_drag_on_a_boat_with_quadratic_drag_is_named_and_not_on_a
         warned[name] = [n for n in res.notes if n.startswith("warning: poor held-out fit for this structure")]
     assert len(warned["quadratic"]) == 1 and "--model auto" in warned["quadratic"][0]
     assert warned["linear"] == []
+
+
+def _field_log(path, plant, scenario, seed, duration=300):
+    """What benchmarks/identify_structures.py identifies: a multilevel excitation's field log."""
+    from asvctl.disturbances import Scenario
+    from asvctl.logs import to_field_log
+
+    sc = Scenario(name="noise", noise_std=load_scenario("paper").noise_std) if scenario == "noise" else scenario
+    log = run_tracking(make_controller("excitation:signal=multilevel"), make_trajectory("line"), plant=plant,
+                       scenario=sc, seed=seed, duration=duration)
+    field = to_field_log(log)
+    return write_log(path, field.data, field.meta)
+
+
+SLUGGISH = VesselParams(m11=22.0, m22=40.0, m33=3.0, d11=4.5, d22=6.0, d33=1.0125, dq11=6.0, dq22=23.5, dq33=0.3,
+                        thrust_lag=0.5, reverse_efficiency=0.7, dead_band=0.05, actuation_delay=2)
+
+
+def test_the_intervals_carry_a_delay_the_log_cannot_tell_from_the_chosen_one(tmp_path):
+    """The sluggish boat (2 steps + 0.5 s lag), 300 s in calm water, seed 501: the search keeps 3 steps + 0.37 s,
+    the true structure 1.7 % behind in held-out error; conditioned on 3 steps the masses' intervals missed the
+    truth (4 of 6 held it); carrying the other structure, all six do, and the notes say which."""
+    res = identify([_field_log(tmp_path / "s.parquet", SLUGGISH, "noise", 501)])
+    assert res.params.actuation_delay == 3  # the log does not separate them: the wrong one is kept
+    assert any(n.startswith("the intervals also cover a 2-step delay with a 0.4") for n in res.notes), res.notes
+    held = np.abs(res.theta - SLUGGISH.theta) <= res.interval_factor * res.stderr
+    assert held.all(), (res.theta / SLUGGISH.theta - 1, res.stderr / SLUGGISH.theta)
+
+
+def test_an_actuator_ruled_out_on_a_laggy_boat_is_a_warning_and_not_on_an_ideal_one(tmp_path):
+    """--no-actuator with no delay on a boat with a 0.25 s lag and one step of delay: the ruled-out structure
+    predicts the held-out data better, and the user is told; on the Roboat (ideal thrusters) nothing is said."""
+    laggy = VesselParams(m11=16.8, m22=33.6, m33=2.1, dq11=6.0, dq22=23.5, dq33=0.3, thrust_lag=0.25,
+                         reverse_efficiency=0.7, dead_band=0.05, actuation_delay=1)
+    warned = {}
+    for name, plant in (("laggy", laggy), ("roboat", VesselParams())):
+        res = identify([_field_log(tmp_path / f"{name}.parquet", plant, "noise", 502, 200)], actuator=False,
+                       max_delay=0)
+        warned[name] = [n for n in res.notes if "which --no-actuator rules out" in n]
+    assert len(warned["laggy"]) == 1 and "1-step delay with a 0.2" in warned["laggy"][0], warned
+    assert warned["roboat"] == []

@@ -270,6 +270,34 @@ def test_the_segment_sandwich_equals_the_full_sandwich_of_the_whole_jacobian():
     np.testing.assert_allclose(_segment_se(theta, own, r), full, rtol=1e-9)
 
 
+def test_the_segment_jackknife_equals_refits_without_each_segment():
+    """identify._segment_se(jackknife=True) on a linear least-squares problem of the same block shape (shared
+    unknowns, each segment's own), against the delete-one-segment jackknife computed by refitting the problem
+    with each segment left out: the one-step form is exact there."""
+    from asvctl.identify import _segment_se
+
+    rng = np.random.default_rng(4)
+    S, n, P, q = 10, 25, 3, 4
+    theta = rng.normal(size=(S, n, P))
+    own = rng.normal(size=(S, n, q))
+    y = rng.normal(size=(S, n)) * rng.uniform(0.5, 2.0, size=(S, 1))
+
+    def fit(keep):
+        J = np.zeros((len(keep) * n, P + len(keep) * q))
+        for i, s in enumerate(keep):
+            J[i * n:(i + 1) * n, :P] = theta[s]
+            J[i * n:(i + 1) * n, P + i * q:P + (i + 1) * q] = own[s]
+        x = np.linalg.lstsq(J, y[keep].ravel(), rcond=None)[0]
+        return x, (y[keep].ravel() - J @ x).reshape(len(keep), n)
+
+    x_all, r = fit(list(range(S)))
+    loo = np.array([fit([k for k in range(S) if k != s])[0][:P] for s in range(S)])
+    dev = loo - loo.mean(0)
+    jack = np.sqrt(np.diag(dev.T @ dev) * (S - 1) / S)
+    np.testing.assert_allclose(_segment_se(theta, own, r, jackknife=True), jack, rtol=1e-8)
+    assert (jack > _segment_se(theta, own, r)).all()  # wider than the sandwich with 10 segments for 3 unknowns
+
+
 def test_the_block_levenberg_marquardt_finds_scipys_least_squares_optimum():
     """identify._block_lm on a small nonlinear fit with the same block-arrow shape (a shared decay rate and
     gain, three start values per segment) against scipy.optimize.least_squares run to a tight tolerance;
