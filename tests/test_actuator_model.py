@@ -179,7 +179,7 @@ def test_an_actuator_ruled_out_on_a_laggy_boat_is_a_warning_and_not_on_an_ideal_
                          reverse_efficiency=0.7, dead_band=0.05, actuation_delay=1)
     warned = {}
     for name, plant in (("laggy", laggy), ("roboat", VesselParams())):
-        res = identify([_field_log(tmp_path / f"{name}.parquet", plant, "noise", 502, 200)], actuator=False,
+        res = identify([_field_log(tmp_path / f"{name}.parquet", plant, "noise", 502, 120)], actuator=False,
                        max_delay=0)
         warned[name] = [n for n in res.notes if "which --no-actuator rules out" in n]
     assert len(warned["laggy"]) == 1 and "1-step delay with a 0.2" in warned["laggy"][0], warned
