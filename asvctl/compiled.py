@@ -22,7 +22,26 @@ from .fileio import atomic_output
 
 
 def cache_dir() -> Path:
-    return Path(os.environ.get("ASVCTL_CACHE_DIR", Path.home() / ".cache" / "asvctl"))
+    """``$ASVCTL_CACHE_DIR`` (an empty value: unset), else ``~/.cache/asvctl``; absolute (a library is loaded
+    by its path, and a bare name would send the loader to the system's library path)."""
+    return Path(os.environ.get("ASVCTL_CACHE_DIR") or Path.home() / ".cache" / "asvctl").expanduser().absolute()
+
+
+def _digest_file(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _intact(lib: Path) -> bool:
+    """The cached library is the one written: its SHA-256 is the one recorded beside it when it was written (a
+    truncated or altered file would crash the process that loads it, not raise)."""
+    sidecar = lib.with_name(lib.name + ".sha256")
+    try:
+        return sidecar.read_text().strip() == _digest_file(lib)
+    except OSError:
+        return False
+
+
+_WARNED: set[str] = set()
 
 
 def c_compiler() -> str | None:
@@ -39,8 +58,9 @@ def build_library(tag: str, key: str, write_source: Callable[[Path], list[Path]]
     import casadi as ca
 
     digest = hashlib.sha256(f"{ca.__version__}|{key}|{' '.join(flags)}".encode()).hexdigest()[:16]
-    lib = cache_dir() / f"{tag}-{digest}.so"
-    if lib.is_file():
+    folder = cache_dir()
+    lib = folder / f"{tag}-{digest}.so"
+    if lib.is_file() and _intact(lib):
         return lib
     cc = c_compiler()
     if cc is None:
@@ -48,19 +68,36 @@ def build_library(tag: str, key: str, write_source: Callable[[Path], list[Path]]
             raise InputError("compiling needs a C compiler (cc or gcc) on PATH; install one (apt-get install gcc) "
                              "or choose the uncompiled option")
         return None
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        sources = write_source(Path(tmp))
-        out = Path(tmp) / "lib.so"
-        res = subprocess.run([cc, "-shared", "-fPIC", *flags, *map(str, sources), "-o", str(out), "-lm"],
-                             capture_output=True, text=True)
-        if res.returncode != 0:
-            if required:
-                last = (res.stderr.strip().splitlines() or ["unknown error"])[-1]
-                raise InputError(f"compiling {tag} failed: {last}")
-            return None
-        with atomic_output(lib) as tmp_lib:
-            shutil.copy(out, tmp_lib)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            sources = write_source(Path(tmp))
+            out = Path(tmp) / "lib.so"
+            res = subprocess.run([cc, "-shared", "-fPIC", *flags, *map(str, sources), "-o", str(out), "-lm"],
+                                 capture_output=True, text=True)
+            if res.returncode != 0:
+                if required:
+                    last = (res.stderr.strip().splitlines() or ["unknown error"])[-1]
+                    raise InputError(f"compiling {tag} failed: {last}")
+                return None
+            sidecar = lib.with_name(lib.name + ".sha256")
+            with atomic_output(sidecar) as tmp_sum:  # the checksum first: a library without one is rebuilt
+                Path(tmp_sum).write_text(_digest_file(out) + "\n")
+            with atomic_output(lib) as tmp_lib:
+                shutil.copy(out, tmp_lib)
+    except OSError as exc:
+        message = (f"the compile cache {folder} cannot be written ({exc.strerror or exc}); set ASVCTL_CACHE_DIR to a "
+                   "writable folder")
+        if required:
+            raise InputError(message) from None
+        if str(folder) not in _WARNED:  # once per process: the uncompiled path is taken
+            _WARNED.add(str(folder))
+            import warnings
+
+            from .errors import AsvctlWarning
+
+            warnings.warn(message + "; running uncompiled (slower)", AsvctlWarning, stacklevel=3)
+        return None
     return lib
 
 

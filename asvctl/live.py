@@ -238,6 +238,8 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
             f = ctrl.act(t, seen)
             compute = time.perf_counter() - tic
             thrust = np.asarray(saturate(np.asarray(f, dtype=float), model.f_max), dtype=float)
+            if not np.isfinite(thrust).all():  # never sent to a boat: the fail-safe's zero thrust instead
+                raise FailSafe(f"the controller returned a non-finite thrust {thrust.tolist()} at t = {t:.1f} s")
             pub.put(encode_thrust(thrust))
             feedback = time.monotonic() - arrival
             tic = time.perf_counter()

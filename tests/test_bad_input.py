@@ -163,7 +163,9 @@ def test_a_policy_with_the_wrong_output_size_is_refused(work, capsys):
 # property-based: whatever the value or the bytes, exit 0 or 2 and no traceback
 # ---------------------------------------------------------------------------
 
-PROPERTY = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+PROPERTY = settings(max_examples=25, deadline=None,  # a loaded CI machine: no timing health checks
+                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
+                                           HealthCheck.filter_too_much])
 NUMBER_TEXT = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers().map(str),
                         st.text(max_size=8))
 

@@ -393,3 +393,27 @@ def test_the_compiled_batch_simulation_is_the_numpy_one(monkeypatch):
             assert compiled.shape == (L, G, S, 3)
             np.testing.assert_allclose(compiled, numpy_path, rtol=0, atol=1e-12)
             assert np.abs(numpy_path).max() > 0.1
+
+
+def test_a_damaged_compiled_kernel_in_the_cache_is_rebuilt_and_an_unwritable_cache_is_not_an_error(tmp_path):
+    """A cached library cut short (loading it would crash the process with a bus error) is found by its
+    recorded checksum and rebuilt; a cache folder that cannot be written makes the compiled paths fall back to
+    NumPy with a warning that names ASVCTL_CACHE_DIR, not fail."""
+    import os
+    import subprocess
+    import sys
+
+    code = "from asvctl.identify import _rk4_kernel; print(_rk4_kernel() is not None)"
+    env = {**os.environ, "ASVCTL_CACHE_DIR": str(tmp_path / "cache")}
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert first.stdout.strip() == "True", first.stderr
+    (lib,) = (tmp_path / "cache").glob("identify-rk4-*.so")
+    lib.write_bytes(lib.read_bytes()[:5000])
+    again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert again.returncode == 0 and again.stdout.strip() == "True", again.stderr
+    env["ASVCTL_CACHE_DIR"] = "/proc/asvctl-nope"
+    code = ("import warnings; warnings.simplefilter('always'); import asvctl.identify as i; "
+            "print(i._rk4_kernel() is None)")
+    ro = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert ro.returncode == 0 and ro.stdout.strip() == "True", ro.stderr
+    assert "the compile cache /proc/asvctl-nope cannot be written" in ro.stderr and "ASVCTL_CACHE_DIR" in ro.stderr

@@ -236,3 +236,42 @@ def test_run_drl_on_raw_measurements_warns_and_an_absent_vessel_is_named(tmp_pat
     assert code == 2 and "was trained on the ekf estimate but this run gives it the raw measurements" in err
     assert "waiting for odometry on asvctl/odom" in err and "within 0.5 s; is the vessel" in err
     assert not list((tmp_path / "new").iterdir())
+
+
+def test_a_non_finite_thrust_is_never_sent(tmp_path):
+    """A controller that returns NaN on its third step (a plug-in, or a solver gone wrong): the run stops in its
+    fail-safe with the reason, and no NaN reaches the vessel: what it received is finite, ending with zeros."""
+    from asvctl.controllers import Controller
+    from asvctl.live import run_live
+    from asvctl.messages import decode_thrust, encode_odometry, open_session
+
+    class Breaks(Controller):
+        name = "breaks"
+
+        def reset(self, ctx):
+            super().reset(ctx)
+            self.k = 0
+
+        def act(self, t, q):
+            self.k += 1
+            return np.full(4, np.nan) if self.k == 3 else np.ones(4)
+
+    port = free_port()
+    session = open_session(listen=f"tcp/127.0.0.1:{port}")
+    got = []
+    session.declare_subscriber("asvctl/thrust", lambda s: got.append(decode_thrust(bytes(s.payload.to_bytes()))))
+    pub = session.declare_publisher("asvctl/odom")
+    result = {}
+    runner = threading.Thread(target=lambda: result.setdefault("r", run_live(
+        Breaks(), f"tcp/127.0.0.1:{port}", duration=30, watchdog=2.0, out=tmp_path / "r.parquet")))
+    runner.start()
+    time.sleep(1.0)
+    for k in range(6):
+        pub.put(encode_odometry(1_765_000_000_000_000_000 + k * 100_000_000, np.zeros(6)))
+        time.sleep(0.1)
+    runner.join(timeout=10)
+    session.close()
+    res = result["r"]
+    assert res.stopped.startswith("the controller returned a non-finite thrust [nan, nan, nan, nan] at t = 0.2 s")
+    assert got and all(np.isfinite(f).all() for f in got)
+    np.testing.assert_array_equal(got[-1], np.zeros(4))

@@ -227,3 +227,35 @@ def test_without_compiling_rti_runs_as_sqp_rti():
 def test_rti_refuses_the_exact_hessian():
     with pytest.raises(InputError, match="NMPC hessian exact needs solver sqp-rti"):
         NMPCSettings(hessian="exact")
+
+
+def test_a_reference_beyond_the_vessel_fails_steps_but_never_diverges_or_sends_nan():
+    """The sluggish boat asked for 1.5 m/s (about three times what it can do): the QPs linearised along a
+    runaway plan fail (before: a NaN plan kept, NaN thrust, the simulation diverged at 5 s); now each failed
+    step sends the shifted plan and the next starts cold, the run ends, every thrust is finite."""
+    sluggish = replace(VesselParams(), m11=22.0, m22=40.0, m33=3.0, d11=4.5, d22=6.0, d33=1.0125, dq11=6.0, dq22=23.5,
+                       dq33=0.3, thrust_lag=0.5, reverse_efficiency=0.7, dead_band=0.05, actuation_delay=2)
+    log = run_tracking(make_controller("nmpc"), make_trajectory("sinusoid:speed=1.5"), plant=sluggish,
+                       model=sluggish, scenario="paper", seed=0, duration=30).data
+    assert np.isfinite(log[["f1", "f2", "f3", "f4"]].to_numpy()).all()
+    status = log.solver_status.value_counts()
+    assert status.get("failed", 0) > 0 and status.get("ok", 0) > 0
+
+
+def test_settings_files_take_the_command_lines_solver_before_they_are_checked(tmp_path):
+    """A settings file with hessian exact (written for sqp-rti, the default before) and --solver sqp-rti:
+    accepted (the check sees the override); without it, the one-line error."""
+    path = tmp_path / "n.json"
+    path.write_text('{"hessian": "exact"}')
+    assert NMPCSettings.from_file(path, solver="sqp-rti").hessian == "exact"
+    with pytest.raises(InputError, match="NMPC hessian exact needs solver sqp-rti"):
+        NMPCSettings.from_file(path)
+
+
+def test_the_log_says_when_rti_ran_as_sqp_rti():
+    ctrl = make_controller("nmpc", compile="never")
+    ctrl.reset(ControlContext(VesselParams(), SIN, DT))
+    assert ctrl.settings()["solver_used"].startswith("sqp-rti (no C compiler, or compile never")
+    ctrl = make_controller("nmpc")
+    ctrl.reset(ControlContext(VesselParams(), SIN, DT))
+    assert "solver_used" not in ctrl.settings()

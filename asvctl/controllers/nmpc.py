@@ -29,7 +29,7 @@ prediction error of the velocities, ``d <- d + gain * M (nu_meas - nu_pred) / dt
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 
@@ -137,7 +137,7 @@ class NMPCSettings:
         if unknown:
             raise InputError(f"NMPC settings file {path}: unknown keys {', '.join(unknown)} "
                              f"(allowed: {', '.join(sorted(names))})")
-        return replace(cls(**doc), **overrides)
+        return cls(**{**doc, **overrides})  # checked once, with the overrides (--solver sqp-rti beside hessian exact)
 
 
 def _shift(v: np.ndarray, block: int) -> np.ndarray:
@@ -523,11 +523,14 @@ class NMPCController(Controller):
         if s.offset_free:
             e = np.concatenate([e, self._d - self._d_bar])
         code = self._rti.feedback(e) if self._prep_code != 0 else 0
-        if code != 0 and np.isfinite(self._rti.u[:4]).all():
+        if code != 0 and not self._rti.sane():
+            code = 0  # a non-finite or runaway step (a QP far outside what the linearisation holds for)
+        if code != 0:
             f = self._wbar[nx:nx + 4] + self._rti.u[:4]
             self.status = "ok" if code > 0 else "max_iter"
         else:
-            f = self._plan[1]  # the previous plan, one step on (no thrust before the first plan)
+            # the previous plan, one step on (no thrust before the first plan); the next step starts cold
+            f = self._plan[1] if np.isfinite(self._plan[1]).all() else np.zeros(4)
             self.status = "failed"
         f = saturate(f, self.ctx.params.f_max)
         acting = inflight.sent(f)
@@ -547,11 +550,12 @@ class NMPCController(Controller):
         s, N, nx, ns = self.s, self.s.horizon, self._nx, self._ns
         if code != 0:
             w = self._rti.step(self._wbar)
-            self._plan = w[:-nx].reshape(N, ns)[:, nx:].copy()
+            self._plan = np.clip(w[:-nx].reshape(N, ns)[:, nx:], -self.ctx.params.f_max, self.ctx.params.f_max)
             self._w = _shift(w, ns)
-        else:
+        else:  # a failed step: the plan shifted for the fallback, and the next QP prepared cold (from the reference)
             self._plan = _shift(self._plan, 1)
-            self._w = None if self._w is None else _shift(self._w, ns)
+            self._w = None
+            self._rti.active[:] = 0
         if s.offset_free and s.disturbance_source == "own":
             self._pred = self._predicted(self._last)  # with the command actually sent (after applied())
         if self._w is None:
@@ -572,4 +576,7 @@ class NMPCController(Controller):
             self._last = (self._last[0], self._last[1], acting)
 
     def settings(self) -> dict:
-        return asdict(self.s)
+        out = asdict(self.s)
+        if self.s.solver == "rti" and self._built_for is not None and getattr(self, "_rti", None) is None:
+            out["solver_used"] = "sqp-rti (no C compiler, or compile never: rti needs its compiled kernel)"
+        return out

@@ -145,6 +145,7 @@ class RealTimeIteration:
         self._e_ptr = ptr(self._e)
         self._zero_ptr = ptr(self.zero)
         self.iterations = 0
+        self._factorized = False
 
     def prepare(self, w: np.ndarray, params: np.ndarray, f_max: float) -> int:
         """Linearise along ``w`` (its stage 0 the predicted initial state) and solve the QP there; returns the
@@ -162,13 +163,20 @@ class RealTimeIteration:
         self.active[:-4] = self.active[4:]
         code = self.so.rti_solve(*self._args, self._zero_ptr, *self._tail, 0)
         self.iterations = code
+        self._factorized = code > 0  # the recursion in ``work`` is the final active set's only when converged
         return code
 
     def feedback(self, e: np.ndarray) -> int:
         """The QP's solution for the initial deviation ``e`` (of the state and, with the disturbance, of the
         disturbance force) into ``x``, ``u``; returns the kernel's code."""
         self._e[:] = e
-        return self.so.rti_solve(*self._args, self._e_ptr, *self._tail, 1)
+        return self.so.rti_solve(*self._args, self._e_ptr, *self._tail, int(self._factorized))
+
+    def sane(self, limit: float = 1e3) -> bool:
+        """The last solution is finite and no entry of its step exceeds ``limit`` (metres, radians, m/s,
+        newtons: a QP whose linearisation no longer holds, e.g. a reference far beyond the vessel's thrust)."""
+        return bool(np.isfinite(self.x).all() and np.isfinite(self.u).all()
+                    and np.abs(self.x).max() <= limit and np.abs(self.u).max() <= limit)
 
     def step(self, w: np.ndarray) -> np.ndarray:
         """``w`` plus the last solution's step, in ``w``'s stage-wise layout."""
