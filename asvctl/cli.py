@@ -255,6 +255,12 @@ def track(
     console.print(_metrics_table(title, heads, [[f"{meta['duration']:g}", f"{m.mean_error:.4f}", f"{m.rmse:.4f}",
                                                  f"{m.heading_rmse:.4f}", f"{m.e_ave:.3f}",
                                                  f"{m.compute_p99_s * 1e3:.3f}"]]))
+    status = res.log.data.get("solver_status")
+    if status is not None and (status != "ok").mean() > 0.1:  # the numbers above are then not the solver's
+        bad = status[status != "ok"]
+        err_console.print(f"warning: {len(bad)} of {len(status)} solver steps were not ok (most often "
+                          f"'{bad.value_counts().index[0]}'): the reference may be beyond the vessel, or the settings "
+                          "wrong; see the log's solver_status", markup=False, highlight=False, soft_wrap=True)
     console.print(f"log written to {out}", markup=False, highlight=False, soft_wrap=True)
 
 
@@ -1261,8 +1267,14 @@ def _nmpc_options(controller: str, config: Optional[Path], horizon: Optional[int
         if overrides or config is not None:
             raise _input_error(f"--nmpc-config, --horizon and --solver apply to nmpc controllers, not '{controller}'")
         return {}
-    settings = NMPCSettings.from_file(config, **overrides) if config is not None else NMPCSettings(**overrides)
-    return {"settings": settings}
+    if config is None:
+        return {"settings": NMPCSettings(**overrides)}
+    from dataclasses import fields
+
+    # the spec's own settings (nmpc:solver=sqp-rti) take part in the file's check too; they still apply over it
+    names = {f.name for f in fields(NMPCSettings)}
+    spec_options = {k: v for k, v in parse_spec(controller)[1].items() if k in names}
+    return {"settings": NMPCSettings.from_file(config, **{**spec_options, **overrides})}
 
 
 def _input_error(msg: str):

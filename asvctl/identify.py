@@ -128,10 +128,11 @@ class IdentificationResult:
 
     def intervals(self) -> dict[str, tuple[float, float]]:
         """The 95 % interval of every estimate (M, D and the extra ones), within the values the quantity can take
-        (a reverse efficiency of at most 1, a lag of at least 0: as the actuator record's intervals)."""
+        (masses, drags and a lag at least 0, a reverse efficiency of at most 1: as the actuator record's)."""
         z = self.interval_factor
         pairs = list(zip(THETA_NAMES, self.theta, self.stderr)) + [(k, v, se) for k, (v, se) in self.extra.items()]
-        low, high = {"thrust_lag": 0.0, "reverse_efficiency": 0.0}, {"reverse_efficiency": 1.0}
+        low = {"thrust_lag": 0.0, "reverse_efficiency": 0.0, **{n: 0.0 for n in (*THETA_NAMES, *QUAD_NAMES)}}
+        high = {"reverse_efficiency": 1.0}
         return {k: (float(max(v - z * se, low.get(k, -math.inf))), float(min(v + z * se, high.get(k, math.inf))))
                 for k, v, se in pairs}
 
@@ -144,11 +145,12 @@ class IdentificationResult:
             "delay_steps": self.delay_steps,
             "estimates": dict(zip(THETA_NAMES, map(float, self.theta))),
             "standard_errors": dict(zip(THETA_NAMES, map(float, self.stderr))),
-            "standard_errors_kind": "cluster-robust (segments as clusters)",
+            "standard_errors_kind": ("delete-one-segment jackknife (segments as clusters), widened to cover the "
+                                     "(delay, lag) structures within 5 % of the chosen one's held-out error"),
             "clusters": self.clusters,
             "interval_95_factor": self.interval_factor,
             "interval_95_factor_note": "Student t with clusters - 1 degrees of freedom: estimate +- factor * se, "
-                                       "within the quantity's range (reverse efficiency <= 1, lag >= 0)",
+                                       "within the quantity's range (masses, drags, lag >= 0; reverse efficiency <= 1)",
             "intervals_95": {k: list(v) for k, v in self.intervals().items()},
             "extra_estimates": {k: {"estimate": float(v), "standard_error": float(se)}
                                 for k, (v, se) in self.extra.items()},
@@ -1369,20 +1371,21 @@ def _actuator_adequacy(est, val, base: VesselParams, window: int, seg_len: int, 
     (the rule the drag model's check uses). Returns the warning, or "" when the ruled-out structures do not
     predict better."""
     d0 = _input_delay(est, base, window, DEFAULT_MAX_DELAY)
-    pairs = sorted({(structure.delay, False), *((d, False) for d in range(d0, DEFAULT_MAX_DELAY + 1)),
+    pairs = sorted({(structure.delay, structure.lag), *((d, False) for d in range(d0, DEFAULT_MAX_DELAY + 1)),
                     *((d, True) for d in range(0, min(d0 + 1, DEFAULT_MAX_DELAY) + 1))})
     full = _structures(est, val, base, window, seg_len, quadratic, reverse, pairs, d0)
-    kept = [c for c in full if c.delay == structure.delay and not c.lag]
+    kept = [c for c in full if c.delay == structure.delay and c.lag == structure.lag]  # the structure kept
     if not kept or not full:
         return ""
     best = min(full, key=lambda c: c.heldout)
-    if not best.heldout < (1 - ADEQUACY_GAIN) * kept[0].heldout:
+    if (best.delay, best.lag) == (kept[0].delay, kept[0].lag) or not best.heldout < (1 - ADEQUACY_GAIN) * kept[0].heldout:
         return ""
-    what = f"a {best.delay}-step delay" + (f" with a {best.lag_s:.2f} s thrust lag" if best.lag else "")
+    what = f"a {best.delay}-step delay" + (f" with a thrust lag of about {best.lag_s:.2f} s" if best.lag else "")
     option = "--no-actuator" if not actuator else ("--lag no" if lag == "no" else "--max-delay")
-    return (f"warning: poor held-out fit for this structure: {what}, which {option} rules out, lowers the held-out "
-            f"simulation error by {100 * (1 - best.heldout / kept[0].heldout):.0f} %; the intervals assume the "
-            "actuator kept is right: identify with the actuator (docs/identification.md)")
+    return (f"warning: poor held-out fit for this structure: {what}, which {option} rules out, predicts the "
+            f"held-out data with {100 * best.heldout / kept[0].heldout:.0f} % of the simulation error of the one "
+            "kept; the intervals assume the actuator kept is right: identify with the actuator "
+            "(docs/identification.md)")
 
 
 def _structure_spread(x: np.ndarray, se: np.ndarray, names: list[str], structure: Candidate,

@@ -182,5 +182,17 @@ def test_an_actuator_ruled_out_on_a_laggy_boat_is_a_warning_and_not_on_an_ideal_
         res = identify([_field_log(tmp_path / f"{name}.parquet", plant, "noise", 502, 120)], actuator=False,
                        max_delay=0)
         warned[name] = [n for n in res.notes if "which --no-actuator rules out" in n]
-    assert len(warned["laggy"]) == 1 and "1-step delay with a 0.2" in warned["laggy"][0], warned
+    assert len(warned["laggy"]) == 1 and "1-step delay with a thrust lag of about 0.2" in warned["laggy"][0], warned
     assert warned["roboat"] == []
+
+
+def test_a_max_delay_that_keeps_the_right_structure_is_no_warning(tmp_path):
+    """--max-delay 0 on a boat with no delay and a 0.4 s lag: the structure kept (no delay, the lag) is the best
+    the whole search finds, so nothing is said (a new user's trial: it warned that the kept structure was
+    ruled out, "by 100 %")."""
+    plant = VesselParams(thrust_lag=0.4)
+    res = identify([_field_log(tmp_path / "l.parquet", plant, "noise", 7, 120)], max_delay=0)
+    assert res.params.actuation_delay == 0 and abs(res.params.thrust_lag - 0.4) < 0.04
+    assert not [n for n in res.notes if "rules out" in n], res.notes
+    lo = res.intervals()
+    assert all(lo[n][0] >= 0 for n in ("m11", "d11", "d22", "d33"))

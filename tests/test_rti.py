@@ -224,9 +224,12 @@ def test_without_compiling_rti_runs_as_sqp_rti():
     np.testing.assert_array_equal(la[f].to_numpy(), lb[f].to_numpy())
 
 
-def test_rti_refuses_the_exact_hessian():
+def test_rti_refuses_the_exact_hessian_and_a_qp_without_thrust_weights():
     with pytest.raises(InputError, match="NMPC hessian exact needs solver sqp-rti"):
         NMPCSettings(hessian="exact")
+    with pytest.raises(InputError, match=r"^NMPC solver rti needs r_thrust or r_rate above 0 .* or use solver sqp-rti$"):
+        NMPCSettings(r_thrust=0.0, r_rate=0.0)
+    assert NMPCSettings(r_thrust=0.0, r_rate=0.0, solver="sqp-rti").r_rate == 0
 
 
 def test_a_reference_beyond_the_vessel_fails_steps_but_never_diverges_or_sends_nan():
@@ -259,3 +262,19 @@ def test_the_log_says_when_rti_ran_as_sqp_rti():
     ctrl = make_controller("nmpc")
     ctrl.reset(ControlContext(VesselParams(), SIN, DT))
     assert "solver_used" not in ctrl.settings()
+
+
+def test_track_warns_when_most_solver_steps_fail(tmp_path):
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from asvctl.cli import app
+
+    boat = str(Path(__file__).resolve().parents[1] / "examples" / "plants" / "sluggish.json")
+    res = CliRunner().invoke(app, ["track", "-c", "nmpc", "--scenario", "paper", "--trajectory", "sinusoid:speed=1.5",
+                                   "--plant", boat, "--vessel", boat, "--duration", "20",
+                                   "--out", str(tmp_path / "o.parquet")])
+    assert res.exit_code == 0, res.output
+    assert "solver steps were not ok (most often 'failed'): the reference may be beyond the vessel" in " ".join(
+        res.output.split())

@@ -110,6 +110,10 @@ class NMPCSettings:
             raise InputError(f"NMPC horizon must be at least 2 steps, got {self.horizon}")
         if self.hessian not in ("gauss-newton", "exact"):
             raise InputError(f"NMPC hessian must be gauss-newton or exact, got '{self.hessian}'")
+        if self.solver == "rti" and self.r_thrust == 0 and self.r_rate == 0:
+            raise InputError("NMPC solver rti needs r_thrust or r_rate above 0 (without either its QP has no unique "
+                             "thrusts and the real-time iteration fails); set r_thrust (e.g. 0.005) or use solver "
+                             "sqp-rti")
         if self.hessian == "exact" and self.solver == "rti":
             raise InputError("NMPC hessian exact needs solver sqp-rti (rti prepares a Gauss-Newton QP); set "
                              "solver to sqp-rti or drop hessian")

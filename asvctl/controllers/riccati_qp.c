@@ -139,16 +139,25 @@ static int backward(const lq *q, const int *active) {
             b[i] = act[i] < 0 ? lb[i] : (act[i] > 0 ? ub[i] : 0);
             if (!act[i]) fr[nf++] = i;
         }
-        for (int a = 0; a < nf; a++) {
-            for (int bb = 0; bb < nf; bb++) M[a + bb * nf] = Quu[fr[a] + fr[bb] * nu];
-            M[a + a * nf] += 1e-12;
-            for (int j = 0; j < nx; j++) R[a + j * nf] = -Qux[fr[a] + j * nu];
-            double s = -qu[fr[a]];
-            for (int i = 0; i < nu; i++)
-                if (act[i]) s -= Quu[fr[a] + i * nu] * b[i];
-            R[a + nx * nf] = s;
+        /* a reduced Hessian that is singular (no thrust, rate or L1 weight: the QP's solution is then not
+         * unique) is regularised by 1e-8 of its largest diagonal entry and tried again */
+        double dmax = 0;
+        for (int i = 0; i < nu; i++) dmax = fmax(dmax, Quu[i + i * nu]);
+        int solved = nf == 0;
+        for (int attempt = 0; attempt < 2 && !solved; attempt++) {
+            double reg = attempt ? 1e-8 * (1 + dmax) : 1e-12;
+            for (int a = 0; a < nf; a++) {
+                for (int bb = 0; bb < nf; bb++) M[a + bb * nf] = Quu[fr[a] + fr[bb] * nu];
+                M[a + a * nf] += reg;
+                for (int j = 0; j < nx; j++) R[a + j * nf] = -Qux[fr[a] + j * nu];
+                double s = -qu[fr[a]];
+                for (int i = 0; i < nu; i++)
+                    if (act[i]) s -= Quu[fr[a] + i * nu] * b[i];
+                R[a + nx * nf] = s;
+            }
+            solved = chol_solve(M, nf, R, nx + 1);
         }
-        if (nf && !chol_solve(M, nf, R, nx + 1)) return 0;
+        if (!solved) return 0;
         for (int i = 0; i < nu; i++) {
             kk[i] = b[i];
             for (int j = 0; j < nx; j++) K[i + j * nu] = 0;
