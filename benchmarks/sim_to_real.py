@@ -50,16 +50,18 @@ def plants() -> dict[str, tuple[VesselParams, str]]:
 
 
 def identified_model(plant: VesselParams, scenario: str, work: Path, seed: int = 0) -> tuple[VesselParams, dict]:
-    """The model a lab would get for this plant: 600 s of excitation, logged as a boat would, identified."""
-    log = run_tracking(make_controller("excitation"), make_trajectory("sinusoid"), plant=plant, scenario=scenario,
-                       seed=seed, duration=600)
+    """The model a lab would get for this plant: 600 s of the multilevel excitation (steps at several speed levels,
+    what separates a lag from a delay and linear from quadratic drag), logged as a boat would, identified; the
+    whole identified model (drag, actuator, delay), which the model-based controllers use."""
+    log = run_tracking(make_controller("excitation:signal=multilevel"), make_trajectory("sinusoid"), plant=plant,
+                       scenario=scenario, seed=seed, duration=600)
     path = work / f"exc-{abs(hash((plant, scenario))) % 10 ** 8}.parquet"
     field = to_field_log(log)
     write_log(path, field.data, field.meta)
     res = identify([path])
     err = {n: float(e / t - 1) for n, e, t in zip(("m11", "m22", "m33", "d11", "d22", "d33"), res.theta, plant.theta)}
-    return res.params.linear(), {"relative_error": err, "model": res.model, "delay_steps": res.delay_steps,
-                                 "nrmse": res.nrmse}
+    return res.params, {"relative_error": err, "model": res.model, "delay_steps": res.delay_steps,
+                        "thrust_lag": res.params.thrust_lag, "nrmse": res.nrmse}
 
 
 def main() -> None:
@@ -86,7 +88,7 @@ def main() -> None:
     for pname, (plant, scenario) in plants().items():
         model, info = identified_model(plant, "paper", work)
         ident[pname] = info
-        print(f"{pname}: identified ({info['model']}, delay {info['delay_steps']}): "
+        print(f"{pname}: identified ({info['model']}, delay {info['delay_steps']}, lag {info['thrust_lag']:.2f} s): "
               + " ".join(f"{k} {100 * v:+.1f}%" for k, v in info["relative_error"].items()), flush=True)
         # one experiment per plant: each controller with its own model (the policies: the nominal one they
         # were trained on; the model-based ones: the identified one), base seed 1 (seeds training never saw)
