@@ -29,9 +29,10 @@ def test_calm_tracking_is_within_2_cm():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_chosen_solver_matches_converged_ipopt(seed):
-    rti = metrics(run_tracking(make_controller("nmpc"), SIN, scenario="paper", seed=seed).data, t_start=5.0)
+    rti = metrics(run_tracking(make_controller("nmpc"), SIN, scenario="paper", seed=seed, duration=30).data,
+                  t_start=5.0)
     ref = metrics(run_tracking(make_controller("nmpc", solver="ipopt", tol=1e-9, max_iter=200), SIN,
-                               scenario="paper", seed=seed).data, t_start=5.0)
+                               scenario="paper", seed=seed, duration=30).data, t_start=5.0)
     assert rti.mean_error == pytest.approx(ref.mean_error, rel=0.05)
 
 

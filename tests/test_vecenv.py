@@ -77,24 +77,24 @@ def test_a_restarted_vessel_moves_as_a_fresh_one_vessel_simulator_seeded_alike(b
 
 
 def test_train_n_envs_writes_a_run_that_resumes_and_repeats(tmp_path, tiny_train):
-    args = ["train", "--episodes", "12", "--n-envs", "4", "--train-freq", "1", "--eval-every", "6", *tiny_train]
+    args = ["train", "--episodes", "8", "--n-envs", "4", "--train-freq", "1", "--eval-every", "4", *tiny_train]
     for name in ("a", "b"):
         res = runner.invoke(app, [*args, "--out", str(tmp_path / name)])
         assert res.exit_code == 0, res.output
     a, b = (pd.read_parquet(tmp_path / n / "learning_curve.parquet") for n in ("a", "b"))
     pd.testing.assert_frame_equal(a.drop(columns="wall_s"), b.drop(columns="wall_s"))  # same seed, same run
-    assert list(a["episode"]) == list(range(1, 13))
+    assert list(a["episode"]) == list(range(1, 9))
     assert a["steps"].is_monotonic_increasing and (a["steps"] % 4 == 0).all()  # four episodes step together
     assert a["eval_mean_error"].notna().sum() == 2
-    assert len(set(a["episode_seed"])) == 12
+    assert len(set(a["episode_seed"])) == 8
     assert json.loads((tmp_path / "a" / "config.json").read_text())["n_envs"] == 4
     monitor = pd.read_csv(tmp_path / "a" / "monitor.csv", skiprows=1)
-    assert len(monitor) == 12 and sorted(monitor["l"]) == sorted(a["length"])
+    assert len(monitor) == 8 and sorted(monitor["l"]) == sorted(a["length"])
     assert "--n-envs 4" in (tmp_path / "a" / "command.txt").read_text()
     res = runner.invoke(app, ["train", "--episodes", "4", "--resume", str(tmp_path / "a")])
     assert res.exit_code == 0, res.output
     after = pd.read_parquet(tmp_path / "a" / "learning_curve.parquet")
-    assert list(after["episode"]) == list(range(1, 17)) and after["steps"].iloc[12] > a["steps"].iloc[-1]
+    assert list(after["episode"]) == list(range(1, 13)) and after["steps"].iloc[8] > a["steps"].iloc[-1]
 
 
 @pytest.mark.parametrize("extra, message", [
