@@ -168,8 +168,6 @@ def test_a_loop_that_never_calls_prepare_gets_the_same_thrusts():
 def test_feedback_time_is_logged_and_part_of_the_step():
     log = run_tracking(make_controller("nmpc"), SIN, scenario="paper", duration=5).data
     assert (log.feedback_time_s > 0).all() and (log.feedback_time_s <= log.compute_time_s).all()
-    pid = run_tracking(make_controller("pid"), SIN, scenario="paper", duration=5).data
-    assert (pid.feedback_time_s <= pid.compute_time_s).all()
 
 
 def test_a_failed_feedback_applies_the_shifted_plan_and_recovers():

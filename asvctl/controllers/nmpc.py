@@ -264,7 +264,6 @@ class NMPCController(Controller):
                 self.compiled = True
                 self._nw, self._nx, self._ns = NS * N + NX, NX, NS
                 self._built_for = (ctx.dt, s, nx, hidden)
-                self._lbx, self._ubx = np.zeros(self._nw), np.zeros(self._nw)
                 return
         nlp = _nlp(N, ctx.dt, nx, hidden)
         gauss_newton = nlp.pop("gauss_newton")
@@ -331,14 +330,14 @@ class NMPCController(Controller):
         N = self.s.horizon
         NX, NS = self._nx, self._ns  # noqa: N806
         if self._rti is not None:
-            self._rti.active[:] = 0  # no bound assumed active at the start of a run
+            self._rti.active[:] = 0  # no bound assumed active at the start of a run (its bounds: each prepare)
         else:
             self._lbx, self._ubx = self._io_in["lbx"], self._io_in["ubx"]
-        self._lbx[:] = -np.inf
-        self._ubx[:] = np.inf
-        for k in range(N):
-            self._lbx[NS * k + NX:NS * (k + 1)] = -p.f_max
-            self._ubx[NS * k + NX:NS * (k + 1)] = p.f_max
+            self._lbx[:] = -np.inf
+            self._ubx[:] = np.inf
+            for k in range(N):
+                self._lbx[NS * k + NX:NS * (k + 1)] = -p.f_max
+                self._ubx[NS * k + NX:NS * (k + 1)] = p.f_max
         s = self.s
         self._theta = model_vector(p, s.model_effects, ctx.dt)
         self._fixed = np.concatenate([self._theta, [s.q_pos, s.q_psi, s.q_vel, s.q_r, s.r_thrust, s.r_rate,

@@ -58,6 +58,20 @@ static int chol_solve(double *M, int nf, double *R, int m) {
     return 1;
 }
 
+/* out = P M for the nx x nx P and the nx x m M (column-major), skipping M's zeros (A and B are sparse) */
+static void left_mul(const double *P, const double *M, int nx, int m, double *out) {
+    for (int j = 0; j < m; j++) {
+        double *col = out + j * nx;
+        for (int i = 0; i < nx; i++) col[i] = 0;
+        for (int l = 0; l < nx; l++) {
+            double a = M[l + j * nx];
+            if (a == 0) continue;
+            const double *pc = P + l * nx;
+            for (int i = 0; i < nx; i++) col[i] += pc[i] * a;
+        }
+    }
+}
+
 /* the backward recursion for the active set ``active``; 0 if a reduced Hessian is not positive definite */
 static int backward(const lq *q, const int *active) {
     const int nx = q->nx, nu = q->nu, nz = nx + nu;
@@ -75,26 +89,8 @@ static int backward(const lq *q, const int *active) {
         const double *lb = q->lb + k * nu, *ub = q->ub + k * nu;
         const int *act = active + k * nu;
         /* PA = P1 A, PB = P1 B, v = P1 c + p1 (P1 symmetric) */
-        for (int j = 0; j < nx; j++) {
-            double *col = PA + j * nx;
-            for (int i = 0; i < nx; i++) col[i] = 0;
-            for (int l = 0; l < nx; l++) {
-                double a = A[l + j * nx];
-                if (a == 0) continue;
-                const double *pc = P1 + l * nx;
-                for (int i = 0; i < nx; i++) col[i] += pc[i] * a;
-            }
-        }
-        for (int j = 0; j < nu; j++) {
-            double *col = PB + j * nx;
-            for (int i = 0; i < nx; i++) col[i] = 0;
-            for (int l = 0; l < nx; l++) {
-                double a = B[l + j * nx];
-                if (a == 0) continue;
-                const double *pc = P1 + l * nx;
-                for (int i = 0; i < nx; i++) col[i] += pc[i] * a;
-            }
-        }
+        left_mul(P1, A, nx, nx, PA);
+        left_mul(P1, B, nx, nu, PB);
         for (int i = 0; i < nx; i++) v[i] = p1[i];
         for (int l = 0; l < nx; l++) {
             double a = c[l];

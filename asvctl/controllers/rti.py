@@ -144,7 +144,6 @@ class RealTimeIteration:
         self._e = np.zeros(nq)
         self._e_ptr = ptr(self._e)
         self._zero_ptr = ptr(self.zero)
-        self.iterations = 0
         self._factorized = False
 
     def prepare(self, w: np.ndarray, params: np.ndarray, f_max: float) -> int:
@@ -162,7 +161,6 @@ class RealTimeIteration:
         # the active set of the previous solution, one stage on
         self.active[:-4] = self.active[4:]
         code = self.so.rti_solve(*self._args, self._zero_ptr, *self._tail, 0)
-        self.iterations = code
         self._factorized = code > 0  # the recursion in ``work`` is the final active set's only when converged
         return code
 
@@ -175,8 +173,7 @@ class RealTimeIteration:
     def sane(self, limit: float = 1e3) -> bool:
         """The last solution is finite and no entry of its step exceeds ``limit`` (metres, radians, m/s,
         newtons: a QP whose linearisation no longer holds, e.g. a reference far beyond the vessel's thrust)."""
-        return bool(np.isfinite(self.x).all() and np.isfinite(self.u).all()
-                    and np.abs(self.x).max() <= limit and np.abs(self.u).max() <= limit)
+        return bool(np.abs(self.x).max() <= limit and np.abs(self.u).max() <= limit)  # a NaN's max fails it too
 
     def step(self, w: np.ndarray) -> np.ndarray:
         """``w`` plus the last solution's step, in ``w``'s stage-wise layout."""
