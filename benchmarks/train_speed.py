@@ -34,12 +34,12 @@ def run(setting: str, seed: int, target: float, max_episodes: int, eval_every: i
 
     import re
 
-    m = re.fullmatch(r"(\d+)x(\d+)(?:t(\d+))?(f?)(?:n(\d+))?(?:b(\d+))?", setting)
+    m = re.fullmatch(r"(\d+)x(\d+)(?:t(\d+))?(f?)(?:n(\d+))?(?:b(\d+))?(?:l([0-9.e-]+))?(?:u([0-9.e-]+))?", setting)
     if m is None:
         raise SystemExit(f"setting {setting!r} is not FxG[tT][f][nN][bB], e.g. 1x1, 4x1t2f or 1x1t2fn8")
     cfg = TrainConfig(episodes=max_episodes, seed=seed, eval_every=eval_every, train_freq=int(m[1]),
                       gradient_steps=int(m[2]), threads=int(m[3] or 1), fused_adam=bool(m[4]), n_envs=int(m[5] or 1),
-                      batch_size=int(m[6] or 64))
+                      batch_size=int(m[6] or 64), learning_rate=float(m[7] or 1e-3), tau=float(m[8] or 0.005))
     hit = {"row": None}
 
     def progress(row: dict) -> None:

@@ -14,10 +14,13 @@ ALGORITHMS = ("ddpg", "td3", "sac")
 
 
 def algorithm_class(name: str):
-    """The stable-baselines3 class of ``name`` (one of :data:`ALGORITHMS`)."""
-    from stable_baselines3 import DDPG, SAC, TD3
+    """The stable-baselines3 class of ``name`` (one of :data:`ALGORITHMS`); DDPG's with the lean update
+    (:class:`asvctl.rl.ddpg.LeanDDPG`, the same algorithm)."""
+    from stable_baselines3 import SAC, TD3
 
-    return {"ddpg": DDPG, "td3": TD3, "sac": SAC}[name]
+    from .ddpg import LeanDDPG
+
+    return {"ddpg": LeanDDPG, "td3": TD3, "sac": SAC}[name]
 
 
 def actor_module(model, f_max: float):

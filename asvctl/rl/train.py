@@ -529,14 +529,15 @@ _BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "do
 
 
 def _save_buffer(buffer, path: Path) -> None:
-    """The filled part of an SB3 replay buffer, compressed (a fresh buffer is mostly zeros)."""
+    """The filled part of an SB3 replay buffer (only that: a fresh buffer is mostly zeros). Not compressed:
+    zlib took 0.2 s of every checkpoint at 60 000 transitions for about 10 % of the size (docs/speed.md)."""
     from ..fileio import atomic_output
 
     n = buffer.buffer_size if buffer.full else buffer.pos
     arrays = {k: getattr(buffer, k)[:n] for k in _BUFFER_FIELDS if getattr(buffer, k, None) is not None}
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, pos=buffer.pos, full=buffer.full, **arrays)
+            np.savez(fh, pos=buffer.pos, full=buffer.full, **arrays)
 
 
 def _load_buffer(buffer, path: Path) -> None:
