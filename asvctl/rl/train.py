@@ -530,7 +530,7 @@ _BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "do
 
 def _save_buffer(buffer, path: Path) -> None:
     """The filled part of an SB3 replay buffer (only that: a fresh buffer is mostly zeros). Not compressed:
-    zlib took 0.2 s of every checkpoint at 60 000 transitions for about 10 % of the size (docs/speed.md)."""
+    zlib took 0.2 s of every checkpoint at 60 000 transitions to halve the file (docs/speed.md)."""
     from ..fileio import atomic_output
 
     n = buffer.buffer_size if buffer.full else buffer.pos
