@@ -106,11 +106,11 @@ class KalmanSettings:
     def __post_init__(self):
         from . import checks
 
-        noise = self.noise_std
-        if isinstance(noise, (int, float)) and not isinstance(noise, bool):
-            object.__setattr__(self, "noise_std", (float(noise),) * 6)  # ekf:noise_std=0.05: all six
         for name, size in (("noise_std", 6), ("vel_walk", 3)):
             value = getattr(self, name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                value = (float(value),) * size  # ekf:noise_std=0.05: all six; ekf:vel_walk=0.005: all three
+                object.__setattr__(self, name, value)
             if not isinstance(value, (tuple, list)) or len(value) != size:
                 raise InputError(f"estimator setting {name} must be {size} numbers (or one for all), got {value!r}")
             object.__setattr__(self, name, tuple(checks.number(f"estimator setting {name}", v, low=0.0, high=1e6)
