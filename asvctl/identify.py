@@ -1081,14 +1081,18 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     checks.integer("max_delay", max_delay, low=0, high=20)
     checks.number("segment_s", segment_s, low=1.0, high=3600.0, unit="s")
     checks.number("target_width", target_width, low=0.0, low_open=True, high=10.0)
-    if not 0 <= validation_fraction < 0.9:
-        raise InputError(f"validation_fraction must be in [0, 0.9), got {validation_fraction:g}",
+    if not 0 < validation_fraction < 0.9:
+        raise InputError(f"validation_fraction must be in (0, 0.9), got {validation_fraction:g}: the delay, lag "
+                         "and drag model are chosen by how well they predict the held-out end of each file",
                          argument="validation_fraction")
     if not paths:
         raise InputError("no log files given; pass one or more Parquet logs")
     base = VesselParams(a=a, b=b, f_max=f_max)
     est, val, files, notes, used_meas = load_pieces(paths, validation_fraction, measured)
     rows = sum(len(pc.t) for pc in est)
+    if not val and rows >= MIN_ROWS:
+        raise IdentificationError(f"no held-out data: the last {validation_fraction:g} of each file is under 15 "
+                                  "rows (or broken by gaps); raise --validation-fraction or log longer runs")
     if rows < MIN_ROWS:
         raise IdentificationError(f"too little data: {rows} usable rows for estimation, need at least {MIN_ROWS} "
                                   f"({MIN_ROWS / 10:.0f} s at 10 Hz); log a longer run")

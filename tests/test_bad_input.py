@@ -93,7 +93,9 @@ CASES = [
     (["identify", "--a", "nan", "afile"], "--a must be a finite number, got nan"),
     (["identify", "--b", "0", "afile"], "--b must be > 0, got 0"),
     (["identify", "--f-max", "-1", "afile"], "--f-max must be > 0, got -1"),
-    (["identify", "--validation-fraction", "2", "afile"], "--validation-fraction must be in [0, 0.9), got 2"),
+    (["identify", "--validation-fraction", "2", "afile"], "--validation-fraction must be in (0, 0.9), got 2: the "
+     "delay, lag and drag model are chosen by how well they predict the held-out end of each file"),
+    (["identify", "--validation-fraction", "0", "afile"], "--validation-fraction must be in (0, 0.9), got 0"),
     # paths
     (["track", "--out", "adir"], "--out adir is a folder; give a file name"),
     (["track", "--out", "afile/x.parquet"], "--out afile/x.parquet: afile is a file, not a folder"),
