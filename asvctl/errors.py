@@ -61,6 +61,15 @@ class PolicyError(InputError):
 
 
 
+class RunFailed(AsvctlError, RuntimeError):
+    """A run of a compare raised: the repeats that finished for every controller were kept, and this says
+    which run failed and why (exit 2); ``what``: that part alone."""
+
+    def __init__(self, message: str, what: str = ""):
+        super().__init__(message)
+        self.what = what or message
+
+
 class PluginError(InputError):
     """A user's plug-in (controller, estimator, plant effect) raised or returned something unusable: the
     plug-in's fault, said in one line (exit 2), not an asvctl internal error."""

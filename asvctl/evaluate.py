@@ -16,7 +16,7 @@ import pandas as pd
 
 from .controllers import ControlContext, Controller
 from .disturbances import Scenario, load_scenario
-from .errors import InputError
+from .errors import InputError, RunFailed
 from .experiment import Arm, Experiment, repeat_seed, seed_purpose
 from .folders import file_part, log_name
 from .logs import Log
@@ -372,13 +372,23 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
             path, digest = write_compare_log(stage, label, traj_name, r, log)
             sums[path.name] = digest
 
-        result = experiment.run(progress=progress, keep_logs=False, on_log=write)
+        result = experiment.run(progress=progress, keep_logs=False, on_log=write, keep_on_error=True)
         runs = result.runs
         done = len(runs) // len(arms)
+        failure = None
+        if result.failed is not None:
+            (label, _, _, r), exc = result.failed
+            failure = f"{label} failed on repeat {r} ({type(exc).__name__}: {' '.join(str(exc).split())})"
         if result.interrupted:
             if done == 0:
+                if failure:
+                    raise RunFailed(f"{failure}; no repeat had finished for every controller, so nothing "
+                                    "was written", failure) from result.failed[1]
                 raise CompareInterrupted()
             if force and out.is_dir() and any(out.iterdir()):  # --force replaces only with a complete compare
+                if failure:
+                    raise RunFailed(f"{failure}; --force replaces a folder only with a complete compare, so "
+                                    f"{out} was left as it was", failure) from result.failed[1]
                 raise CompareInterrupted(f"interrupted after {done} of {repeats} repeats: --force replaces a "
                                          "folder only with a complete compare, so the new repeats were dropped")
             for arm in arms:  # the unfinished repeat
@@ -386,12 +396,16 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
                 sums.pop(log_name(arm.label, traj_name, done), None)
             runs = runs[runs.repeat < done].reset_index(drop=True)
             settings.update(repeats=done, repeat_seeds=settings["repeat_seeds"][:done], interrupted=True,
-                            repeats_asked=repeats)
+                            repeats_asked=repeats, **({"failed": failure} if failure else {}))
         runs = runs.drop(columns=["trajectory", "plant"])
         agg, diffs = summarize(runs, seed)
         table = pd.concat([runs.astype({"repeat": str}), agg], ignore_index=True)
         settings["log_sha256"] = sums
         write_compare(stage, table, diffs, settings)
+    if failure:  # after the folder is in place: what finished is kept
+        raise RunFailed(f"{failure}; the {done} repeats that finished for every controller are in {out} "
+                        "(settings.json says failed); fix the controller and rerun with --force", failure) \
+            from result.failed[1]
     return CompareResult(runs, agg, Path(out), settings, result.interrupted, settings["repeats"], diffs,
                          verdict(runs, criterion))
 
@@ -428,7 +442,7 @@ def compare_many(controllers: list, trajectories: list, *, out_dir="out/compare"
         raise InputError(f"each trajectory may be named once ({', '.join(names)})", argument="trajectory")
     out = checks.output_folder(out_dir, "out_dir")
     results: dict[str, CompareResult] = {}
-    interrupted = False
+    interrupted, failed = False, None
     with staged_folder(out, replace=force) as stage:
         for k, (traj, name, folder) in enumerate(zip(trajectories, names, folders)):
             def tagged(row, name=name, k=k):
@@ -439,17 +453,26 @@ def compare_many(controllers: list, trajectories: list, *, out_dir="out/compare"
             except CompareInterrupted:
                 interrupted = True
                 break
+            except RunFailed as exc:  # the trajectories before it (and its own finished repeats) are kept
+                if not results and not (stage / folder).is_dir():
+                    raise
+                failed, interrupted = exc, True
+                break
             results[name] = res
             if res.interrupted:
                 interrupted = True
                 break
-        if not results:
+        if not results and failed is None:
             raise CompareInterrupted()
-        rows = [r.summary.assign(trajectory=n) for n, r in results.items()]
-        summary = pd.concat(rows, ignore_index=True)
-        summary.insert(0, "trajectory", summary.pop("trajectory"))
-        with atomic_output(stage / "summary.csv") as tmp:
-            summary.to_csv(tmp, index=False)
+        summary = pd.DataFrame()
+        if results:  # (none when the first trajectory failed: its own folder holds what finished)
+            summary = pd.concat([r.summary.assign(trajectory=n) for n, r in results.items()], ignore_index=True)
+            summary.insert(0, "trajectory", summary.pop("trajectory"))
+            with atomic_output(stage / "summary.csv") as tmp:
+                summary.to_csv(tmp, index=False)
+    if failed is not None:
+        raise RunFailed(f"{failed.what} on trajectory {name}; the trajectories and repeats that finished are in "
+                        f"{out} (rerun with --force once the controller is fixed)", failed.what) from failed.__cause__
     for (name, res), folder in zip(results.items(), folders):
         res.out_dir = out / folder
     return CompareManyResult(results, summary, out, interrupted)

@@ -76,11 +76,13 @@ class Case:
 @dataclass
 class ExperimentResult:
     """One row per run (``runs``: trajectory, plant, controller, group, repeat, seed, then the metrics),
-    the logs by ``(label, trajectory_name, plant_name, repeat)``, and whether Ctrl-C stopped it."""
+    the logs by ``(label, trajectory_name, plant_name, repeat)``, and whether Ctrl-C stopped it; ``failed``:
+    the run that raised and what it raised, when ``run(keep_on_error=True)`` stopped there."""
 
     runs: pd.DataFrame
     logs: dict = field(default_factory=dict)
     interrupted: bool = False
+    failed: tuple | None = None  # (key, exception)
 
 
 @dataclass
@@ -112,8 +114,9 @@ class Experiment:
         return cls(arms, cases, **kwargs)
 
     def run(self, progress: Callable[[dict], None] | None = None, keep_logs: bool = True,
-            on_log: Callable[[tuple, Any], None] | None = None) -> ExperimentResult:
+            on_log: Callable[[tuple, Any], None] | None = None, keep_on_error: bool = False) -> ExperimentResult:
         """Every arm on every case; Ctrl-C ends it early with the runs that finished (``interrupted``).
+        ``keep_on_error``: so does a run that raises (``failed`` says which and what; else it propagates).
 
         ``on_log(key, log)`` gets each run's log as it finishes (a folder writer streams it to disk;
         ``key`` is ``(label, trajectory_name, plant_name, repeat)``); ``keep_logs`` keeps them in the
@@ -126,15 +129,22 @@ class Experiment:
         rows: list[dict] = []
         logs: dict = {}
         total = len(self.cases) * len(self.arms)
-        interrupted = False
+        interrupted, failed = False, None
         signals = interrupts.received()
         try:
             for case in self.cases:
                 for arm in self.arms:
                     interrupts.check_since(signals)  # a Ctrl-C some library swallowed still stops here
                     model = arm.model or self.model or case.plant
-                    log = run_tracking(arm.make(), case.trajectory, plant=case.plant, model=model, scenario=sc,
-                                       seed=case.seed, duration=self.duration, dt=self.dt, estimator=self.estimator)
+                    try:
+                        log = run_tracking(arm.make(), case.trajectory, plant=case.plant, model=model, scenario=sc,
+                                           seed=case.seed, duration=self.duration, dt=self.dt,
+                                           estimator=self.estimator)
+                    except Exception as exc:
+                        if not keep_on_error:
+                            raise
+                        failed = ((arm.label, case.trajectory_name, case.plant_name, case.repeat), exc)
+                        return ExperimentResult(pd.DataFrame(rows), logs, True, failed)
                     row = {"trajectory": case.trajectory_name, "plant": case.plant_name, "controller": arm.label,
                            "group": arm.group or arm.label, "repeat": case.repeat, "seed": case.seed,
                            **log_metrics(log).as_dict()}
