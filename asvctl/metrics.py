@@ -192,10 +192,12 @@ PARETO_AXES = ("mean_error", "mean_thrust")
 class Verdict:
     """Which controller (or group of training seeds) to deploy by ``criterion``, and which it cannot be told from.
 
-    best : the lowest mean of ``criterion``
+    best : the lowest mean of ``criterion`` among those that stayed in the 1 m corridor in every run (among
+        all when none did: then ``deployable`` is False and the verdict says to deploy none)
     ties : the others whose paired difference to ``best`` has a 95 % interval that includes 0
     pareto : the non-dominated ones in (mean error, mean thrust): none other is at least as good on both
     n, method : what the intervals rest on
+    left_corridor : those that left the corridor in at least one run (never ``best`` while one stayed in)
     """
 
     criterion: str
@@ -204,15 +206,28 @@ class Verdict:
     pareto: tuple[str, ...]
     n: int
     method: str
+    left_corridor: tuple[str, ...] = ()
+
+    @property
+    def deployable(self) -> bool:
+        return self.best not in self.left_corridor
 
     def as_dict(self) -> dict:
         return {"criterion": self.criterion, "best": self.best, "ties": list(self.ties), "pareto": list(self.pareto),
-                "n": self.n, "method": self.method}
+                "n": self.n, "method": self.method, "left_corridor": list(self.left_corridor),
+                "deployable": self.deployable}
 
     def lines(self, short: dict | None = None) -> list[str]:
         name = (lambda c: (short or {}).get(c, c))
-        lines = [f"verdict by {CRITERION_NAMES.get(self.criterion, self.criterion)} (lower is better): deploy "
-                 f"{name(self.best)}"]
+        by = f"verdict by {CRITERION_NAMES.get(self.criterion, self.criterion)} (lower is better)"
+        if not self.deployable:
+            lines = [f"{by}: deploy none: every controller left the {CORRIDOR_M:g} m corridor in at least one run "
+                     f"(the lowest: {name(self.best)})"]
+        else:
+            lines = [f"{by}: deploy {name(self.best)}"]
+            if self.left_corridor:
+                lines.append(f"  left the {CORRIDOR_M:g} m corridor in at least one run, so not chosen: "
+                             f"{', '.join(name(c) for c in self.left_corridor)}")
         if self.n < 2:
             lines.append("  one repeat: no interval, so no controller can be told apart from it; run --repeats 2 "
                          "or more (10 cost about a second each per controller)")
@@ -248,7 +263,9 @@ def verdict(runs: pd.DataFrame, criterion: str = "mean_error") -> Verdict | None
     if len(groups) < 2 or criterion not in runs:
         return None
     means = {g: float(runs.loc[runs.group == g, criterion].mean()) for g in groups}
-    best = min(groups, key=lambda g: means[g])
+    left = [g for g in groups if "left_corridor" in runs and float(runs.loc[runs.group == g, "left_corridor"].max()) > 0]
+    stayed = [g for g in groups if g not in left]
+    best = min(stayed or groups, key=lambda g: means[g])
     ties, n, method = [], 0, ""
     for g in groups:
         if g == best:
@@ -261,4 +278,4 @@ def verdict(runs: pd.DataFrame, criterion: str = "mean_error") -> Verdict | None
     point = {g: [float(runs.loc[runs.group == g, a].mean()) for a in axes] for g in groups}
     pareto = [g for g in groups if not any(all(q <= p for q, p in zip(point[h], point[g])) and point[h] != point[g]
                                            for h in groups if h != g)]
-    return Verdict(criterion, best, tuple(ties), tuple(pareto), n, method)
+    return Verdict(criterion, best, tuple(ties), tuple(pareto), n, method, tuple(left))

@@ -61,6 +61,22 @@ def test_the_verdict_names_the_best_its_ties_and_the_pareto_front():
     assert verdict(runs[runs.controller == "a"]) is None  # one controller: nothing to choose
 
 
+def test_a_controller_that_left_the_corridor_is_never_the_one_to_deploy():
+    runs = _runs({"a": [(1.0, 5.0), (1.2, 5.1), (1.1, 4.9)], "b": [(2.0, 3.0), (2.1, 3.1), (2.2, 2.9)]})
+    runs["left_corridor"] = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]  # a's second run left the 1 m corridor
+    v = verdict(runs, "mean_error")
+    assert v.best == "b" and v.left_corridor == ("a",) and v.deployable
+    assert v.lines()[:2] == ["verdict by mean error (lower is better): deploy b",
+                             "  left the 1 m corridor in at least one run, so not chosen: a"]
+    runs["left_corridor"] = [0.0, 1.0, 0.0, 1.0, 0.0, 0.0]  # and one of b's
+    v = verdict(runs, "mean_error")
+    assert v.best == "a" and not v.deployable and v.as_dict()["deployable"] is False
+    assert v.lines()[0] == ("verdict by mean error (lower is better): deploy none: every controller left the 1 m "
+                            "corridor in at least one run (the lowest: a)")
+    runs["left_corridor"] = 0.0
+    assert verdict(runs, "mean_error").lines()[0] == "verdict by mean error (lower is better): deploy a"
+
+
 def test_selection_and_reporting_seeds_are_disjoint_and_a_selection_compare_is_flagged(tmp_path):
     from asvctl.evaluate import compare
     from asvctl.experiment import SELECTION_SEED_BASE, seed_purpose
