@@ -172,7 +172,17 @@ def _compute_figure(settings, logs, out: Path) -> Path:
         if len(t):
             ax.hist(t, bins=np.geomspace(max(t.min(), 1e-3), t.max() * 1.01, 60), histtype="step", lw=1.4,
                     color=colors[c], label=f"{c}: median {np.median(t):.3f} ms, p99 {np.percentile(t, 99):.3f} ms")
-    ax.set(xscale="log", xlabel="compute time per step [ms]", ylabel="steps", title="controller compute time")
+        # the measurement-to-thrust part of it, for a controller that prepares between steps (the NMPC's rti)
+        data = [logs[(c, r)].data for r in range(settings["repeats"])]
+        if all("feedback_time_s" in d for d in data):
+            fb = np.concatenate([d.feedback_time_s.to_numpy() for d in data]) * 1e3
+            fb = fb[fb > 0]
+            if len(fb) and len(t) and np.median(fb) < 0.9 * np.median(t):
+                ax.hist(fb, bins=np.geomspace(max(fb.min(), 1e-3), fb.max() * 1.01, 60), histtype="step", lw=1.0,
+                        ls="--", color=colors[c],
+                        label=f"{c}, feedback only: median {np.median(fb):.3f} ms, p99 {np.percentile(fb, 99):.3f} ms")
+    ax.set(xscale="log", xlabel="compute time per step [ms] (dashed: measurement to thrust)", ylabel="steps",
+           title="controller compute time")
     ax.legend(fontsize=8)
     return _save(fig, out / "compute.png")
 
