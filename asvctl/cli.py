@@ -405,7 +405,7 @@ def identify(
     f_max: float = typer.Option(6.0, "--f-max", help=H("Thrust limit written into the vessel file [N].")),
     method: Method = typer.Option(Method.simulation, help=H("equation error only, or equation error then "
                                                             "simulation error.")),
-    validation_fraction: float = typer.Option(0.2, help=H("Share of each file (its end) held out for validation.")),
+    validation_fraction: float = typer.Option(0.2, help=H("Share of each file (its end) held out for validation, in (0, 0.9); the structure is chosen on it.")),
     model: IdModel = typer.Option(IdModel.auto, help=H("Drag model: linear, quadratic (adds dq11..dq33), or auto "
                                                        "(quadratic when significant and better on held-out data).")),
     bias: bool = typer.Option(True, "--bias/--no-bias", help=H("Estimate a body-frame bias force per segment "

@@ -111,6 +111,8 @@ class KalmanSettings:
             if isinstance(value, (int, float)) and not isinstance(value, bool):
                 value = (float(value),) * size  # ekf:noise_std=0.05: all six; ekf:vel_walk=0.005: all three
                 object.__setattr__(self, name, value)
+            if isinstance(value, str):  # a spec's word that is no number: nan, inf, a typo
+                raise InputError(f"estimator setting {name} must be a finite number or {size} of them, got {value!r}")
             if not isinstance(value, (tuple, list)) or len(value) != size:
                 raise InputError(f"estimator setting {name} must be {size} numbers (or one for all), got {value!r}")
             object.__setattr__(self, name, tuple(checks.number(f"estimator setting {name}", v, low=0.0, high=1e6)

@@ -1090,14 +1090,21 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     base = VesselParams(a=a, b=b, f_max=f_max)
     est, val, files, notes, used_meas = load_pieces(paths, validation_fraction, measured)
     rows = sum(len(pc.t) for pc in est)
-    if not val and rows >= MIN_ROWS:
-        raise IdentificationError(f"no held-out data: the last {validation_fraction:g} of each file is under 15 "
-                                  "rows (or broken by gaps); raise --validation-fraction or log longer runs")
     if rows < MIN_ROWS:
+        shorter = f" or lower --validation-fraction ({validation_fraction:g} of each file is held out)" \
+            if validation_fraction > 0.5 else ""
         raise IdentificationError(f"too little data: {rows} usable rows for estimation, need at least {MIN_ROWS} "
-                                  f"({MIN_ROWS / 10:.0f} s at 10 Hz); log a longer run")
+                                  f"({MIN_ROWS / 10:.0f} s at 10 Hz, after the held-out part); log a longer run"
+                                  f"{shorter}")
     h = float(np.median(np.diff(est[0].t)))
     seg_len = max(10, int(round(segment_s / h)))
+    # the structures are scored by simulating whole held-out segments: one must fit in some file's end
+    if not any(len(pc.t) - max_delay > seg_len for pc in val):
+        need = (seg_len + max_delay + 1) * h / validation_fraction
+        raise IdentificationError(f"no held-out segment: the last {validation_fraction:g} of every file is shorter "
+                                  f"than one {seg_len * h:g} s segment (plus {max_delay} steps of delay), which the "
+                                  f"delay, lag and drag model are chosen on; log at least {need:.0f} s in one file "
+                                  "or raise --validation-fraction")
     f_all = np.concatenate([pc.f for pc in est])
     reverse = bool(np.abs(np.clip(f_all, None, 0)).sum() >= REVERSE_MIN_SHARE * np.abs(f_all).sum())
     # ---- the actuator structure: delay and lag, by held-out multi-step simulation error ----------------
@@ -1250,7 +1257,8 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     res.actuator = record
     res.residual = residual_record
     res.clusters, res.interval_factor = clusters, z95
-    res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s, "heldout_error": c.heldout}
+    res.structures = [{"delay_steps": c.delay, "thrust_lag": c.lag, "lag_s": c.lag_s,
+                       "heldout_error": c.heldout if math.isfinite(c.heldout) else None}  # (JSON has no NaN)
                       for c in tried]
     return res
 

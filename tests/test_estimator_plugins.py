@@ -29,6 +29,8 @@ def test_the_built_ins_are_registered_and_specs_set_their_settings():
     assert make_estimator("ukf:vel_walk=0.005").settings()["vel_walk"] == (0.005,) * 3  # one for all three too
     with pytest.raises(InputError, match="vel_walk must be 3 numbers"):
         make_estimator("ekf:vel_walk=[1,2]")
+    with pytest.raises(InputError, match="vel_walk must be a finite number or 3 of them, got 'nan'"):
+        make_estimator("ekf:vel_walk=nan")
     with pytest.raises(InputError, match="estimator 'ekf' has no setting 'walk'; it takes noise_std"):
         make_estimator("ekf:walk=1")
     with pytest.raises(InputError, match="noise_std must be 6 numbers"):

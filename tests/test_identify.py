@@ -159,7 +159,20 @@ def test_nan_rows_are_dropped_and_counted(tmp_path):
 def test_too_little_data(tmp_path):
     p = excitation_log(tmp_path / "a.parquet", duration=20)
     assert _cli_fail(tmp_path, [p]) == ("error: too little data: 160 usable rows for estimation, need at least 300 "
-                                        "(30 s at 10 Hz); log a longer run")
+                                        "(30 s at 10 Hz, after the held-out part); log a longer run")
+    assert _cli_fail(tmp_path, [p, "--validation-fraction", "0.8"]).endswith(
+        "log a longer run or lower --validation-fraction (0.8 of each file is held out)")
+
+
+def test_a_held_out_end_shorter_than_one_segment_is_refused(tmp_path):
+    """40 s at the default 0.2: 8 s held out, shorter than the 10 s segments the structures are scored on (they
+    were scored NaN, and the NaN written into the vessel file made it unreadable)."""
+    p = excitation_log(tmp_path / "a.parquet", duration=40)
+    assert _cli_fail(tmp_path, [p]) == (
+        "error: no held-out segment: the last 0.2 of every file is shorter than one 10 s segment (plus 4 steps of "
+        "delay), which the delay, lag and drag model are chosen on; log at least 52 s in one file or raise "
+        "--validation-fraction")
+    assert not list(tmp_path.glob("*.json"))
 
 
 def test_no_sway_excitation_names_the_parameters(tmp_path):

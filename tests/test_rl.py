@@ -106,6 +106,15 @@ def test_resume_continues_the_step_count(tiny_run):
     after = pd.read_parquet(tiny_run / "learning_curve.parquet")
     assert list(after["episode"]) == [1, 2, 3, 4, 5]
     assert after["steps"].iloc[3] > before["steps"].iloc[-1]
+    # --max-steps counts the whole run: a total at or below what was done is refused, the folder untouched
+    done = json.loads((tiny_run / "checkpoint.json").read_text())["steps"]
+    stamp = (tiny_run / "model_last.zip").stat().st_mtime_ns
+    res = runner.invoke(app, ["train", "--max-steps", str(done), "--resume", str(tiny_run)])
+    assert res.exit_code == 2
+    assert " ".join(res.output.split()) == (f"error: --max-steps {done} is not above the {done} steps the run has "
+                                            "taken (it counts the whole run); give a larger total, or --episodes N "
+                                            "for N more episodes")
+    assert (tiny_run / "model_last.zip").stat().st_mtime_ns == stamp
 
 
 def test_exported_policy_equals_the_sb3_actor(tmp_path):

@@ -283,6 +283,17 @@ def check_resume(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
                              cli_message=f"--{flag} {getattr(cfg, f.name)} contradicts the run being resumed "
                                          f"({f.name} = {getattr(have, f.name)}); drop it, or start a new run "
                                          "with --out")
+    if cfg.max_steps is not None:  # it counts the whole run, not the resumed part
+        try:
+            done = int(json.loads((run_dir / folders.CHECKPOINT).read_text())["steps"])
+        except (OSError, ValueError, KeyError, TypeError):
+            done = None  # (a damaged checkpoint.json is _check_checkpoint's to report)
+        if done is not None and cfg.max_steps <= done:
+            raise InputError(f"max_steps = {cfg.max_steps} is not above the {done} steps the run in {run_dir} has "
+                             "taken (it counts the whole run)", argument="max_steps",
+                             cli_message=f"--max-steps {cfg.max_steps} is not above the {done} steps the run has "
+                                         "taken (it counts the whole run); give a larger total, or --episodes N "
+                                         "for N more episodes")
     return dataclasses.replace(have, **{k: getattr(cfg, k) for k in RESUME_FREE})
 
 
