@@ -1129,8 +1129,8 @@ def export(
     onnx: bool = typer.Option(False, "--onnx", help=H("Write an ONNX model (needs the onnx extra).")),
     pt2: bool = typer.Option(False, "--pt2", help=H("Write a torch.export program (every asvctl command reads it "
                                                     "as a policy).")),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("File to write (default: the policy's name "
-                                                                   "with .onnx or .pt2).")),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help=H("File to write (default: the policy's file "
+                                                                   "name with .onnx or .pt2, in the current folder).")),
 ) -> None:
     """Export a policy to another format (ONNX, torch.export), with its metadata, checked against the original."""
     from .controllers.policy import SHIPPED, shipped_policy_path
