@@ -171,6 +171,28 @@ def _stage_functions(nx: int):
     return stage_res, term_res
 
 
+def nlp_layout(N: int, nx: int, hidden: int) -> dict:
+    """The NLP's decision and parameter vectors as MX symbols, and their parts (the NLP and the real-time
+    iteration's linearisation, :mod:`.rti`, both read them through this one layout).
+
+    ``w = [x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N]``; ``p = [ref (6 x (N+1), stage-wise), d (3), vessel
+    (MODEL_PARAMS, then the residual model's weights), weights (8)]``. Parts: ``ref`` (6 x (N+1)), ``d``,
+    ``th``, ``wq``, ``X`` and ``U`` (the stages' states and thrusts, nx x N and 4 x N), ``X_next`` (the states
+    one stage on) and ``x_last``.
+    """
+    import casadi as ca
+
+    ns = nx + 4
+    nth = len(MODEL_PARAMS) + (vector_size(hidden) if hidden else 0)
+    W = ca.MX.sym("w", ns * N + nx)
+    P = ca.MX.sym("p", 6 * (N + 1) + 3 + nth + 8)
+    o = 6 * (N + 1)
+    Wm = ca.reshape(W[:ns * N], ns, N)
+    return {"w": W, "p": P, "ref": ca.reshape(P[:o], 6, N + 1), "d": P[o:o + 3], "th": P[o + 3:o + 3 + nth],
+            "wq": P[o + 3 + nth:], "X": Wm[:nx, :], "U": Wm[nx:, :], "X_next": ca.horzcat(Wm[:nx, 1:], W[ns * N:]),
+            "x_last": W[ns * N:], "nth": nth}
+
+
 def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
 
@@ -183,7 +205,6 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     import casadi as ca
 
     NX, NS = nx, nx + 4  # noqa: N806  (the stage sizes of this formulation)
-    nth = len(MODEL_PARAMS) + (vector_size(hidden) if hidden else 0)
     x, u, r = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("r", 6)
     wq = ca.SX.sym("wq", 8)
     dyn = casadi_model_step(dt, nx == NX_LAG, hidden)
@@ -194,15 +215,11 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
                                                  + wq[7] * ca.sum1(smooth_abs)])
     term = ca.Function("term", [x, r, wq], [wq[6] * track])
     stage_res, term_res = _stage_functions(nx)
-    W = ca.MX.sym("w", NS * N + NX)
-    P = ca.MX.sym("p", 6 * (N + 1) + 3 + nth + 8)
-    o = 6 * (N + 1)
-    ref, dd, TH, WQ = ca.reshape(P[:o], 6, N + 1), P[o:o + 3], P[o + 3:o + 3 + nth], P[o + 3 + nth:]
-    Wm = ca.reshape(W[:NS * N], NS, N)
-    Xk, Uk = Wm[:NX, :], Wm[NX:, :]
-    Xn = ca.horzcat(Wm[:NX, 1:], W[NS * N:])
+    lay = nlp_layout(N, nx, hidden)
+    W, P, ref, dd, TH, WQ = (lay[k] for k in ("w", "p", "ref", "d", "th", "wq"))
+    Xk, Uk, Xn, xN = lay["X"], lay["U"], lay["X_next"], lay["x_last"]
     g = Xn - dyn.map(N)(Xk, Uk, dd, TH)  # x_{k+1} - F(x_k, u_k): stage-wise gap constraints
-    J = ca.sum2(stage.map(N)(Xk, Uk, ref[:, :N], WQ)) + term(W[NS * N:], ref[:, N], WQ)
+    J = ca.sum2(stage.map(N)(Xk, Uk, ref[:, :N], WQ)) + term(xN, ref[:, N], WQ)
     # stage k's residuals depend on (x_k, u_k) only: the Hessian is block-diagonal, one 14 x 14 block per stage
     z = ca.vertcat(x, u)
     jz = ca.jacobian(stage_res(x, u, r, wq), z)
@@ -211,7 +228,7 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     last = ca.Function("gn_last", [x, r, wq], [2 * ca.mtimes(jt.T, jt)])
     blocks = ca.horzsplit(block.map(N)(Xk, Uk, ref[:, :N], WQ), NS)
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
-    H = lam_f * ca.diagcat(*blocks, last(W[NS * N:], ref[:, N], WQ))
+    H = lam_f * ca.diagcat(*blocks, last(xN, ref[:, N], WQ))
     gn = ca.Function("nlp_hess_l", [W, P, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
     return {"x": W, "f": J, "g": ca.vec(g), "p": P, "gauss_newton": gn}
 

@@ -22,8 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..residual import vector_size
-from ..model import MODEL_PARAMS
 
 SOURCE = Path(__file__).with_name("riccati_qp.c")
 MAX_ITER = 30  # active-set corrections per solve; each is one backward and one forward pass
@@ -55,9 +53,10 @@ def _linearisation(N: int, dt: float, nx: int, hidden: int, with_disturbance: bo
     import casadi as ca
 
     from ..model import casadi_model_step
+    from .nmpc import nlp_layout
 
-    ns = nx + 4
-    nth = len(MODEL_PARAMS) + (vector_size(hidden) if hidden else 0)
+    lay = nlp_layout(N, nx, hidden)
+    nth = lay["nth"]
     x, u, r, wq = ca.SX.sym("x", nx), ca.SX.sym("u", 4), ca.SX.sym("r", 6), ca.SX.sym("wq", 8)
     d, th = ca.SX.sym("d", 3), ca.SX.sym("th", nth)
     dyn = casadi_model_step(dt, nx == 14, hidden)  # 14: the delivered thrust of a lagging actuator is in x
@@ -73,17 +72,12 @@ def _linearisation(N: int, dt: float, nx: int, hidden: int, with_disturbance: bo
     tres = term_res(x, r, wq)
     jt = ca.jacobian(tres, xs)
     term = ca.Function("lin_term", [x, r, wq, d], [2 * ca.mtimes(jt.T, jt), 2 * ca.mtimes(jt.T, tres)])
-    W = ca.MX.sym("w", ns * N + nx)
-    P = ca.MX.sym("p", 6 * (N + 1) + 3 + nth + 8)
-    o = 6 * (N + 1)
-    ref, dd, TH, WQ = ca.reshape(P[:o], 6, N + 1), P[o:o + 3], P[o + 3:o + 3 + nth], P[o + 3 + nth:]
-    Wm = ca.reshape(W[:ns * N], ns, N)
-    Xk, Uk = Wm[:nx, :], Wm[nx:, :]
-    Xn = ca.horzcat(Wm[:nx, 1:], W[ns * N:])
+    W, P, ref, dd, TH, WQ = (lay[k] for k in ("w", "p", "ref", "d", "th", "wq"))
+    Xk, Uk, Xn = lay["X"], lay["U"], lay["X_next"]
     if with_disturbance:
         Xn = ca.vertcat(Xn, ca.repmat(dd, 1, N))
     Fk, Ak, Bk, Hk, gk = stage.map(N)(Xk, Uk, ref[:, :N], WQ, dd, TH)
-    HN, gN = term(W[ns * N:], ref[:, N], WQ, dd)
+    HN, gN = term(lay["x_last"], ref[:, N], WQ, dd)
     # dense outputs: the kernel reads every entry (the buffer interface writes only the structural nonzeros)
     return ca.Function("lin", [W, P], [ca.densify(v) for v in (Ak, Bk, Fk - Xn, Hk, gk, HN, gN)])
 
