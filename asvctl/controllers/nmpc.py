@@ -38,9 +38,8 @@ import numpy as np
 from ..errors import InputError
 from ..fileio import read_json_file
 from ..interrupts import protected
-from ..model import (MODEL_PARAMS, CommandsInFlight, casadi_model_step, model_vector, residual_hidden, saturate,
+from ..model import (CommandsInFlight, casadi_model_step, model_vector, residual_hidden, saturate,
                      wrap_angle)
-from ..residual import vector_size
 from .base import ControlContext, Controller
 
 SOLVERS = ("rti", "sqp-rti", "fatrop", "ipopt")
@@ -171,28 +170,6 @@ def _stage_functions(nx: int):
     return stage_res, term_res
 
 
-def nlp_layout(N: int, nx: int, hidden: int) -> dict:
-    """The NLP's decision and parameter vectors as MX symbols, and their parts (the NLP and the real-time
-    iteration's linearisation, :mod:`.rti`, both read them through this one layout).
-
-    ``w = [x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N]``; ``p = [ref (6 x (N+1), stage-wise), d (3), vessel
-    (MODEL_PARAMS, then the residual model's weights), weights (8)]``. Parts: ``ref`` (6 x (N+1)), ``d``,
-    ``th``, ``wq``, ``X`` and ``U`` (the stages' states and thrusts, nx x N and 4 x N), ``X_next`` (the states
-    one stage on) and ``x_last``.
-    """
-    import casadi as ca
-
-    ns = nx + 4
-    nth = len(MODEL_PARAMS) + (vector_size(hidden) if hidden else 0)
-    W = ca.MX.sym("w", ns * N + nx)
-    P = ca.MX.sym("p", 6 * (N + 1) + 3 + nth + 8)
-    o = 6 * (N + 1)
-    Wm = ca.reshape(W[:ns * N], ns, N)
-    return {"w": W, "p": P, "ref": ca.reshape(P[:o], 6, N + 1), "d": P[o:o + 3], "th": P[o + 3:o + 3 + nth],
-            "wq": P[o + 3 + nth:], "X": Wm[:nx, :], "U": Wm[nx:, :], "X_next": ca.horzcat(Wm[:nx, 1:], W[ns * N:]),
-            "x_last": W[ns * N:], "nth": nth}
-
-
 def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
 
@@ -215,6 +192,8 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
                                                  + wq[7] * ca.sum1(smooth_abs)])
     term = ca.Function("term", [x, r, wq], [wq[6] * track])
     stage_res, term_res = _stage_functions(nx)
+    from .layout import nlp_layout
+
     lay = nlp_layout(N, nx, hidden)
     W, P, ref, dd, TH, WQ = (lay[k] for k in ("w", "p", "ref", "d", "th", "wq"))
     Xk, Uk, Xn, xN = lay["X"], lay["U"], lay["X_next"], lay["x_last"]

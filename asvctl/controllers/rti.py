@@ -53,7 +53,7 @@ def _linearisation(N: int, dt: float, nx: int, hidden: int, with_disturbance: bo
     import casadi as ca
 
     from ..model import casadi_model_step
-    from .nmpc import nlp_layout
+    from .layout import nlp_layout
 
     lay = nlp_layout(N, nx, hidden)
     nth = lay["nth"]
