@@ -10,6 +10,7 @@ torch = pytest.importorskip("torch")
 
 def _pair(steps: int, n_envs: int = 1):
     from stable_baselines3 import DDPG
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -26,6 +27,7 @@ def _pair(steps: int, n_envs: int = 1):
                     tau=0.005, gamma=0.98, train_freq=(2, "step"), gradient_steps=2,
                     policy_kwargs={"net_arch": [64, 64]}, seed=0, device="cpu", verbose=0,
                     action_noise=OrnsteinUhlenbeckActionNoise(np.zeros(4), 0.15 * np.ones(4), theta=0.2, dt=1.0))
+        model.set_logger(Logger(None, []))  # SB3 would make a log folder in /tmp for every model
         model.learn(total_timesteps=steps)
         models.append(model)
     return models
