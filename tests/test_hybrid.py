@@ -153,3 +153,55 @@ def test_the_shipped_hybrid_policy_runs_with_its_base(tmp_path):
     settings = log.meta["controller"]["settings"]
     assert settings["base"] == "nmpc-offset-free:config=tuned" and settings["scale"] == 0.3
     assert settings["policy"].endswith("hybrid-policy.pt")
+
+
+def test_the_gate_scales_the_correction_by_the_disturbance_estimate():
+    """hybrid:gate=G multiplies the correction by min(1, |d| / G): in calm water (the EKF's estimate stays 0)
+    the shipped hybrid is its base exactly; under `paper` with a tiny G it is the ungated hybrid exactly."""
+    traj = make_trajectory("sinusoid")
+    base = make_controller("hybrid").base_spec
+
+    def thrusts(spec, scenario):
+        log = run_tracking(make_controller(spec), traj, scenario=scenario, seed=5, duration=8, estimator="ekf")
+        return log.data[["f1", "f2", "f3", "f4"]].to_numpy()
+
+    calm_base, calm_gated = thrusts(base, "calm"), thrusts("hybrid:gate=0.1", "calm")
+    assert np.abs(thrusts("hybrid", "calm") - calm_base).max() > 0.01  # ungated, the correction acts
+    np.testing.assert_allclose(calm_gated, calm_base, atol=1e-9)
+    # under `paper`: each correction is the network's times min(1, |d| / G), and the gate is open nearly always
+    from asvctl.controllers.hybrid import HybridController
+
+    class Recorded(HybridController):
+        """Each step's network output, disturbance estimate and correction, as the product code computes them."""
+
+        def reset(self, ctx):
+            super().reset(ctx)
+            self.rows = []
+            net, dist = self._mlp, self._disturbance
+
+            def mlp(obs):
+                self.rows.append({"raw": net(obs)})
+                return self.rows[-1]["raw"]
+
+            def disturbance():
+                self.rows[-1]["d"] = np.asarray(dist(), dtype=float)
+                return self.rows[-1]["d"]
+
+            self._mlp, self._disturbance = mlp, disturbance
+
+        def _forward(self, obs):
+            c = super()._forward(obs)
+            self.rows[-1]["c"] = c
+            return c
+
+    rec = Recorded(None, None, make_controller, gate=0.1)
+    run_tracking(rec, traj, scenario="paper", seed=5, duration=8, estimator="ekf")
+    gains = [min(1.0, float(np.hypot(r["d"][0], r["d"][1])) / 0.1) for r in rec.rows]
+    for r, g in zip(rec.rows, gains):
+        np.testing.assert_allclose(r["c"], g * r["raw"], rtol=1e-12, atol=0)
+    assert gains[0] == 0.0 and np.mean(gains) > 0.8  # the estimate starts at 0, then the gate opens
+    gated = make_controller("hybrid:gate=0.1")
+    assert gated.settings()["gate"] == 0.1
+    with pytest.raises(Exception, match="hybrid setting gate needs the estimator's disturbance estimate; run with "
+                                        "--estimator ekf"):
+        run_tracking(gated, traj, scenario="calm", seed=5, duration=1)

@@ -83,16 +83,22 @@ class HybridSettings:
     policy : a hybrid policy file (``asvctl train --base ...``; None: the shipped one)
     base : the base controller spec (None: the one the policy was trained with, e.g. a tuned
         ``nmpc-offset-free:q_pos=...``)
+    gate : [N] the correction is scaled by ``min(1, |d| / gate)``, ``d`` the estimator's horizontal disturbance
+        force estimate: no correction where there is nothing to correct (calm water), the whole one under
+        disturbances (0: no gate, the policy as trained; docs/hybrid.md)
     """
 
     policy: str | None = None
     base: str | None = None
+    gate: float = 0.0
 
 
 def _hybrid(settings: HybridSettings):
+    from .. import checks
     from .hybrid import HybridController
 
-    return HybridController(settings.policy, settings.base, make_controller)
+    gate = checks.number("hybrid setting gate", settings.gate, low=0.0, high=1e3)
+    return HybridController(settings.policy, settings.base, make_controller, gate=gate)
 
 
 def _register_builtins() -> None:

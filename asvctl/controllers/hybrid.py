@@ -74,7 +74,7 @@ class HybridCore(ObservationController):
 class HybridController(HybridCore):
     """``hybrid``: the base controller a hybrid policy names, plus that policy's correction."""
 
-    def __init__(self, policy: str | Path | None, base: str | None, make):
+    def __init__(self, policy: str | Path | None, base: str | None, make, gate: float = 0.0):
         from ..policyfile import load_policy
 
         if policy is None:
@@ -96,6 +96,7 @@ class HybridController(HybridCore):
                               "controller under it, e.g. nmpc-offset-free")
         self._setup(base or trained_base, scale, make)
         self.trained_base = trained_base
+        self.gate = float(gate)
 
     def reset(self, ctx: ControlContext) -> None:
         import torch
@@ -110,13 +111,21 @@ class HybridController(HybridCore):
                               "--base`")
         self._mlp = fast_network(self.module, cfg.size, torch)
         self._torch = torch
+        if self.gate > 0 and ctx.disturbance is None:
+            raise PolicyError("hybrid setting gate needs the estimator's disturbance estimate; run with "
+                              "--estimator ekf (or ukf), or drop the gate")
+        self._disturbance = ctx.disturbance
         self._start_hybrid(ctx, cfg)
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
-        return self._mlp(obs)
+        c = self._mlp(obs)
+        if self.gate > 0:  # the correction where the estimate says there is something to correct
+            d = np.asarray(self._disturbance(), dtype=float)
+            c = min(1.0, float(np.hypot(d[0], d[1])) / self.gate) * c
+        return c
 
     def settings(self) -> dict:
         return {"policy": str(self.path), "base": self.base_spec, "trained_base": self.trained_base,
-                "scale": self.scale, "base_settings": self.base.settings(),
+                "scale": self.scale, "gate": self.gate, "base_settings": self.base.settings(),
                 "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes",
                                                           "estimator")}}
