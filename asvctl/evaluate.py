@@ -403,7 +403,9 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
         settings["log_sha256"] = sums
         write_compare(stage, table, diffs, settings)
     if failure:  # after the folder is in place: what finished is kept
-        raise RunFailed(f"{failure}; the {done} repeats that finished for every controller are in {out} "
+        kept = "the repeat that finished for every controller is" if done == 1 else \
+            f"the {done} repeats that finished for every controller are"
+        raise RunFailed(f"{failure}; {kept} in {out} "
                         "(settings.json says failed); fix the controller and rerun with --force", failure) \
             from result.failed[1]
     return CompareResult(runs, agg, Path(out), settings, result.interrupted, settings["repeats"], diffs,
@@ -464,6 +466,13 @@ def compare_many(controllers: list, trajectories: list, *, out_dir="out/compare"
                 break
         if not results and failed is None:
             raise CompareInterrupted()
+        if (interrupted or failed) and force and out.is_dir() and any(out.iterdir()):
+            # --force replaces a folder only with a complete compare (as a single compare does)
+            if failed is not None:
+                raise RunFailed(f"{failed.what} on trajectory {name}; --force replaces a folder only with a complete "
+                                f"compare, so {out} was left as it was", failed.what) from failed.__cause__
+            raise CompareInterrupted(f"interrupted on trajectory {name}: --force replaces a folder only with a "
+                                     f"complete compare, so {out} was left as it was")
         summary = pd.DataFrame()
         if results:  # (none when the first trajectory failed: its own folder holds what finished)
             summary = pd.concat([r.summary.assign(trajectory=n) for n, r in results.items()], ignore_index=True)

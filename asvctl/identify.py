@@ -1100,11 +1100,15 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     seg_len = max(10, int(round(segment_s / h)))
     # the structures are scored by simulating whole held-out segments: one must fit in some file's end
     if not any(len(pc.t) - max_delay > seg_len for pc in val):
-        need = (seg_len + max_delay + 1) * h / validation_fraction
+        held = (seg_len + max_delay + 1) * h  # [s] the shortest held-out end that holds a segment
+        need = math.ceil(held / validation_fraction - 1e-9)
+        # a larger fraction helps only while the fitted part keeps MIN_ROWS: the longest file has room?
+        longest = max(len(pc.t) for pc in est) * h / (1 - validation_fraction)
+        raise_it = " or raise --validation-fraction" if longest - held >= MIN_ROWS * h else ""
         raise IdentificationError(f"no held-out segment: the last {validation_fraction:g} of every file is shorter "
                                   f"than one {seg_len * h:g} s segment (plus {max_delay} steps of delay), which the "
-                                  f"delay, lag and drag model are chosen on; log at least {need:.0f} s in one file "
-                                  "or raise --validation-fraction")
+                                  f"delay, lag and drag model are chosen on; log at least {need} s in one file"
+                                  f"{raise_it}")
     f_all = np.concatenate([pc.f for pc in est])
     reverse = bool(np.abs(np.clip(f_all, None, 0)).sum() >= REVERSE_MIN_SHARE * np.abs(f_all).sum())
     # ---- the actuator structure: delay and lag, by held-out multi-step simulation error ----------------

@@ -228,9 +228,13 @@ class Verdict:
             if self.left_corridor:
                 lines.append(f"  left the {CORRIDOR_M:g} m corridor in at least one run, so not chosen: "
                              f"{', '.join(name(c) for c in self.left_corridor)}")
-        if self.n < 2:
+        if self.n == 0 and self.left_corridor:
+            pass  # no other candidate: the rest left the corridor (named above)
+        elif self.n < 2:
             lines.append("  one repeat: no interval, so no controller can be told apart from it; run --repeats 2 "
                          "or more (10 cost about a second each per controller)")
+        elif not self.deployable:
+            pass  # nothing to compare the lowest against: none is fit to deploy
         elif self.ties:
             lines.append(f"  cannot be told apart from it ({self.method} interval of the paired difference includes "
                          f"0, n = {self.n}): {', '.join(name(t) for t in self.ties)}")
@@ -268,7 +272,7 @@ def verdict(runs: pd.DataFrame, criterion: str = "mean_error") -> Verdict | None
     best = min(stayed or groups, key=lambda g: means[g])
     ties, n, method = [], 0, ""
     for g in groups:
-        if g == best:
+        if g == best or (stayed and g in left):  # one that left the corridor is no candidate to tie with
             continue
         d = group_difference(group_samples(runs, g, criterion), group_samples(runs, best, criterion))
         n, method = d.n, d.method

@@ -398,8 +398,9 @@ def _report(folder: str | Path) -> dict[str, Path]:
              "compute = controller wall time per step on this machine.",
              f"State estimator: {settings.get('estimator', 'none')} (the same for every controller)."]
     if settings.get("interrupted"):
+        why = f" It stopped because {settings['failed']}." if settings.get("failed") else ""
         notes.append(f"INTERRUPTED: {settings['repeats']} of the {settings.get('repeats_asked', '?')} repeats asked "
-                     "for finished; the figures are over those.")
+                     f"for finished; the figures are over those.{why}")
     if settings.get("seed_purpose") == "selection":
         notes.append(f"SELECTION SEEDS: base seed {settings['seed']} is in the selection range (from 1000000: the "
                      "sweep's evaluation and tune choose on these repeats). Numbers chosen on them are not results: "

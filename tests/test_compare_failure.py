@@ -74,3 +74,14 @@ def test_compare_many_keeps_the_trajectories_before_the_failing_one(tmp_path):
     assert json.loads((out / "sinusoid" / "settings.json").read_text())["repeats"] == 2
     assert not (out / "line").exists()  # none of its repeats finished for both
     assert set(pd.read_csv(out / "summary.csv").trajectory) == {"sinusoid"}
+
+
+def test_compare_many_under_force_leaves_a_complete_folder_as_it_was(tmp_path):
+    out = tmp_path / "many"
+    compare_many(["pid"], ["sinusoid", "line"], repeats=1, duration=10, out_dir=out)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(RunFailed, match=f"on trajectory line; --force replaces a folder only with a complete "
+                                        f"compare, so {out} was left as it was"):
+        compare_many(["pid", FailsLater(after=2 * STEPS + 50)], ["sinusoid", "line"], repeats=2, duration=10,
+                     out_dir=out, force=True)
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before

@@ -168,11 +168,16 @@ def test_a_held_out_end_shorter_than_one_segment_is_refused(tmp_path):
     """40 s at the default 0.2: 8 s held out, shorter than the 10 s segments the structures are scored on (they
     were scored NaN, and the NaN written into the vessel file made it unreadable)."""
     p = excitation_log(tmp_path / "a.parquet", duration=40)
+    # (no "raise --validation-fraction": 40 s cannot hold 10.5 s held out and the 30 s fit)
     assert _cli_fail(tmp_path, [p]) == (
         "error: no held-out segment: the last 0.2 of every file is shorter than one 10 s segment (plus 4 steps of "
-        "delay), which the delay, lag and drag model are chosen on; log at least 52 s in one file or raise "
-        "--validation-fraction")
+        "delay), which the delay, lag and drag model are chosen on; log at least 53 s in one file")
     assert not list(tmp_path.glob("*.json"))
+    assert _cli_fail(tmp_path, [excitation_log(tmp_path / "b.parquet", duration=52)]).endswith(
+        "log at least 53 s in one file or raise --validation-fraction")
+    res = runner.invoke(app, ["identify", str(excitation_log(tmp_path / "c.parquet", duration=53)), "--out",
+                              str(tmp_path / "v.json")])
+    assert res.exit_code == 0, res.output  # the length it asked for is enough
 
 
 def test_no_sway_excitation_names_the_parameters(tmp_path):

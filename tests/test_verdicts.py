@@ -66,8 +66,9 @@ def test_a_controller_that_left_the_corridor_is_never_the_one_to_deploy():
     runs["left_corridor"] = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]  # a's second run left the 1 m corridor
     v = verdict(runs, "mean_error")
     assert v.best == "b" and v.left_corridor == ("a",) and v.deployable
-    assert v.lines()[:2] == ["verdict by mean error (lower is better): deploy b",
-                             "  left the 1 m corridor in at least one run, so not chosen: a"]
+    assert v.lines()[:3] == ["verdict by mean error (lower is better): deploy b",
+                             "  left the 1 m corridor in at least one run, so not chosen: a",
+                             "  Pareto front of mean error vs mean thrust: a, b"]  # no interval line: no rival
     runs["left_corridor"] = [0.0, 1.0, 0.0, 1.0, 0.0, 0.0]  # and one of b's
     v = verdict(runs, "mean_error")
     assert v.best == "a" and not v.deployable and v.as_dict()["deployable"] is False
@@ -75,6 +76,12 @@ def test_a_controller_that_left_the_corridor_is_never_the_one_to_deploy():
                             "corridor in at least one run (the lowest: a)")
     runs["left_corridor"] = 0.0
     assert verdict(runs, "mean_error").lines()[0] == "verdict by mean error (lower is better): deploy a"
+    # a third that stayed in: the leaver is not listed as a tie of the chosen one
+    runs = pd.concat([runs, _runs({"c": [(1.1, 5.0), (1.3, 5.1), (1.2, 4.9)]})], ignore_index=True)
+    runs["left_corridor"] = [0.0, 1.0, 0.0] + [0.0] * 6
+    v = verdict(runs, "mean_error")
+    assert v.best == "c"
+    assert "a" not in v.ties and v.left_corridor == ("a",)
 
 
 def test_selection_and_reporting_seeds_are_disjoint_and_a_selection_compare_is_flagged(tmp_path):
