@@ -207,6 +207,7 @@ class Verdict:
     n: int
     method: str
     left_corridor: tuple[str, ...] = ()
+    identical_repeats: bool = False  # every controller's repeats gave the same figure: nothing random in them
 
     @property
     def deployable(self) -> bool:
@@ -241,6 +242,9 @@ class Verdict:
         else:
             lines.append(f"  every other controller is worse ({self.method} interval of the paired difference "
                          f"excludes 0, n = {self.n})")
+        if self.identical_repeats and self.n >= 2:
+            lines.append("  the repeats are identical (nothing random in this setting: no noise, no disturbance), so "
+                         "the intervals have no width and any difference, however small, is exact")
         lines.append(f"  Pareto front of mean error vs mean thrust: {', '.join(name(p) for p in self.pareto)}")
         return lines
 
@@ -282,4 +286,6 @@ def verdict(runs: pd.DataFrame, criterion: str = "mean_error") -> Verdict | None
     point = {g: [float(runs.loc[runs.group == g, a].mean()) for a in axes] for g in groups}
     pareto = [g for g in groups if not any(all(q <= p for q, p in zip(point[h], point[g])) and point[h] != point[g]
                                            for h in groups if h != g)]
-    return Verdict(criterion, best, tuple(ties), tuple(pareto), n, method, tuple(left))
+    identical = all(np.ptp(v[np.isfinite(v)]) == 0 for g in groups
+                    for v in [group_samples(runs, g, criterion).ravel()] if np.isfinite(v).sum() > 1)
+    return Verdict(criterion, best, tuple(ties), tuple(pareto), n, method, tuple(left), identical)

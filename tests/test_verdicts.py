@@ -61,6 +61,15 @@ def test_the_verdict_names_the_best_its_ties_and_the_pareto_front():
     assert verdict(runs[runs.controller == "a"]) is None  # one controller: nothing to choose
 
 
+def test_identical_repeats_are_said_to_give_exact_differences():
+    runs = _runs({"a": [(2.0e-3, 1.6)] * 3, "b": [(2.0037e-3, 1.6)] * 3})  # calm water: every repeat the same
+    v = verdict(runs, "mean_error")
+    assert v.identical_repeats and v.best == "a" and v.ties == ()
+    assert ("  the repeats are identical (nothing random in this setting: no noise, no disturbance), so the "
+            "intervals have no width and any difference, however small, is exact") in v.lines()
+    assert not verdict(_runs({"a": [(1.0, 1.0), (1.1, 1.0)], "b": [(2.0, 1.0), (2.0, 1.0)]})).identical_repeats
+
+
 def test_a_controller_that_left_the_corridor_is_never_the_one_to_deploy():
     runs = _runs({"a": [(1.0, 5.0), (1.2, 5.1), (1.1, 4.9)], "b": [(2.0, 3.0), (2.1, 3.1), (2.2, 2.9)]})
     runs["left_corridor"] = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]  # a's second run left the 1 m corridor
