@@ -28,6 +28,7 @@ def _pair(steps: int, n_envs: int = 1):
                     policy_kwargs={"net_arch": [64, 64]}, seed=0, device="cpu", verbose=0,
                     action_noise=OrnsteinUhlenbeckActionNoise(np.zeros(4), 0.15 * np.ones(4), theta=0.2, dt=1.0))
         model.set_logger(Logger(None, []))  # SB3 would make a log folder in /tmp for every model
+        model.start = [p.detach().clone() for p in model.actor.parameters()]
         model.learn(total_timesteps=steps)
         models.append(model)
     return models
@@ -49,8 +50,7 @@ def test_lean_ddpg_trains_exactly_as_sb3(n_envs):
             # bit for bit: the same products and sums in the same order
             np.testing.assert_array_equal(b[k].detach().numpy(), a[k].detach().numpy(), err_msg=f"{name}.{k}")
     # and the networks did move (a test of equality between two frozen copies would pass too)
-    start = _pair(100, n_envs)[1]
-    moved = max(float((p - q).detach().abs().max()) for p, q in zip(lean.actor.parameters(), start.actor.parameters()))
+    moved = max(float((p - q).detach().abs().max()) for p, q in zip(lean.actor.parameters(), lean.start))
     assert moved > 1e-3
 
 

@@ -146,9 +146,9 @@ def test_a_refusal_found_while_building_the_batch_leaves_a_forced_folder_alone(t
 
 
 def test_episodes_ending_in_one_batch_step_are_evaluated_once(tmp_path, tiny_train):
-    """64 rows, an evaluation due at every episode: the network is evaluated once per batch step, not once per
+    """16 rows, an evaluation due at every episode: the network is evaluated once per batch step, not once per
     episode that ended in it (each evaluation row has its own step count)."""
-    res = runner.invoke(app, ["train", "--episodes", "70", "--n-envs", "64", "--eval-every", "1", *tiny_train,
+    res = runner.invoke(app, ["train", "--episodes", "18", "--n-envs", "16", "--eval-every", "1", *tiny_train,
                               "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
     curve = pd.read_parquet(tmp_path / "r" / "learning_curve.parquet")
