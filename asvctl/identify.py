@@ -1102,7 +1102,7 @@ def identify(paths: Sequence[str | Path], *, a: float = 0.45, b: float = 0.90, f
     if not any(len(pc.t) - max_delay > seg_len for pc in val):
         held = (seg_len + max_delay + 1) * h  # [s] the shortest held-out end that holds a segment
         need = math.ceil(held / validation_fraction - 1e-9)
-        # a larger fraction helps only while the fitted part keeps MIN_ROWS: the longest file has room?
+        # raising the fraction helps only if the longest file then still keeps MIN_ROWS for the fit
         longest = max(len(pc.t) for pc in est) * h / (1 - validation_fraction)
         raise_it = " or raise --validation-fraction" if longest - held >= MIN_ROWS * h else ""
         raise IdentificationError(f"no held-out segment: the last {validation_fraction:g} of every file is shorter "
