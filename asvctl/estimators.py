@@ -110,7 +110,6 @@ class KalmanSettings:
             value = getattr(self, name)
             if isinstance(value, (int, float)) and not isinstance(value, bool):
                 value = (float(value),) * size  # ekf:noise_std=0.05: all six; ekf:vel_walk=0.005: all three
-                object.__setattr__(self, name, value)
             if isinstance(value, str):  # a spec's word that is no number: nan, inf, a typo
                 raise InputError(f"estimator setting {name} must be a finite number or {size} of them, got {value!r}")
             if not isinstance(value, (tuple, list)) or len(value) != size:

@@ -129,7 +129,7 @@ class Experiment:
         rows: list[dict] = []
         logs: dict = {}
         total = len(self.cases) * len(self.arms)
-        interrupted, failed = False, None
+        interrupted = False
         signals = interrupts.received()
         try:
             for case in self.cases:
@@ -143,8 +143,8 @@ class Experiment:
                     except Exception as exc:
                         if not keep_on_error:
                             raise
-                        failed = ((arm.label, case.trajectory_name, case.plant_name, case.repeat), exc)
-                        return ExperimentResult(pd.DataFrame(rows), logs, True, failed)
+                        key = (arm.label, case.trajectory_name, case.plant_name, case.repeat)
+                        return ExperimentResult(pd.DataFrame(rows), logs, True, (key, exc))
                     row = {"trajectory": case.trajectory_name, "plant": case.plant_name, "controller": arm.label,
                            "group": arm.group or arm.label, "repeat": case.repeat, "seed": case.seed,
                            **log_metrics(log).as_dict()}

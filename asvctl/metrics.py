@@ -229,13 +229,11 @@ class Verdict:
             if self.left_corridor:
                 lines.append(f"  left the {CORRIDOR_M:g} m corridor in at least one run, so not chosen: "
                              f"{', '.join(name(c) for c in self.left_corridor)}")
-        if self.n == 0 and self.left_corridor:
-            pass  # no other candidate: the rest left the corridor (named above)
+        if not self.deployable or (self.n == 0 and self.left_corridor):
+            pass  # no candidate to compare with: none is fit to deploy, or the rest left the corridor (named above)
         elif self.n < 2:
             lines.append("  one repeat: no interval, so no controller can be told apart from it; run --repeats 2 "
                          "or more (10 cost about a second each per controller)")
-        elif not self.deployable:
-            pass  # nothing to compare the lowest against: none is fit to deploy
         elif self.ties:
             lines.append(f"  cannot be told apart from it ({self.method} interval of the paired difference includes "
                          f"0, n = {self.n}): {', '.join(name(t) for t in self.ties)}")
@@ -271,7 +269,8 @@ def verdict(runs: pd.DataFrame, criterion: str = "mean_error") -> Verdict | None
     if len(groups) < 2 or criterion not in runs:
         return None
     means = {g: float(runs.loc[runs.group == g, criterion].mean()) for g in groups}
-    left = [g for g in groups if "left_corridor" in runs and float(runs.loc[runs.group == g, "left_corridor"].max()) > 0]
+    left = [g for g in groups if float(runs.loc[runs.group == g, "left_corridor"].max()) > 0] \
+        if "left_corridor" in runs else []
     stayed = [g for g in groups if g not in left]
     best = min(stayed or groups, key=lambda g: means[g])
     ties, n, method = [], 0, ""

@@ -162,25 +162,28 @@ def _disturbance_figure(settings, logs, out: Path) -> Path:
     return _save(fig, out / "disturbances.png")
 
 
+def _time_hist(ax, t_ms: np.ndarray, label: str, **style) -> None:
+    """One controller's times per step [ms] as a step histogram on log bins, its median and p99 in the label."""
+    ax.hist(t_ms, bins=np.geomspace(max(t_ms.min(), 1e-3), t_ms.max() * 1.01, 60), histtype="step",
+            label=f"{label}: median {np.median(t_ms):.3f} ms, p99 {np.percentile(t_ms, 99):.3f} ms", **style)
+
+
 def _compute_figure(settings, logs, out: Path) -> Path:
     colors, _ = _group_colors(settings)
     reps = _representatives(settings)
     fig, ax = _subplots(figsize=(8, 3.8))
     for c in reps:
-        t = np.concatenate([logs[(c, r)].data.compute_time_s.to_numpy() for r in range(settings["repeats"])]) * 1e3
+        data = [logs[(c, r)].data for r in range(settings["repeats"])]
+        t = np.concatenate([d.compute_time_s.to_numpy() for d in data]) * 1e3
         t = t[t > 0]
         if len(t):
-            ax.hist(t, bins=np.geomspace(max(t.min(), 1e-3), t.max() * 1.01, 60), histtype="step", lw=1.4,
-                    color=colors[c], label=f"{c}: median {np.median(t):.3f} ms, p99 {np.percentile(t, 99):.3f} ms")
+            _time_hist(ax, t, c, lw=1.4, color=colors[c])
         # the measurement-to-thrust part of it, for a controller that prepares between steps (the NMPC's rti)
-        data = [logs[(c, r)].data for r in range(settings["repeats"])]
-        if all("feedback_time_s" in d for d in data):
+        if len(t) and all("feedback_time_s" in d for d in data):
             fb = np.concatenate([d.feedback_time_s.to_numpy() for d in data]) * 1e3
             fb = fb[fb > 0]
-            if len(fb) and len(t) and np.median(fb) < 0.9 * np.median(t):
-                ax.hist(fb, bins=np.geomspace(max(fb.min(), 1e-3), fb.max() * 1.01, 60), histtype="step", lw=1.0,
-                        ls="--", color=colors[c],
-                        label=f"{c}, feedback only: median {np.median(fb):.3f} ms, p99 {np.percentile(fb, 99):.3f} ms")
+            if len(fb) and np.median(fb) < 0.9 * np.median(t):
+                _time_hist(ax, fb, f"{c}, feedback only", lw=1.0, ls="--", color=colors[c])
     ax.set(xscale="log", xlabel="compute time per step [ms] (dashed: measurement to thrust)", ylabel="steps",
            title="controller compute time")
     ax.legend(fontsize=8)

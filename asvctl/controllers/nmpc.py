@@ -41,6 +41,7 @@ from ..interrupts import protected
 from ..model import (CommandsInFlight, casadi_model_step, model_vector, residual_hidden, saturate,
                      wrap_angle)
 from .base import ControlContext, Controller
+from .layout import nlp_layout
 
 SOLVERS = ("rti", "sqp-rti", "fatrop", "ipopt")
 L1_EPS = 0.05  # [N]: sqrt(f^2 + eps^2) differs from |f| by at most eps, and by < 1 % of |f| above 0.35 N
@@ -192,8 +193,6 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
                                                  + wq[7] * ca.sum1(smooth_abs)])
     term = ca.Function("term", [x, r, wq], [wq[6] * track])
     stage_res, term_res = _stage_functions(nx)
-    from .layout import nlp_layout
-
     lay = nlp_layout(N, nx, hidden)
     W, P, ref, dd, TH, WQ = (lay[k] for k in ("w", "p", "ref", "d", "th", "wq"))
     Xk, Uk, Xn, xN = lay["X"], lay["U"], lay["X_next"], lay["x_last"]

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .layout import nlp_layout
 
 SOURCE = Path(__file__).with_name("riccati_qp.c")
 MAX_ITER = 30  # active-set corrections per solve; each is one backward and one forward pass
@@ -53,7 +54,6 @@ def _linearisation(N: int, dt: float, nx: int, hidden: int, with_disturbance: bo
     import casadi as ca
 
     from ..model import casadi_model_step
-    from .layout import nlp_layout
 
     lay = nlp_layout(N, nx, hidden)
     nth = lay["nth"]
