@@ -14,7 +14,10 @@ options (``ekf:noise_std=0.05``). The built-ins:
 
 Both filters estimate ``x = [x, y, psi, u, v, r, d_u, d_v, d_r]``: the vessel state and a body-frame
 disturbance force/moment (random walk) that absorbs the wind, the waves' slow part and the
-current's drag, so the velocity estimate does not lag behind a steady push. Prediction is the
+current's drag, so the velocity estimate does not lag behind a steady push. With ``wave_freq`` set
+(``ekf:wave_freq=0.8``) each of the three disturbance channels also carries a wave oscillator at that
+frequency (two states each, fifteen in all): the disturbance is the walk plus the oscillator's force,
+and :meth:`Estimator.forecast` runs the oscillators on over a controller's horizon (docs/estimator.md). Prediction is the
 CasADi RK4 step of the one model definition the NMPC uses (:func:`asvctl.model.casadi_rk4_step`);
 all six state components are measured; the heading innovation is wrapped to (-pi, pi].
 
@@ -67,6 +70,12 @@ class Estimator:
     def disturbance(self) -> np.ndarray | None:
         return None
 
+    def forecast(self, n: int) -> np.ndarray | None:
+        """The disturbance estimate now and ``n - 1`` steps on under the estimator's own disturbance model,
+        ``(3, n)`` (None where it keeps none): constant for a random walk, the oscillators run on with waves."""
+        d = self.disturbance
+        return None if d is None else np.repeat(np.asarray(d, dtype=float)[:, None], n, axis=1)
+
     def settings(self) -> dict[str, Any]:
         """Resolved settings, recorded in log metadata."""
         s = getattr(self, "_settings", None)
@@ -96,12 +105,22 @@ class KalmanSettings:
         (default: the paper's waves, wind and current on a 0.9 m hull)
     dist_walk : the disturbance random walk per sqrt(second), as a fraction of ``force_level``
     vel_walk : velocity process noise per sqrt(second) (unmodelled dynamics) [m/s, m/s, rad/s]
+    wave_freq : the waves' modal frequency [rad/s]; above 0 each disturbance channel (X, Y, N) gains a
+        second-order wave oscillator beside its random walk (six more states), so the estimate can be
+        forecast over a horizon (:meth:`Estimator.forecast`); 0 (default): no wave states
+    wave_std : the oscillatory wave force's stationary standard deviation [N] (default: the paper's waves)
+    wave_moment_std : the same for the yaw moment [N m]
+    wave_damping : the oscillator's relative damping (the spectrum's width)
     """
 
     noise_std: tuple[float, ...] = (0.02,) * 6
     force_level: float = PAPER_FORCE_LEVEL
     dist_walk: float = 0.5
     vel_walk: tuple[float, ...] = (0.01, 0.01, 0.02)
+    wave_freq: float = 0.0
+    wave_std: float = 0.3
+    wave_moment_std: float = 0.03
+    wave_damping: float = 0.1
 
     def __post_init__(self):
         from . import checks
@@ -118,10 +137,26 @@ class KalmanSettings:
                                                  for v in value))
         checks.number("estimator setting force_level", self.force_level, low=0.0, high=1e6)
         checks.number("estimator setting dist_walk", self.dist_walk, low=0.0, high=1e6)
+        checks.number("estimator setting wave_freq", self.wave_freq, low=0.0, high=100.0)
+        checks.number("estimator setting wave_std", self.wave_std, low=0.0, high=1e6)
+        checks.number("estimator setting wave_moment_std", self.wave_moment_std, low=0.0, high=1e6)
+        checks.number("estimator setting wave_damping", self.wave_damping, low=0.0, high=10.0)
+
+    def wave_oscillator(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The wave oscillator ``s = (s1, s2)``, ``s1' = s2``, ``s2' = -w^2 s1 - 2 zeta w s2 + K w(t)`` (its force
+        ``s2``), one step of ``dt`` exactly: the transition ``A`` (2, 2), the process noise of ``s2`` per channel
+        (3,) and the stationary std of ``s1`` and ``s2`` per channel (3, 2)."""
+        from scipy.linalg import expm
+
+        w, z = self.wave_freq, self.wave_damping
+        A = expm(np.array([[0.0, 1.0], [-w * w, -2 * z * w]]) * dt)
+        std = np.array([self.wave_std, self.wave_std, self.wave_moment_std])
+        gain = std * math.sqrt(4 * z * w)  # K: the stationary std of s2 is `std` (the simulator's wave model)
+        return A, gain * math.sqrt(dt), np.stack([std / w, std], axis=1)
 
 
 class _Kalman(Estimator):
-    """What the EKF and the UKF share: the nine-state model, its noise, the measurement update."""
+    """What the EKF and the UKF share: the nine-state model (fifteen with waves), its noise, the measurement update."""
 
     has_disturbance = True
 
@@ -130,7 +165,6 @@ class _Kalman(Estimator):
 
     def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
         s = self._settings
-        self._fn = self._function(model, dt)
         # the whole model: the command that acts on what is measured now is the one sent `delay` steps ago
         # (actuation plus measurement delay), through the thrust lag (its delivered thrust, driven open loop)
         from .model import CommandsInFlight
@@ -139,34 +173,53 @@ class _Kalman(Estimator):
         std = np.asarray(s.noise_std, dtype=float)
         self._R = np.diag(np.maximum(std, 1e-4) ** 2)
         level = s.force_level
-        walk = np.r_[np.zeros(3), s.vel_walk, s.dist_walk * level * np.array([1.0, 1.0, 0.5])]
-        self._Q = np.diag((walk * math.sqrt(dt)) ** 2 + 1e-12)
-        self._x = np.r_[np.asarray(z0, dtype=float), np.zeros(3)]
-        self._P = np.diag(np.r_[np.maximum(std, 1e-3) ** 2, (2.0 * level * np.ones(3)) ** 2])
+        walk = np.r_[np.zeros(3), s.vel_walk, s.dist_walk * level * np.array([1.0, 1.0, 0.5])] * math.sqrt(dt)
+        p0 = np.r_[np.maximum(std, 1e-3) ** 2, (2.0 * level * np.ones(3)) ** 2]
+        self._waves = s.wave_freq > 0
+        if self._waves:  # per channel (s1, s2): no noise on s1, K sqrt(dt) on s2; starting at the stationary spread
+            self._A, noise, spread = s.wave_oscillator(dt)
+            walk = np.r_[walk, np.stack([np.zeros(3), noise], axis=1).ravel()]
+            p0 = np.r_[p0, spread.ravel() ** 2]
+            self._powers = np.zeros((0, 2))
+        self._Q = np.diag(walk ** 2 + 1e-12)
+        self._x = np.r_[np.asarray(z0, dtype=float), np.zeros(len(p0) - 6)]
+        self._P = np.diag(p0)
+        self._fn = self._function(model, dt)
         self._x[2] = wrap_angle(self._x[2])
         return self._x[:6].copy()
 
     _cache: dict = {}
 
-    @classmethod
-    def _function(cls, p: VesselParams, dt: float):
-        """CasADi ``(x9, f4, a4) -> (x9_next, dF/dx)`` of the whole model (:func:`asvctl.model.casadi_model_step`:
-        quadratic drag, reverse efficiency, the lag's delivered thrust ``a`` at the step's start), cached per
-        vessel and step."""
-        key = (tuple(p.to_dict().items()), p.residual.digest if p.residual is not None else None, dt)
-        if key not in cls._cache:
+    def _key(self, p: VesselParams, dt: float) -> tuple:
+        waves = (self._settings.wave_freq, self._settings.wave_damping) if self._settings.wave_freq > 0 else None
+        return tuple(p.to_dict().items()), p.residual.digest if p.residual is not None else None, dt, waves
+
+    def _function(self, p: VesselParams, dt: float):
+        """CasADi ``(x, f4, a4) -> (x_next, dF/dx)`` of the whole model (:func:`asvctl.model.casadi_model_step`:
+        quadratic drag, reverse efficiency, the lag's delivered thrust ``a`` at the step's start; the disturbance
+        the walk plus, with waves, each oscillator's force), cached per vessel, step and wave frequency."""
+        key = self._key(p, dt)
+        if key not in self._cache:
             import casadi as ca
 
             from .model import casadi_model_step, model_vector, residual_hidden
 
             lag = p.thrust_lag > 0
             step = casadi_model_step(dt, lag, residual_hidden(p))
-            x, f, a = ca.SX.sym("x", 9), ca.SX.sym("f", 4), ca.SX.sym("a", 4)
+            n = 15 if key[-1] is not None else 9
+            x, f, a = ca.SX.sym("x", n), ca.SX.sym("f", 4), ca.SX.sym("a", 4)
             full = ca.vertcat(x[:6], ca.DM.zeros(4), *([a] if lag else []))
-            out = step(full, f, x[6:], ca.DM(model_vector(p, "all", dt)))
-            nxt = ca.vertcat(out[:6], x[6:])
-            cls._cache[key] = ca.Function("kalman_predict", [x, f, a], [nxt, ca.jacobian(nxt, x)])
-        return cls._cache[key]
+            dist = x[6:9]
+            rest = [x[6:9]]
+            if n == 15:  # the oscillators (s1, s2) of X, Y, N in x[9:15]; their force s2 adds to the walk
+                A = ca.DM(self._A)
+                osc = ca.reshape(x[9:], 2, 3)
+                dist = dist + osc[1, :].T
+                rest.append(ca.vec(ca.mtimes(A, osc)))
+            out = step(full, f, dist, ca.DM(model_vector(p, "all", dt)))
+            nxt = ca.vertcat(out[:6], *rest)
+            self._cache[key] = ca.Function("kalman_predict", [x, f, a], [nxt, ca.jacobian(nxt, x)])
+        return self._cache[key]
 
     def _acting(self, f_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The command acting over the step just measured and the delivered thrust at its start."""
@@ -188,7 +241,22 @@ class _Kalman(Estimator):
 
     @property
     def disturbance(self) -> np.ndarray:
+        if self._waves:
+            return self._x[6:9] + self._x[10::2]
         return self._x[6:].copy()
+
+    def forecast(self, n: int) -> np.ndarray:
+        """The walk held and the oscillators run on: ``d + s2(k)`` for k = 0 .. n-1, ``(3, n)``."""
+        if not self._waves:
+            return np.repeat(self._x[6:9, None], n, axis=1)
+        if len(self._powers) < n:  # row k: the force row of A^k, (0, 1) A^k
+            rows, M = [], np.eye(2)
+            for _ in range(n):
+                rows.append(M[1].copy())
+                M = self._A @ M
+            self._powers = np.array(rows)
+        osc = self._x[9:].reshape(3, 2)
+        return self._x[6:9, None] + osc @ self._powers[:n].T
 
 
 class EKF(_Kalman):
@@ -207,7 +275,7 @@ class EKF(_Kalman):
 class UKF(_Kalman):
     """Unscented Kalman filter on the same model and state as the EKF (Julier's symmetric sigma points).
 
-    The 2n + 1 sigma points of the nine-state estimate go through the model's RK4 step; the heading's
+    The 2n sigma points of the nine-state (or fifteen-state) estimate go through the model's RK4 step; the heading's
     mean is a circular mean, its deviations wrapped. ``alpha = 1, beta = 0, kappa = 0`` (weights
     ``1/(2n)``, the centre point weight 0): spread at one standard deviation, all weights positive.
     """
@@ -218,11 +286,11 @@ class UKF(_Kalman):
 
     def reset(self, model: VesselParams, dt: float, z0: np.ndarray) -> np.ndarray:
         out = super().reset(model, dt, z0)
-        key = (tuple(model.to_dict().items()), model.residual.digest if model.residual is not None else None, dt)
-        if key not in self._maps:  # the step alone (no Jacobian), mapped over the 18 sigma points
+        key = self._key(model, dt)
+        if key not in self._maps:  # the step alone (no Jacobian), mapped over the 2n sigma points
             import casadi as ca
 
-            x, f, a = ca.SX.sym("x", 9), ca.SX.sym("f", 4), ca.SX.sym("a", 4)
+            x, f, a = ca.SX.sym("x", len(self._x)), ca.SX.sym("f", 4), ca.SX.sym("a", 4)
             nxt = self._fn(x, f, a)[0]
             self._maps[key] = ca.Function("ukf_step", [x, f, a], [nxt]).map(2 * len(self._x))
         self._points = self._maps[key]

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from .controllers import ControlContext, Controller
@@ -341,11 +340,11 @@ def compare(controllers: list, trajectory: str | Trajectory = "sinusoid", *, sce
         if any(log_name(arm.label, "t", 0) == log_name(b.label, "t", 0) for b in arms):  # same label or file name
             raise InputError(f"each controller may be named once ('{arm.label}' twice)")
         arms.append(arm)
-    from .loop import disturbance_source
+    from .loop import probe_source
 
-    probe = disturbance_source(make_estimator(estimator))
+    probe = probe_source(make_estimator(estimator))
     for arm in arms:  # and on a policy/vessel mismatch, or a controller that needs what the estimator lacks
-        arm.controller.reset(ControlContext(model_p, traj, DT, seed, disturbance=probe and (lambda: np.zeros(3))))
+        arm.controller.reset(ControlContext(model_p, traj, DT, seed, **probe))
     built = {a.label: a.controller for a in arms}
     paths = {a.label: str(c.path) for a in arms if (c := a.controller) is not None and getattr(c, "path", None)}
     settings = {"schema": "asvctl.compare/1", "controllers": list(built), "trajectory": traj.to_dict(),

@@ -214,7 +214,7 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     status: list[str] = []
     try:
         seen = loop.reset(q0, seed)
-        controller.reset(ControlContext(model, trajectory, dt, seed, disturbance=disturbance_source(est)))
+        controller.reset(ControlContext(model, trajectory, dt, seed, **disturbance_source(est)))
         _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, status, seen, dt)
     except (AsvctlError, KeyboardInterrupt):
         raise
@@ -295,9 +295,20 @@ class SimulationDiverged(InputError):
                          "beyond the vessel's thrust; check them and run again")
 
 
-def disturbance_source(est: Estimator):
-    """What a controller's context offers of the estimator's disturbance estimate (None: it keeps none)."""
-    return (lambda: est.disturbance) if est.has_disturbance else None
+def disturbance_source(est: Estimator) -> dict:
+    """What a controller's context offers of the estimator's disturbance estimate and its forecast (the
+    :class:`ControlContext` fields ``disturbance`` and ``forecast``; None where it keeps none)."""
+    if not est.has_disturbance:
+        return {"disturbance": None, "forecast": None}
+    return {"disturbance": lambda: est.disturbance, "forecast": est.forecast}
+
+
+def probe_source(est: Estimator) -> dict:
+    """:func:`disturbance_source` for a check before any run (a controller's ``reset`` refusing what the
+    estimator lacks): zeros of the right shapes where ``est`` keeps a disturbance estimate."""
+    if not est.has_disturbance:
+        return {}
+    return {"disturbance": lambda: np.zeros(3), "forecast": lambda n: np.zeros((3, n))}
 
 
 def blame_plugin(exc: Exception, parts: list) -> PluginError | None:

@@ -538,6 +538,26 @@ def saturate(f, f_max: float, out: np.ndarray | None = None):
     return np.minimum(np.maximum(f, -f_max), f_max, out=out)  # np.clip's values, without its ~2 us of Python wrapper
 
 
+def least_thrust(f: np.ndarray, p: VesselParams) -> np.ndarray:
+    """The thrusts with the same body force and moment as ``f`` (``B f``) and the least ``sum |f_i|`` within
+    ``+-f_max``.
+
+    Four thrusters give three forces: the commands that produce one ``(X, Y, N)`` form the line
+    ``f + s n``, ``n = (b, -b, -a, a)`` (the yaw moment from the stern pair or from the bow pair). Along it
+    ``sum |f_i + s n_i|`` is convex and piecewise linear, least at the weighted median of the kinks
+    ``-f_i / n_i`` (weights ``|n_i|``), clipped to the interval where every thrust is within its limit.
+    ``f`` must be within the limits (saturated): then ``s = 0`` is in that interval.
+    """
+    n = np.array([p.b, -p.b, -p.a, p.a])
+    kinks = -f / n
+    order = np.argsort(kinks)
+    weight = np.cumsum(np.abs(n)[order])
+    s = kinks[order][np.searchsorted(weight, 0.5 * weight[-1])]
+    a, b = (-p.f_max - f) / n, (p.f_max - f) / n
+    s = min(max(s, np.minimum(a, b).max()), np.maximum(a, b).min())
+    return f + s * n
+
+
 def smooth_action(a, a_prev, alpha: float):
     """First-order filter on a command: ``alpha a_prev + (1 - alpha) a`` (``alpha`` in [0, 1)).
 

@@ -241,11 +241,14 @@ def check(spec: TuneSpec) -> None:
         if p.index is None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"--space {p.name}: {p.setting} is not a number; name an element, e.g. "
                              f"{p.setting}[0]", argument="space")
+    from .estimators import make_estimator
+    from .loop import probe_source
     from .model import VesselParams
 
+    probe = probe_source(make_estimator(spec.estimator))
     for corner in ("low", "high"):  # both ends of every range build a valid controller
         ctrl, _ = candidate(spec, {p.name: getattr(p, corner) for p in spec.space})
-        ctrl.reset(ControlContext(VesselParams(), make_trajectory(spec.trajectories[0]), DT, spec.seed))
+        ctrl.reset(ControlContext(VesselParams(), make_trajectory(spec.trajectories[0]), DT, spec.seed, **probe))
 
 
 def evaluate(spec: TuneSpec, controller, label: str = "candidate") -> dict[str, float]:

@@ -1,9 +1,10 @@
 """The hybrid controller against the tuned offset-free NMPC and the shipped policy (numbers for docs/hybrid.md).
 
-    python benchmarks/hybrid_table.py POLICY [POLICY ...] [--repeats 10] [--seed 1]
+    python benchmarks/hybrid_table.py POLICY [POLICY ...] [--repeats 10] [--seed 1] [--hybrid SPEC]
 
 The hybrid policies (several training seeds of one recipe) are pooled into one ``hybrid`` group: its
-intervals are over the seeds' means. Every controller behind the EKF; the three trajectories under
+intervals are over the seeds' means. ``--hybrid``: the hybrid's spec each policy is given to (default
+``hybrid``: residual policies; ``hybrid:blend=0.2`` and plain policies for the blend). Every controller behind the EKF; the three trajectories under
 `paper`, the sinusoid in calm water (against the offset-free NMPC with its default weights too), on a
 plant with a 0.4 s thrust lag the models do not have (`examples/plants/lag04.json`, `paper`) and on
 the river plant under `river`. Reporting seeds (base 1: training selected on its own held-out seeds,
@@ -18,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from asvctl.evaluate import compare
+from asvctl.evaluate import ArmSpec, compare, resolve_policies
 
 ROOT = Path(__file__).resolve().parents[1]
 BASELINES = ["nmpc-offset-free:config=tuned", "drl"]
@@ -34,21 +35,21 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", default="hybrid_table.json")
+    ap.add_argument("--hybrid", default="hybrid")
     args = ap.parse_args()
     out: dict = {"repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
-                 "settings": {}}
+                 "hybrid": args.hybrid, "settings": {}}
+    arms = [ArmSpec(args.hybrid, f"hybrid[{e.label}]", "hybrid", {"policy": e.path})
+            for e in resolve_policies(args.policies)]
     t0 = time.time()
     with tempfile.TemporaryDirectory() as tmp:
         for traj, scenario, plant, extra in SETTINGS:
             key = f"{traj}/{scenario}" + (f"/{Path(plant).stem}-plant" if plant else "")
             controllers = ["hybrid", *BASELINES, *extra]
-            res = compare(controllers, traj, scenario=scenario, plant=plant, repeats=args.repeats, seed=args.seed,
-                          out_dir=Path(tmp) / key.replace("/", "_"), estimator="ekf", policy=args.policies)
+            res = compare([*arms, *BASELINES, *extra], traj, scenario=scenario, plant=plant, repeats=args.repeats,
+                          seed=args.seed, out_dir=Path(tmp) / key.replace("/", "_"), estimator="ekf")
             s = res.summary.set_index("controller")
             d = res.differences.set_index(["controller", "metric"])
-            group = res.settings["groups"][res.settings["controllers"][0]]
-            s = s.rename(index={group: "hybrid"})
-            d = d.rename(index={group: "hybrid"}, level="controller")
             rows = {}
             for c in controllers:
                 r = s.loc[c]

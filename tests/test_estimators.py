@@ -80,3 +80,54 @@ def test_the_training_env_observes_through_the_estimator():
         o2, *_ = filtered.step(a)
     np.testing.assert_array_equal(plain.loop.state, filtered.loop.state)  # the same vessel and draws
     assert not np.allclose(o1, o2)  # seen through the filter
+
+
+def _wave_forecast_errors(estimator: str, steps: int = 20, n: int = 700) -> tuple[np.ndarray, np.ndarray]:
+    """Under the `paper` waves alone: the rms error [N] (X, Y) of the estimator's forecast ``steps`` ahead and of
+    holding its estimate now, both against the wave force the simulator applied ``steps`` later."""
+    from asvctl.disturbances import SCENARIOS
+    from asvctl.loop import Loop
+    from asvctl.model import VesselParams
+
+    loop = Loop(VesselParams(), scenario=Scenario("waves", waves=SCENARIOS["paper"].waves), estimator=estimator)
+    loop.reset(np.zeros(6), 0)
+    force, now, ahead = [], [], []
+    for k in range(n):
+        loop.step(np.full(4, 0.3 * np.sin(0.05 * k)))
+        force.append(loop.tau_env[:2].copy())
+        now.append(loop.estimator.disturbance[:2])
+        ahead.append(loop.estimator.forecast(steps + 1)[:2, steps])
+    force, now, ahead = (np.array(v)[200:] for v in (force, now, ahead))  # after the filter settles
+    return rmse(ahead[:-steps], force[steps:]), rmse(now[:-steps], force[steps:])
+
+
+def test_the_wave_oscillators_forecast_the_wave_force_two_seconds_ahead():
+    """ekf:wave_freq=0.8 (the `paper` waves' modal frequency): its forecast 2 s ahead is much closer to the wave
+    force then than the plain EKF's estimate held (what a constant-disturbance NMPC assumes)."""
+    held = np.linalg.norm(_wave_forecast_errors("ekf")[1])  # X and Y together (the waves' direction is drawn)
+    waves = np.linalg.norm(_wave_forecast_errors("ekf:wave_freq=0.8,dist_walk=0.02")[0])
+    assert held > 0.2  # the wave force does change over 2 s
+    assert waves < 0.7 * held
+
+
+def test_without_waves_the_forecast_holds_the_estimate():
+    from asvctl.model import VesselParams
+
+    ekf = EKF()
+    ekf.reset(VesselParams(), 0.1, np.zeros(6))
+    ekf.update(np.array([0.01, 0.0, 0.0, 0.05, 0.0, 0.0]), np.ones(4))
+    fc = ekf.forecast(5)
+    assert fc.shape == (3, 5) and np.abs(ekf.disturbance).max() > 0
+    np.testing.assert_array_equal(fc, np.repeat(ekf.disturbance[:, None], 5, axis=1))
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("wave_freq=-1", "estimator setting wave_freq must be"),
+    ("wave_freq=nan", "estimator setting wave_freq must be"),
+    ("wave_damping=-0.1", "estimator setting wave_damping must be"),
+])
+def test_bad_wave_settings_are_refused(setting, message):
+    from asvctl.errors import InputError
+
+    with pytest.raises(InputError, match=message):
+        make_estimator(f"ekf:{setting}")

@@ -139,10 +139,58 @@ def test_compare_gives_shipped_names_to_their_kind():
     assert specs == {"hybrid": {}, "drl": {"policy": "robust"}}
 
 
-def test_hybrid_refuses_a_plain_policy(tmp_path):
-    res = runner.invoke(app, ["track", "--controller", "hybrid:policy=robust", "--duration", "2",
-                              "--out", str(tmp_path / "h.parquet")])
-    assert res.exit_code == 2 and "is not a hybrid policy" in res.output
+def test_a_plain_policy_is_blended_with_the_base():
+    """hybrid:policy=PLAIN,blend=W sends least_thrust(sat((1 - W) f_base + W f_policy)): the same state through a
+    separate base and a separate drl gives the same command, and its total thrust is never more than the sum's."""
+    from asvctl.controllers import ControlContext
+    from asvctl.model import least_thrust, saturate
+
+    p, traj = VesselParams(), make_trajectory("sinusoid")
+    ctx = ControlContext(p, traj, 0.1, 0)
+    blend = make_controller(f"hybrid:policy=robust,blend=0.3,base={BASE}")
+    base, drl = make_controller(BASE), make_controller("drl:policy=robust")
+    for c in (blend, base, drl):
+        c.reset(ctx)
+    rng = np.random.default_rng(0)
+    for k in range(5):
+        q = traj(0.1 * k) + rng.normal(0, 0.05, 6)
+        f = blend.act(0.1 * k, q)
+        summed = saturate(0.7 * base.act(0.1 * k, q) + 0.3 * drl.act(0.1 * k, q), p.f_max)
+        base.applied(f)
+        np.testing.assert_allclose(f, least_thrust(summed, p), atol=1e-9)
+        assert np.abs(f).sum() <= np.abs(summed).sum() + 1e-12
+    assert blend.settings()["design"] == "blend" and blend.settings()["blend"] == 0.3
+
+
+def test_least_thrust_is_the_linear_programs_optimum():
+    """The same force and moment with the least sum |f_i| within the limits: scipy's LP as the reference."""
+    from scipy.optimize import linprog
+
+    from asvctl.model import least_thrust, thrust_to_tau
+
+    p = VesselParams()
+    B = np.array([[1, 1, 0, 0], [0, 0, 1, 1], [p.a / 2, -p.a / 2, p.b / 2, -p.b / 2]])
+    rng = np.random.default_rng(3)
+    for f in np.clip(rng.normal(0, 0.6 * p.f_max, (200, 4)), -p.f_max, p.f_max):
+        g = least_thrust(f, p)
+        np.testing.assert_allclose(thrust_to_tau(*g, p), thrust_to_tau(*f, p), atol=1e-9)
+        assert np.abs(g).max() <= p.f_max + 1e-12
+        lp = linprog(np.r_[np.zeros(4), np.ones(4)],
+                     A_ub=np.block([[np.eye(4), -np.eye(4)], [-np.eye(4), -np.eye(4)]]), b_ub=np.zeros(8),
+                     A_eq=np.c_[B, np.zeros((3, 4))], b_eq=B @ f, bounds=[(-p.f_max, p.f_max)] * 4 + [(0, None)] * 4)
+        assert np.abs(g).sum() == pytest.approx(lp.fun, abs=1e-7)
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("hybrid:policy=hybrid,blend=0.3", "hybrid setting blend applies to a plain policy"),
+    ("hybrid:policy=robust,blend=1.5", "hybrid setting blend must be"),
+    ("hybrid:policy=robust,blend=nan", "hybrid setting blend must be"),
+])
+def test_bad_blend_settings_are_refused(spec, message):
+    from asvctl.errors import InputError
+
+    with pytest.raises(InputError, match=message):
+        make_controller(spec)
 
 
 def test_the_shipped_hybrid_policy_runs_with_its_base(tmp_path):

@@ -61,7 +61,7 @@ def test_the_gauss_newton_hessian_is_the_cost_as_squared_residuals():
     H_exact = ca.Function("h", [nlp["x"], nlp["p"]], [ca.hessian(nlp["f"], nlp["x"])[0]])
     rng = np.random.default_rng(1)
     ref = rng.normal(size=(6, N + 1))
-    p = np.concatenate([ref.T.ravel(), np.zeros(3), model_vector(VesselParams()),
+    p = np.concatenate([ref.T.ravel(), np.zeros(3 + 3 * N), model_vector(VesselParams()),
                         [20.0, 2.0, 1.0, 0.2, 0.005, 0.05, 5.0, 0.0]])  # r_l1 = 0: a sum of squares
     w = np.zeros(NS * N + NX)
     for k in range(N + 1):  # on the reference, with zero thrusts: every residual vanishes

@@ -21,9 +21,12 @@ N = 12
 LAGGING = replace(VesselParams(), thrust_lag=0.4, actuation_delay=1, dq11=2.0, dq22=3.0, reverse_efficiency=0.7)
 
 
-def _problem(nx: int, seed: int, d=(0.1, -0.2, 0.05)):
-    """A plan off the reference (random thrusts and states), its parameters and the vessel's f_max."""
+def _problem(nx: int, seed: int, d=(0.1, -0.2, 0.05), forecast: bool = False):
+    """A plan off the reference (random thrusts and states), its parameters and the vessel's f_max;
+    ``forecast``: a disturbance that changes over the horizon (``dw``, an oscillator's shape), else constant."""
     rng = np.random.default_rng(seed)
+    k = np.arange(N)[:, None]
+    dw = (np.array([0.3, -0.2, 0.03]) * np.sin(0.08 * k)) if forecast else np.zeros((N, 3))
     ns = nx + 4
     t = np.arange(N + 1) * DT
     ref = np.zeros((N + 1, 6))
@@ -37,7 +40,7 @@ def _problem(nx: int, seed: int, d=(0.1, -0.2, 0.05)):
     stages[:, :6] = ref[:N] + rng.normal(0, 0.05, (N, 6))
     stages[:, nx:] = rng.normal(0, 2.0, (N, 4))
     w[ns * N:ns * N + 6] = ref[N]
-    return w, np.concatenate([ref.ravel(), d, fixed])
+    return w, np.concatenate([ref.ravel(), d, dw.ravel(), fixed])
 
 
 def _reference_qp(nx: int, w, params, e, f_max, dd=None):
@@ -76,8 +79,8 @@ def _active(dw, w, nx, f_max):
 def test_the_kernel_solves_the_nlps_qp_as_qrqp_does(nx, with_disturbance, f_max):
     """Prepared at the plan and fed back a measured start off it, the kernel's step equals qrqp's solution of
     the QP sqp-rti would solve there, with and without active thrust bounds, with and without the lag's states
-    and the disturbance state."""
-    w, params = _problem(nx, seed=nx + f_max.__int__())
+    and the disturbance state (with it, a disturbance forecast that changes over the horizon)."""
+    w, params = _problem(nx, seed=nx + f_max.__int__(), forecast=with_disturbance)
     rti = RealTimeIteration(N, DT, nx, 0, "auto", "test", _stage_functions(nx), with_disturbance=with_disturbance)
     assert rti.prepare(w, params, f_max) > 0
     e = np.random.default_rng(5).normal(0, 0.05, nx)

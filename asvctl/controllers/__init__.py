@@ -78,26 +78,39 @@ def _drl(settings: PolicySettings):
 
 @dataclass(frozen=True)
 class HybridSettings:
-    """Settings of the ``hybrid`` controller.
+    """Settings of the ``hybrid`` controller (docs/hybrid.md); the policy file picks the design.
 
-    policy : a hybrid policy file (``asvctl train --base ...``; None: the shipped one)
-    base : the base controller spec (None: the one the policy was trained with, e.g. a tuned
-        ``nmpc-offset-free:q_pos=...``)
-    gate : [N] the correction is scaled by ``min(1, |d| / gate)``, ``d`` the estimator's horizontal disturbance
-        force estimate: no correction where there is nothing to correct (calm water), the whole one under
-        disturbances (0: no gate, the policy as trained; docs/hybrid.md)
+    policy : a plain policy (``asvctl train``; the blend design) or a hybrid policy (``asvctl train --base``;
+        the residual design); None: the shipped hybrid policy
+    base : the base controller spec (residual: None for the one the policy was trained with; blend: None for
+        the tuned offset-free NMPC with ``r_l1=0.35``, picked with the share on selection seeds)
+    blend : the policy's share ``w`` in [0, 1] of the blend's command ``(1 - w) f_base + w f_policy`` (None:
+        0.075, picked on selection seeds); only with a plain policy
+    gate : [N] the correction (residual) or the policy's share (blend) is scaled by ``min(1, |d| / gate)``,
+        ``d`` the estimator's horizontal disturbance force estimate: the base alone where there is nothing
+        to correct (calm water), all of it under disturbances (0: no gate; docs/hybrid.md)
     """
 
     policy: str | None = None
     base: str | None = None
+    blend: float | None = None
     gate: float = 0.0
 
 
 def _hybrid(settings: HybridSettings):
     from .. import checks
-    from .hybrid import HybridController
+    from .hybrid import DEFAULT_BLEND_BASE, DEFAULT_SHARE, BlendController, HybridController, is_residual
 
     gate = checks.number("hybrid setting gate", settings.gate, low=0.0, high=1e3)
+    if not is_residual(settings.policy):
+        share = DEFAULT_SHARE if settings.blend is None else checks.number("hybrid setting blend", settings.blend,
+                                                                           low=0.0, high=1.0)
+        return BlendController(settings.policy, settings.base or DEFAULT_BLEND_BASE, share, make_controller, gate)
+    if settings.blend is not None:
+        from ..errors import PolicyError
+
+        raise PolicyError("hybrid setting blend applies to a plain policy (asvctl train); this one is a residual "
+                          "hybrid policy (asvctl train --base): drop blend, or pass a plain policy")
     return HybridController(settings.policy, settings.base, make_controller, gate=gate)
 
 

@@ -30,6 +30,11 @@ class ControlContext:
         ``disturbance()`` is the loop's estimator's body-frame disturbance estimate now [N, N, N m]
         (None when the estimator keeps none, e.g. ``none``); None when the loop has no estimator. An
         offset-free controller may use it instead of estimating its own (one estimate, not two).
+    forecast : callable or None
+        ``forecast(n)`` is that estimate now and ``n - 1`` steps on, ``(3, n)``, under the estimator's own
+        disturbance model (constant for a random walk; the wave oscillators run on with
+        ``ekf:wave_freq=...``); None where ``disturbance`` is None. A predictive controller may use it over
+        its horizon.
     """
 
     params: VesselParams
@@ -37,6 +42,7 @@ class ControlContext:
     dt: float
     seed: int = 0
     disturbance: Callable[[], Any] | None = None
+    forecast: Callable[[int], Any] | None = None
 
 
 class Controller:

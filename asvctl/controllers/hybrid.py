@@ -1,4 +1,12 @@
-"""The ``hybrid`` controller: a model-based base controller plus a learned correction (docs/hybrid.md).
+"""The ``hybrid`` controller: a model-based base controller and a learned policy in one (docs/hybrid.md).
+
+Two designs, chosen by the policy file:
+
+* **blend** (a plain policy, e.g. the shipped ``drl``; :class:`BlendController`): the base and the
+  policy each compute their thrusts from the same state, the thrusters get their weighted sum
+  ``(1 - w) f_b + w f_p`` (``w``: ``hybrid:blend=W``), reallocated to the least total thrust that
+  gives the same body force and moment (:func:`asvctl.model.least_thrust`);
+* **residual** (a hybrid policy, trained by ``asvctl train --base``; :class:`HybridController`):
 
 Each step the base (by default ``nmpc-offset-free``) computes its thrusts ``f_b`` from the measured
 state; the policy sees the usual observation and ``f_b / f_max`` and outputs a correction ``c``;
@@ -9,7 +17,7 @@ bounded by the policy's ``scale`` (``|c_i| <= scale * f_max``, set at training).
 A hybrid policy is trained by ``asvctl train --base nmpc-offset-free``: the training environment hosts
 the same base inside its loop (:class:`asvctl.rl.env.TrackingEnv`), so the policy learns what the
 base leaves. Its file records the base spec and the scale; the same file drives this controller.
-One step costs the base's step plus the policy's.
+One step costs the base's step plus the policy's, in either design.
 """
 
 from __future__ import annotations
@@ -19,12 +27,37 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PolicyError
-from ..model import saturate
-from .base import ControlContext
+from ..model import least_thrust, saturate
+from .base import ControlContext, Controller
 from .policy import SHIPPED, ObservationController, shipped_policy_path
 
 DEFAULT_BASE = "nmpc-offset-free"
 DEFAULT_SCALE = 0.5
+#: the blend's base and the policy's share when not given (picked on selection seeds: docs/hybrid.md)
+DEFAULT_BLEND_BASE = "nmpc-offset-free:config=tuned,r_l1=0.35"
+DEFAULT_SHARE = 0.075
+
+
+def _policy_path(policy) -> Path:
+    """The file a hybrid's ``policy`` setting names: None for the shipped hybrid policy, a shipped name, a file."""
+    if policy is None:
+        return shipped_policy_path("hybrid")
+    if str(policy) in (*SHIPPED, "hybrid") and not Path(policy).exists():  # a shipped name
+        return shipped_policy_path(str(policy))
+    return Path(policy)
+
+
+def is_residual(policy) -> bool:
+    """Whether the policy a hybrid's ``policy`` setting names is a residual hybrid policy (its metadata names a
+    base; ``asvctl train --base``) rather than a plain one (the blend). A missing or unreadable file counts as
+    residual: the residual design's loader then says what is wrong with it."""
+    from ..policyfile import load_policy
+
+    path = _policy_path(policy)
+    try:
+        return bool(load_policy(path)[1].get("hybrid"))
+    except (PolicyError, OSError):
+        return True
 
 
 def hybrid_meta(meta: dict, path) -> tuple[str, float]:
@@ -77,12 +110,8 @@ class HybridController(HybridCore):
     def __init__(self, policy: str | Path | None, base: str | None, make, gate: float = 0.0):
         from ..policyfile import load_policy
 
-        if policy is None:
-            policy = shipped_policy_path("hybrid")
-        elif str(policy) in (*SHIPPED, "hybrid") and not Path(policy).exists():  # a shipped name
-            policy = shipped_policy_path(str(policy))
-        self.path = Path(policy)
-        if not self.path.is_file() and str(policy) == str(shipped_policy_path("hybrid")):
+        self.path = _policy_path(policy)
+        if not self.path.is_file() and self.path == shipped_policy_path("hybrid"):
             raise PolicyError(f"no hybrid policy is shipped at {self.path}; pass hybrid:policy=FILE")
         self.module, self.meta = load_policy(self.path)
         trained_base, scale = hybrid_meta(self.meta, self.path)
@@ -129,3 +158,54 @@ class HybridController(HybridCore):
                 "scale": self.scale, "gate": self.gate, "base_settings": self.base.settings(),
                 "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes",
                                                           "estimator")}}
+
+
+class BlendController(Controller):
+    """``hybrid`` with a plain policy: ``least_thrust(sat((1 - w) f_base + w f_policy))``, ``w`` the policy's share.
+
+    Both run as they would alone on the same state (the policy's observation holds its own previous command);
+    the base is told the thrust sent (:meth:`Controller.applied`). ``gate`` (N) scales the share by
+    ``min(1, |d| / gate)``, ``d`` the estimator's horizontal disturbance estimate: the base alone where there
+    is nothing to reject. The reallocation needs a model whose thrusters are linear (no reverse loss, no
+    dead band); on another model the sum is sent as it is.
+    """
+
+    name = "hybrid"
+
+    def __init__(self, policy, base: str, share: float, make, gate: float = 0.0):
+        self.policy = make("drl", policy=policy)
+        self.base_spec, self.share, self.gate = base, float(share), float(gate)
+        self.base = make(base)
+        self.path = self.policy.path
+
+    def reset(self, ctx: ControlContext) -> None:
+        super().reset(ctx)
+        if self.gate > 0 and ctx.disturbance is None:
+            raise PolicyError("hybrid setting gate needs the estimator's disturbance estimate; run with "
+                              "--estimator ekf (or ukf), or drop the gate")
+        self.base.reset(ctx)
+        self.policy.reset(ctx)
+        p = ctx.params
+        self._p, self._f_max = p, p.f_max
+        self._reallocate = p.reverse_efficiency == 1.0 and p.dead_band == 0.0
+
+    def act(self, t: float, q: np.ndarray) -> np.ndarray:
+        fb = np.asarray(self.base.act(t, q), dtype=float)
+        fp = np.asarray(self.policy.act(t, q), dtype=float)
+        w = self.share
+        if self.gate > 0:
+            d = np.asarray(self.ctx.disturbance(), dtype=float)
+            w *= min(1.0, float(np.hypot(d[0], d[1])) / self.gate)
+        f = saturate((1.0 - w) * fb + w * fp, self._f_max)
+        if self._reallocate:
+            f = least_thrust(f, self._p)
+        self.base.applied(f)
+        self.status = self.base.status
+        return f
+
+    def prepare(self) -> None:
+        self.base.prepare()
+
+    def settings(self) -> dict:
+        return {"design": "blend", "policy": str(self.path), "base": self.base_spec, "blend": self.share,
+                "gate": self.gate, "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}

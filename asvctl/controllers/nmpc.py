@@ -149,7 +149,7 @@ def _shift(v: np.ndarray, block: int) -> np.ndarray:
     return np.concatenate([v[block:], v[-block:]])
 
 
-FORMULATION_VERSION = "5"  # bump when _nlp changes, so cached compiled libraries are rebuilt
+FORMULATION_VERSION = "6"  # bump when _nlp changes, so cached compiled libraries are rebuilt
 
 
 def _stage_functions(nx: int):
@@ -174,7 +174,8 @@ def _stage_functions(nx: int):
 def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     """The NMPC problem as an MX graph over mapped per-stage functions (compact generated code).
 
-    Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), vessel (MODEL_PARAMS), weights (8)]``; the
+    Parameters ``p = [ref (6 x (N+1), stage-wise), d (3), dw (3 x N), vessel (MODEL_PARAMS), weights (8)]``
+    (:func:`asvctl.controllers.layout.nlp_layout`; stage k's disturbance ``d + dw_k``); the
     vessel and the weights are parameters, so one compiled library serves every vessel and tuning.
     ``nx``: ``NX`` (no actuator states) or ``NX_LAG`` (the delivered thrust of a lagging actuator);
     ``hidden``: the hidden units of the vessel's residual model (0: none), whose weights then end the vessel
@@ -196,7 +197,7 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     lay = nlp_layout(N, nx, hidden)
     W, P, ref, dd, TH, WQ = (lay[k] for k in ("w", "p", "ref", "d", "th", "wq"))
     Xk, Uk, Xn, xN = lay["X"], lay["U"], lay["X_next"], lay["x_last"]
-    g = Xn - dyn.map(N)(Xk, Uk, dd, TH)  # x_{k+1} - F(x_k, u_k): stage-wise gap constraints
+    g = Xn - dyn.map(N)(Xk, Uk, ca.repmat(dd, 1, N) + lay["dw"], TH)  # x_{k+1} - F(x_k, u_k): stage-wise gap constraints
     J = ca.sum2(stage.map(N)(Xk, Uk, ref[:, :N], WQ)) + term(xN, ref[:, N], WQ)
     # stage k's residuals depend on (x_k, u_k) only: the Hessian is block-diagonal, one 14 x 14 block per stage
     z = ca.vertcat(x, u)
@@ -346,6 +347,8 @@ class NMPCController(Controller):
         self._plan = np.zeros((N, 4))
         self._u_prev = np.zeros(4)
         self._d = np.zeros(3)
+        self._dw = np.zeros((N, 3))  # stage k's disturbance less stage 0's (the estimator's forecast; else zeros)
+        self._forecast = None  # the estimator's last forecast from stage 0's time on, (3, N + 2), when it has one
         self._last = None  # (state, delivered thrust, acting command) of the previous step, for the disturbance estimate
         self._psi = None  # the previous step's heading, unwrapped (continuous over the run)
         p = ctx.params
@@ -398,15 +401,25 @@ class NMPCController(Controller):
         return (w, sol) if ok else None
 
     def _estimator_disturbance(self) -> None:
-        lim = self.s.disturbance_max
+        """The estimator's disturbance where the next command acts (stage 0), and with a forecast its shape over
+        the horizon (``self._dw``); both clamped to ``disturbance_max``."""
+        lim, N, ctx = self.s.disturbance_max, self.s.horizon, self.ctx
+        ahead = self._inflight.steps
         try:
-            d = np.asarray(self.ctx.disturbance(), dtype=float).reshape(3)
+            if ctx.forecast is not None:  # from now to one step past the horizon (the next preparation's)
+                d = np.asarray(ctx.forecast(ahead + N + 2), dtype=float).reshape(3, ahead + N + 2)[:, ahead:]
+            else:
+                d = np.asarray(ctx.disturbance(), dtype=float).reshape(3, 1)
         except (TypeError, ValueError):
             from ..errors import PluginError
 
-            raise PluginError("the estimator's disturbance estimate is not three numbers (X, Y, N); fix the "
-                              "estimator") from None
-        self._d = np.clip(d, -lim, lim)
+            raise PluginError("the estimator's disturbance estimate is not three numbers (X, Y, N) (or its "
+                              "forecast not 3 rows); fix the estimator") from None
+        d = np.clip(d, -lim, lim)
+        self._d = d[:, 0].copy()
+        if ctx.forecast is not None:
+            self._forecast = d
+            self._dw = (d[:, :N] - d[:, :1]).T
 
     def _unwrapped(self, q: np.ndarray) -> np.ndarray:
         """The measurement arrives wrapped to [-pi, pi); the prediction (warm start, shooting gaps) needs a
@@ -466,7 +479,7 @@ class NMPCController(Controller):
         self._lbx[:NX] = x0
         self._ubx[:NX] = x0
         try:
-            out = self._solve(w0, np.concatenate([ref.ravel(), self._d, self._fixed]))
+            out = self._solve(w0, np.concatenate([ref.ravel(), self._d, self._dw.ravel(), self._fixed]))
         except RuntimeError as exc:
             self.status = f"error: {str(exc).splitlines()[0]}"[:80]
             out = None
@@ -495,9 +508,14 @@ class NMPCController(Controller):
         ref = self._reference(t, x0)
         wbar = self._warm_start(ref) if w is None else w
         wbar[:self._nx] = x0
-        self._wbar, self._d_bar = wbar, self._d.copy()
+        d, dw = self._d, self._dw
+        if self._forecast is not None and t > self._t_forecast + 0.5 * self.ctx.dt:
+            # the next step's QP, from the forecast made at this one: one step on
+            fc, N = self._forecast, self.s.horizon
+            d, dw = fc[:, 1], (fc[:, 1:N + 1] - fc[:, 1:2]).T
+        self._wbar, self._d_bar = wbar, d.copy()
         self._t_next = t
-        self._prep_code = self._rti.prepare(wbar, np.concatenate([ref.ravel(), self._d, self._fixed]),
+        self._prep_code = self._rti.prepare(wbar, np.concatenate([ref.ravel(), d, dw.ravel(), self._fixed]),
                                             self.ctx.params.f_max)
 
     def _feedback(self, t: float, q: np.ndarray) -> np.ndarray:
@@ -507,6 +525,7 @@ class NMPCController(Controller):
         self.prepare()  # if the loop did not call it after the last thrust
         if s.offset_free and s.disturbance_source == "estimator":
             self._estimator_disturbance()
+            self._t_forecast = t
         elif s.offset_free and self._pred is not None:
             self._correct_disturbance(q, self._pred)
         q = self._unwrapped(q)

@@ -49,7 +49,8 @@ def _linearisation(N: int, dt: float, nx: int, hidden: int, with_disturbance: bo
 
     ``with_disturbance`` (the offset-free NMPC): the disturbance force is a state of the QP, constant over the
     horizon (``d_{k+1} = d_k``, its value along ``w`` the parameter's), so the feedback phase takes the
-    measurement's new disturbance estimate as part of the initial state, exactly as the NLP would.
+    measurement's new disturbance estimate as part of the initial state, exactly as the NLP would. Stage k's
+    dynamics see ``d + dw_k`` (the parameter ``dw``: a forecast's known shape over the horizon).
     """
     import casadi as ca
 
@@ -58,16 +59,16 @@ def _linearisation(N: int, dt: float, nx: int, hidden: int, with_disturbance: bo
     lay = nlp_layout(N, nx, hidden)
     nth = lay["nth"]
     x, u, r, wq = ca.SX.sym("x", nx), ca.SX.sym("u", 4), ca.SX.sym("r", 6), ca.SX.sym("wq", 8)
-    d, th = ca.SX.sym("d", 3), ca.SX.sym("th", nth)
+    d, dw, th = ca.SX.sym("d", 3), ca.SX.sym("dw", 3), ca.SX.sym("th", nth)
     dyn = casadi_model_step(dt, nx == 14, hidden)  # 14: the delivered thrust of a lagging actuator is in x
     stage_res, term_res = residuals
     xs = ca.vertcat(x, d) if with_disturbance else x  # the QP's state
-    F = dyn(x, u, d, th)
+    F = dyn(x, u, d + dw, th)
     Fs = ca.vertcat(F, d) if with_disturbance else F
     z = ca.vertcat(xs, u)
     res = stage_res(x, u, r, wq)
     jz = ca.jacobian(res, z)
-    stage = ca.Function("lin_stage", [x, u, r, wq, d, th], [Fs, ca.jacobian(Fs, xs), ca.jacobian(Fs, u),
+    stage = ca.Function("lin_stage", [x, u, r, wq, d, dw, th], [Fs, ca.jacobian(Fs, xs), ca.jacobian(Fs, u),
                                                             2 * ca.mtimes(jz.T, jz), 2 * ca.mtimes(jz.T, res)])
     tres = term_res(x, r, wq)
     jt = ca.jacobian(tres, xs)
@@ -76,7 +77,7 @@ def _linearisation(N: int, dt: float, nx: int, hidden: int, with_disturbance: bo
     Xk, Uk, Xn = lay["X"], lay["U"], lay["X_next"]
     if with_disturbance:
         Xn = ca.vertcat(Xn, ca.repmat(dd, 1, N))
-    Fk, Ak, Bk, Hk, gk = stage.map(N)(Xk, Uk, ref[:, :N], WQ, dd, TH)
+    Fk, Ak, Bk, Hk, gk = stage.map(N)(Xk, Uk, ref[:, :N], WQ, dd, lay["dw"], TH)
     HN, gN = term(lay["x_last"], ref[:, N], WQ, dd)
     # dense outputs: the kernel reads every entry (the buffer interface writes only the structural nonzeros)
     return ca.Function("lin", [W, P], [ca.densify(v) for v in (Ak, Bk, Fk - Xn, Hk, gk, HN, gN)])

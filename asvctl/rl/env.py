@@ -193,7 +193,7 @@ class TrackingEnv(gym.Env):
             from ..loop import disturbance_source
 
             self.base.reset(ControlContext(self.params, self.traj, self.dt, self.episode_seed % 2 ** 32,
-                                           disturbance=disturbance_source(self.loop.estimator)))
+                                           **disturbance_source(self.loop.estimator)))
             self._fb = self._base_thrust(0.0, seen)
             return self._obs.reset(seen, qd, self._fb / self.params.f_max), {}
         return self._obs.reset(seen, qd), {}
