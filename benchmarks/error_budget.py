@@ -22,7 +22,7 @@ from asvctl.disturbances import PAPER_NOISE, SCENARIOS, Scenario
 from asvctl.evaluate import compare
 
 ROOT = Path(__file__).resolve().parents[1]
-CONTROLLERS = ["nmpc-offset-free:config=tuned", "drl", "hybrid"]
+CONTROLLERS = ["nmpc-offset-free:config=tuned", "drl", "hybrid:policy=hybrid"]  # the shipped residual
 
 
 def parts() -> dict[str, Scenario]:

@@ -33,7 +33,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--gate", type=float, default=0.1)
     args = ap.parse_args()
-    controllers = ["nmpc-offset-free:config=tuned", "hybrid", f"hybrid:gate={args.gate:g}"]
+    controllers = ["nmpc-offset-free:config=tuned", "hybrid:policy=hybrid", f"hybrid:policy=hybrid,gate={args.gate:g}"]
     out: dict = {"repeats": args.repeats, "seed": args.seed, "gate": args.gate, "estimator": "ekf", "settings": {}}
     t0 = time.time()
     print("| setting | " + " | ".join(controllers) + " |\n| --- |" + " --- |" * len(controllers))

@@ -193,8 +193,27 @@ def test_bad_blend_settings_are_refused(spec, message):
         make_controller(spec)
 
 
+def test_hybrid_alone_is_the_blend_of_the_shipped_policy():
+    """`hybrid` without a policy: the blend of the shipped drl policy with the tuned NMPC at the share picked on
+    selection seeds; with the gate closed (calm water, the EKF's estimate 0) the blend is its base alone."""
+    from asvctl.controllers.hybrid import DEFAULT_BLEND_BASE, DEFAULT_SHARE
+
+    s = make_controller("hybrid").settings()
+    assert s["design"] == "blend" and s["blend"] == DEFAULT_SHARE and s["base"] == DEFAULT_BLEND_BASE
+    assert s["policy"].endswith("default-policy.pt")
+    traj = make_trajectory("sinusoid")
+
+    def thrusts(spec):
+        log = run_tracking(make_controller(spec), traj, scenario="calm", seed=5, duration=6, estimator="ekf")
+        return log.data[["f1", "f2", "f3", "f4"]].to_numpy()
+
+    alone = thrusts("hybrid:blend=0")
+    np.testing.assert_allclose(thrusts("hybrid:gate=0.1"), alone, atol=1e-9)
+    assert np.abs(thrusts("hybrid") - alone).max() > 0.01  # ungated, the policy's share acts
+
+
 def test_the_shipped_hybrid_policy_runs_with_its_base(tmp_path):
-    res = runner.invoke(app, ["track", "--controller", "hybrid", "--estimator", "ekf", "--duration", "3",
+    res = runner.invoke(app, ["track", "--controller", "hybrid:policy=hybrid", "--estimator", "ekf", "--duration", "3",
                               "--out", str(tmp_path / "h.parquet")])
     assert res.exit_code == 0, res.output
     log = read_log(tmp_path / "h.parquet")
@@ -207,14 +226,14 @@ def test_the_gate_scales_the_correction_by_the_disturbance_estimate():
     """hybrid:gate=G multiplies the correction by min(1, |d| / G): in calm water (the EKF's estimate stays 0)
     the shipped hybrid is its base exactly; under `paper` with a tiny G it is the ungated hybrid exactly."""
     traj = make_trajectory("sinusoid")
-    base = make_controller("hybrid").base_spec
+    base = make_controller("hybrid:policy=hybrid").base_spec
 
     def thrusts(spec, scenario):
         log = run_tracking(make_controller(spec), traj, scenario=scenario, seed=5, duration=8, estimator="ekf")
         return log.data[["f1", "f2", "f3", "f4"]].to_numpy()
 
-    calm_base, calm_gated = thrusts(base, "calm"), thrusts("hybrid:gate=0.1", "calm")
-    assert np.abs(thrusts("hybrid", "calm") - calm_base).max() > 0.01  # ungated, the correction acts
+    calm_base, calm_gated = thrusts(base, "calm"), thrusts("hybrid:policy=hybrid,gate=0.1", "calm")
+    assert np.abs(thrusts("hybrid:policy=hybrid", "calm") - calm_base).max() > 0.01  # ungated, the correction acts
     np.testing.assert_allclose(calm_gated, calm_base, atol=1e-9)
     # under `paper`: each correction is the network's times min(1, |d| / G), and the gate is open nearly always
     from asvctl.controllers.hybrid import HybridController
@@ -248,7 +267,7 @@ def test_the_gate_scales_the_correction_by_the_disturbance_estimate():
     for r, g in zip(rec.rows, gains):
         np.testing.assert_allclose(r["c"], g * r["raw"], rtol=1e-12, atol=0)
     assert gains[0] == 0.0 and np.mean(gains) > 0.8  # the estimate starts at 0, then the gate opens
-    gated = make_controller("hybrid:gate=0.1")
+    gated = make_controller("hybrid:policy=hybrid,gate=0.1")
     assert gated.settings()["gate"] == 0.1
     with pytest.raises(Exception, match="hybrid setting gate needs the estimator's disturbance estimate; run with "
                                         "--estimator ekf"):

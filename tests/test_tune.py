@@ -91,3 +91,16 @@ def test_a_preset_is_a_settings_file_shipped_with_asvctl(tmp_path, monkeypatch):
                                          "config=./tuned for the file"):
         make_controller("pid:config=tuned")
     assert make_controller("pid:config=./tuned").settings()["kp"] == (0.1, 0.1, 0.1)
+
+
+def test_a_tune_of_the_estimator_fed_nmpc_is_checked_with_the_estimators_disturbance():
+    """nmpc-offset-free:disturbance_source=estimator needs the estimator's disturbance: with --estimator ekf the
+    check passes (its probe gets one), without it the check says what to pass."""
+    from asvctl.errors import InputError
+    from asvctl.tune import TuneSpec, check, parse_param
+
+    spec = TuneSpec("nmpc-offset-free:disturbance_source=estimator", (parse_param("q_pos=2:200:log"),),
+                    estimator="ekf:wave_freq=0.8")
+    check(spec)
+    with pytest.raises(InputError, match="needs an estimator with a disturbance estimate"):
+        check(TuneSpec(spec.controller, spec.space))

@@ -81,7 +81,8 @@ class HybridSettings:
     """Settings of the ``hybrid`` controller (docs/hybrid.md); the policy file picks the design.
 
     policy : a plain policy (``asvctl train``; the blend design) or a hybrid policy (``asvctl train --base``;
-        the residual design); None: the shipped hybrid policy
+        the residual design); None: the blend with the shipped ``drl`` policy (``hybrid:policy=hybrid``: the
+        shipped residual policy)
     base : the base controller spec (residual: None for the one the policy was trained with; blend: None for
         the tuned offset-free NMPC with ``r_l1=0.35``, picked with the share on selection seeds)
     blend : the policy's share ``w`` in [0, 1] of the blend's command ``(1 - w) f_base + w f_policy`` (None:
@@ -102,7 +103,7 @@ def _hybrid(settings: HybridSettings):
     from .hybrid import DEFAULT_BLEND_BASE, DEFAULT_SHARE, BlendController, HybridController, is_residual
 
     gate = checks.number("hybrid setting gate", settings.gate, low=0.0, high=1e3)
-    if not is_residual(settings.policy):
+    if settings.policy is None or not is_residual(settings.policy):
         share = DEFAULT_SHARE if settings.blend is None else checks.number("hybrid setting blend", settings.blend,
                                                                            low=0.0, high=1.0)
         return BlendController(settings.policy, settings.base or DEFAULT_BLEND_BASE, share, make_controller, gate)

@@ -173,7 +173,7 @@ class BlendController(Controller):
     name = "hybrid"
 
     def __init__(self, policy, base: str, share: float, make, gate: float = 0.0):
-        self.policy = make("drl", policy=policy)
+        self.policy = make("drl", policy=policy)  # None: the shipped default policy
         self.base_spec, self.share, self.gate = base, float(share), float(gate)
         self.base = make(base)
         self.path = self.policy.path
