@@ -4,7 +4,8 @@
 
 The hybrid policies (several training seeds of one recipe) are pooled into one ``hybrid`` group: its
 intervals are over the seeds' means. ``--hybrid``: the hybrid's spec each policy is given to (default
-``hybrid``: residual policies; ``hybrid:blend=0.2`` and plain policies for the blend). Every controller behind the EKF; the three trajectories under
+``hybrid``: the residual with residual policies, the blend with plain ones); ``--extra``: controllers run in
+every setting beside the baselines (the blend's base alone). Every controller behind the EKF; the three trajectories under
 `paper`, the sinusoid in calm water (against the offset-free NMPC with its default weights too), on a
 plant with a 0.4 s thrust lag the models do not have (`examples/plants/lag04.json`, `paper`) and on
 the river plant under `river`. Reporting seeds (base 1: training selected on its own held-out seeds,
@@ -36,6 +37,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", default="hybrid_table.json")
     ap.add_argument("--hybrid", default="hybrid")
+    ap.add_argument("--extra", nargs="*", default=[], help="more controllers in every setting (e.g. the blend's base)")
     args = ap.parse_args()
     out: dict = {"repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
                  "hybrid": args.hybrid, "settings": {}}
@@ -45,8 +47,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for traj, scenario, plant, extra in SETTINGS:
             key = f"{traj}/{scenario}" + (f"/{Path(plant).stem}-plant" if plant else "")
-            controllers = ["hybrid", *BASELINES, *extra]
-            res = compare([*arms, *BASELINES, *extra], traj, scenario=scenario, plant=plant, repeats=args.repeats,
+            controllers = ["hybrid", *BASELINES, *args.extra, *extra]
+            res = compare([*arms, *BASELINES, *args.extra, *extra], traj, scenario=scenario, plant=plant, repeats=args.repeats,
                           seed=args.seed, out_dir=Path(tmp) / key.replace("/", "_"), estimator="ekf")
             s = res.summary.set_index("controller")
             d = res.differences.set_index(["controller", "metric"])

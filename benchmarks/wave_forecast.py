@@ -10,7 +10,7 @@ thrust), after the first 20 s.
 Part 2, what the offset-free NMPC makes of it: the three trajectories under `paper`, every controller behind its
 estimator, 10 repeats from reporting seed base 1 (the tunes selected on 2000001): the shipped tuned NMPC (its own
 slow disturbance estimate), the same weights fed the EKF's disturbance (`disturbance_source=estimator`) with
-and without the wave states, and the NMPC tuned with that source (``--tuned FILE``, the settings file of
+and without the wave states (and with them and a slower walk), and the NMPC tuned with that source (``--tuned FILE``, the settings file of
 ``asvctl tune``; the command is in docs/hybrid.md). Writes benchmarks/results/wave_forecast.json.
 """
 
@@ -70,7 +70,8 @@ def main() -> None:
             out["estimate"][f"{est} | {'noise' if noise else 'no noise'}"] = forecast_errors(est, noise)
     arms = [("nmpc-offset-free:config=tuned", "ekf"),
             ("nmpc-offset-free:config=tuned,disturbance_source=estimator", "ekf"),
-            ("nmpc-offset-free:config=tuned,disturbance_source=estimator", "ekf:wave_freq=0.8")]
+            ("nmpc-offset-free:config=tuned,disturbance_source=estimator", "ekf:wave_freq=0.8"),
+            ("nmpc-offset-free:config=tuned,disturbance_source=estimator", "ekf:wave_freq=0.8,dist_walk=0.02")]
     if args.tuned:
         arms += [(f"nmpc-offset-free:config={args.tuned}", "ekf"),
                  (f"nmpc-offset-free:config={args.tuned}", "ekf:wave_freq=0.8")]
