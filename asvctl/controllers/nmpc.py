@@ -349,6 +349,7 @@ class NMPCController(Controller):
         self._d = np.zeros(3)
         self._dw = np.zeros((N, 3))  # stage k's disturbance less stage 0's (the estimator's forecast; else zeros)
         self._forecast = None  # the estimator's last forecast from stage 0's time on, (3, N + 2), when it has one
+        self._t_forecast = -np.inf  # the time it was made
         self._last = None  # (state, delivered thrust, acting command) of the previous step, for the disturbance estimate
         self._psi = None  # the previous step's heading, unwrapped (continuous over the run)
         p = ctx.params
