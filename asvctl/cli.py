@@ -27,7 +27,7 @@ from rich.text import Text
 
 from .errors import AsvctlError
 from .estimators import ESTIMATOR_NAMES
-from .registry import parse_value, split_top_level
+from .registry import parse_spec, parse_value, split_top_level
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="rich",
                   help="Trajectory-tracking control of small autonomous surface vessels.")
@@ -230,7 +230,10 @@ def track(
 
     if policy is not None:  # --policy X becomes the controller's policy setting, here, once
         if not takes_policy(controller):
-            raise _input_error(f"--policy applies to a controller with a policy setting (drl), not '{controller}'")
+            raise _input_error(f"--policy applies to a controller with a policy setting (drl, hybrid), not "
+                               f"'{controller}'")
+        if "policy" in parse_spec(controller)[1]:
+            raise _input_error(f"{controller} sets policy itself; drop --policy or the setting")
         options["policy"] = str(policy)
     if takes_policy(controller):
         _one_torch_thread()
@@ -342,7 +345,10 @@ def run_live_cmd(
     options = {}
     if policy is not None:
         if not takes_policy(controller):
-            raise _input_error(f"--policy applies to a controller with a policy setting (drl), not '{controller}'")
+            raise _input_error(f"--policy applies to a controller with a policy setting (drl, hybrid), not "
+                               f"'{controller}'")
+        if "policy" in parse_spec(controller)[1]:
+            raise _input_error(f"{controller} sets policy itself; drop --policy or the setting")
         options["policy"] = str(policy)
     if takes_policy(controller):
         _one_torch_thread()

@@ -176,6 +176,10 @@ class _Kalman(Estimator):
         walk = np.r_[np.zeros(3), s.vel_walk, s.dist_walk * level * np.array([1.0, 1.0, 0.5])] * math.sqrt(dt)
         p0 = np.r_[np.maximum(std, 1e-3) ** 2, (2.0 * level * np.ones(3)) ** 2]
         self._waves = s.wave_freq > 0
+        if s.wave_freq * dt >= math.pi:
+            raise InputError(f"estimator setting wave_freq {s.wave_freq:g} rad/s is at or above the control step's "
+                             f"Nyquist frequency (pi / dt = {math.pi / dt:.3g} rad/s); give the waves' modal frequency "
+                             "(e.g. 0.8), below it")
         if self._waves:  # per channel (s1, s2): no noise on s1, K sqrt(dt) on s2; starting at the stationary spread
             self._A, noise, spread = s.wave_oscillator(dt)
             walk = np.r_[walk, np.stack([np.zeros(3), noise], axis=1).ravel()]
@@ -192,7 +196,10 @@ class _Kalman(Estimator):
 
     def _key(self, p: VesselParams, dt: float) -> tuple:
         waves = (self._settings.wave_freq, self._settings.wave_damping) if self._settings.wave_freq > 0 else None
-        return tuple(p.to_dict().items()), p.residual.digest if p.residual is not None else None, dt, waves
+        import json
+
+        vessel = json.dumps(p.to_dict(), sort_keys=True, default=str)  # effects are lists: hashable as text
+        return vessel, p.residual.digest if p.residual is not None else None, dt, waves
 
     def _function(self, p: VesselParams, dt: float):
         """CasADi ``(x, f4, a4) -> (x_next, dF/dx)`` of the whole model (:func:`asvctl.model.casadi_model_step`:

@@ -242,13 +242,20 @@ def policy_specs(controllers: list[str], policy=None) -> list[ArmSpec]:
                          "controllers or drop policy", cli_message="--policy applies to a controller with a policy "
                                                                    "setting (drl, hybrid); add one to the controllers "
                                                                    "or drop --policy")
-    # with both a hybrid and another policy-taker (drl) in the compare, each policy goes to its kind: a hybrid
-    # policy (trained with --base) to hybrid, any other to the rest
-    kinds = {_is_hybrid(c) for c in takers}
-    hybrid_of = {e.path: _hybrid_policy(e.path) for e in entries} if len(kinds) == 2 else {}
+    # a residual hybrid policy (trained with --base) goes to hybrid only; a plain one to every taker (hybrid
+    # blends it), except to hybrid when residual ones are given too: one design per hybrid
+    residual = {e.path: _hybrid_policy(e.path) for e in entries} if any(_is_hybrid(c) for c in takers) else {}
+    if residual and any(residual.values()) and not all(residual.values()) and all(_is_hybrid(c) for c in takers):
+        raise InputError("policy mixes residual hybrid policies (asvctl train --base) and plain ones; one hybrid pools "
+                         "one design: give one kind, or add drl for the plain ones",
+                         cli_message="--policy mixes residual hybrid policies (asvctl train --base) and plain ones; "
+                                     "one hybrid pools one design: give one kind, or add drl for the plain ones")
     out = []
     for c in controllers:
-        mine = [e for e in entries if not hybrid_of or hybrid_of[e.path] == _is_hybrid(c)]
+        if isinstance(c, str) and _is_hybrid(c):  # the residual policies where any were given, else the plain ones
+            mine = [e for e in entries if residual[e.path] == any(residual.values())]
+        else:
+            mine = [e for e in entries if not residual.get(e.path, False)]
         if not (isinstance(c, str) and c in takers and mine):
             out.append(ArmSpec(c, c, c) if isinstance(c, str) else c)
             continue

@@ -238,7 +238,8 @@ def check(spec: TuneSpec) -> None:
         if p.index is not None and not (isinstance(value, tuple) and 0 <= p.index < len(value)):
             raise InputError(f"--space {p.name}: {p.setting} is not a list with an element {p.index}",
                              argument="space")
-        if p.index is None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        optional_number = value is None and "float" in str(fields_[p.setting].type)  # e.g. hybrid's blend
+        if p.index is None and not optional_number and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"--space {p.name}: {p.setting} is not a number; name an element, e.g. "
                              f"{p.setting}[0]", argument="space")
     from .estimators import make_estimator

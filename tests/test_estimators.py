@@ -131,3 +131,16 @@ def test_bad_wave_settings_are_refused(setting, message):
 
     with pytest.raises(InputError, match=message):
         make_estimator(f"ekf:{setting}")
+
+
+def test_the_ekf_runs_on_a_vessel_with_plug_in_effects():
+    """A vessel file whose `effects` is a list (examples/plants/hull.json) keys the filter's cache as well."""
+    from pathlib import Path
+
+    from asvctl.model import load_vessel
+
+    vessel = load_vessel(Path(__file__).resolve().parents[1] / "examples" / "plants" / "hull.json")
+    for spec in ("ekf", "ukf:wave_freq=0.8"):
+        log = run_tracking(make_controller("pid"), make_trajectory("line"), plant=vessel, model=vessel,
+                           scenario="paper", seed=1, duration=3, estimator=spec)
+        assert np.isfinite(log.data[EST].to_numpy()).all()

@@ -79,3 +79,27 @@ def test_a_pt2_export_drives_every_command_as_the_torchscript_policy_does(tmp_pa
     with warnings.catch_warnings():
         warnings.simplefilter("error", DeprecationWarning)
         load_policy(default_policy_path())  # asvctl handles TorchScript's deprecation: not shown
+
+
+def test_a_pt2_export_of_a_residual_hybrid_policy_runs_as_the_torchscript_one(tmp_path):
+    """The shipped residual policy through `export --pt2`: hybrid runs the program (through torch: the fast
+    network does not read a .pt2) and gives the TorchScript file's commands on the same states (open loop: in
+    closed loop the NMPC carries float32 rounding differences of 1e-6 N on)."""
+    from asvctl.controllers import ControlContext, make_controller
+    from asvctl.controllers.policy import shipped_policy_path
+    from asvctl.model import VesselParams
+    from asvctl.policyfile import export_pt2
+    from asvctl.trajectories import make_trajectory
+
+    export_pt2(shipped_policy_path("hybrid"), tmp_path / "h.pt2")
+    traj = make_trajectory("sinusoid")
+    ctx = ControlContext(VesselParams(), traj, 0.1, 0, disturbance=lambda: np.zeros(3),
+                         forecast=lambda n: np.zeros((3, n)))
+    program, script = (make_controller("hybrid", policy=str(p)) for p in (tmp_path / "h.pt2", shipped_policy_path("hybrid")))
+    for c in (program, script):
+        c.reset(ctx)
+    rng = np.random.default_rng(2)
+    for k in range(20):
+        q = traj(0.1 * k) + rng.normal(0, 0.03, 6)
+        np.testing.assert_allclose(program.act(0.1 * k, q), script.act(0.1 * k, q), atol=1e-4)
+        program.prepare(), script.prepare()

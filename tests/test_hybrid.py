@@ -135,8 +135,16 @@ def test_train_base_bad_input(tmp_path, args, message):
 
 
 def test_compare_gives_shipped_names_to_their_kind():
+    """A plain policy goes to drl and to hybrid (which blends it); a residual one to hybrid alone; a hybrid is not
+    given both kinds to pool as seeds."""
+    from asvctl.errors import InputError
+
     specs = {a.spec: a.options for a in policy_specs(["hybrid", "drl"], policy="robust")}
-    assert specs == {"hybrid": {}, "drl": {"policy": "robust"}}
+    assert specs == {"hybrid": {"policy": "robust"}, "drl": {"policy": "robust"}}
+    specs = {a.label: a.options for a in policy_specs(["hybrid", "drl"], policy=["robust", "hybrid"])}
+    assert specs == {"hybrid": {"policy": "hybrid"}, "drl": {"policy": "robust"}}
+    with pytest.raises(InputError, match="policy mixes residual hybrid policies"):
+        policy_specs(["hybrid"], policy=["robust", "hybrid"])
 
 
 def test_a_plain_policy_is_blended_with_the_base():

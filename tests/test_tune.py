@@ -104,3 +104,10 @@ def test_a_tune_of_the_estimator_fed_nmpc_is_checked_with_the_estimators_disturb
     check(spec)
     with pytest.raises(InputError, match="needs an estimator with a disturbance estimate"):
         check(TuneSpec(spec.controller, spec.space))
+
+
+def test_the_blends_share_can_be_tuned():
+    """hybrid's blend defaults to None (the design's own share) and is still a number tune may search."""
+    from asvctl.tune import TuneSpec, check, parse_param
+
+    check(TuneSpec("hybrid", (parse_param("blend=0:0.3"),), estimator="ekf"))

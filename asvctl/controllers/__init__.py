@@ -70,9 +70,18 @@ class PolicySettings:
     action_filter: float = 0.0
 
 
+def _policy_setting(kind: str, policy) -> None:
+    if policy is not None and (not isinstance(policy, str) or not policy.strip()):
+        from ..errors import PolicyError
+
+        raise PolicyError(f"{kind} setting policy must be a policy file or a shipped name (default, robust, ...), "
+                          f"got {policy!r}")
+
+
 def _drl(settings: PolicySettings):
     from .policy import PolicyController
 
+    _policy_setting("drl", settings.policy)
     return PolicyController(settings.policy, action_filter=settings.action_filter)
 
 
@@ -103,10 +112,12 @@ def _hybrid(settings: HybridSettings):
     from .hybrid import DEFAULT_BLEND_BASE, DEFAULT_SHARE, BlendController, HybridController, is_residual
 
     gate = checks.number("hybrid setting gate", settings.gate, low=0.0, high=1e3)
+    _policy_setting("hybrid", settings.policy)
     if settings.policy is None or not is_residual(settings.policy):
         share = DEFAULT_SHARE if settings.blend is None else checks.number("hybrid setting blend", settings.blend,
                                                                            low=0.0, high=1.0)
-        return BlendController(settings.policy, settings.base or DEFAULT_BLEND_BASE, share, make_controller, gate)
+        base = DEFAULT_BLEND_BASE if settings.base is None else settings.base
+        return BlendController(settings.policy, base, share, make_controller, gate)
     if settings.blend is not None:
         from ..errors import PolicyError
 
@@ -125,8 +136,8 @@ def _register_builtins() -> None:
     CONTROLLERS.register("nmpc", _nmpc(False), NMPCSettings, "nonlinear MPC (CasADi, RTI)")
     CONTROLLERS.register("nmpc-offset-free", _nmpc(True), NMPCSettings, "NMPC with a disturbance estimate")
     CONTROLLERS.register("drl", _drl, PolicySettings, "a TorchScript policy written by asvctl train")
-    CONTROLLERS.register("hybrid", _hybrid, HybridSettings, "a base controller (nmpc-offset-free) plus a learned "
-                         "correction (asvctl train --base)")
+    CONTROLLERS.register("hybrid", _hybrid, HybridSettings, "the offset-free NMPC and a learned policy in one: "
+                         "a blend of their thrusts (a plain policy) or a learned correction (asvctl train --base)")
 
 
 _register_builtins()

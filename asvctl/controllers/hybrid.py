@@ -34,7 +34,7 @@ from .policy import SHIPPED, ObservationController, shipped_policy_path
 DEFAULT_BASE = "nmpc-offset-free"
 DEFAULT_SCALE = 0.5
 #: the blend's base and the policy's share when not given (picked on selection seeds: docs/hybrid.md)
-DEFAULT_BLEND_BASE = "nmpc-offset-free:config=tuned,r_l1=0.35"
+DEFAULT_BLEND_BASE = "nmpc-offset-free:config=blend-base"  # the tuned preset with r_l1 = 0.35
 DEFAULT_SHARE = 0.075
 
 
@@ -49,15 +49,23 @@ def _policy_path(policy) -> Path:
 
 def is_residual(policy) -> bool:
     """Whether the policy a hybrid's ``policy`` setting names is a residual hybrid policy (its metadata names a
-    base; ``asvctl train --base``) rather than a plain one (the blend). A missing or unreadable file counts as
-    residual: the residual design's loader then says what is wrong with it."""
+    base; ``asvctl train --base``) rather than a plain one (the blend); a missing or unreadable file is refused
+    here with what is wrong with it."""
     from ..policyfile import load_policy
 
-    path = _policy_path(policy)
-    try:
-        return bool(load_policy(path)[1].get("hybrid"))
-    except (PolicyError, OSError):
-        return True
+    return bool(load_policy(_policy_path(policy))[1].get("hybrid"))
+
+
+def check_base(base) -> None:
+    """A hybrid's ``base`` setting: a controller spec that is not itself a hybrid."""
+    from ..registry import parse_spec
+
+    if not isinstance(base, str) or not base.strip():
+        raise PolicyError(f"hybrid setting base must name a controller spec (e.g. nmpc-offset-free), got {base!r}; "
+                          "leave it out for the default")
+    if parse_spec(base)[0] == "hybrid":
+        raise PolicyError("hybrid setting base cannot be hybrid (a hybrid inside a hybrid); name the controller "
+                          "under it, e.g. nmpc-offset-free")
 
 
 def hybrid_meta(meta: dict, path) -> tuple[str, float]:
@@ -115,14 +123,7 @@ class HybridController(HybridCore):
             raise PolicyError(f"no hybrid policy is shipped at {self.path}; pass hybrid:policy=FILE")
         self.module, self.meta = load_policy(self.path)
         trained_base, scale = hybrid_meta(self.meta, self.path)
-        if base is not None and not base.strip():
-            raise PolicyError("hybrid setting base is empty; name a controller spec (e.g. nmpc-offset-free) or leave "
-                              "it out for the one the policy was trained with")
-        from ..registry import parse_spec
-
-        if parse_spec(base or trained_base)[0] == "hybrid":
-            raise PolicyError("hybrid setting base cannot be hybrid (a correction of a correction); name the "
-                              "controller under it, e.g. nmpc-offset-free")
+        check_base(trained_base if base is None else base)
         self._setup(base or trained_base, scale, make)
         self.trained_base = trained_base
         self.gate = float(gate)
@@ -147,7 +148,11 @@ class HybridController(HybridCore):
         self._start_hybrid(ctx, cfg)
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
-        c = self._mlp(obs)
+        if self._mlp is not None:
+            c = self._mlp(obs)
+        else:  # a network fast_network does not take (an exported .pt2): through torch
+            with self._torch.inference_mode():
+                c = self.module(self._torch.from_numpy(obs)).numpy().astype(float)
         if self.gate > 0:  # the correction where the estimate says there is something to correct
             d = np.asarray(self._disturbance(), dtype=float)
             c = min(1.0, float(np.hypot(d[0], d[1])) / self.gate) * c
@@ -173,10 +178,11 @@ class BlendController(Controller):
     name = "hybrid"
 
     def __init__(self, policy, base: str, share: float, make, gate: float = 0.0):
+        check_base(base)
         self.policy = make("drl", policy=policy)  # None: the shipped default policy
         self.base_spec, self.share, self.gate = base, float(share), float(gate)
         self.base = make(base)
-        self.path = self.policy.path
+        self.path, self.meta = self.policy.path, self.policy.meta  # the trained-estimator check reads them
 
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
