@@ -17,7 +17,8 @@ disturbance force/moment (random walk) that absorbs the wind, the waves' slow pa
 current's drag, so the velocity estimate does not lag behind a steady push. With ``wave_freq`` set
 (``ekf:wave_freq=0.8``) each of the three disturbance channels also carries a wave oscillator at that
 frequency (two states each, fifteen in all): the disturbance is the walk plus the oscillator's force,
-and :meth:`Estimator.forecast` runs the oscillators on over a controller's horizon (docs/estimator.md). Prediction is the
+and :meth:`Estimator.forecast` runs the oscillators on over a controller's horizon (docs/estimator.md).
+Prediction is the
 CasADi RK4 step of the one model definition the NMPC uses (:func:`asvctl.model.casadi_rk4_step`);
 all six state components are measured; the heading innovation is wrapped to (-pi, pi].
 
@@ -31,6 +32,7 @@ current on a 0.9 m hull: 1.71 N); measured by ``benchmarks/estimator.py``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -196,8 +198,6 @@ class _Kalman(Estimator):
 
     def _key(self, p: VesselParams, dt: float) -> tuple:
         waves = (self._settings.wave_freq, self._settings.wave_damping) if self._settings.wave_freq > 0 else None
-        import json
-
         vessel = json.dumps(p.to_dict(), sort_keys=True, default=str)  # effects are lists: hashable as text
         return vessel, p.residual.digest if p.residual is not None else None, dt, waves
 

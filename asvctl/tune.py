@@ -239,7 +239,8 @@ def check(spec: TuneSpec) -> None:
             raise InputError(f"--space {p.name}: {p.setting} is not a list with an element {p.index}",
                              argument="space")
         optional_number = value is None and "float" in str(fields_[p.setting].type)  # e.g. hybrid's blend
-        if p.index is None and not optional_number and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        number = optional_number or (isinstance(value, (int, float)) and not isinstance(value, bool))
+        if p.index is None and not number:
             raise InputError(f"--space {p.name}: {p.setting} is not a number; name an element, e.g. "
                              f"{p.setting}[0]", argument="space")
     from .estimators import make_estimator

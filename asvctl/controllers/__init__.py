@@ -93,7 +93,8 @@ class HybridSettings:
         the residual design); None: the blend with the shipped ``drl`` policy (``hybrid:policy=hybrid``: the
         shipped residual policy)
     base : the base controller spec (residual: None for the one the policy was trained with; blend: None for
-        the tuned offset-free NMPC with ``r_l1=0.35``, picked with the share on selection seeds)
+        ``nmpc-offset-free:config=blend-base``, the tuned preset with ``r_l1=0.35``, picked with the share on
+        selection seeds)
     blend : the policy's share ``w`` in [0, 1] of the blend's command ``(1 - w) f_base + w f_policy`` (None:
         0.075, picked on selection seeds); only with a plain policy
     gate : [N] the correction (residual) or the policy's share (blend) is scaled by ``min(1, |d| / gate)``,

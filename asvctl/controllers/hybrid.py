@@ -68,6 +68,12 @@ def check_base(base) -> None:
                           "under it, e.g. nmpc-offset-free")
 
 
+def _check_gate(gate: float, ctx: ControlContext) -> None:
+    if gate > 0 and ctx.disturbance is None:
+        raise PolicyError("hybrid setting gate needs the estimator's disturbance estimate; run with "
+                          "--estimator ekf (or ukf), or drop the gate")
+
+
 def hybrid_meta(meta: dict, path) -> tuple[str, float]:
     """The base spec and correction scale a hybrid policy's metadata records (refused when it has none)."""
     h = meta.get("hybrid")
@@ -141,9 +147,7 @@ class HybridController(HybridCore):
                               "--base`")
         self._mlp = fast_network(self.module, cfg.size, torch)
         self._torch = torch
-        if self.gate > 0 and ctx.disturbance is None:
-            raise PolicyError("hybrid setting gate needs the estimator's disturbance estimate; run with "
-                              "--estimator ekf (or ukf), or drop the gate")
+        _check_gate(self.gate, ctx)
         self._disturbance = ctx.disturbance
         self._start_hybrid(ctx, cfg)
 
@@ -186,9 +190,7 @@ class BlendController(Controller):
 
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
-        if self.gate > 0 and ctx.disturbance is None:
-            raise PolicyError("hybrid setting gate needs the estimator's disturbance estimate; run with "
-                              "--estimator ekf (or ukf), or drop the gate")
+        _check_gate(self.gate, ctx)
         self.base.reset(ctx)
         self.policy.reset(ctx)
         p = ctx.params

@@ -29,5 +29,6 @@ def nlp_layout(N: int, nx: int, hidden: int) -> dict:
     t = o + 3 + 3 * N  # where the vessel's parameters start
     Wm = ca.reshape(W[:ns * N], ns, N)
     return {"w": W, "p": P, "ref": ca.reshape(P[:o], 6, N + 1), "d": P[o:o + 3],
-            "dw": ca.reshape(P[o + 3:t], 3, N), "th": P[t:t + nth], "wq": P[t + nth:], "X": Wm[:nx, :], "U": Wm[nx:, :], "X_next": ca.horzcat(Wm[:nx, 1:], W[ns * N:]),
+            "dw": ca.reshape(P[o + 3:t], 3, N), "th": P[t:t + nth], "wq": P[t + nth:], "X": Wm[:nx, :],
+            "U": Wm[nx:, :], "X_next": ca.horzcat(Wm[:nx, 1:], W[ns * N:]),
             "x_last": W[ns * N:], "nth": nth}

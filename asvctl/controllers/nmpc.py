@@ -197,7 +197,8 @@ def _nlp(N: int, dt: float, nx: int = NX, hidden: int = 0) -> dict:
     lay = nlp_layout(N, nx, hidden)
     W, P, ref, dd, TH, WQ = (lay[k] for k in ("w", "p", "ref", "d", "th", "wq"))
     Xk, Uk, Xn, xN = lay["X"], lay["U"], lay["X_next"], lay["x_last"]
-    g = Xn - dyn.map(N)(Xk, Uk, ca.repmat(dd, 1, N) + lay["dw"], TH)  # x_{k+1} - F(x_k, u_k): stage-wise gap constraints
+    # x_{k+1} - F(x_k, u_k): stage-wise gap constraints, stage k's disturbance d + dw_k
+    g = Xn - dyn.map(N)(Xk, Uk, ca.repmat(dd, 1, N) + lay["dw"], TH)
     J = ca.sum2(stage.map(N)(Xk, Uk, ref[:, :N], WQ)) + term(xN, ref[:, N], WQ)
     # stage k's residuals depend on (x_k, u_k) only: the Hessian is block-diagonal, one 14 x 14 block per stage
     z = ca.vertcat(x, u)
