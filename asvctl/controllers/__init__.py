@@ -71,7 +71,10 @@ class PolicySettings:
 
 
 def _policy_setting(kind: str, policy) -> None:
-    if policy is not None and (not isinstance(policy, str) or not policy.strip()):
+    """A ``policy`` setting is a path or a shipped name (a number from a spec, ``drl:policy=1``, is refused)."""
+    import os
+
+    if policy is not None and not (isinstance(policy, os.PathLike) or (isinstance(policy, str) and policy.strip())):
         from ..errors import PolicyError
 
         raise PolicyError(f"{kind} setting policy must be a policy file or a shipped name (default, robust, ...), "
