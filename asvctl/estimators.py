@@ -151,6 +151,10 @@ class KalmanSettings:
         from scipy.linalg import expm
 
         w, z = self.wave_freq, self.wave_damping
+        if w * dt >= math.pi:
+            raise InputError(f"estimator setting wave_freq {w:g} rad/s is at or above the control step's Nyquist "
+                             f"frequency (pi / dt = {math.pi / dt:.3g} rad/s); give the waves' modal frequency "
+                             "(e.g. 0.8), below it")
         A = expm(np.array([[0.0, 1.0], [-w * w, -2 * z * w]]) * dt)
         std = np.array([self.wave_std, self.wave_std, self.wave_moment_std])
         gain = std * math.sqrt(4 * z * w)  # K: the stationary std of s2 is `std` (the simulator's wave model)
@@ -178,10 +182,6 @@ class _Kalman(Estimator):
         walk = np.r_[np.zeros(3), s.vel_walk, s.dist_walk * level * np.array([1.0, 1.0, 0.5])] * math.sqrt(dt)
         p0 = np.r_[np.maximum(std, 1e-3) ** 2, (2.0 * level * np.ones(3)) ** 2]
         self._waves = s.wave_freq > 0
-        if s.wave_freq * dt >= math.pi:
-            raise InputError(f"estimator setting wave_freq {s.wave_freq:g} rad/s is at or above the control step's "
-                             f"Nyquist frequency (pi / dt = {math.pi / dt:.3g} rad/s); give the waves' modal frequency "
-                             "(e.g. 0.8), below it")
         if self._waves:  # per channel (s1, s2): no noise on s1, K sqrt(dt) on s2; starting at the stationary spread
             self._A, noise, spread = s.wave_oscillator(dt)
             walk = np.r_[walk, np.stack([np.zeros(3), noise], axis=1).ravel()]
@@ -255,7 +255,7 @@ class _Kalman(Estimator):
     def forecast(self, n: int) -> np.ndarray:
         """The walk held and the oscillators run on: ``d + s2(k)`` for k = 0 .. n-1, ``(3, n)``."""
         if not self._waves:
-            return np.repeat(self._x[6:9, None], n, axis=1)
+            return super().forecast(n)
         if len(self._powers) < n:  # row k: the force row of A^k, (0, 1) A^k
             rows, M = [], np.eye(2)
             for _ in range(n):

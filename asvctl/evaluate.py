@@ -245,7 +245,8 @@ def policy_specs(controllers: list[str], policy=None) -> list[ArmSpec]:
     # a residual hybrid policy (trained with --base) goes to hybrid only; a plain one to every taker (hybrid
     # blends it), except to hybrid when residual ones are given too: one design per hybrid
     residual = {e.path: _hybrid_policy(e.path) for e in entries} if any(_is_hybrid(c) for c in takers) else {}
-    if residual and any(residual.values()) and not all(residual.values()) and all(_is_hybrid(c) for c in takers):
+    some_residual = any(residual.values())
+    if some_residual and not all(residual.values()) and all(_is_hybrid(c) for c in takers):
         raise InputError("policy mixes residual hybrid policies (asvctl train --base) and plain ones; one hybrid pools "
                          "one design: give one kind, or add drl for the plain ones",
                          cli_message="--policy mixes residual hybrid policies (asvctl train --base) and plain ones; "
@@ -253,7 +254,7 @@ def policy_specs(controllers: list[str], policy=None) -> list[ArmSpec]:
     out = []
     for c in controllers:
         if isinstance(c, str) and _is_hybrid(c):  # the residual policies where any were given, else the plain ones
-            mine = [e for e in entries if residual[e.path] == any(residual.values())]
+            mine = [e for e in entries if residual[e.path] == some_residual]
         else:
             mine = [e for e in entries if not residual.get(e.path, False)]
         if not (isinstance(c, str) and c in takers and mine):

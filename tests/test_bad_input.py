@@ -125,6 +125,12 @@ CASES = [
     (["track", "--controller", "hybrid:base=hybrid", *O], "hybrid setting base cannot be hybrid"),
     (["track", "--controller", "hybrid:policy=hybrid,base=hybrid", *O], "hybrid setting base cannot be hybrid"),
     (["track", "--estimator", "ekf:wave_freq=40", *O], "estimator setting wave_freq 40 rad/s is at or above"),
+    (["track", "--estimator", "ekf:wave_freq=-1", *O], "estimator setting wave_freq must be"),
+    (["track", "--estimator", "ukf:wave_freq=nan", *O], "estimator setting wave_freq must be"),
+    (["track", "--estimator", "ekf:wave_damping=-0.1", *O], "estimator setting wave_damping must be"),
+    (["track", "--controller", "hybrid:policy=hybrid,blend=0.3", *O], "hybrid setting blend applies to a plain policy"),
+    (["track", "--controller", "hybrid:blend=1.5", *O], "hybrid setting blend must be"),
+    (["track", "--controller", "hybrid:blend=nan", *O], "hybrid setting blend must be"),
     # files
     (["identify", "afile"], "afile is not a readable Parquet file"),
     (["track", "--vessel", "afile", *O], "vessel file afile is not valid JSON"),

@@ -121,18 +121,6 @@ def test_without_waves_the_forecast_holds_the_estimate():
     np.testing.assert_array_equal(fc, np.repeat(ekf.disturbance[:, None], 5, axis=1))
 
 
-@pytest.mark.parametrize("setting, message", [
-    ("wave_freq=-1", "estimator setting wave_freq must be"),
-    ("wave_freq=nan", "estimator setting wave_freq must be"),
-    ("wave_damping=-0.1", "estimator setting wave_damping must be"),
-])
-def test_bad_wave_settings_are_refused(setting, message):
-    from asvctl.errors import InputError
-
-    with pytest.raises(InputError, match=message):
-        make_estimator(f"ekf:{setting}")
-
-
 def test_the_ekf_runs_on_a_vessel_with_plug_in_effects():
     """A vessel file whose `effects` is a list (examples/plants/hull.json) keys the filter's cache as well."""
     from pathlib import Path

@@ -14,8 +14,7 @@ def _first_surge_force(forecast, solver: str = "rti") -> float:
     """The surge force [N] of the first command of the estimator-fed offset-free NMPC, on the line's start."""
     ctrl = make_controller("nmpc-offset-free", disturbance_source="estimator", solver=solver)
     p = VesselParams()
-    now = (lambda: forecast(1)[:, 0]) if forecast is not None else (lambda: np.zeros(3))
-    ctrl.reset(ControlContext(p, LINE, 0.1, 0, disturbance=now, forecast=forecast))
+    ctrl.reset(ControlContext(p, LINE, 0.1, 0, disturbance=lambda: forecast(1)[:, 0], forecast=forecast))
     f = ctrl.act(0.0, LINE(0.0))
     return float(thrust_to_tau(*f, p)[0])
 

@@ -189,18 +189,6 @@ def test_least_thrust_is_the_linear_programs_optimum():
         assert np.abs(g).sum() == pytest.approx(lp.fun, abs=1e-7)
 
 
-@pytest.mark.parametrize("spec, message", [
-    ("hybrid:policy=hybrid,blend=0.3", "hybrid setting blend applies to a plain policy"),
-    ("hybrid:policy=robust,blend=1.5", "hybrid setting blend must be"),
-    ("hybrid:policy=robust,blend=nan", "hybrid setting blend must be"),
-])
-def test_bad_blend_settings_are_refused(spec, message):
-    from asvctl.errors import InputError
-
-    with pytest.raises(InputError, match=message):
-        make_controller(spec)
-
-
 def test_hybrid_alone_is_the_blend_of_the_shipped_policy():
     """`hybrid` without a policy: the blend of the shipped drl policy with the tuned NMPC at the share picked on
     selection seeds; with the gate closed (calm water, the EKF's estimate 0) the blend is its base alone."""

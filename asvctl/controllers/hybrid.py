@@ -74,6 +74,12 @@ def _check_gate(gate: float, ctx: ControlContext) -> None:
                           "--estimator ekf (or ukf), or drop the gate")
 
 
+def _gate_factor(gate: float, disturbance) -> float:
+    """``min(1, |d| / gate)``, ``d`` the estimator's horizontal disturbance force estimate now."""
+    d = np.asarray(disturbance(), dtype=float)
+    return min(1.0, float(np.hypot(d[0], d[1])) / gate)
+
+
 def hybrid_meta(meta: dict, path) -> tuple[str, float]:
     """The base spec and correction scale a hybrid policy's metadata records (refused when it has none)."""
     h = meta.get("hybrid")
@@ -152,14 +158,10 @@ class HybridController(HybridCore):
         self._start_hybrid(ctx, cfg)
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
-        if self._mlp is not None:
-            c = self._mlp(obs)
-        else:  # a network fast_network does not take (an exported .pt2): through torch
-            with self._torch.inference_mode():
-                c = self.module(self._torch.from_numpy(obs)).numpy().astype(float)
+        # a network fast_network does not take (an exported .pt2) runs through torch
+        c = self._mlp(obs) if self._mlp is not None else self._torch_forward(obs)
         if self.gate > 0:  # the correction where the estimate says there is something to correct
-            d = np.asarray(self._disturbance(), dtype=float)
-            c = min(1.0, float(np.hypot(d[0], d[1])) / self.gate) * c
+            c = _gate_factor(self.gate, self._disturbance) * c
         return c
 
     def settings(self) -> dict:
@@ -200,10 +202,7 @@ class BlendController(Controller):
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         fb = np.asarray(self.base.act(t, q), dtype=float)
         fp = np.asarray(self.policy.act(t, q), dtype=float)
-        w = self.share
-        if self.gate > 0:
-            d = np.asarray(self.ctx.disturbance(), dtype=float)
-            w *= min(1.0, float(np.hypot(d[0], d[1])) / self.gate)
+        w = self.share * _gate_factor(self.gate, self.ctx.disturbance) if self.gate > 0 else self.share
         f = saturate((1.0 - w) * fb + w * fp, self._f_max)
         if self._reallocate:
             f = least_thrust(f, self._p)

@@ -16,8 +16,8 @@ def nlp_layout(N: int, nx: int, hidden: int) -> dict:
     ``w = [x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N]``; ``p = [ref (6 x (N+1), stage-wise), d (3), dw (3 x N,
     stage-wise), vessel (MODEL_PARAMS, then the residual model's weights), weights (8)]``: stage k's
     disturbance is ``d + dw_k`` (``dw`` the estimator's forecast less its value at stage 0; zeros for a
-    constant disturbance). Parts: ``ref`` (6 x (N+1)), ``d``, ``dw`` (3 x N), ``th``, ``wq``, ``X`` and ``U`` (the stages' states and thrusts, nx x N and 4 x N), ``X_next`` (the states
-    one stage on) and ``x_last``.
+    constant disturbance). Parts: ``ref`` (6 x (N+1)), ``d``, ``dw`` (3 x N), ``th``, ``wq``, ``X`` and ``U``
+    (the stages' states and thrusts, nx x N and 4 x N), ``X_next`` (the states one stage on) and ``x_last``.
     """
     import casadi as ca
 

@@ -348,9 +348,8 @@ class NMPCController(Controller):
         self._plan = np.zeros((N, 4))
         self._u_prev = np.zeros(4)
         self._d = np.zeros(3)
-        self._dw = np.zeros((N, 3))  # stage k's disturbance less stage 0's (the estimator's forecast; else zeros)
+        self._no_dw = np.zeros((N, 3))  # a disturbance held over the horizon
         self._forecast = None  # the estimator's last forecast from stage 0's time on, (3, N + 2), when it has one
-        self._t_forecast = -np.inf  # the time it was made
         self._last = None  # (state, delivered thrust, acting command) of the previous step, for the disturbance estimate
         self._psi = None  # the previous step's heading, unwrapped (continuous over the run)
         p = ctx.params
@@ -403,8 +402,8 @@ class NMPCController(Controller):
         return (w, sol) if ok else None
 
     def _estimator_disturbance(self) -> None:
-        """The estimator's disturbance where the next command acts (stage 0), and with a forecast its shape over
-        the horizon (``self._dw``); both clamped to ``disturbance_max``."""
+        """The estimator's disturbance where the next command acts (stage 0), and with a forecast the forecast
+        from there on (``self._forecast``); both clamped to ``disturbance_max``."""
         lim, N, ctx = self.s.disturbance_max, self.s.horizon, self.ctx
         ahead = self._inflight.steps
         try:
@@ -421,7 +420,15 @@ class NMPCController(Controller):
         self._d = d[:, 0].copy()
         if ctx.forecast is not None:
             self._forecast = d
-            self._dw = (d[:, :N] - d[:, :1]).T
+
+    def _horizon_disturbance(self, shift: int) -> tuple[np.ndarray, np.ndarray]:
+        """Stage 0's disturbance and each stage's less it, ``(d, dw (N, 3))``, for the plan that starts ``shift``
+        steps after the last estimate (0: this step's, 1: the next step's, prepared now): from the estimator's
+        forecast where it gives one, else the estimate held."""
+        if self._forecast is None:
+            return self._d, self._no_dw
+        fc, N = self._forecast, self.s.horizon
+        return fc[:, shift], (fc[:, shift:shift + N] - fc[:, shift:shift + 1]).T
 
     def _unwrapped(self, q: np.ndarray) -> np.ndarray:
         """The measurement arrives wrapped to [-pi, pi); the prediction (warm start, shooting gaps) needs a
@@ -481,7 +488,8 @@ class NMPCController(Controller):
         self._lbx[:NX] = x0
         self._ubx[:NX] = x0
         try:
-            out = self._solve(w0, np.concatenate([ref.ravel(), self._d, self._dw.ravel(), self._fixed]))
+            d, dw = self._horizon_disturbance(0)
+            out = self._solve(w0, np.concatenate([ref.ravel(), d, dw.ravel(), self._fixed]))
         except RuntimeError as exc:
             self.status = f"error: {str(exc).splitlines()[0]}"[:80]
             out = None
@@ -504,17 +512,14 @@ class NMPCController(Controller):
         return f
 
     # -- the real-time iteration's two phases (solver rti) ---------------------
-    def _prepare_for(self, t: float, x0: np.ndarray, w: np.ndarray | None) -> None:
+    def _prepare_for(self, t: float, x0: np.ndarray, w: np.ndarray | None, shift: int) -> None:
         """Linearise along ``w`` (the shifted plan, or None on the first step) from the predicted start ``x0``
-        for the step at ``t`` and solve its QP there (:meth:`.rti.RealTimeIteration.prepare`)."""
+        for the step at ``t``, ``shift`` steps after the last disturbance estimate, and solve its QP there
+        (:meth:`.rti.RealTimeIteration.prepare`)."""
         ref = self._reference(t, x0)
         wbar = self._warm_start(ref) if w is None else w
         wbar[:self._nx] = x0
-        d, dw = self._d, self._dw
-        if self._forecast is not None and t > self._t_forecast + 0.5 * self.ctx.dt:
-            # the next step's QP, from the forecast made at this one: one step on
-            fc, N = self._forecast, self.s.horizon
-            d, dw = fc[:, 1], (fc[:, 1:N + 1] - fc[:, 1:2]).T
+        d, dw = self._horizon_disturbance(shift)
         self._wbar, self._d_bar = wbar, d.copy()
         self._t_next = t
         self._prep_code = self._rti.prepare(wbar, np.concatenate([ref.ravel(), d, dw.ravel(), self._fixed]),
@@ -527,7 +532,6 @@ class NMPCController(Controller):
         self.prepare()  # if the loop did not call it after the last thrust
         if s.offset_free and s.disturbance_source == "estimator":
             self._estimator_disturbance()
-            self._t_forecast = t
         elif s.offset_free and self._pred is not None:
             self._correct_disturbance(q, self._pred)
         q = self._unwrapped(q)
@@ -535,7 +539,7 @@ class NMPCController(Controller):
         delivered = inflight.delivered
         x0 = self._start_state(q)
         if self._t_next is None or abs(t - self._t_next) > 0.25 * self.ctx.dt:  # first step, or a step missed
-            self._prepare_for(t, x0, self._w)
+            self._prepare_for(t, x0, self._w, 0)
         nx = self._nx
         e = x0 - self._wbar[:nx]
         e[2] = wrap_angle(float(e[2]))
@@ -583,7 +587,7 @@ class NMPCController(Controller):
         # the predicted start of the next step: the new plan's stage 1, with the thrust actually sent
         x_next = self._w[:nx].copy()
         x_next[6:10] = self._u_prev
-        self._prepare_for(t + self.ctx.dt, x_next, self._w)
+        self._prepare_for(t + self.ctx.dt, x_next, self._w, 1)
 
     def applied(self, f: np.ndarray) -> None:
         """The thrust sent after all (a hybrid's base): the commands in flight, the disturbance estimate's

@@ -60,6 +60,11 @@ class ObservationController(Controller):
         """Thrusts [N] for one observation."""
         raise NotImplementedError
 
+    def _torch_forward(self, obs: np.ndarray) -> np.ndarray:
+        """The TorchScript (or torch.export) network ``self.module`` on one observation, through torch."""
+        with self._torch.inference_mode():
+            return self.module(self._torch.from_numpy(obs)).numpy().astype(float)
+
     def _reference(self, t: float) -> np.ndarray:
         """q_d(t), from a preview of the next 256 control steps computed in one vectorised call."""
         dt = self.ctx.dt
@@ -138,10 +143,6 @@ class PolicyController(ObservationController):
         if self._mlp is not None:
             return self._mlp(obs)
         return self._torch_forward(obs)
-
-    def _torch_forward(self, obs: np.ndarray) -> np.ndarray:
-        with self._torch.inference_mode():
-            return self.module(self._torch.from_numpy(obs)).numpy().astype(float)
 
     def settings(self) -> dict:
         return {"policy": str(self.path), "action_filter": self.action_filter,
