@@ -36,6 +36,9 @@ def work(tmp_path, monkeypatch):
     (tmp_path / "nmpc-str.json").write_text(json.dumps({"q_pos": "a"}))
     (tmp_path / "nmpc-neg.json").write_text(json.dumps({"r_rate": -1}))
     (tmp_path / "nmpc-list.json").write_text("[1, 2]")
+    (tmp_path / "vessel-reverse.json").write_text(json.dumps({"schema": "asvctl.vessel/1", "m11": 12, "m22": 24,
+                                                              "m33": 1.5, "d11": 6, "d22": 8, "d33": 1.35, "a": 0.45,
+                                                              "b": 0.9, "f_max": 6, "reverse_efficiency": 0.7}))
     (tmp_path / "vessel-neg.json").write_text(json.dumps({"schema": "asvctl.vessel/1", "m11": -1, "m22": 24,
                                                           "m33": 1.5, "d11": 6, "d22": 8, "d33": 1.35, "a": 0.45,
                                                           "b": 0.9, "f_max": 6}))
@@ -58,6 +61,9 @@ CASES = [
     (["track", "--seed", "1.5", *O], "Invalid value for '--seed'"),
     (["track", "--controller", "nmpc", "--horizon", "1", *O], "NMPC horizon must be at least 2 steps, got 1"),
     (["track", "--controller", "nmpc", "--horizon", "100000", *O], "NMPC horizon must be at most 400 steps"),
+    (["track", "--controller", "nmpc:allocation=lp", *O], "NMPC setting allocation must be plan or least, got 'lp'"),
+    (["track", "--controller", "nmpc:allocation=least", "--vessel", "vessel-reverse.json", *O],
+     "allocation=least needs linear thrusters"),
     (["track", "--nope", *O], "No such option: --nope"),
     (["train", "--episodes", "0"], "--episodes must be at least 1, got 0"),
     (["train", "--eval-every", "0"], "--eval-every must be at least 1, got 0"),

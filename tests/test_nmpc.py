@@ -172,3 +172,37 @@ def test_the_l1_thrust_weight_trades_tracking_for_the_metrics_effort():
     assert priced.mean_error > plain.mean_error
     f = np.linspace(-3, 3, 61)
     assert np.max(np.sqrt(f ** 2 + L1_EPS ** 2) - np.abs(f)) <= L1_EPS
+
+
+def test_least_allocation_sends_the_plans_force_at_the_least_total_thrust():
+    """allocation=least: every command sent has the least sum_i |f_i| for its own body force and moment (scipy's
+    linear program as the reference), so the run spends less than the plan's own thrusts and tracks the same."""
+    from scipy.optimize import linprog
+
+    p = VesselParams()
+    B = np.array([[1, 1, 0, 0], [0, 0, 1, 1], [p.a / 2, -p.a / 2, p.b / 2, -p.b / 2]])
+    runs = {}
+    for allocation in ("plan", "least"):
+        log = run_tracking(make_controller(f"nmpc-offset-free:config=tuned,allocation={allocation}"), SIN,
+                           scenario="paper", seed=3, duration=20.0)
+        runs[allocation] = (log.data[["f1", "f2", "f3", "f4"]].to_numpy(), metrics(log.data, t_start=5.0))
+    f, least = runs["least"]
+    for g in f[::20]:
+        lp = linprog(np.r_[np.zeros(4), np.ones(4)], A_ub=np.block([[np.eye(4), -np.eye(4)], [-np.eye(4), -np.eye(4)]]),
+                     b_ub=np.zeros(8), A_eq=np.c_[B, np.zeros((3, 4))], b_eq=B @ g,
+                     bounds=[(-p.f_max, p.f_max)] * 4 + [(0, None)] * 4)
+        assert np.abs(g).sum() == pytest.approx(lp.fun, abs=1e-7)
+    plan = runs["plan"][1]
+    assert least.mean_thrust < 0.99 * plan.mean_thrust
+    assert least.mean_error == pytest.approx(plan.mean_error, rel=0.1)
+
+
+def test_least_allocation_needs_linear_thrusters():
+    from dataclasses import replace
+
+    ctx = ControlContext(replace(VesselParams(), reverse_efficiency=0.7), SIN, DT, 0)
+    with pytest.raises(InputError, match="allocation=least needs linear thrusters, but the vessel has "
+                                         "reverse_efficiency 0.7 and dead_band 0; drop allocation"):
+        make_controller("nmpc-offset-free:allocation=least").reset(ctx)
+    with pytest.raises(InputError, match="NMPC setting allocation must be plan or least, got 'lp'"):
+        NMPCSettings(allocation="lp")

@@ -38,8 +38,8 @@ import numpy as np
 from ..errors import InputError
 from ..fileio import read_json_file
 from ..interrupts import protected
-from ..model import (CommandsInFlight, casadi_model_step, model_vector, residual_hidden, saturate,
-                     wrap_angle)
+from ..model import (CommandsInFlight, casadi_model_step, least_thrust, model_vector, residual_hidden,
+                     saturate, wrap_angle)
 from .base import ControlContext, Controller
 from .layout import nlp_layout
 
@@ -49,6 +49,7 @@ NX, NS = 10, 14  # stage state (vessel state + previous thrust), stage size (sta
 NX_PLAIN = NX
 NX_LAG = 14  # with a thrust lag the stage state also holds the delivered thrust (4 actuator states)
 MODEL_EFFECTS = ("all", "linear")
+ALLOCATIONS = ("plan", "least")
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,10 @@ class NMPCSettings:
     # which of the vessel file's model the prediction uses: "all" (quadratic drag, reverse efficiency, thrust
     # lag as actuator states, the input delay compensated; not the dead band) or "linear" (M, D, B only)
     model_effects: str = "all"
+    # what is sent: "plan" (the plan's own thrusts) or "least" (the same body force and moment with the least
+    # sum_i |f_i|, asvctl.model.least_thrust: the four thrusters leave a line of allocations, and the rate and
+    # quadratic terms keep the plan off its cheapest point; needs linear thrusters in the model)
+    allocation: str = "plan"
 
     def __post_init__(self):
         from .. import checks
@@ -126,6 +131,8 @@ class NMPCSettings:
             raise InputError(f"NMPC setting model_effects must be all or linear, got '{self.model_effects}'")
         if self.compile not in ("auto", "always", "never"):
             raise InputError(f"NMPC compile must be auto, always or never, got '{self.compile}'")
+        if self.allocation not in ALLOCATIONS:
+            raise InputError(f"NMPC setting allocation must be plan or least, got '{self.allocation}'")
 
     @classmethod
     def from_file(cls, path: str | Path, **overrides) -> "NMPCSettings":
@@ -358,6 +365,11 @@ class NMPCController(Controller):
         if s.offset_free and s.disturbance_source == "estimator" and ctx.disturbance is None:
             raise InputError("NMPC setting disturbance_source=estimator needs an estimator with a disturbance "
                              "estimate in the loop; pass --estimator ekf (or ukf)", argument="estimator")
+        if s.allocation == "least" and not (p.reverse_efficiency == 1.0 and p.dead_band == 0.0):
+            raise InputError("NMPC setting allocation=least needs linear thrusters, but the vessel has "
+                             f"reverse_efficiency {p.reverse_efficiency:g} and dead_band {p.dead_band:g}; "
+                             "drop allocation (or use allocation=plan)", argument="controller")
+        self._least = s.allocation == "least"
         self._pending = None  # what the preparation after this step's thrust needs (the rti solver)
         self._pred = None  # the state the last command was predicted to reach (the rti solver's disturbance update)
         self._t_next = None  # the time the prepared QP is for
@@ -505,11 +517,17 @@ class NMPCController(Controller):
             self._plan = _shift(self._plan, 1)
             if self._w is not None:
                 self._w = _shift(self._w, NS)
-        f = saturate(self._plan[0], self.ctx.params.f_max)
+        f = self._sent(self._plan[0])
         acting = inflight.sent(f)  # the command that acts over the step now measured
         self._u_prev = f
         self._last = (q, delivered, acting)
         return f
+
+    def _sent(self, f: np.ndarray) -> np.ndarray:
+        """The thrust sent for the plan's first command ``f``: saturated, and with ``allocation=least`` moved to
+        the least total thrust with the same body force and moment (the prediction is unchanged)."""
+        f = saturate(f, self.ctx.params.f_max)
+        return least_thrust(f, self.ctx.params) if self._least else f
 
     # -- the real-time iteration's two phases (solver rti) ---------------------
     def _prepare_for(self, t: float, x0: np.ndarray, w: np.ndarray | None, shift: int) -> None:
@@ -555,7 +573,7 @@ class NMPCController(Controller):
             # the previous plan, one step on (no thrust before the first plan); the next step starts cold
             f = self._plan[1] if np.isfinite(self._plan[1]).all() else np.zeros(4)
             self.status = "failed"
-        f = saturate(f, self.ctx.params.f_max)
+        f = self._sent(f)
         acting = inflight.sent(f)
         self._pending = (t, code)
         self._u_prev = f
