@@ -192,7 +192,7 @@ def _metrics_table(title: str, heads: list[tuple[str, str]], rows: list[list[str
 @_one_line_errors
 def track(
     controller: str = typer.Option("pid", "--controller", "-c", autocompletion=_complete_controllers,
-                                   help=H("pid | excitation | nmpc | nmpc-offset-free | drl | a plug-in | "
+                                   help=H("pid | excitation | nmpc | nmpc-offset-free | drl | hybrid | a plug-in | "
                                           "package.module:Class; settings as NAME:key=value,... e.g. pid:kp=[1,1,2]")),
     trajectory: str = typer.Option("sinusoid", "--trajectory", "-t", autocompletion=_complete_trajectories,
                                    help=H("sinusoid | c-curve | line | random-sinusoid | package.module:Class; "
@@ -316,7 +316,7 @@ def import_(
 @_one_line_errors
 def run_live_cmd(
     controller: str = typer.Argument(..., autocompletion=_complete_controllers,
-                                     help=H("pid | nmpc | nmpc-offset-free | drl | a plug-in, with settings as for "
+                                     help=H("pid | nmpc | nmpc-offset-free | drl | hybrid | a plug-in, with settings as for "
                                             "track.")),
     connect: str = typer.Option(..., help=H("Zenoh endpoint of the vessel (or serve-plant), e.g. "
                                             "tcp/192.168.1.20:7447.")),

@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -143,6 +143,13 @@ class KalmanSettings:
         checks.number("estimator setting wave_std", self.wave_std, low=0.0, high=1e6)
         checks.number("estimator setting wave_moment_std", self.wave_moment_std, low=0.0, high=1e6)
         checks.number("estimator setting wave_damping", self.wave_damping, low=0.0, high=10.0)
+        if self.wave_freq == 0:
+            given = [f.name for f in fields(self) if f.name.startswith("wave_") and f.name != "wave_freq"
+                     and getattr(self, f.name) != f.default]
+            if given:
+                raise InputError(f"estimator setting {given[0]} shapes the wave oscillator, which is off without "
+                                 "wave_freq; set wave_freq too (the waves' modal frequency, e.g. wave_freq=0.8) or "
+                                 f"drop {given[0]}")
 
     def wave_oscillator(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The wave oscillator ``s = (s1, s2)``, ``s1' = s2``, ``s2' = -w^2 s1 - 2 zeta w s2 + K w(t)`` (its force

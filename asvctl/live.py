@@ -157,7 +157,7 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
     traj = make_trajectory(trajectory)
     ctrl = make_controller(controller) if isinstance(controller, str) else controller
     est = make_estimator(estimator)
-    from .loop import check_trained_estimator
+    from .loop import check_trained_estimator, disturbance_source
 
     check_trained_estimator(ctrl, est.name)  # a policy trained behind the EKF, run on raw measurements: warned
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -188,7 +188,9 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
 
     try:
         encode_thrust(np.zeros(4)), decode_odometry(encode_odometry(0, np.zeros(6)))  # the codec warmed up
-        ctrl.reset(ControlContext(model, traj, dt, 0))  # before the first odometry: its step is then on time
+        # before the first odometry (its step is then on time); the estimator's disturbance and forecast are read
+        # when the controller asks, after the first odometry has started the estimator
+        ctrl.reset(ControlContext(model, traj, dt, 0, **disturbance_source(est)))
         prepare = getattr(ctrl, "prepare", None)  # a plug-in controller need not have it
         session.declare_subscriber(odom_key, on_odom)
         pub = session.declare_publisher(thrust_key)

@@ -239,6 +239,9 @@ class Registry:
         entry = self.entry(name)
         parsed.update(options)
         if entry.settings is None:
+            if parsed and name in self._builtin and _takes_no_settings(entry.factory):
+                raise InputError(f"{self.kind} '{name}' takes no settings, got {', '.join(parsed)}; drop them (e.g. "
+                                 f"--{self.kind} {name})")
             try:
                 return entry.factory(**parsed)
             except InputError:
@@ -271,6 +274,17 @@ class Registry:
 #: where the shipped presets lie: ``NAME-PRESET.json`` (``nmpc-offset-free:config=tuned``)
 PRESETS = Path(__file__).resolve().parent / "data" / "presets"
 SETTINGS_SCHEMA = "asvctl.settings/1"
+
+
+def _takes_no_settings(factory) -> bool:
+    """Whether a settings-less factory (a class or function) takes no keyword arguments at all."""
+    import inspect
+
+    try:
+        params = inspect.signature(factory).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return not any(p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD, p.VAR_KEYWORD) for p in params)
 
 
 def presets(name: str) -> list[str]:

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -70,7 +72,8 @@ def main() -> None:
         points[label] = {"mean_error": float(error), "mean_thrust": float(thrust), "error_ratio": float(error / ref[0]),
                          "thrust_ratio": float(thrust / ref[1]), "score": float(max(error / ref[0], thrust / ref[1]))}
     best = min((k for k in points if k != "reference"), key=lambda k: points[k]["score"])
-    out = {"seed": args.seed, "repeats": args.repeats, "estimator": "ekf", "policy": "default", "base": args.base,
+    out = {"command": shlex.join(["python", "benchmarks/hybrid_blend_select.py", *sys.argv[1:]]),
+           "seed": args.seed, "repeats": args.repeats, "estimator": "ekf", "policy": "default", "base": args.base,
            "reference": reference, "points": points, "best": best, "wall_s": time.time() - t0}
     print("| setting | mean error [mm] | mean thrust [N] | error ratio | thrust ratio | score |")
     print("| --- | --- | --- | --- | --- | --- |")

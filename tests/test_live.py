@@ -275,3 +275,24 @@ def test_a_non_finite_thrust_is_never_sent(tmp_path):
     assert res.stopped.startswith("the controller returned a non-finite thrust [nan, nan, nan, nan] at t = 0.2 s")
     assert got and all(np.isfinite(f).all() for f in got)
     np.testing.assert_array_equal(got[-1], np.zeros(4))
+
+
+def test_a_live_nmpc_takes_the_estimators_disturbance(tmp_path):
+    """run --estimator ekf with nmpc-offset-free:disturbance_source=estimator: the controller's context holds the
+    live estimator's disturbance (it was refused before the first odometry), and it tracks as offline."""
+    from asvctl.controllers import make_controller
+    from asvctl.evaluate import run_tracking
+    from asvctl.live import run_live, serve_plant
+    from asvctl.metrics import log_metrics
+    from asvctl.trajectories import make_trajectory
+
+    spec = "nmpc-offset-free:disturbance_source=estimator"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    plant = threading.Thread(target=serve_plant, args=(endpoint,), kwargs={"duration": 5.0}, daemon=True)
+    plant.start()
+    res = run_live(spec, endpoint, estimator="ekf", duration=4.0, out=tmp_path / "live.parquet")
+    plant.join(timeout=30)
+    assert res.stopped is None and res.rows == 40, res
+    offline = run_tracking(make_controller(spec), make_trajectory("sinusoid"), duration=4.0, estimator="ekf")
+    live, off = _mean_error(tmp_path / "live.parquet"), log_metrics(offline).mean_error
+    assert live <= 1.2 * off and off <= 1.2 * live, (live, off)

@@ -244,6 +244,9 @@ class NMPCController(Controller):
     def __init__(self, settings: NMPCSettings | None = None):
         self.s = settings or NMPCSettings()
         self.name = "nmpc-offset-free" if self.s.offset_free else "nmpc"
+        if not self.s.offset_free and self.s.disturbance_source != "own":
+            raise InputError("NMPC setting disturbance_source=estimator needs the offset-free NMPC (the nominal nmpc "
+                             "keeps no disturbance); use nmpc-offset-free:disturbance_source=estimator")
         self._built_for = None
 
     # -- problem --------------------------------------------------------------
