@@ -1131,7 +1131,7 @@ def tune(
 @_one_line_errors
 def export(
     policy: Path = typer.Argument(..., help=H("A TorchScript policy written by `asvctl train` (or a shipped name: "
-                                              "default, paper, simple, robust).")),
+                                              "default, paper, simple, robust, hybrid).")),
     onnx: bool = typer.Option(False, "--onnx", help=H("Write an ONNX model (needs the onnx extra).")),
     pt2: bool = typer.Option(False, "--pt2", help=H("Write a torch.export program (every asvctl command reads it "
                                                     "as a policy).")),
@@ -1145,8 +1145,10 @@ def export(
     if onnx == pt2:
         raise _input_error("say which format to write: --onnx or --pt2 (one of them)")
     if not str(policy).strip() or str(policy) == ".":
-        raise _input_error("name the policy to export: a .pt file or a shipped name (default, paper, simple, robust)")
-    src = shipped_policy_path(str(policy)) if str(policy) in SHIPPED and not policy.exists() else policy
+        raise _input_error("name the policy to export: a .pt file or a shipped name (default, paper, simple, robust, "
+                           "hybrid)")
+    shipped = str(policy) in (*SHIPPED, "hybrid") and not policy.exists()
+    src = shipped_policy_path(str(policy)) if shipped else policy
     from .errors import PolicyError
 
     dst = out or Path(src.name).with_suffix(".onnx" if onnx else ".pt2")

@@ -8,6 +8,7 @@ compare folder is written by :func:`asvctl.folders.write_compare`.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -486,6 +487,11 @@ def compare_many(controllers: list, trajectories: list, *, out_dir="out/compare"
             summary.insert(0, "trajectory", summary.pop("trajectory"))
             with atomic_output(stage / "summary.csv") as tmp:
                 summary.to_csv(tmp, index=False)
+        if interrupted or failed is not None:  # what the folder lacks, and why, beside what it holds
+            record = {"schema": "asvctl.incomplete/1", "trajectories": names, "finished": [n for n, r in results.items() if not r.interrupted],
+                      "stopped_on": name, "reason": failed.what if failed is not None else "interrupted (Ctrl-C)"}
+            with atomic_output(stage / "incomplete.json") as tmp:
+                tmp.write_text(json.dumps(record, indent=2) + "\n")
     if failed is not None:
         raise RunFailed(f"{failed.what} on trajectory {name}; the trajectories and repeats that finished are in "
                         f"{out} (rerun with --force once the controller is fixed)", failed.what) from failed.__cause__

@@ -372,6 +372,18 @@ def _tables(settings, summary):
     return rows, paper_rows
 
 
+def _policy_note(settings: dict) -> str:
+    """The policy file(s) of a compare's controllers: one file, each controller's, or none."""
+    if settings.get("policy"):
+        return str(settings["policy"])
+    paths = settings.get("policies") or {}
+    if not paths:
+        return "none (no controller with a policy)"
+    if len(set(paths.values())) == 1:
+        return f"{next(iter(paths.values()))} ({', '.join(paths)})"
+    return "; ".join(f"{label}: {path}" for label, path in paths.items())
+
+
 def report(folder: str | Path, svg: bool = False) -> dict[str, Path]:
     """Write PNG figures, ``report.md`` and a self-contained ``report.html`` into ``folder``.
 
@@ -391,7 +403,7 @@ def _report(folder: str | Path) -> dict[str, Path]:
     title = f"asvctl report: {', '.join(settings['controllers'])} on {traj} ({sc}, {settings['repeats']} repeat{'s' * (settings['repeats'] != 1)})"
     vessel_note = settings.get("vessel_file") or "Roboat defaults"
     plant_note = settings.get("plant_file") or vessel_note
-    policy_note = settings.get("policy") or "–"
+    policy_note = _policy_note(settings)
     notes = [f"Plant (simulated vessel): {plant_note}. Model given to the controllers: {vessel_note}. Policy: {policy_note}. Base seed {settings['seed']}; every controller of a "
              "repeat faced the same wind, wave, current and noise draws.",
              "Mean error = mean of |p - p_d| over the run; mean thrust = mean_t sum_i |f_i| [N]; E_ave = "

@@ -74,6 +74,9 @@ def test_compare_many_keeps_the_trajectories_before_the_failing_one(tmp_path):
     assert json.loads((out / "sinusoid" / "settings.json").read_text())["repeats"] == 2
     assert not (out / "line").exists()  # none of its repeats finished for both
     assert set(pd.read_csv(out / "summary.csv").trajectory) == {"sinusoid"}
+    record = json.loads((out / "incomplete.json").read_text())  # the folder says what it lacks
+    assert record["finished"] == ["sinusoid"] and record["stopped_on"] == "line"
+    assert record["reason"].startswith("fails-later failed on repeat 0 (")
 
 
 def test_compare_many_under_force_leaves_a_complete_folder_as_it_was(tmp_path):

@@ -162,3 +162,18 @@ def test_report_reads_a_folder_written_before_the_failure_metrics(tmp_path):
     files = report(tmp_path / "c")
     md = files["md"].read_text()
     assert "max error, mean over repeats [m]" in md and "| pid |" in md and "–" in md.split("| pid |")[1].splitlines()[0]
+
+
+def test_the_report_names_the_policy_files():
+    """One policy for several controllers, one each, or none: report.md says which file each used."""
+    from asvctl.report import _policy_note
+
+    assert _policy_note({"policy": "a.pt"}) == "a.pt"
+    assert _policy_note({"policy": None, "policies": {"hybrid": "d.pt", "drl": "d.pt"}}) == "d.pt (hybrid, drl)"
+    assert _policy_note({"policy": None, "policies": {"drl[a]": "a.pt", "drl[b]": "b.pt"}}) == "drl[a]: a.pt; drl[b]: b.pt"
+    assert _policy_note({"policy": None, "policies": None}) == "none (no controller with a policy)"
+
+
+def test_a_compare_without_policies_says_so(folder):
+    assert runner.invoke(app, ["report", str(folder)]).exit_code == 0
+    assert "Policy: none (no controller with a policy)." in (folder / "report.md").read_text()

@@ -88,10 +88,13 @@ def test_a_pt2_export_of_a_residual_hybrid_policy_runs_as_the_torchscript_one(tm
     from asvctl.controllers import ControlContext, make_controller
     from asvctl.controllers.policy import shipped_policy_path
     from asvctl.model import VesselParams
-    from asvctl.policyfile import export_pt2
+    from typer.testing import CliRunner
+
+    from asvctl.cli import app
     from asvctl.trajectories import make_trajectory
 
-    export_pt2(shipped_policy_path("hybrid"), tmp_path / "h.pt2")
+    res = CliRunner().invoke(app, ["export", "hybrid", "--pt2", "--out", str(tmp_path / "h.pt2")])  # a shipped name
+    assert res.exit_code == 0 and "hybrid-policy.pt" in res.output, res.output
     traj = make_trajectory("sinusoid")
     ctx = ControlContext(VesselParams(), traj, 0.1, 0, disturbance=lambda: np.zeros(3),
                          forecast=lambda n: np.zeros((3, n)))
