@@ -316,8 +316,8 @@ def import_(
 @_one_line_errors
 def run_live_cmd(
     controller: str = typer.Argument(..., autocompletion=_complete_controllers,
-                                     help=H("pid | nmpc | nmpc-offset-free | drl | hybrid | a plug-in, with settings as for "
-                                            "track.")),
+                                     help=H("pid | nmpc | nmpc-offset-free | drl | hybrid | a plug-in, with settings "
+                                            "as for track.")),
     connect: str = typer.Option(..., help=H("Zenoh endpoint of the vessel (or serve-plant), e.g. "
                                             "tcp/192.168.1.20:7447.")),
     odometry: str = typer.Option("asvctl/odom", help=H("Zenoh key of the odometry (nav_msgs/msg/Odometry, CDR).")),

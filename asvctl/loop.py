@@ -357,5 +357,8 @@ def check_trained_estimator(controller, estimator: str) -> None:
             return "the raw measurements" if name == "none" else f"the {name} estimate"
 
         path = getattr(controller, "path", "the policy")
-        warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; "
-                      f"pass --estimator {trained} to run it as trained", AsvctlWarning, stacklevel=3)
+        fix = f"pass --estimator {trained} to run it as trained"
+        if getattr(controller, "gate", 0) > 0 and trained == "none":  # a gated hybrid needs the estimate
+            fix = "the gate needs the estimate, so this is how the hybrid runs it (docs/hybrid.md measures it so)"
+        warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; {fix}",
+                      AsvctlWarning, stacklevel=3)

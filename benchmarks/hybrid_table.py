@@ -41,8 +41,9 @@ def main() -> None:
     args = ap.parse_args()
     out: dict = {"repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
                  "hybrid": args.hybrid, "settings": {}}
-    arms = [ArmSpec(args.hybrid, f"hybrid[{e.label}]", "hybrid", {"policy": e.path})
-            for e in resolve_policies(args.policies)]
+    entries = resolve_policies(args.policies)
+    arms = [ArmSpec(args.hybrid, f"hybrid[{e.label}]" if len(entries) > 1 else "hybrid", "hybrid",
+                    {"policy": e.path}) for e in entries]  # one policy: its own row, no pooled group
     t0 = time.time()
     with tempfile.TemporaryDirectory() as tmp:
         for traj, scenario, plant, extra in SETTINGS:

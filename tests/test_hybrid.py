@@ -268,3 +268,16 @@ def test_the_gate_scales_the_correction_by_the_disturbance_estimate():
     with pytest.raises(Exception, match="hybrid setting gate needs the estimator's disturbance estimate; run with "
                                         "--estimator ekf"):
         run_tracking(gated, traj, scenario="calm", seed=5, duration=1)
+
+
+def test_a_gated_blend_of_a_raw_measurement_policy_warns_without_the_wrong_fix():
+    """A policy trained on the raw measurements, blended behind the EKF with the gate on (which needs the EKF):
+    the warning says so, not "pass --estimator none" (which the gate would refuse)."""
+    from asvctl.errors import AsvctlWarning
+    from asvctl.loop import check_trained_estimator
+
+    gated = make_controller("hybrid:policy=robust,gate=0.1")
+    with pytest.warns(AsvctlWarning, match="the gate needs the estimate, so this is how the hybrid runs it"):
+        check_trained_estimator(gated, "ekf")
+    with pytest.warns(AsvctlWarning, match="pass --estimator none to run it as trained"):
+        check_trained_estimator(make_controller("hybrid:policy=robust"), "ekf")

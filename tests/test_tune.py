@@ -111,3 +111,22 @@ def test_the_blends_share_can_be_tuned():
     from asvctl.tune import TuneSpec, check, parse_param
 
     check(TuneSpec("hybrid", (parse_param("blend=0:0.3"),), estimator="ekf"))
+
+
+def test_the_nmpc_presets_derived_from_tuned_are_what_their_records_say():
+    """tuned-least: the tuned weights with allocation least; robust-blend-base: the tuned preset with the base
+    weights of the best trial benchmarks/results/hybrid_search.json records (the preset's provenance)."""
+    from pathlib import Path
+
+    from asvctl.controllers import make_controller
+
+    root = Path(__file__).resolve().parents[1]
+    tuned = make_controller("nmpc-offset-free:config=tuned").settings()
+    least = make_controller("nmpc-offset-free:config=tuned-least").settings()
+    assert least == {**tuned, "allocation": "least"}
+    best = json.loads((root / "benchmarks" / "results" / "hybrid_search.json").read_text())["best"]
+    changed = dict(kv.split("=") for kv in best["base"].split(",")[1:])
+    assert set(changed) == {"r_l1", "q_pos", "r_rate"}
+    base = make_controller("nmpc-offset-free:config=robust-blend-base").settings()
+    assert base == {**tuned, **{k: float(v) for k, v in changed.items()}}
+    assert best["params"]["policy"] == "robust" and best["score"] < 1.01
