@@ -488,8 +488,9 @@ def compare_many(controllers: list, trajectories: list, *, out_dir="out/compare"
             with atomic_output(stage / "summary.csv") as tmp:
                 summary.to_csv(tmp, index=False)
         if interrupted or failed is not None:  # what the folder lacks, and why, beside what it holds
-            record = {"schema": "asvctl.incomplete/1", "trajectories": names, "finished": [n for n, r in results.items() if not r.interrupted],
-                      "stopped_on": name, "reason": failed.what if failed is not None else "interrupted (Ctrl-C)"}
+            record = {"schema": "asvctl.incomplete/1", "trajectories": names,
+                      "finished": [n for n, r in results.items() if not r.interrupted], "stopped_on": name,
+                      "reason": failed.what if failed is not None else "interrupted (Ctrl-C)"}
             with atomic_output(stage / "incomplete.json") as tmp:
                 tmp.write_text(json.dumps(record, indent=2) + "\n")
     if failed is not None:
