@@ -1149,6 +1149,9 @@ def export(
                            "hybrid)")
     shipped = str(policy) in (*SHIPPED, "hybrid") and not policy.exists()
     src = shipped_policy_path(str(policy)) if shipped else policy
+    if not src.exists():
+        raise _input_error(f"policy file {policy} does not exist; pass a file written by `asvctl train` or a shipped "
+                           "name (default, paper, simple, robust, hybrid)")
     from .errors import PolicyError
 
     dst = out or Path(src.name).with_suffix(".onnx" if onnx else ".pt2")
@@ -1199,6 +1202,16 @@ def report(folder: Path = typer.Argument(..., help=H("A folder written by `asvct
         files = run_report(sub, svg=svg)
         console.print(f"report written to {files['html']} (and {files['md'].name}, {_figure_names(files, svg)})",
                       markup=False)
+    incomplete = folder / "incomplete.json"
+    if incomplete.is_file():  # a compare of several trajectories that stopped early: say what is missing
+        from .fileio import read_json_file
+
+        rec = read_json_file(incomplete, "incomplete record")
+        if isinstance(rec, dict):
+            missing = [t for t in rec.get("trajectories", []) if t not in rec.get("finished", [])]
+            console.print(f"note: this compare stopped on trajectory {rec.get('stopped_on')} "
+                          f"({rec.get('reason')}); not complete: {', '.join(map(str, missing)) or 'none'} "
+                          f"({incomplete})", markup=False, highlight=False, soft_wrap=True)
 
 
 def _figure_names(files: dict, svg: bool) -> str:

@@ -359,6 +359,7 @@ def check_trained_estimator(controller, estimator: str) -> None:
         path = getattr(controller, "path", "the policy")
         fix = f"pass --estimator {trained} to run it as trained"
         if getattr(controller, "gate", 0) > 0 and trained == "none":  # a gated hybrid needs the estimate
-            fix = "the gate needs the estimate, so this is how the hybrid runs it (docs/hybrid.md measures it so)"
+            fix = ("the gate needs an estimate, so the hybrid gives its policy the estimator's (docs/hybrid.md "
+                   "measures that behind the EKF)")
         warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; {fix}",
                       AsvctlWarning, stacklevel=3)

@@ -30,12 +30,14 @@ import shlex
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from asvctl.controllers import make_controller
 from asvctl.controllers.hybrid import BlendController
+from asvctl.errors import AsvctlError, AsvctlWarning
 from asvctl.evaluate import compare
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,15 +73,24 @@ def score(f: dict, ref: dict, lag_best: float, river_best: float) -> dict:
 def main() -> None:
     import optuna
 
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=60)
     ap.add_argument("--seed", type=int, default=2000001)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--policies", nargs="+", default=["default", "robust"])
     ap.add_argument("--lag-best", type=float, default=None)
     ap.add_argument("--river-best", type=float, default=None)
-    ap.add_argument("--json", default="hybrid_search.json")
+    ap.add_argument("--json", default="hybrid_search.json",
+                    help="the result file: a bare name lies in benchmarks/results (the default overwrites the "
+                         "committed one), a path where it says")
     args = ap.parse_args()
+    for policy in args.policies:  # a bad name before any run, in one line
+        if policy != "none":
+            try:
+                make_controller("drl", policy=policy)
+            except AsvctlError as exc:
+                ap.error(f"--policies {policy}: {exc}")
+    warnings.filterwarnings("once", category=AsvctlWarning)  # a policy's estimator note once, not per run
     if args.lag_best is None or args.river_best is None:
         grid = json.loads((ROOT / "benchmarks" / "results" / "robust_front.json").read_text())["points"]
         nmpcs = [p for k, p in grid.items() if k.startswith("nmpc ") or k == "reference"]

@@ -23,12 +23,14 @@ import shlex
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from asvctl.controllers import make_controller
 from asvctl.controllers.hybrid import BlendController
+from asvctl.errors import AsvctlWarning
 from asvctl.evaluate import compare
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,15 +61,26 @@ def arms(args) -> list:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--r-l1", type=float, nargs="+", default=[0.176, 0.25, 0.35, 0.5])
     ap.add_argument("--q-pos", type=float, nargs="+", default=[75.456, 100, 130])
     ap.add_argument("--allocation", nargs="+", default=["plan"], choices=["plan", "least"])
     ap.add_argument("--blend", nargs="*", default=["0.075:0.35:75.456", "0.15:0.35:75.456"])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=2000001)
-    ap.add_argument("--json", default="robust_front.json")
+    ap.add_argument("--json", default="robust_front.json",
+                    help="the result file: a bare name lies in benchmarks/results (the default overwrites the "
+                         "committed one), a path where it says")
     args = ap.parse_args()
+    for spec in args.blend:
+        parts = spec.split(":")
+        try:
+            [float(x) for x in parts[:3]]
+        except ValueError:
+            parts = []
+        if len(parts) not in (3, 4):
+            ap.error(f"--blend {spec}: give W:R_L1:Q_POS or W:R_L1:Q_POS:POLICY (e.g. 0.1:0.35:100:robust)")
+    warnings.filterwarnings("once", category=AsvctlWarning)  # a policy's estimator note once, not per run
     t0 = time.time()
     rows: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -62,6 +62,8 @@ CASES = [
     (["track", "--controller", "nmpc", "--horizon", "1", *O], "NMPC horizon must be at least 2 steps, got 1"),
     (["track", "--controller", "nmpc", "--horizon", "100000", *O], "NMPC horizon must be at most 400 steps"),
     (["track", "--controller", "nmpc:allocation=lp", *O], "NMPC setting allocation must be plan or least, got 'lp'"),
+    (["track", "--controller", "nmpc:allocation=1", *O], "NMPC setting allocation must be plan or least, got 1"),
+    (["track", "--controller", "nmpc:solver=1", *O], "NMPC setting solver must be one of rti, sqp-rti, fatrop, ipopt"),
     (["track", "--controller", "nmpc:allocation=least", "--vessel", "vessel-reverse.json", *O],
      "allocation=least needs linear thrusters"),
     (["track", "--nope", *O], "No such option: --nope"),

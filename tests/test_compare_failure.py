@@ -77,6 +77,14 @@ def test_compare_many_keeps_the_trajectories_before_the_failing_one(tmp_path):
     record = json.loads((out / "incomplete.json").read_text())  # the folder says what it lacks
     assert record["finished"] == ["sinusoid"] and record["stopped_on"] == "line"
     assert record["reason"].startswith("fails-later failed on repeat 0 (")
+    from typer.testing import CliRunner
+
+    from asvctl.cli import app
+
+    res = CliRunner().invoke(app, ["report", str(out)])  # reports what finished, and says what did not
+    assert res.exit_code == 0, res.output
+    assert "note: this compare stopped on trajectory line (fails-later failed on repeat 0" in res.output
+    assert "not complete: line" in res.output
 
 
 def test_compare_many_under_force_leaves_a_complete_folder_as_it_was(tmp_path):

@@ -277,7 +277,7 @@ def test_a_gated_blend_of_a_raw_measurement_policy_warns_without_the_wrong_fix()
     from asvctl.loop import check_trained_estimator
 
     gated = make_controller("hybrid:policy=robust,gate=0.1")
-    with pytest.warns(AsvctlWarning, match="the gate needs the estimate, so this is how the hybrid runs it"):
+    with pytest.warns(AsvctlWarning, match="the gate needs an estimate, so the hybrid gives its policy the estimator's"):
         check_trained_estimator(gated, "ekf")
     with pytest.warns(AsvctlWarning, match="pass --estimator none to run it as trained"):
         check_trained_estimator(make_controller("hybrid:policy=robust"), "ekf")

@@ -50,6 +50,9 @@ NX_PLAIN = NX
 NX_LAG = 14  # with a thrust lag the stage state also holds the delivered thrust (4 actuator states)
 MODEL_EFFECTS = ("all", "linear")
 ALLOCATIONS = ("plan", "least")
+_CHOICES = {"solver": SOLVERS, "allocation": ALLOCATIONS, "model_effects": MODEL_EFFECTS, "qpsol": ("hpipm", "qrqp"),
+            "hessian": ("gauss-newton", "exact"), "disturbance_source": ("own", "estimator"),
+            "compile": ("auto", "always", "never")}  # the words each string setting takes
 
 
 @dataclass(frozen=True)
@@ -98,7 +101,9 @@ class NMPCSettings:
             elif f.type == "bool" and not isinstance(value, bool):
                 raise InputError(f"NMPC setting {f.name} must be true or false, got {value!r}")
             elif f.type == "str" and not isinstance(value, str):
-                raise InputError(f"NMPC setting {f.name} must be a string, got {value!r}")
+                words = _CHOICES.get(f.name, ())
+                kind = (" or ".join(words) if len(words) == 2 else f"one of {', '.join(words)}") if words else "a string"
+                raise InputError(f"NMPC setting {f.name} must be {kind}, got {value!r}")
         if self.horizon > 400:
             raise InputError(f"NMPC horizon must be at most 400 steps (40 s), got {self.horizon}")
         if self.max_iter < 1:
