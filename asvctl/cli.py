@@ -1144,14 +1144,14 @@ def export(
 
     if onnx == pt2:
         raise _input_error("say which format to write: --onnx or --pt2 (one of them)")
+    names = (*SHIPPED, "hybrid")  # the shipped policies (hybrid: the residual one)
     if not str(policy).strip() or str(policy) == ".":
-        raise _input_error("name the policy to export: a .pt file or a shipped name (default, paper, simple, robust, "
-                           "hybrid)")
-    shipped = str(policy) in (*SHIPPED, "hybrid") and not policy.exists()
+        raise _input_error(f"name the policy to export: a .pt file or a shipped name ({', '.join(names)})")
+    shipped = str(policy) in names and not policy.exists()
     src = shipped_policy_path(str(policy)) if shipped else policy
     if not src.exists():
         raise _input_error(f"policy file {policy} does not exist; pass a file written by `asvctl train` or a shipped "
-                           "name (default, paper, simple, robust, hybrid)")
+                           f"name ({', '.join(names)})")
     from .errors import PolicyError
 
     dst = out or Path(src.name).with_suffix(".onnx" if onnx else ".pt2")
