@@ -546,16 +546,25 @@ def least_thrust(f: np.ndarray, p: VesselParams) -> np.ndarray:
     ``f + s n``, ``n = (b, -b, -a, a)`` (the yaw moment from the stern pair or from the bow pair). Along it
     ``sum |f_i + s n_i|`` is convex and piecewise linear, least at the weighted median of the kinks
     ``-f_i / n_i`` (weights ``|n_i|``), clipped to the interval where every thrust is within its limit.
-    ``f`` must be within the limits (saturated): then ``s = 0`` is in that interval.
+    ``f`` must be within the limits (saturated): then ``s = 0`` is in that interval. Plain Python over the
+    four numbers: it runs in every control step of the controllers that reallocate.
     """
-    n = np.array([p.b, -p.b, -p.a, p.a])
-    kinks = -f / n
-    order = np.argsort(kinks)
-    weight = np.cumsum(np.abs(n)[order])
-    s = kinks[order][np.searchsorted(weight, 0.5 * weight[-1])]
-    a, b = (-p.f_max - f) / n, (p.f_max - f) / n
-    s = min(max(s, np.minimum(a, b).max()), np.maximum(a, b).min())
-    return f + s * n
+    b, a, fmax = p.b, p.a, p.f_max
+    n = (b, -b, -a, a)
+    g = f.tolist() if isinstance(f, np.ndarray) else [float(x) for x in f]
+    kinks = sorted([(-g[0] / b, b), (g[1] / b, b), (g[2] / a, a), (-g[3] / a, a)])  # (-f_i / n_i, |n_i|)
+    acc, s = 0.0, kinks[-1][0]
+    for k, weight in kinks:  # the weighted median: the first kink where the weights reach half their sum, a + b
+        acc += weight
+        if acc >= a + b:
+            s = k
+            break
+    low, high = -math.inf, math.inf  # where every thrust stays within +-f_max
+    for gi, ni in zip(g, n):
+        u, v = (-fmax - gi) / ni, (fmax - gi) / ni
+        low, high = max(low, min(u, v)), min(high, max(u, v))
+    s = min(max(s, low), high)
+    return np.array([g[0] + s * b, g[1] - s * b, g[2] - s * a, g[3] + s * a])
 
 
 def smooth_action(a, a_prev, alpha: float):

@@ -23,6 +23,16 @@ def median_time(fn: Callable[[], Any], reps: int = 7, inner: int = 1000, warmup:
     return float(np.median(out))
 
 
+def write_result(name: str, results: dict[str, Any]) -> Path:
+    """Write ``results`` as JSON to ``benchmarks/results/<name>`` (a bare name; a path where it says) and say so."""
+    path = Path(__file__).parent / "results" / name
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(results, indent=2, default=float) + "\n")
+    wall = f" ({results['wall_s']:.0f} s)" if isinstance(results.get("wall_s"), (int, float)) else ""
+    print(f"\nwritten {path}{wall}")
+    return path
+
+
 def emit(name: str, results: dict[str, Any], table_keys: Iterable[str] | None = None) -> Path:
     """Print ``table_keys`` (default: every scalar) of ``results`` and write ``results/<name>.json``."""
     keys = list(table_keys) if table_keys is not None else [k for k, v in results.items()

@@ -17,7 +17,6 @@ MPC's own front). Writes benchmarks/results/hybrid_blend_select.json (or ``--jso
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 import tempfile
@@ -26,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _results import write_result
 from asvctl.controllers import make_controller
 from asvctl.controllers.hybrid import BlendController
 from asvctl.evaluate import compare
@@ -81,9 +81,7 @@ def main() -> None:
         mark = " **(best)**" if k == best else ""
         print(f"| {k}{mark} | {1e3 * r['mean_error']:.2f} | {r['mean_thrust']:.3f} | {r['error_ratio']:.3f} | "
               f"{r['thrust_ratio']:.3f} | {r['score']:.3f} |")
-    path = ROOT / "benchmarks" / "results" / args.json
-    path.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"\nwritten {path} ({out['wall_s']:.0f} s)")
+    write_result(args.json, out)
 
 
 if __name__ == "__main__":

@@ -35,19 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
+from _results import write_result
+from robust_front import NOMINAL, SETTINGS, TUNED  # the same settings as the fronts
 from asvctl.controllers import make_controller
 from asvctl.controllers.hybrid import BlendController
 from asvctl.errors import AsvctlError, AsvctlWarning
 from asvctl.evaluate import compare
 
 ROOT = Path(__file__).resolve().parents[1]
-TUNED = "nmpc-offset-free:config=tuned"
-PLANTS = ROOT / "examples" / "plants"
-SETTINGS = [("sinusoid", "paper", None, "sinusoid"), ("c-curve", "paper", None, "c-curve"),
-            ("line", "paper", None, "line"), ("sinusoid", "calm", None, "calm"),
-            ("sinusoid", "paper", str(PLANTS / "lag04.json"), "lag"),
-            ("sinusoid", "river", str(PLANTS / "river.json"), "river")]
-NOMINAL = ("sinusoid", "c-curve", "line")
 
 
 def figures(controller, seed: int, repeats: int, tmp: Path) -> dict:
@@ -130,10 +125,8 @@ def main() -> None:
            "repeats": args.repeats, "estimator": "ekf", "reference": TUNED, "reference_figures": ref,
            "lag_best": args.lag_best, "river_best": args.river_best, "trials": trials, "best": best,
            "wall_s": time.time() - t0}
-    path = ROOT / "benchmarks" / "results" / args.json
-    path.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"\nbest: trial {best['number']} score {best['score']:.3f} {best['params']}\nwritten {path} "
-          f"({out['wall_s']:.0f} s)")
+    print(f"\nbest: trial {best['number']} score {best['score']:.3f} {best['params']}")
+    write_result(args.json, out)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,6 @@ arms (no other arm at most as bad on all five figures) marked.
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 import tempfile
@@ -28,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _results import write_result
 from asvctl.controllers import make_controller
 from asvctl.controllers.hybrid import BlendController
 from asvctl.errors import AsvctlWarning
@@ -39,6 +39,9 @@ NOMINAL = ("sinusoid", "c-curve", "line")
 MISMATCHED = {"lag": ("paper", ROOT / "examples" / "plants" / "lag04.json"),
               "river": ("river", ROOT / "examples" / "plants" / "river.json")}
 FIGURES = ("error_ratio", "thrust_ratio", "calm_error", "lag_error", "river_error")
+#: (trajectory, scenario, plant file or None, key) of every setting an arm runs in
+SETTINGS = ([(traj, "paper", None, traj) for traj in NOMINAL] + [("sinusoid", "calm", None, "calm")]
+            + [("sinusoid", scenario, str(plant), key) for key, (scenario, plant) in MISMATCHED.items()])
 
 
 def arms(args) -> list:
@@ -84,10 +87,7 @@ def main() -> None:
     t0 = time.time()
     rows: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        settings = [(traj, "paper", None, traj) for traj in NOMINAL]
-        settings += [("sinusoid", "calm", None, "calm")]
-        settings += [("sinusoid", scenario, str(plant), key) for key, (scenario, plant) in MISMATCHED.items()]
-        for traj, scenario, plant, key in settings:
+        for traj, scenario, plant, key in SETTINGS:
             res = compare(arms(args), traj, scenario=scenario, plant=plant, repeats=args.repeats, seed=args.seed,
                           out_dir=Path(tmp) / key, estimator="ekf")
             for _, r in res.summary.iterrows():
@@ -112,9 +112,7 @@ def main() -> None:
     for label, p in points.items():
         print(f"| {label} | {p['error_ratio']:.3f} | {p['thrust_ratio']:.3f} | {1e3 * p['calm_error']:.2f} | "
               f"{1e3 * p['lag_error']:.1f} | {1e3 * p['river_error']:.1f} | {'yes' if p['efficient'] else ''} |")
-    path = ROOT / "benchmarks" / "results" / args.json
-    path.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"\nwritten {path} ({out['wall_s']:.0f} s)")
+    write_result(args.json, out)
 
 
 if __name__ == "__main__":

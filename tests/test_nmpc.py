@@ -142,9 +142,9 @@ def test_settings_file_and_errors(tmp_path):
     path.write_text(json.dumps({"horizn": 20}))
     with pytest.raises(InputError, match="unknown keys horizn"):
         NMPCSettings.from_file(path)
-    with pytest.raises(InputError, match="unknown NMPC solver 'acados'; use one of rti, sqp-rti, fatrop, ipopt"):
+    with pytest.raises(InputError, match="NMPC setting solver must be one of rti, sqp-rti, fatrop, ipopt, got 'acados'"):
         NMPCSettings(solver="acados")
-    with pytest.raises(InputError, match="NMPC hessian must be gauss-newton or exact, got 'bfgs'"):
+    with pytest.raises(InputError, match="NMPC setting hessian must be gauss-newton or exact, got 'bfgs'"):
         NMPCSettings(hessian="bfgs")
 
 

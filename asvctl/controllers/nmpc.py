@@ -100,8 +100,8 @@ class NMPCSettings:
                 object.__setattr__(self, f.name, checks.number(f"NMPC setting {f.name}", value, low=0.0))
             elif f.type == "bool" and not isinstance(value, bool):
                 raise InputError(f"NMPC setting {f.name} must be true or false, got {value!r}")
-            elif f.type == "str" and not isinstance(value, str):
-                words = _CHOICES.get(f.name, ())
+            elif f.type == "str" and (not isinstance(value, str) or value not in _CHOICES.get(f.name, (value,))):
+                words = _CHOICES.get(f.name, ())  # every string setting takes one of a few words
                 kind = (" or ".join(words) if len(words) == 2 else f"one of {', '.join(words)}") if words else "a string"
                 raise InputError(f"NMPC setting {f.name} must be {kind}, got {value!r}")
         if self.horizon > 400:
@@ -114,12 +114,8 @@ class NMPCSettings:
             raise InputError(f"NMPC setting q_pos must be > 0 (the position error must cost something), got {self.q_pos:g}")
         if self.disturbance_gain > 1:
             raise InputError(f"NMPC setting disturbance_gain must be in [0, 1], got {self.disturbance_gain:g}")
-        if self.solver not in SOLVERS:
-            raise InputError(f"unknown NMPC solver '{self.solver}'; use one of {', '.join(SOLVERS)}")
         if self.horizon < 2:
             raise InputError(f"NMPC horizon must be at least 2 steps, got {self.horizon}")
-        if self.hessian not in ("gauss-newton", "exact"):
-            raise InputError(f"NMPC hessian must be gauss-newton or exact, got '{self.hessian}'")
         if self.solver == "rti" and self.r_thrust == 0 and self.r_rate == 0:
             raise InputError("NMPC solver rti needs r_thrust or r_rate above 0 (without either its QP has no unique "
                              "thrusts and the real-time iteration fails); set r_thrust (e.g. 0.005) or use solver "
@@ -127,17 +123,6 @@ class NMPCSettings:
         if self.hessian == "exact" and self.solver == "rti":
             raise InputError("NMPC hessian exact needs solver sqp-rti (rti prepares a Gauss-Newton QP); set "
                              "solver to sqp-rti or drop hessian")
-        if self.qpsol not in ("hpipm", "qrqp"):
-            raise InputError(f"unknown NMPC QP solver '{self.qpsol}'; use hpipm or qrqp")
-        if self.disturbance_source not in ("own", "estimator"):
-            raise InputError(f"NMPC setting disturbance_source must be own or estimator, got "
-                             f"'{self.disturbance_source}'")
-        if self.model_effects not in MODEL_EFFECTS:
-            raise InputError(f"NMPC setting model_effects must be all or linear, got '{self.model_effects}'")
-        if self.compile not in ("auto", "always", "never"):
-            raise InputError(f"NMPC compile must be auto, always or never, got '{self.compile}'")
-        if self.allocation not in ALLOCATIONS:
-            raise InputError(f"NMPC setting allocation must be plan or least, got '{self.allocation}'")
 
     @classmethod
     def from_file(cls, path: str | Path, **overrides) -> "NMPCSettings":
