@@ -343,7 +343,12 @@ def _last_step(loop: Loop, command: np.ndarray) -> None:
 
 
 def check_trained_estimator(controller, estimator: str) -> None:
-    """Warn when a policy runs behind another estimator than it was trained behind (a drift it never saw)."""
+    """Refuse a hybrid that reads the disturbance estimate in a run without one; warn when a policy runs behind
+    another estimator than it was trained behind (a drift it never saw)."""
+    if hasattr(controller, "estimate_needs"):
+        from .controllers.hybrid import check_estimate
+
+        check_estimate(controller, estimator != "none")
     meta = getattr(controller, "meta", None) or {}
     if not meta:
         return
@@ -358,8 +363,10 @@ def check_trained_estimator(controller, estimator: str) -> None:
 
         path = getattr(controller, "path", "the policy")
         fix = f"pass --estimator {trained} to run it as trained"
-        if getattr(controller, "gate", 0) > 0 and trained == "none":  # a gated hybrid needs the estimate
-            fix = ("the gate needs an estimate, so the hybrid gives its policy the estimator's (docs/hybrid.md "
-                   "measures that behind the EKF)")
+        words = {"gate": "the gate", "blend_high": "the share's schedule"}
+        needs = [words[k] for k in getattr(controller, "estimate_needs", list)()]  # a gated or scheduled hybrid
+        if needs and trained == "none":
+            fix = (f"{' and '.join(needs)} need{'s' if len(needs) == 1 else ''} an estimate, so the hybrid gives its "
+                   "policy the estimator's (docs/hybrid.md measures that behind the EKF)")
         warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; {fix}",
                       AsvctlWarning, stacklevel=3)

@@ -281,3 +281,81 @@ def test_a_gated_blend_of_a_raw_measurement_policy_warns_without_the_wrong_fix()
         check_trained_estimator(gated, "ekf")
     with pytest.warns(AsvctlWarning, match="pass --estimator none to run it as trained"):
         check_trained_estimator(make_controller("hybrid:policy=robust"), "ekf")
+
+
+def test_the_wander_is_the_two_filters_of_its_definition():
+    """Wander: sqrt(EMA_10s(|d - EMA_2.5s(d)|^2)), checked against scipy's lfilter of the same two first-order
+    filters on a random disturbance path; a constant estimate does not wander, a wave-like swing does."""
+    from scipy.signal import lfilter
+
+    from asvctl.controllers.hybrid import WANDER_AVERAGE_S, WANDER_SLOW_S, Wander
+
+    dt, rng = 0.1, np.random.default_rng(3)
+    d = np.cumsum(rng.normal(0, 0.1, (400, 3)), axis=0)
+    w = Wander(dt)
+    got = np.array([w.update(x) for x in d])
+    a, b = dt / WANDER_SLOW_S, dt / WANDER_AVERAGE_S
+    # EMA from the first sample: slow_k = (1 - a) slow_{k-1} + a d_k with slow_{-1} = d_0
+    slow = lfilter([a], [1, -(1 - a)], d[:, :2], axis=0, zi=((1 - a) * d[0, :2])[None, :])[0]
+    e2 = ((d[:, :2] - slow) ** 2).sum(axis=1)
+    power = lfilter([b], [1, -(1 - b)], e2)
+    np.testing.assert_allclose(got, np.sqrt(power), rtol=1e-10, atol=1e-12)
+    still = Wander(dt)
+    assert max(still.update(np.array([2.0, -1.0, 0.3])) for _ in range(100)) == 0.0
+    swing = Wander(dt)  # a 1 N swing at the `paper` waves' 0.8 rad/s, after a minute: most of its 0.71 N rms
+    last = [swing.update(np.array([np.sin(0.8 * k * dt), 0.0, 0.0])) for k in range(600)][-1]
+    assert 0.55 < last < 0.71
+
+
+def test_the_blend_share_follows_the_wander_schedule():
+    """hybrid:blend_high=H,wander_low=L,wander_high=U: each step's share is w + (H - w) clip((W - L) / (U - L)),
+    W the wander of the disturbance estimate the EKF gives, recomputed here from the logged estimates; each
+    command is the reallocated blend of the two parts at that share."""
+    from asvctl.controllers.hybrid import BlendController, Wander
+    from asvctl.errors import AsvctlWarning
+    from asvctl.model import least_thrust, saturate
+
+    class Recorded(BlendController):
+        def reset(self, ctx):
+            super().reset(ctx)
+            self.rows, self.dt = [], ctx.dt
+            base_act, policy_act = self.base.act, self.policy.act
+
+            def base(t, q):  # called first each step: the estimate the schedule reads, and the base's thrusts
+                self.rows.append({"d": np.array(ctx.disturbance(), dtype=float), "fb": np.asarray(base_act(t, q))})
+                return self.rows[-1]["fb"]
+
+            def policy(t, q):
+                self.rows[-1]["fp"] = np.asarray(policy_act(t, q))
+                return self.rows[-1]["fp"]
+
+            self.base.act, self.policy.act = base, policy
+
+        def act(self, t, q):
+            f = super().act(t, q)
+            self.rows[-1]["f"] = f
+            return f
+
+    rec = Recorded("robust", "nmpc-offset-free:config=robust-blend-base", 0.05, make_controller, share_high=0.6,
+                   wander=(0.05, 0.2))
+    from pathlib import Path
+
+    from asvctl.model import load_vessel
+
+    lag = load_vessel(Path(__file__).parents[1] / "examples" / "plants" / "lag04.json")  # the estimate wanders
+    with pytest.warns(AsvctlWarning, match="the share's schedule needs an estimate, so the hybrid gives its policy"):
+        run_tracking(rec, make_trajectory("sinusoid"), scenario="paper", seed=5, duration=12, estimator="ekf",
+                     plant=lag)
+    w, shares = Wander(rec.dt), []
+    for r in rec.rows:
+        s = min(1.0, max(0.0, (w.update(r["d"]) - 0.05) / 0.15))
+        share = 0.05 + 0.55 * s
+        shares.append(share)
+        expected = least_thrust(saturate((1 - share) * r["fb"] + share * r["fp"], rec._f_max), rec._p)
+        np.testing.assert_allclose(r["f"], expected, rtol=1e-12, atol=1e-12)
+    assert shares[0] == 0.05 and max(shares) == pytest.approx(0.6) and any(0.06 < s < 0.59 for s in shares)
+    assert make_controller("hybrid:blend_high=0.3,wander_low=0.5,wander_high=0.9").settings()["wander"] == [0.5, 0.9]
+    with pytest.raises(Exception, match="hybrid setting blend_high needs the estimator's disturbance estimate; run "
+                                        "with --estimator ekf"):
+        run_tracking(make_controller("hybrid:blend_high=0.3"), make_trajectory("sinusoid"), scenario="calm",
+                     seed=5, duration=1)

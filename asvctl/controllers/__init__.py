@@ -103,12 +103,18 @@ class HybridSettings:
     gate : [N] the correction (residual) or the policy's share (blend) is scaled by ``min(1, |d| / gate)``,
         ``d`` the estimator's horizontal disturbance force estimate: the base alone where there is nothing
         to correct (calm water), all of it under disturbances (0: no gate; docs/hybrid.md)
+    blend_high : the blend's share where the model looks wrong (None: no schedule, the share is ``blend``); the
+        share rises linearly from ``blend`` to ``blend_high`` as the wander of the estimator's disturbance
+        estimate (:class:`asvctl.controllers.hybrid.Wander`) goes from ``wander_low`` to ``wander_high`` [N]
     """
 
     policy: str | None = None
     base: str | None = None
     blend: float | None = None
     gate: float = 0.0
+    blend_high: float | None = None
+    wander_low: float = 0.6
+    wander_high: float = 1.0
 
 
 def _hybrid(settings: HybridSettings):
@@ -121,7 +127,16 @@ def _hybrid(settings: HybridSettings):
         share = DEFAULT_SHARE if settings.blend is None else checks.number("hybrid setting blend", settings.blend,
                                                                            low=0.0, high=1.0)
         base = DEFAULT_BLEND_BASE if settings.base is None else settings.base
-        return BlendController(settings.policy, base, share, make_controller, gate)
+        high = None if settings.blend_high is None else checks.number("hybrid setting blend_high",
+                                                                      settings.blend_high, low=0.0, high=1.0)
+        wander = tuple(checks.number(f"hybrid setting {k}", getattr(settings, k), low=0.0, high=1e3)
+                       for k in ("wander_low", "wander_high"))
+        return BlendController(settings.policy, base, share, make_controller, gate, share_high=high, wander=wander)
+    if settings.blend_high is not None:
+        from ..errors import PolicyError
+
+        raise PolicyError("hybrid setting blend_high applies to a plain policy (asvctl train); this one is a "
+                          "residual hybrid policy (asvctl train --base): drop blend_high, or pass a plain policy")
     if settings.blend is not None:
         from ..errors import PolicyError
 

@@ -36,6 +36,8 @@ DEFAULT_SCALE = 0.5
 #: the blend's base and the policy's share when not given (picked on selection seeds: docs/hybrid.md)
 DEFAULT_BLEND_BASE = "nmpc-offset-free:config=blend-base"  # the tuned preset with r_l1 = 0.35
 DEFAULT_SHARE = 0.075
+#: the time constants [s] of the disturbance estimate's wander (:class:`Wander`)
+WANDER_SLOW_S, WANDER_AVERAGE_S = 2.5, 10.0
 
 
 def _policy_path(policy) -> Path:
@@ -68,10 +70,13 @@ def check_base(base) -> None:
                           "under it, e.g. nmpc-offset-free")
 
 
-def _check_gate(gate: float, ctx: ControlContext) -> None:
-    if gate > 0 and ctx.disturbance is None:
-        raise PolicyError("hybrid setting gate needs the estimator's disturbance estimate; run with "
-                          "--estimator ekf (or ukf), or drop the gate")
+def check_estimate(controller, has_estimate: bool) -> None:
+    """Refuse a hybrid whose settings read the estimator's disturbance estimate (``gate``, ``blend_high``) in a
+    run without one (``--estimator none``), naming the first such setting."""
+    for setting in controller.estimate_needs():
+        if not has_estimate:
+            raise PolicyError(f"hybrid setting {setting} needs the estimator's disturbance estimate; run with "
+                              f"--estimator ekf (or ukf), or drop {setting}")
 
 
 def _gate_factor(gate: float, disturbance) -> float:
@@ -94,6 +99,31 @@ def hybrid_meta(meta: dict, path) -> tuple[str, float]:
         raise PolicyError(f"{path}: hybrid scale must be in (0, 2], got {h.get('scale')!r}; re-export it with "
                           "`asvctl train`")
     return h["base"], scale
+
+
+class Wander:
+    """How fast the estimator's disturbance estimate wanders: ``sqrt(EMA_10s(|d - EMA_2.5s(d)|^2))`` [N], ``d`` its
+    horizontal force estimate.
+
+    A disturbance the model explains (wind, current, the waves of ``paper``) moves the estimate slowly or at the
+    wave frequency; a model that is wrong (a thrust lag it lacks, another hull) makes it swing with the
+    controller's own motion. Measured on the selection seed (docs/hybrid.md): 0.42-0.60 N under ``paper``, 0.74
+    N and up on the 0.4 s lag plant, 1.2 N and up on the river plant, 0 in calm water.
+    """
+
+    def __init__(self, dt: float):
+        self._a, self._b = dt / WANDER_SLOW_S, dt / WANDER_AVERAGE_S
+        self._slow: np.ndarray | None = None
+        self._power = 0.0
+
+    def update(self, disturbance) -> float:
+        d = np.asarray(disturbance, dtype=float)[:2]
+        if self._slow is None:
+            self._slow = d.copy()
+        self._slow += self._a * (d - self._slow)
+        e = d - self._slow
+        self._power += self._b * (float(e @ e) - self._power)
+        return float(np.sqrt(self._power))
 
 
 class HybridCore(ObservationController):
@@ -153,7 +183,7 @@ class HybridController(HybridCore):
                               "--base`")
         self._mlp = fast_network(self.module, cfg.size, torch)
         self._torch = torch
-        _check_gate(self.gate, ctx)
+        check_estimate(self, ctx.disturbance is not None)
         self._disturbance = ctx.disturbance
         self._start_hybrid(ctx, cfg)
 
@@ -163,6 +193,10 @@ class HybridController(HybridCore):
         if self.gate > 0:  # the correction where the estimate says there is something to correct
             c = _gate_factor(self.gate, self._disturbance) * c
         return c
+
+    def estimate_needs(self) -> list[str]:
+        """The settings that read the estimator's disturbance estimate."""
+        return ["gate"] if self.gate > 0 else []
 
     def settings(self) -> dict:
         return {"policy": str(self.path), "base": self.base_spec, "trained_base": self.trained_base,
@@ -175,24 +209,33 @@ class BlendController(Controller):
     """``hybrid`` with a plain policy: ``least_thrust(sat((1 - w) f_base + w f_policy))``, ``w`` the policy's share.
 
     Both run as they would alone on the same state (the policy's observation holds its own previous command);
-    the base is told the thrust sent (:meth:`Controller.applied`). ``gate`` (N) scales the share by
-    ``min(1, |d| / gate)``, ``d`` the estimator's horizontal disturbance estimate: the base alone where there
-    is nothing to reject. The reallocation needs a model whose thrusters are linear (no reverse loss, no
+    the base is told the thrust sent (:meth:`Controller.applied`). ``share_high`` and ``wander = (low, high)``
+    (N) schedule the share on the situation: it rises linearly from ``share`` to ``share_high`` as the
+    disturbance estimate's :class:`Wander` goes from ``low`` to ``high`` (the policy where the model looks
+    wrong). ``gate`` (N) then scales the share by ``min(1, |d| / gate)``, ``d`` the estimator's horizontal
+    disturbance estimate: the base alone where there is nothing to reject. The reallocation needs a model whose thrusters are linear (no reverse loss, no
     dead band); on another model the sum is sent as it is.
     """
 
     name = "hybrid"
 
-    def __init__(self, policy, base: str, share: float, make, gate: float = 0.0):
+    def __init__(self, policy, base: str, share: float, make, gate: float = 0.0, share_high: float | None = None,
+                 wander: tuple[float, float] = (0.0, 0.0)):
         check_base(base)
         self.policy = make("drl", policy=policy)  # None: the shipped default policy
         self.base_spec, self.share, self.gate = base, float(share), float(gate)
+        self.share_high = None if share_high is None else float(share_high)
+        self.wander = (float(wander[0]), float(wander[1]))
+        if self.share_high is not None and not 0 <= self.wander[0] < self.wander[1]:
+            raise PolicyError(f"hybrid settings wander_low and wander_high must satisfy 0 <= wander_low < "
+                              f"wander_high, got {self.wander[0]:g} and {self.wander[1]:g}")
         self.base = make(base)
         self.path, self.meta = self.policy.path, self.policy.meta  # the trained-estimator check reads them
 
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
-        _check_gate(self.gate, ctx)
+        check_estimate(self, ctx.disturbance is not None)
+        self._wander = Wander(ctx.dt) if self.share_high is not None else None
         self.base.reset(ctx)
         self.policy.reset(ctx)
         p = ctx.params
@@ -202,7 +245,13 @@ class BlendController(Controller):
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         fb = np.asarray(self.base.act(t, q), dtype=float)
         fp = np.asarray(self.policy.act(t, q), dtype=float)
-        w = self.share * _gate_factor(self.gate, self.ctx.disturbance) if self.gate > 0 else self.share
+        w = self.share
+        if self._wander is not None:  # more of the policy where the estimate wanders as with a wrong model
+            lo, hi = self.wander
+            s = min(1.0, max(0.0, (self._wander.update(self.ctx.disturbance()) - lo) / (hi - lo)))
+            w += (self.share_high - w) * s
+        if self.gate > 0:
+            w *= _gate_factor(self.gate, self.ctx.disturbance)
         f = saturate((1.0 - w) * fb + w * fp, self._f_max)
         if self._reallocate:
             f = least_thrust(f, self._p)
@@ -213,6 +262,11 @@ class BlendController(Controller):
     def prepare(self) -> None:
         self.base.prepare()
 
+    def estimate_needs(self) -> list[str]:
+        """The settings that read the estimator's disturbance estimate."""
+        return [k for k, on in (("gate", self.gate > 0), ("blend_high", self.share_high is not None)) if on]
+
     def settings(self) -> dict:
         return {"design": "blend", "policy": str(self.path), "base": self.base_spec, "blend": self.share,
-                "gate": self.gate, "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
+                "gate": self.gate, "share_high": self.share_high,
+                "wander": list(self.wander) if self.share_high is not None else None, "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
