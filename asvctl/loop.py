@@ -343,20 +343,29 @@ def _last_step(loop: Loop, command: np.ndarray) -> None:
 
 
 def check_trained_estimator(controller, estimator: str) -> None:
-    """Refuse a hybrid that reads the disturbance estimate in a run without one; warn when a policy runs behind
-    another estimator than it was trained behind (a drift it never saw)."""
+    """Refuse a hybrid that reads the disturbance estimate in a run without one (its "auto" settings are turned
+    off there, with a warning); warn when a policy runs behind another estimator than it was trained behind (a
+    drift it never saw), unless the controller was measured that way (the default blend)."""
+    import warnings
+
+    from .errors import AsvctlWarning
+
+    reads = []  # the hybrid's settings that read the estimate in this run
     if hasattr(controller, "estimate_needs"):
         from .controllers.hybrid import check_estimate
 
         check_estimate(controller, estimator != "none")
+        drops = getattr(controller, "estimate_drops", list)()
+        if estimator == "none" and drops:
+            warnings.warn(f"hybrid runs without a disturbance estimate, so its {' and '.join(drops)} (left at auto) "
+                          "are off; run with --estimator ekf, as docs/hybrid.md measures it", AsvctlWarning,
+                          stacklevel=3)
+        reads = controller.estimate_needs() + (drops if estimator != "none" else [])
     meta = getattr(controller, "meta", None) or {}
     if not meta:
         return
     trained = meta.get("estimator") or "none"  # a policy from before estimators saw the raw measurements
-    if trained != estimator:
-        import warnings
-
-        from .errors import AsvctlWarning
+    if trained != estimator and getattr(controller, "measured_behind", None) != estimator:
 
         def seen(name: str) -> str:
             return "the raw measurements" if name == "none" else f"the {name} estimate"
@@ -364,8 +373,8 @@ def check_trained_estimator(controller, estimator: str) -> None:
         path = getattr(controller, "path", "the policy")
         fix = f"pass --estimator {trained} to run it as trained"
         words = {"gate": "the gate", "blend_high": "the share's schedule"}
-        needs = [words[k] for k in getattr(controller, "estimate_needs", list)()]  # a gated or scheduled hybrid
-        if needs and trained == "none":
+        if reads and trained == "none":  # a gated or scheduled hybrid needs the estimate
+            needs = [words[k] for k in reads]
             fix = (f"{' and '.join(needs)} need{'s' if len(needs) == 1 else ''} an estimate, so the hybrid gives its "
                    "policy the estimator's (docs/hybrid.md measures that behind the EKF)")
         warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; {fix}",

@@ -84,11 +84,12 @@ def figures(controller, seed: int, repeats: int, tmp: Path) -> dict:
     return out
 
 
-def score(f: dict, ref: dict, lag_best: float, river_best: float, worst: bool = False) -> dict:
+def score(f: dict, ref: dict, lag_best: float, river_best: float, worst: bool = False,
+          thrust_target: float = 1.0) -> dict:
     combine = np.max if worst else np.mean
     error = combine([f[t][0] / ref[t][0] for t in NOMINAL])
     thrust = combine([f[t][1] / ref[t][1] for t in NOMINAL])
-    parts = {"error": error / 0.95, "thrust": thrust, "calm": f["calm"][0] / (1.5 * ref["calm"][0]),
+    parts = {"error": error / 0.95, "thrust": thrust / thrust_target, "calm": f["calm"][0] / (1.5 * ref["calm"][0]),
              "lag": f["lag"][0] / (1.1 * lag_best), "river": f["river"][0] / (1.1 * river_best)}
     return {"score": float(max(parts.values())), "parts": {k: float(v) for k, v in parts.items()},
             "error_ratio": float(error), "thrust_ratio": float(thrust)}
@@ -107,8 +108,11 @@ def main() -> None:
     ap.add_argument("--schedule", action="store_true", help="search the share's schedule on the wander too")
     ap.add_argument("--worst-trajectory", action="store_true",
                     help="score the worst trajectory, not the mean; lag/river against the policies alone too")
-    ap.add_argument("--enqueue", type=json.loads, default=None, metavar="JSON",
-                    help="a first trial's parameters, e.g. the last search's best (then TPE as usual)")
+    ap.add_argument("--enqueue", type=json.loads, nargs="+", default=[], metavar="JSON",
+                    help="the first trials' parameters, e.g. the last search's best (then TPE as usual; with "
+                         "--trials their number, just these points)")
+    ap.add_argument("--thrust-target", type=float, default=1.0,
+                    help="the `paper` thrust ratio to the tuned NMPC a trial must stay under (0.99: a 1 %% margin)")
     ap.add_argument("--lag-best", type=float, default=None)
     ap.add_argument("--river-best", type=float, default=None)
     ap.add_argument("--json", default="hybrid_search.json",
@@ -176,14 +180,14 @@ def main() -> None:
                     c = BlendController(policy, base, share, make_controller, gate=gate, **schedule)
                 c.name = "hybrid" if policy != "none" else "nmpc"
                 f = figures(c, args.seed, args.repeats, folder)
-            s = score(f, ref, args.lag_best, args.river_best, args.worst_trajectory)
+            s = score(f, ref, args.lag_best, args.river_best, args.worst_trajectory, args.thrust_target)
             trials.append({"number": trial.number, "params": trial.params, "base": base, **s, "figures": f})
             print(f"trial {trial.number:3d}  score {s['score']:.3f}  " + "  ".join(
                 f"{k} {v:.3f}" for k, v in s["parts"].items()) + f"  {trial.params}", flush=True)
             return s["score"]
 
-        if args.enqueue:
-            study.enqueue_trial(args.enqueue)
+        for params in args.enqueue:
+            study.enqueue_trial(params)
         study.optimize(objective, n_trials=args.trials)
     if pool:
         pool.close()

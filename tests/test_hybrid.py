@@ -189,23 +189,34 @@ def test_least_thrust_is_the_linear_programs_optimum():
         assert np.abs(g).sum() == pytest.approx(lp.fun, abs=1e-7)
 
 
-def test_hybrid_alone_is_the_blend_of_the_shipped_policy():
-    """`hybrid` without a policy: the blend of the shipped drl policy with the tuned NMPC at the share picked on
-    selection seeds; with the gate closed (calm water, the EKF's estimate 0) the blend is its base alone."""
-    from asvctl.controllers.hybrid import DEFAULT_BLEND_BASE, DEFAULT_SHARE
+def test_hybrid_alone_is_the_scheduled_blend_of_the_robust_policy():
+    """`hybrid` without settings: the blend of the shipped robust policy with the searched base, share, gate and
+    schedule. Behind the EKF in calm water the gate is shut (the estimate stays 0): the base alone, and no
+    warning about the policy's estimator (the default was measured behind the EKF). Without an estimate the gate
+    and the schedule, left at auto, are off, with a warning: the plain blend at its share."""
+    import warnings
+
+    from asvctl.controllers import hybrid as h
+    from asvctl.errors import AsvctlWarning
 
     s = make_controller("hybrid").settings()
-    assert s["design"] == "blend" and s["blend"] == DEFAULT_SHARE and s["base"] == DEFAULT_BLEND_BASE
-    assert s["policy"].endswith("default-policy.pt")
+    assert s["design"] == "blend" and s["blend"] == h.DEFAULT_SHARE and s["base"] == h.DEFAULT_BLEND_BASE
+    assert (s["gate"], s["share_high"], s["wander"]) == (h.DEFAULT_GATE, h.DEFAULT_BLEND_HIGH, list(h.DEFAULT_WANDER))
+    assert s["policy"].endswith("robust-policy.pt") and s["auto"] == ["gate", "blend_high"]
     traj = make_trajectory("sinusoid")
 
-    def thrusts(spec):
-        log = run_tracking(make_controller(spec), traj, scenario="calm", seed=5, duration=6, estimator="ekf")
+    def thrusts(spec, estimator):
+        log = run_tracking(make_controller(spec), traj, scenario="calm", seed=5, duration=6, estimator=estimator)
         return log.data[["f1", "f2", "f3", "f4"]].to_numpy()
 
-    alone = thrusts("hybrid:blend=0")
-    np.testing.assert_allclose(thrusts("hybrid:gate=0.1"), alone, atol=1e-9)
-    assert np.abs(thrusts("hybrid") - alone).max() > 0.01  # ungated, the policy's share acts
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AsvctlWarning)
+        np.testing.assert_allclose(thrusts("hybrid", "ekf"), thrusts("hybrid:blend=0,blend_high=0", "ekf"), atol=1e-9)
+    with pytest.warns(AsvctlWarning, match=r"hybrid runs without a disturbance estimate, so its gate and blend_high "
+                                           r"\(left at auto\) are off; run with --estimator ekf"):
+        raw = thrusts("hybrid", "none")
+    np.testing.assert_allclose(raw, thrusts("hybrid:gate=0,blend_high=null", "none"), atol=1e-9)
+    assert np.abs(raw - thrusts("hybrid:blend=0,gate=0,blend_high=null", "none")).max() > 0.01  # the share acts
 
 
 def test_the_shipped_hybrid_policy_runs_with_its_base(tmp_path):
@@ -276,11 +287,13 @@ def test_a_gated_blend_of_a_raw_measurement_policy_warns_without_the_wrong_fix()
     from asvctl.errors import AsvctlWarning
     from asvctl.loop import check_trained_estimator
 
-    gated = make_controller("hybrid:policy=robust,gate=0.1")
+    gated = make_controller("hybrid:policy=robust,gate=0.1,blend_high=null")
     with pytest.warns(AsvctlWarning, match="the gate needs an estimate, so the hybrid gives its policy the estimator's"):
         check_trained_estimator(gated, "ekf")
+    with pytest.warns(AsvctlWarning, match="the gate and the share's schedule need an estimate, so the hybrid"):
+        check_trained_estimator(make_controller("hybrid:policy=robust"), "ekf")  # both at auto, on behind the EKF
     with pytest.warns(AsvctlWarning, match="pass --estimator none to run it as trained"):
-        check_trained_estimator(make_controller("hybrid:policy=robust"), "ekf")
+        check_trained_estimator(make_controller("hybrid:policy=robust,gate=0,blend_high=null"), "ekf")
 
 
 def test_the_wander_is_the_two_filters_of_its_definition():

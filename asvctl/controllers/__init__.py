@@ -93,56 +93,71 @@ class HybridSettings:
     """Settings of the ``hybrid`` controller (docs/hybrid.md); the policy file picks the design.
 
     policy : a plain policy (``asvctl train``; the blend design) or a hybrid policy (``asvctl train --base``;
-        the residual design); None: the blend with the shipped ``drl`` policy (``hybrid:policy=hybrid``: the
+        the residual design); None: the blend with the shipped ``robust`` policy (``hybrid:policy=hybrid``: the
         shipped residual policy)
     base : the base controller spec (residual: None for the one the policy was trained with; blend: None for
-        ``nmpc-offset-free:config=blend-base``, the tuned preset with ``r_l1=0.35``, picked with the share on
-        selection seeds)
+        ``nmpc-offset-free:config=hybrid-base``, the tuned preset with ``r_l1``, ``q_pos`` and ``r_rate`` from
+        the search of the blend on selection seeds)
     blend : the policy's share ``w`` in [0, 1] of the blend's command ``(1 - w) f_base + w f_policy`` (None:
-        0.075, picked on selection seeds); only with a plain policy
+        the searched 0.02274); only with a plain policy
     gate : [N] the correction (residual) or the policy's share (blend) is scaled by ``min(1, |d| / gate)``,
         ``d`` the estimator's horizontal disturbance force estimate: the base alone where there is nothing
-        to correct (calm water), all of it under disturbances (0: no gate; docs/hybrid.md)
+        to correct (calm water), all of it under disturbances (0: no gate; ``"auto"``, the default: the
+        blend's default gate of 0.1 N when the run has a disturbance estimate, none without one or in the residual;
+        docs/hybrid.md)
     blend_high : the blend's share where the model looks wrong (None: no schedule, the share is ``blend``); the
         share rises linearly from ``blend`` to ``blend_high`` as the wander of the estimator's disturbance
         estimate (:class:`asvctl.controllers.hybrid.Wander`) goes from ``wander_low`` to ``wander_high`` [N]
+        (``"auto"``, the default: the blend's default schedule, 0.4681 from 0.66 to 0.8955 N, when the run has a
+        disturbance estimate; the wander bounds default to those too)
     """
 
     policy: str | None = None
     base: str | None = None
     blend: float | None = None
-    gate: float = 0.0
-    blend_high: float | None = None
-    wander_low: float = 0.6
-    wander_high: float = 1.0
+    gate: float | str = "auto"
+    blend_high: float | str | None = "auto"
+    wander_low: float | None = None
+    wander_high: float | None = None
 
 
 def _hybrid(settings: HybridSettings):
     from .. import checks
-    from .hybrid import DEFAULT_BLEND_BASE, DEFAULT_SHARE, BlendController, HybridController, is_residual
+    from . import hybrid as h
 
-    gate = checks.number("hybrid setting gate", settings.gate, low=0.0, high=1e3)
+    def auto_or(key: str, value, check):  # "auto": the default, kept only where the run has an estimate
+        if value == "auto":
+            return None
+        if isinstance(value, str):
+            raise PolicyError(f"hybrid setting {key} must be a number or auto, got {value!r}")
+        return check(value)
+
+    def number(key: str, high: float):
+        return lambda v: checks.number(f"hybrid setting {key}", v, low=0.0, high=high)
+
+    from ..errors import PolicyError
+
+    gate = auto_or("gate", settings.gate, number("gate", 1e3))
     _policy_setting("hybrid", settings.policy)
-    if settings.policy is None or not is_residual(settings.policy):
-        share = DEFAULT_SHARE if settings.blend is None else checks.number("hybrid setting blend", settings.blend,
-                                                                           low=0.0, high=1.0)
-        base = DEFAULT_BLEND_BASE if settings.base is None else settings.base
-        high = None if settings.blend_high is None else checks.number("hybrid setting blend_high",
-                                                                      settings.blend_high, low=0.0, high=1.0)
-        wander = tuple(checks.number(f"hybrid setting {k}", getattr(settings, k), low=0.0, high=1e3)
-                       for k in ("wander_low", "wander_high"))
-        return BlendController(settings.policy, base, share, make_controller, gate, share_high=high, wander=wander)
-    if settings.blend_high is not None:
-        from ..errors import PolicyError
-
+    if settings.policy is None or not h.is_residual(settings.policy):
+        share = h.DEFAULT_SHARE if settings.blend is None else number("blend", 1.0)(settings.blend)
+        base = h.DEFAULT_BLEND_BASE if settings.base is None else settings.base
+        high = auto_or("blend_high", settings.blend_high, lambda v: None if v is None else number("blend_high", 1.0)(v))
+        wander = tuple(h.DEFAULT_WANDER[i] if v is None else number(k, 1e3)(v)
+                       for i, (k, v) in enumerate((("wander_low", settings.wander_low),
+                                                   ("wander_high", settings.wander_high))))
+        auto = [k for k in ("gate", "blend_high") if getattr(settings, k) == "auto"]
+        return h.BlendController(settings.policy or h.DEFAULT_BLEND_POLICY, base, share, make_controller,
+                                 h.DEFAULT_GATE if gate is None else gate,
+                                 share_high=h.DEFAULT_BLEND_HIGH if "blend_high" in auto else high, wander=wander,
+                                 auto=auto, measured=settings.policy is None)
+    if settings.blend_high not in ("auto", None):
         raise PolicyError("hybrid setting blend_high applies to a plain policy (asvctl train); this one is a "
                           "residual hybrid policy (asvctl train --base): drop blend_high, or pass a plain policy")
     if settings.blend is not None:
-        from ..errors import PolicyError
-
         raise PolicyError("hybrid setting blend applies to a plain policy (asvctl train); this one is a residual "
                           "hybrid policy (asvctl train --base): drop blend, or pass a plain policy")
-    return HybridController(settings.policy, settings.base, make_controller, gate=gate)
+    return h.HybridController(settings.policy, settings.base, make_controller, gate=gate or 0.0)
 
 
 def _register_builtins() -> None:

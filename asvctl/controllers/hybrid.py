@@ -33,9 +33,15 @@ from .policy import SHIPPED, ObservationController, shipped_policy_path
 
 DEFAULT_BASE = "nmpc-offset-free"
 DEFAULT_SCALE = 0.5
-#: the blend's base and the policy's share when not given (picked on selection seeds: docs/hybrid.md)
-DEFAULT_BLEND_BASE = "nmpc-offset-free:config=blend-base"  # the tuned preset with r_l1 = 0.35
-DEFAULT_SHARE = 0.075
+#: the blend's policy, base, share, gate [N] and share schedule (``blend_high``, ``(wander_low, wander_high)``
+#: [N]) when not given: the best trial of ``benchmarks/hybrid_search.py --schedule`` on the selection seed
+#: (docs/hybrid.md); the gate and the schedule only where the run has a disturbance estimate ("auto")
+DEFAULT_BLEND_POLICY = "robust"
+DEFAULT_BLEND_BASE = "nmpc-offset-free:config=hybrid-base"  # the tuned preset, r_l1 0.2152, q_pos 93.65, r_rate 0.0812
+DEFAULT_SHARE = 0.02274
+DEFAULT_GATE = 0.1
+DEFAULT_BLEND_HIGH: float | None = 0.4681
+DEFAULT_WANDER = (0.66, 0.8955)
 #: the time constants [s] of the disturbance estimate's wander (:class:`Wander`)
 WANDER_SLOW_S, WANDER_AVERAGE_S = 2.5, 10.0
 
@@ -220,12 +226,17 @@ class BlendController(Controller):
     name = "hybrid"
 
     def __init__(self, policy, base: str, share: float, make, gate: float = 0.0, share_high: float | None = None,
-                 wander: tuple[float, float] = (0.0, 0.0)):
+                 wander: tuple[float, float] = DEFAULT_WANDER, auto=(), measured: bool = False):
         check_base(base)
         self.policy = make("drl", policy=policy)  # None: the shipped default policy
         self.base_spec, self.share, self.gate = base, float(share), float(gate)
         self.share_high = None if share_high is None else float(share_high)
         self.wander = (float(wander[0]), float(wander[1]))
+        #: the settings ("gate", "blend_high") left at "auto": on with a disturbance estimate, off without one
+        self.auto = tuple(k for k in auto if (k == "gate" and self.gate > 0) or (k == "blend_high" and
+                                                                                 self.share_high is not None))
+        #: the estimator the default blend was measured behind (its policy's estimator warning is then moot)
+        self.measured_behind = "ekf" if measured else None
         if self.share_high is not None and not 0 <= self.wander[0] < self.wander[1]:
             raise PolicyError(f"hybrid settings wander_low and wander_high must satisfy 0 <= wander_low < "
                               f"wander_high, got {self.wander[0]:g} and {self.wander[1]:g}")
@@ -235,7 +246,10 @@ class BlendController(Controller):
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
         check_estimate(self, ctx.disturbance is not None)
-        self._wander = Wander(ctx.dt) if self.share_high is not None else None
+        on = ctx.disturbance is not None or not self.auto  # "auto" settings only where there is an estimate
+        self._gate = self.gate if on or "gate" not in self.auto else 0.0
+        scheduled = self.share_high is not None and (on or "blend_high" not in self.auto)
+        self._wander = Wander(ctx.dt) if scheduled else None
         self.base.reset(ctx)
         self.policy.reset(ctx)
         p = ctx.params
@@ -250,8 +264,8 @@ class BlendController(Controller):
             lo, hi = self.wander
             s = min(1.0, max(0.0, (self._wander.update(self.ctx.disturbance()) - lo) / (hi - lo)))
             w += (self.share_high - w) * s
-        if self.gate > 0:
-            w *= _gate_factor(self.gate, self.ctx.disturbance)
+        if self._gate > 0:
+            w *= _gate_factor(self._gate, self.ctx.disturbance)
         f = saturate((1.0 - w) * fb + w * fp, self._f_max)
         if self._reallocate:
             f = least_thrust(f, self._p)
@@ -263,10 +277,15 @@ class BlendController(Controller):
         self.base.prepare()
 
     def estimate_needs(self) -> list[str]:
-        """The settings that read the estimator's disturbance estimate."""
-        return [k for k, on in (("gate", self.gate > 0), ("blend_high", self.share_high is not None)) if on]
+        """The settings given that read the estimator's disturbance estimate (not those left at "auto")."""
+        return [k for k, on in (("gate", self.gate > 0), ("blend_high", self.share_high is not None))
+                if on and k not in self.auto]
+
+    def estimate_drops(self) -> list[str]:
+        """The settings left at "auto" that a run without a disturbance estimate turns off."""
+        return list(self.auto)
 
     def settings(self) -> dict:
         return {"design": "blend", "policy": str(self.path), "base": self.base_spec, "blend": self.share,
                 "gate": self.gate, "share_high": self.share_high,
-                "wander": list(self.wander) if self.share_high is not None else None, "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
+                "wander": list(self.wander) if self.share_high is not None else None, "auto": list(self.auto), "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
