@@ -190,7 +190,8 @@ def run_live(controller, connect: str, *, trajectory="sinusoid", estimator="none
         encode_thrust(np.zeros(4)), decode_odometry(encode_odometry(0, np.zeros(6)))  # the codec warmed up
         # before the first odometry (its step is then on time); the estimator's disturbance and forecast are read
         # when the controller asks, after the first odometry has started the estimator
-        ctrl.reset(ControlContext(model, traj, dt, 0, **disturbance_source(est)))
+        z = np.zeros(6)  # the last odometry's state: the raw measurement a controller may ask for
+        ctrl.reset(ControlContext(model, traj, dt, 0, measurement=lambda: z, **disturbance_source(est)))
         prepare = getattr(ctrl, "prepare", None)  # a plug-in controller need not have it
         session.declare_subscriber(odom_key, on_odom)
         pub = session.declare_publisher(thrust_key)

@@ -214,7 +214,8 @@ def run_tracking(controller: Controller, trajectory: Trajectory, *, plant: Vesse
     status: list[str] = []
     try:
         seen = loop.reset(q0, seed)
-        controller.reset(ControlContext(model, trajectory, dt, seed, **disturbance_source(est)))
+        controller.reset(ControlContext(model, trajectory, dt, seed, measurement=lambda: loop.measurement,
+                                        **disturbance_source(est)))
         _run(loop, controller, t, steps, states, meas, seens, thrust, env, ctime, status, seen, dt)
     except (AsvctlError, KeyboardInterrupt):
         raise
@@ -305,10 +306,12 @@ def disturbance_source(est: Estimator) -> dict:
 
 def probe_source(est: Estimator) -> dict:
     """:func:`disturbance_source` for a check before any run (a controller's ``reset`` refusing what the
-    estimator lacks): zeros of the right shapes where ``est`` keeps a disturbance estimate."""
+    estimator lacks): zeros of the right shapes where ``est`` keeps a disturbance estimate; the loop's raw
+    measurement always."""
+    measurement = {"measurement": lambda: np.zeros(6)}
     if not est.has_disturbance:
-        return {}
-    return {"disturbance": lambda: np.zeros(3), "forecast": lambda n: np.zeros((3, n))}
+        return measurement
+    return {"disturbance": lambda: np.zeros(3), "forecast": lambda n: np.zeros((3, n)), **measurement}
 
 
 def blame_plugin(exc: Exception, parts: list) -> PluginError | None:
@@ -345,7 +348,7 @@ def _last_step(loop: Loop, command: np.ndarray) -> None:
 def check_trained_estimator(controller, estimator: str) -> None:
     """Refuse a hybrid that reads the disturbance estimate in a run without one (its "auto" settings are turned
     off there, with a warning); warn when a policy runs behind another estimator than it was trained behind (a
-    drift it never saw), unless the controller was measured that way (the default blend)."""
+    drift it never saw; the blend gives a policy trained on the raw measurements those)."""
     import warnings
 
     from .errors import AsvctlWarning
@@ -365,17 +368,21 @@ def check_trained_estimator(controller, estimator: str) -> None:
     if not meta:
         return
     trained = meta.get("estimator") or "none"  # a policy from before estimators saw the raw measurements
-    if trained != estimator and getattr(controller, "measured_behind", None) != estimator:
+    policy_sees = getattr(controller, "policy_estimator", None)  # a blend may give its policy the raw measurements
+    sees = policy_sees(estimator) if policy_sees else estimator
+    if trained != sees:
 
         def seen(name: str) -> str:
             return "the raw measurements" if name == "none" else f"the {name} estimate"
 
         path = getattr(controller, "path", "the policy")
         fix = f"pass --estimator {trained} to run it as trained"
-        words = {"gate": "the gate", "blend_high": "the share's schedule"}
-        if reads and trained == "none":  # a gated or scheduled hybrid needs the estimate
+        if policy_sees is not None and trained == "none":
+            fix = "drop policy_input=estimate to give it the raw measurements it was trained on"
+        elif reads and trained == "none":  # a gated residual needs the estimate, and gives it to its policy
+            words = {"gate": "the gate", "blend_high": "the share's schedule"}
             needs = [words[k] for k in reads]
             fix = (f"{' and '.join(needs)} need{'s' if len(needs) == 1 else ''} an estimate, so the hybrid gives its "
-                   "policy the estimator's (docs/hybrid.md measures that behind the EKF)")
-        warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(estimator)}; {fix}",
+                   "policy the estimator's")
+        warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(sees)}; {fix}",
                       AsvctlWarning, stacklevel=3)

@@ -26,7 +26,8 @@ policy is then not searched), ``--workers 2`` running them in parallel processes
 and seeded). ``--schedule`` adds the share's schedule on the disturbance estimate's wander (``blend_high``,
 ``wander_low``, ``wander_high``) to the space. ``--worst-trajectory`` takes the worst of the three
 trajectories' error and thrust ratios instead of their means, and the lag and river references from the
-best of the NMPC grid and the pooled policies alone (``drl``) on the same seed.
+best of the NMPC grid and the pooled policies alone (``drl``, behind the estimator each was trained behind) on
+the same seed.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _pooled_figures(job) -> dict:
     """One pooled policy's :func:`figures` in a worker process: ``job`` = (policy, base, share, gate, schedule,
-    seed, repeats, folder); ``share`` None: the policy alone (``drl``)."""
+    seed, repeats, folder); ``share`` None: the policy alone (``drl``), as it was trained (its own estimator)."""
     import torch
 
     torch.set_num_threads(1)
@@ -62,8 +63,9 @@ def _pooled_figures(job) -> dict:
     policy, base, share, gate, schedule, seed, repeats, folder = job
     if share is None:
         c = make_controller("drl", policy=policy)
-    else:
-        c = BlendController(policy, base, share, make_controller, gate=gate, **schedule)
+        c.name = "drl"
+        return figures(c, seed, repeats, Path(folder), estimator=c.meta.get("estimator") or "none")
+    c = BlendController(policy, base, share, make_controller, gate=gate, **schedule)
     c.name = "hybrid"
     return figures(c, seed, repeats, Path(folder))
 
@@ -73,11 +75,11 @@ def pool_mean(figs: list[dict]) -> dict:
     return {k: tuple(float(np.mean([f[k][i] for f in figs])) for i in range(2)) for k in figs[0]}
 
 
-def figures(controller, seed: int, repeats: int, tmp: Path) -> dict:
+def figures(controller, seed: int, repeats: int, tmp: Path, estimator: str = "ekf") -> dict:
     """Mean error and thrust of ``controller`` in every setting (the calm run once: it has no randomness)."""
     out = {}
     for traj, scenario, plant, key in SETTINGS:
-        res = compare([controller], traj, scenario=scenario, plant=plant, seed=seed, estimator="ekf",
+        res = compare([controller], traj, scenario=scenario, plant=plant, seed=seed, estimator=estimator,
                       repeats=1 if key == "calm" else repeats, out_dir=tmp / key, force=True)
         row = res.summary.iloc[0]
         out[key] = (float(row["mean_error"]), float(row["mean_thrust"]))

@@ -38,6 +38,9 @@ def main() -> None:
     ap.add_argument("--json", default="hybrid_table.json")
     ap.add_argument("--hybrid", default="hybrid")
     ap.add_argument("--extra", nargs="*", default=[], help="more controllers in every setting (e.g. the blend's base)")
+    ap.add_argument("--raw-extra", nargs="*", default=[],
+                    help="controllers run on the raw measurements (no estimator) in every setting, in a compare of "
+                         "their own on the same seeds: policies trained that way, as trained (means only)")
     args = ap.parse_args()
     out: dict = {"repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
                  "hybrid": args.hybrid, "settings": {}}
@@ -67,6 +70,14 @@ def main() -> None:
                                                         float(e["ci_high"])]
                 rows[c] = row
             out["settings"][key] = {"controllers": rows, "verdict": res.verdict.as_dict()}
+            if args.raw_extra:
+                raw = compare(list(args.raw_extra), traj, scenario=scenario, plant=plant, repeats=args.repeats,
+                              seed=args.seed, out_dir=Path(tmp) / (key.replace("/", "_") + "-raw"), estimator="none")
+                for c, r in raw.summary.set_index("controller").iterrows():
+                    rows[f"{c} (raw measurements)"] = {
+                        **{k: float(r[k]) for k in ("mean_error", "mean_thrust", "e_ave")},
+                        **{f"{k}_ci": [float(r[f"{k}_ci_low"]), float(r[f"{k}_ci_high"])]
+                           for k in ("mean_error", "mean_thrust")}}
             print(f"\n{key}")
             print("| controller | mean error [mm] (95 %) | mean thrust [N] | minus hybrid: error [mm] | thrust [N] |")
             print("| --- | --- | --- | --- | --- |")

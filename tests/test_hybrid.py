@@ -281,19 +281,44 @@ def test_the_gate_scales_the_correction_by_the_disturbance_estimate():
         run_tracking(gated, traj, scenario="calm", seed=5, duration=1)
 
 
-def test_a_gated_blend_of_a_raw_measurement_policy_warns_without_the_wrong_fix():
-    """A policy trained on the raw measurements, blended behind the EKF with the gate on (which needs the EKF):
-    the warning says so, not "pass --estimator none" (which the gate would refuse)."""
+def test_the_blend_gives_its_policy_what_it_was_trained_on():
+    """policy_input=trained (the default): a policy trained on the raw measurements gets the raw measurement of
+    each step behind the EKF (the log's measured columns), the NMPC the estimate; no estimator warning then.
+    policy_input=estimate gives it the estimate, with the warning naming that setting; a policy trained behind
+    the EKF gets the estimate."""
+    import warnings
+
+    from asvctl.controllers.hybrid import BlendController
     from asvctl.errors import AsvctlWarning
     from asvctl.loop import check_trained_estimator
+    from asvctl.logs import EST, MEAS
 
-    gated = make_controller("hybrid:policy=robust,gate=0.1,blend_high=null")
-    with pytest.warns(AsvctlWarning, match="the gate needs an estimate, so the hybrid gives its policy the estimator's"):
-        check_trained_estimator(gated, "ekf")
-    with pytest.warns(AsvctlWarning, match="the gate and the share's schedule need an estimate, so the hybrid"):
-        check_trained_estimator(make_controller("hybrid:policy=robust"), "ekf")  # both at auto, on behind the EKF
-    with pytest.warns(AsvctlWarning, match="pass --estimator none to run it as trained"):
-        check_trained_estimator(make_controller("hybrid:policy=robust,gate=0,blend_high=null"), "ekf")
+    class Recorded(BlendController):
+        def reset(self, ctx):
+            super().reset(ctx)
+            self.base_q, self.policy_q = [], []
+            base_act, policy_act = self.base.act, self.policy.act
+            self.base.act = lambda t, q: self.base_q.append(np.array(q)) or base_act(t, q)
+            self.policy.act = lambda t, q: self.policy_q.append(np.array(q)) or policy_act(t, q)
+
+    traj = make_trajectory("sinusoid")
+    for policy_input, seen in (("trained", MEAS), ("estimate", EST)):
+        rec = Recorded("robust", "nmpc-offset-free:config=hybrid-base", 0.1, make_controller, policy_input=policy_input)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", AsvctlWarning)
+            log = run_tracking(rec, traj, scenario="paper", seed=5, duration=3, estimator="ekf")
+        np.testing.assert_array_equal(np.array(rec.policy_q), log.data[list(seen)].to_numpy())
+        np.testing.assert_array_equal(np.array(rec.base_q), log.data[list(EST)].to_numpy())
+        notes = [str(w.message) for w in caught if "was trained on" in str(w.message)]
+        if policy_input == "trained":
+            assert notes == []
+        else:
+            assert notes == [f"{rec.path} was trained on the raw measurements but this run gives it the ekf estimate; "
+                             "drop policy_input=estimate to give it the raw measurements it was trained on"]
+    default = make_controller("hybrid:policy=default")  # the shipped default drl policy was trained behind the EKF
+    assert default.policy_estimator("ekf") == "ekf"
+    with pytest.warns(AsvctlWarning, match="pass --estimator ekf to run it as trained"):
+        check_trained_estimator(make_controller("hybrid:policy=default,gate=0,blend_high=null"), "none")
 
 
 def test_the_wander_is_the_two_filters_of_its_definition():
@@ -325,7 +350,6 @@ def test_the_blend_share_follows_the_wander_schedule():
     W the wander of the disturbance estimate the EKF gives, recomputed here from the logged estimates; each
     command is the reallocated blend of the two parts at that share."""
     from asvctl.controllers.hybrid import BlendController, Wander
-    from asvctl.errors import AsvctlWarning
     from asvctl.model import least_thrust, saturate
 
     class Recorded(BlendController):
@@ -356,9 +380,7 @@ def test_the_blend_share_follows_the_wander_schedule():
     from asvctl.model import load_vessel
 
     lag = load_vessel(Path(__file__).parents[1] / "examples" / "plants" / "lag04.json")  # the estimate wanders
-    with pytest.warns(AsvctlWarning, match="the share's schedule needs an estimate, so the hybrid gives its policy"):
-        run_tracking(rec, make_trajectory("sinusoid"), scenario="paper", seed=5, duration=12, estimator="ekf",
-                     plant=lag)
+    run_tracking(rec, make_trajectory("sinusoid"), scenario="paper", seed=5, duration=12, estimator="ekf", plant=lag)
     w, shares = Wander(rec.dt), []
     for r in rec.rows:
         s = min(1.0, max(0.0, (w.update(r["d"]) - 0.05) / 0.15))

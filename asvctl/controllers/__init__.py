@@ -99,7 +99,7 @@ class HybridSettings:
         ``nmpc-offset-free:config=hybrid-base``, the tuned preset with ``r_l1``, ``q_pos`` and ``r_rate`` from
         the search of the blend on selection seeds)
     blend : the policy's share ``w`` in [0, 1] of the blend's command ``(1 - w) f_base + w f_policy`` (None:
-        the searched 0.02274); only with a plain policy
+        the searched 0.02233); only with a plain policy
     gate : [N] the correction (residual) or the policy's share (blend) is scaled by ``min(1, |d| / gate)``,
         ``d`` the estimator's horizontal disturbance force estimate: the base alone where there is nothing
         to correct (calm water), all of it under disturbances (0: no gate; ``"auto"``, the default: the
@@ -108,8 +108,10 @@ class HybridSettings:
     blend_high : the blend's share where the model looks wrong (None: no schedule, the share is ``blend``); the
         share rises linearly from ``blend`` to ``blend_high`` as the wander of the estimator's disturbance
         estimate (:class:`asvctl.controllers.hybrid.Wander`) goes from ``wander_low`` to ``wander_high`` [N]
-        (``"auto"``, the default: the blend's default schedule, 0.4681 from 0.66 to 0.8955 N, when the run has a
+        (``"auto"``, the default: the blend's default schedule, 0.5542 from 0.6049 to 0.7878 N, when the run has a
         disturbance estimate; the wander bounds default to those too)
+    policy_input : what the blend's policy sees: ``trained`` (the default: the raw measurements for a policy
+        trained on them, the estimate for one trained behind an estimator), ``estimate`` or ``measurement``
     """
 
     policy: str | None = None
@@ -119,6 +121,7 @@ class HybridSettings:
     blend_high: float | str | None = "auto"
     wander_low: float | None = None
     wander_high: float | None = None
+    policy_input: str = "trained"
 
 
 def _hybrid(settings: HybridSettings):
@@ -150,7 +153,7 @@ def _hybrid(settings: HybridSettings):
         return h.BlendController(settings.policy or h.DEFAULT_BLEND_POLICY, base, share, make_controller,
                                  h.DEFAULT_GATE if gate is None else gate,
                                  share_high=h.DEFAULT_BLEND_HIGH if "blend_high" in auto else high, wander=wander,
-                                 auto=auto, measured=settings.policy is None)
+                                 auto=auto, policy_input=settings.policy_input)
     if settings.blend_high not in ("auto", None):
         raise PolicyError("hybrid setting blend_high applies to a plain policy (asvctl train); this one is a "
                           "residual hybrid policy (asvctl train --base): drop blend_high, or pass a plain policy")

@@ -35,6 +35,10 @@ class ControlContext:
         disturbance model (constant for a random walk; the wave oscillators run on with
         ``ekf:wave_freq=...``); None where ``disturbance`` is None. A predictive controller may use it over
         its horizon.
+    measurement : callable or None
+        ``measurement()`` is the raw measurement of this step, the one the estimator was given (shape (6,));
+        None where the loop offers none. A controller made of parts may give a part the measurement it was
+        trained on (the ``hybrid`` blend's policy, trained on the raw measurements, behind the EKF).
     """
 
     params: VesselParams
@@ -43,6 +47,7 @@ class ControlContext:
     seed: int = 0
     disturbance: Callable[[], Any] | None = None
     forecast: Callable[[int], Any] | None = None
+    measurement: Callable[[], Any] | None = None
 
 
 class Controller:

@@ -37,11 +37,13 @@ DEFAULT_SCALE = 0.5
 #: [N]) when not given: the best trial of ``benchmarks/hybrid_search.py --schedule`` on the selection seed
 #: (docs/hybrid.md); the gate and the schedule only where the run has a disturbance estimate ("auto")
 DEFAULT_BLEND_POLICY = "robust"
-DEFAULT_BLEND_BASE = "nmpc-offset-free:config=hybrid-base"  # the tuned preset, r_l1 0.2152, q_pos 93.65, r_rate 0.0812
-DEFAULT_SHARE = 0.02274
+DEFAULT_BLEND_BASE = "nmpc-offset-free:config=hybrid-base"  # the tuned preset, r_l1 0.2074, q_pos 88.69, r_rate 0.114
+DEFAULT_SHARE = 0.02233
 DEFAULT_GATE = 0.1
-DEFAULT_BLEND_HIGH: float | None = 0.4681
-DEFAULT_WANDER = (0.66, 0.8955)
+DEFAULT_BLEND_HIGH: float | None = 0.5542
+DEFAULT_WANDER = (0.6049, 0.7878)
+#: what the blend's policy sees: what it was trained on (the raw measurements or the estimate), or either
+POLICY_INPUTS = ("trained", "estimate", "measurement")
 #: the time constants [s] of the disturbance estimate's wander (:class:`Wander`)
 WANDER_SLOW_S, WANDER_AVERAGE_S = 2.5, 10.0
 
@@ -113,8 +115,9 @@ class Wander:
 
     A disturbance the model explains (wind, current, the waves of ``paper``) moves the estimate slowly or at the
     wave frequency; a model that is wrong (a thrust lag it lacks, another hull) makes it swing with the
-    controller's own motion. Measured on the selection seed (docs/hybrid.md): 0.42-0.60 N under ``paper``, 0.74
-    N and up on the 0.4 s lag plant, 1.2 N and up on the river plant, 0 in calm water.
+    controller's own motion. Measured on the selection seed (``benchmarks/hybrid_wander.py``, docs/hybrid.md):
+    0.42-0.60 N under ``paper``, 0.9 N and up on the 0.4 s lag plant and 1.4 N and up on the river plant (5th
+    percentiles), 0 in calm water.
     """
 
     def __init__(self, dt: float):
@@ -226,7 +229,7 @@ class BlendController(Controller):
     name = "hybrid"
 
     def __init__(self, policy, base: str, share: float, make, gate: float = 0.0, share_high: float | None = None,
-                 wander: tuple[float, float] = DEFAULT_WANDER, auto=(), measured: bool = False):
+                 wander: tuple[float, float] = DEFAULT_WANDER, auto=(), policy_input: str = "trained"):
         check_base(base)
         self.policy = make("drl", policy=policy)  # None: the shipped default policy
         self.base_spec, self.share, self.gate = base, float(share), float(gate)
@@ -235,8 +238,10 @@ class BlendController(Controller):
         #: the settings ("gate", "blend_high") left at "auto": on with a disturbance estimate, off without one
         self.auto = tuple(k for k in auto if (k == "gate" and self.gate > 0) or (k == "blend_high" and
                                                                                  self.share_high is not None))
-        #: the estimator the default blend was measured behind (its policy's estimator warning is then moot)
-        self.measured_behind = "ekf" if measured else None
+        if policy_input not in POLICY_INPUTS:
+            raise PolicyError(f"hybrid setting policy_input must be one of {', '.join(POLICY_INPUTS)}, got "
+                              f"{policy_input!r}")
+        self.policy_input = policy_input
         if self.share_high is not None and not 0 <= self.wander[0] < self.wander[1]:
             raise PolicyError(f"hybrid settings wander_low and wander_high must satisfy 0 <= wander_low < "
                               f"wander_high, got {self.wander[0]:g} and {self.wander[1]:g}")
@@ -252,13 +257,17 @@ class BlendController(Controller):
         self._wander = Wander(ctx.dt) if scheduled else None
         self.base.reset(ctx)
         self.policy.reset(ctx)
+        self._raw = self._policy_raw(ctx.measurement is not None)
+        if self.policy_input == "measurement" and ctx.measurement is None:
+            raise PolicyError("hybrid setting policy_input=measurement needs the loop's raw measurement, which "
+                              "this loop does not offer; use policy_input=estimate")
         p = ctx.params
         self._p, self._f_max = p, p.f_max
         self._reallocate = p.reverse_efficiency == 1.0 and p.dead_band == 0.0
 
     def act(self, t: float, q: np.ndarray) -> np.ndarray:
         fb = np.asarray(self.base.act(t, q), dtype=float)
-        fp = np.asarray(self.policy.act(t, q), dtype=float)
+        fp = np.asarray(self.policy.act(t, self.ctx.measurement() if self._raw else q), dtype=float)
         w = self.share
         if self._wander is not None:  # more of the policy where the estimate wanders as with a wrong model
             lo, hi = self.wander
@@ -276,6 +285,17 @@ class BlendController(Controller):
     def prepare(self) -> None:
         self.base.prepare()
 
+    def _policy_raw(self, offered: bool) -> bool:
+        """Whether the policy gets the raw measurement rather than the estimate (``policy_input``; "trained":
+        the raw measurement for a policy trained on it, where the loop offers it)."""
+        if self.policy_input == "trained":
+            return offered and (self.meta.get("estimator") or "none") == "none"
+        return self.policy_input == "measurement"
+
+    def policy_estimator(self, estimator: str) -> str:
+        """What the policy sees in a run behind ``estimator``: ``"none"`` (the raw measurements) or its name."""
+        return "none" if self._policy_raw(True) else estimator
+
     def estimate_needs(self) -> list[str]:
         """The settings given that read the estimator's disturbance estimate (not those left at "auto")."""
         return [k for k, on in (("gate", self.gate > 0), ("blend_high", self.share_high is not None))
@@ -288,4 +308,5 @@ class BlendController(Controller):
     def settings(self) -> dict:
         return {"design": "blend", "policy": str(self.path), "base": self.base_spec, "blend": self.share,
                 "gate": self.gate, "share_high": self.share_high,
-                "wander": list(self.wander) if self.share_high is not None else None, "auto": list(self.auto), "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
+                "wander": list(self.wander) if self.share_high is not None else None, "auto": list(self.auto),
+                "policy_input": self.policy_input, "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
