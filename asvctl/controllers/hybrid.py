@@ -2,10 +2,11 @@
 
 Two designs, chosen by the policy file:
 
-* **blend** (a plain policy, e.g. the shipped ``drl``; :class:`BlendController`): the base and the
-  policy each compute their thrusts from the same state, the thrusters get their weighted sum
-  ``(1 - w) f_b + w f_p`` (``w``: ``hybrid:blend=W``), reallocated to the least total thrust that
-  gives the same body force and moment (:func:`asvctl.model.least_thrust`);
+* **blend** (a plain policy, by default the shipped ``robust``; :class:`BlendController`): the base and
+  the policy each compute their thrusts (the base from the estimate, the policy from what it was trained
+  on), the thrusters get their weighted sum ``(1 - w) f_b + w f_p``, reallocated to the least total
+  thrust that gives the same body force and moment (:func:`asvctl.model.least_thrust`); the share ``w``
+  rises where the disturbance estimate wanders as with a wrong model (:class:`Wander`);
 * **residual** (a hybrid policy, trained by ``asvctl train --base``; :class:`HybridController`):
 
 Each step the base (by default ``nmpc-offset-free``) computes its thrusts ``f_b`` from the measured
