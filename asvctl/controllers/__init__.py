@@ -149,17 +149,19 @@ def _hybrid(settings: HybridSettings):
         wander = tuple(h.DEFAULT_WANDER[i] if v is None else number(k, 1e3)(v)
                        for i, (k, v) in enumerate((("wander_low", settings.wander_low),
                                                    ("wander_high", settings.wander_high))))
+        if high is None and settings.blend_high != "auto" and (settings.wander_low, settings.wander_high) != (None, None):
+            raise PolicyError("hybrid settings wander_low and wander_high shape the share's schedule, which "
+                              "blend_high=null turns off; drop them, or give blend_high")
         auto = [k for k in ("gate", "blend_high") if getattr(settings, k) == "auto"]
         return h.BlendController(settings.policy or h.DEFAULT_BLEND_POLICY, base, share, make_controller,
                                  h.DEFAULT_GATE if gate is None else gate,
                                  share_high=h.DEFAULT_BLEND_HIGH if "blend_high" in auto else high, wander=wander,
                                  auto=auto, policy_input=settings.policy_input)
-    if settings.blend_high not in ("auto", None):
-        raise PolicyError("hybrid setting blend_high applies to a plain policy (asvctl train); this one is a "
-                          "residual hybrid policy (asvctl train --base): drop blend_high, or pass a plain policy")
-    if settings.blend is not None:
-        raise PolicyError("hybrid setting blend applies to a plain policy (asvctl train); this one is a residual "
-                          "hybrid policy (asvctl train --base): drop blend, or pass a plain policy")
+    given = [k for k, unset in (("blend", None), ("blend_high", "auto"), ("wander_low", None), ("wander_high", None),
+                                ("policy_input", "trained")) if getattr(settings, k) != unset]
+    if given:  # the blend's settings, on a residual policy
+        raise PolicyError(f"hybrid setting {given[0]} applies to a plain policy (asvctl train); this one is a residual "
+                          f"hybrid policy (asvctl train --base): drop {given[0]}, or pass a plain policy")
     return h.HybridController(settings.policy, settings.base, make_controller, gate=gate or 0.0)
 
 
