@@ -296,3 +296,37 @@ def test_a_live_nmpc_takes_the_estimators_disturbance(tmp_path):
     offline = run_tracking(make_controller(spec), make_trajectory("sinusoid"), duration=4.0, estimator="ekf")
     live, off = _mean_error(tmp_path / "live.parquet"), log_metrics(offline).mean_error
     assert live <= 1.2 * off and off <= 1.2 * live, (live, off)
+
+
+def test_a_live_controller_is_offered_the_raw_odometry_beside_the_estimate(tmp_path):
+    """run --estimator ekf: a controller's context offers the step's raw measurement (the odometry the
+    estimator was given, the log's state columns) beside the estimate it acts on (the log's estimate columns),
+    as track does; the hybrid blend gives it to a policy trained on the raw measurements."""
+    from asvctl.controllers.base import Controller
+    from asvctl.live import run_live, serve_plant
+    from asvctl.logs import EST, STATE
+
+    class Recording(Controller):
+        name = "recording"
+
+        def reset(self, ctx):
+            super().reset(ctx)
+            self.raw, self.seen = [], []
+
+        def act(self, t, q):
+            self.raw.append(np.array(self.ctx.measurement(), dtype=float))
+            self.seen.append(np.array(q, dtype=float))
+            return np.full(4, 0.5)
+
+    rec = Recording()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    plant = threading.Thread(target=serve_plant, args=(endpoint,), kwargs={"duration": 4.0, "scenario": "paper"},
+                             daemon=True)
+    plant.start()
+    res = run_live(rec, endpoint, estimator="ekf", duration=3.0, out=tmp_path / "live.parquet")
+    plant.join(timeout=30)
+    assert res.stopped is None, res
+    data = read_log(tmp_path / "live.parquet").data
+    np.testing.assert_allclose(np.array(rec.raw), data[list(STATE)].to_numpy(), atol=1e-9)
+    np.testing.assert_allclose(np.array(rec.seen), data[list(EST)].to_numpy(), atol=1e-9)
+    assert np.abs(np.array(rec.raw) - np.array(rec.seen)).max() > 1e-4  # under `paper` the two differ
