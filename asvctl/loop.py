@@ -361,8 +361,8 @@ def check_trained_estimator(controller, estimator: str) -> None:
         drops = getattr(controller, "estimate_drops", list)()
         if estimator == "none" and drops:
             warnings.warn(f"hybrid runs without a disturbance estimate, so its {' and '.join(drops)} (left at auto) "
-                          "are off; run with --estimator ekf, as docs/hybrid.md measures it", AsvctlWarning,
-                          stacklevel=3)
+                          f"{'are' if len(drops) > 1 else 'is'} off; run with --estimator ekf, as docs/hybrid.md "
+                          "measures it", AsvctlWarning, stacklevel=3)
         reads = controller.estimate_needs() + (drops if estimator != "none" else [])
     meta = getattr(controller, "meta", None) or {}
     if not meta:

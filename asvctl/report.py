@@ -411,7 +411,9 @@ def _report(folder: str | Path) -> dict[str, Path]:
              "rate = mean sum_i |f_i(k) - f_i(k-1)| per step; power proxy = mean sum_i |f_i|^1.5 (momentum "
              "theory); chatter = the thrusts' RMS above 0.2 Hz over a quarter of f_max (docs/metrics.md); "
              "compute = controller wall time per step on this machine.",
-             f"State estimator: {settings.get('estimator', 'none')} (the same for every controller)."]
+             f"State estimator: {settings.get('estimator', 'none')} (the same for every controller"
+             + ("; a hybrid blend gives its policy part what that policy was trained on, docs/hybrid.md)."
+                if any(str(c).startswith("hybrid") for c in settings.get("controllers") or []) else ").")]
     if settings.get("interrupted"):
         why = f" It stopped because {settings['failed']}." if settings.get("failed") else ""
         notes.append(f"INTERRUPTED: {settings['repeats']} of the {settings.get('repeats_asked', '?')} repeats asked "

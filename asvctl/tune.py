@@ -238,19 +238,28 @@ def check(spec: TuneSpec) -> None:
         if p.index is not None and not (isinstance(value, tuple) and 0 <= p.index < len(value)):
             raise InputError(f"--space {p.name}: {p.setting} is not a list with an element {p.index}",
                              argument="space")
-        optional_number = value is None and "float" in str(fields_[p.setting].type)  # e.g. hybrid's blend
-        number = optional_number or (isinstance(value, (int, float)) and not isinstance(value, bool))
+        # a number by type where its default is not one: None (hybrid's blend) or "auto" (hybrid's gate)
+        typed_number = value in (None, "auto") and "float" in str(fields_[p.setting].type)
+        number = typed_number or (isinstance(value, (int, float)) and not isinstance(value, bool))
         if p.index is None and not number:
-            raise InputError(f"--space {p.name}: {p.setting} is not a number; name an element, e.g. "
-                             f"{p.setting}[0]", argument="space")
+            hint = (f"name an element, e.g. {p.setting}[0]" if isinstance(value, tuple) else
+                    "search a numeric setting")
+            raise InputError(f"--space {p.name}: {p.setting} is not a number; {hint}", argument="space")
     from .estimators import make_estimator
     from .loop import probe_source
     from .model import VesselParams
 
-    probe = probe_source(make_estimator(spec.estimator))
+    est = make_estimator(spec.estimator)
+    probe = probe_source(est)
     for corner in ("low", "high"):  # both ends of every range build a valid controller
         ctrl, _ = candidate(spec, {p.name: getattr(p, corner) for p in spec.space})
         ctrl.reset(ControlContext(VesselParams(), make_trajectory(spec.trajectories[0]), DT, spec.seed, **probe))
+        if not est.has_disturbance and getattr(ctrl, "estimate_drops", list)():  # a hybrid's "auto" settings
+            dead = [p for p in spec.space if p.setting in ("gate", "blend_high", "wander_low", "wander_high")]
+            if dead:
+                raise InputError(f"--space {dead[0].name}: the hybrid's gate and share schedule are off without a "
+                                 "disturbance estimate, so this setting would change nothing; add --estimator ekf",
+                                 argument="space")
 
 
 def evaluate(spec: TuneSpec, controller, label: str = "candidate") -> dict[str, float]:

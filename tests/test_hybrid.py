@@ -201,7 +201,7 @@ def test_hybrid_alone_is_the_scheduled_blend_of_the_robust_policy():
 
     s = make_controller("hybrid").settings()
     assert s["design"] == "blend" and s["blend"] == h.DEFAULT_SHARE and s["base"] == h.DEFAULT_BLEND_BASE
-    assert (s["gate"], s["share_high"], s["wander"]) == (h.DEFAULT_GATE, h.DEFAULT_BLEND_HIGH, list(h.DEFAULT_WANDER))
+    assert (s["gate"], s["blend_high"], s["wander"]) == (h.DEFAULT_GATE, h.DEFAULT_BLEND_HIGH, list(h.DEFAULT_WANDER))
     assert s["policy"].endswith("robust-policy.pt") and s["auto"] == ["gate", "blend_high"]
     traj = make_trajectory("sinusoid")
 
@@ -215,6 +215,10 @@ def test_hybrid_alone_is_the_scheduled_blend_of_the_robust_policy():
     with pytest.warns(AsvctlWarning, match=r"hybrid runs without a disturbance estimate, so its gate and blend_high "
                                            r"\(left at auto\) are off; run with --estimator ekf"):
         raw = thrusts("hybrid", "none")
+    for estimator, effect in (("ekf", {"gate": h.DEFAULT_GATE, "blend_high": h.DEFAULT_BLEND_HIGH}),
+                              ("none", {"gate": 0.0, "blend_high": None})):  # the log records what ran
+        log = run_tracking(make_controller("hybrid"), traj, scenario="calm", seed=5, duration=1, estimator=estimator)
+        assert log.meta["controller"]["settings"]["in_effect"] == {**effect, "policy_sees": "raw measurements"}
     np.testing.assert_allclose(raw, thrusts("hybrid:gate=0,blend_high=null", "none"), atol=1e-9)
     assert np.abs(raw - thrusts("hybrid:blend=0,gate=0,blend_high=null", "none")).max() > 0.01  # the share acts
 

@@ -117,8 +117,8 @@ class Wander:
     A disturbance the model explains (wind, current, the waves of ``paper``) moves the estimate slowly or at the
     wave frequency; a model that is wrong (a thrust lag it lacks, another hull) makes it swing with the
     controller's own motion. Measured on the selection seed (``benchmarks/hybrid_wander.py``, docs/hybrid.md):
-    0.42-0.60 N under ``paper``, 0.9 N and up on the 0.4 s lag plant and 1.4 N and up on the river plant (5th
-    percentiles), 0 in calm water.
+    at most 0.60 N under ``paper``; 5th percentiles of 0.9 N or more on the 0.4 s lag plant and 1.4 N or more
+    on the river plant (at a share of 0.3; higher at a share of 0.04); 0 in calm water.
     """
 
     def __init__(self, dt: float):
@@ -209,7 +209,7 @@ class HybridController(HybridCore):
         return ["gate"] if self.gate > 0 else []
 
     def settings(self) -> dict:
-        return {"policy": str(self.path), "base": self.base_spec, "trained_base": self.trained_base,
+        return {"design": "residual", "policy": str(self.path), "base": self.base_spec, "trained_base": self.trained_base,
                 "scale": self.scale, "gate": self.gate, "base_settings": self.base.settings(),
                 "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes",
                                                           "estimator")}}
@@ -259,6 +259,9 @@ class BlendController(Controller):
         self.base.reset(ctx)
         self.policy.reset(ctx)
         self._raw = self._policy_raw(ctx.measurement is not None)
+        #: what the last run used: the "auto" settings resolved, and what the policy saw
+        self._in_effect = {"gate": self._gate, "blend_high": self.share_high if self._wander is not None else None,
+                           "policy_sees": "raw measurements" if self._raw else "estimate"}
         if self.policy_input == "measurement" and ctx.measurement is None:
             raise PolicyError("hybrid setting policy_input=measurement needs the loop's raw measurement, which "
                               "this loop does not offer; use policy_input=estimate")
@@ -308,6 +311,7 @@ class BlendController(Controller):
 
     def settings(self) -> dict:
         return {"design": "blend", "policy": str(self.path), "base": self.base_spec, "blend": self.share,
-                "gate": self.gate, "share_high": self.share_high,
+                "gate": self.gate, "blend_high": self.share_high,
                 "wander": list(self.wander) if self.share_high is not None else None, "auto": list(self.auto),
-                "policy_input": self.policy_input, "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
+                "policy_input": self.policy_input, "in_effect": getattr(self, "_in_effect", None),
+                "base_settings": self.base.settings(), "policy_settings": self.policy.settings()}
