@@ -209,8 +209,8 @@ class HybridController(HybridCore):
         return ["gate"] if self.gate > 0 else []
 
     def settings(self) -> dict:
-        return {"design": "residual", "policy": str(self.path), "base": self.base_spec, "trained_base": self.trained_base,
-                "scale": self.scale, "gate": self.gate, "base_settings": self.base.settings(),
+        return {"design": "residual", "policy": str(self.path), "base": self.base_spec,
+                "trained_base": self.trained_base, "scale": self.scale, "gate": self.gate, "base_settings": self.base.settings(),
                 "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes",
                                                           "estimator")}}
 
@@ -223,8 +223,10 @@ class BlendController(Controller):
     (N) schedule the share on the situation: it rises linearly from ``share`` to ``share_high`` as the
     disturbance estimate's :class:`Wander` goes from ``low`` to ``high`` (the policy where the model looks
     wrong). ``gate`` (N) then scales the share by ``min(1, |d| / gate)``, ``d`` the estimator's horizontal
-    disturbance estimate: the base alone where there is nothing to reject. The reallocation needs a model whose thrusters are linear (no reverse loss, no
-    dead band); on another model the sum is sent as it is.
+    disturbance estimate: the base's command alone (reallocated) where there is nothing to reject. ``auto``
+    names the settings left at their default, kept only where the run has a disturbance estimate;
+    ``policy_input`` what the policy sees (:data:`POLICY_INPUTS`). The reallocation needs a model whose
+    thrusters are linear (no reverse loss, no dead band); on another model the sum is sent as it is.
     """
 
     name = "hybrid"
@@ -256,15 +258,15 @@ class BlendController(Controller):
         self._gate = self.gate if on or "gate" not in self.auto else 0.0
         scheduled = self.share_high is not None and (on or "blend_high" not in self.auto)
         self._wander = Wander(ctx.dt) if scheduled else None
+        if self.policy_input == "measurement" and ctx.measurement is None:
+            raise PolicyError("hybrid setting policy_input=measurement needs the loop's raw measurement, which "
+                              "this loop does not offer; use policy_input=estimate")
         self.base.reset(ctx)
         self.policy.reset(ctx)
         self._raw = self._policy_raw(ctx.measurement is not None)
         #: what the last run used: the "auto" settings resolved, and what the policy saw
         self._in_effect = {"gate": self._gate, "blend_high": self.share_high if self._wander is not None else None,
                            "policy_sees": "raw measurements" if self._raw else "estimate"}
-        if self.policy_input == "measurement" and ctx.measurement is None:
-            raise PolicyError("hybrid setting policy_input=measurement needs the loop's raw measurement, which "
-                              "this loop does not offer; use policy_input=estimate")
         p = ctx.params
         self._p, self._f_max = p, p.f_max
         self._reallocate = p.reverse_efficiency == 1.0 and p.dead_band == 0.0
