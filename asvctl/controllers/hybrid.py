@@ -23,6 +23,7 @@ One step costs the base's step plus the policy's, in either design.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -90,8 +91,8 @@ def check_estimate(controller, has_estimate: bool) -> None:
 
 def _gate_factor(gate: float, disturbance) -> float:
     """``min(1, |d| / gate)``, ``d`` the estimator's horizontal disturbance force estimate now."""
-    d = np.asarray(disturbance(), dtype=float)
-    return min(1.0, float(np.hypot(d[0], d[1])) / gate)
+    d = disturbance()
+    return min(1.0, math.hypot(float(d[0]), float(d[1])) / gate)
 
 
 def hybrid_meta(meta: dict, path) -> tuple[str, float]:
@@ -123,17 +124,20 @@ class Wander:
 
     def __init__(self, dt: float):
         self._a, self._b = dt / WANDER_SLOW_S, dt / WANDER_AVERAGE_S
-        self._slow: np.ndarray | None = None
+        self._slow: tuple[float, float] | None = None
         self._power = 0.0
 
     def update(self, disturbance) -> float:
-        d = np.asarray(disturbance, dtype=float)[:2]
+        """The wander after this step's estimate ``disturbance`` (its first two components, [N])."""
+        x, y = float(disturbance[0]), float(disturbance[1])  # plain floats: a few microseconds a step less
         if self._slow is None:
-            self._slow = d.copy()
-        self._slow += self._a * (d - self._slow)
-        e = d - self._slow
-        self._power += self._b * (float(e @ e) - self._power)
-        return float(np.sqrt(self._power))
+            self._slow = (x, y)
+        sx, sy = self._slow
+        sx += self._a * (x - sx)
+        sy += self._a * (y - sy)
+        self._slow = (sx, sy)
+        self._power += self._b * ((x - sx) ** 2 + (y - sy) ** 2 - self._power)
+        return math.sqrt(self._power)
 
 
 class HybridCore(ObservationController):
