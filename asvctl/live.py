@@ -39,7 +39,9 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
                 duration: float = 60.0, drop: float = 0.0, latency: float = 0.0, dt: float = 0.1,
                 odom_key: str = ODOM_KEY, thrust_key: str = THRUST_KEY, wait: float = 30.0, warn=None) -> dict:
     """Serve the simulated vessel on ``listen`` for ``duration`` s of plant time (after the first command or
-    ``wait`` s). The vessel starts at rest on the trajectory's start, as ``track`` starts it."""
+    ``wait`` s). The vessel starts at rest on the trajectory's start, as ``track`` starts it, and is held there
+    (published, not stepped) until the first command arrives: the wind and current do not move it while the
+    controller starts."""
     from . import checks
     from .loop import Loop
     from .messages import check_endpoint, open_session
@@ -104,7 +106,7 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
                     if warn is not None:
                         warn(f"more than one command per step arrives on {thrust_key}: is a second controller "
                              "publishing there? the plant applies the newest")
-            if k > 0:
+            if started is not None and k > 0:  # held at its start until the first command: no drift
                 loop.step(command)  # saturated at the plant's f_max, through its actuator
             stats["steps"] = k
             if rng_out.random() < drop:

@@ -330,3 +330,28 @@ def test_a_live_controller_is_offered_the_raw_odometry_beside_the_estimate(tmp_p
     np.testing.assert_allclose(np.array(rec.raw), data[list(STATE)].to_numpy(), atol=1e-9)
     np.testing.assert_allclose(np.array(rec.seen), data[list(EST)].to_numpy(), atol=1e-9)
     assert np.abs(np.array(rec.raw) - np.array(rec.seen)).max() > 1e-4  # under `paper` the two differ
+
+
+def test_the_served_vessel_waits_at_its_start_for_the_first_command(tmp_path):
+    """serve-plant holds the vessel at the trajectory's start until a command arrives: a controller that
+    connects late, under a steady 0.25 m/s current and no noise, first sees the start at rest (without the
+    hold the current carried it 9 cm in the 1.5 s it waited)."""
+    import json
+
+    from asvctl.live import run_live, serve_plant
+    from asvctl.logs import STATE
+    from asvctl.trajectories import make_trajectory
+
+    scenario = tmp_path / "current.json"
+    scenario.write_text(json.dumps({"schema": "asvctl.scenario/1", "name": "current", "current": {"steady": 0.25}}))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    plant = threading.Thread(target=serve_plant, args=(endpoint,), kwargs={"duration": 3.0, "scenario": str(scenario)},
+                             daemon=True)
+    plant.start()
+    time.sleep(1.5)  # the plant publishes; nobody commands yet
+    res = run_live("pid", endpoint, duration=2.0, out=tmp_path / "live.parquet")
+    plant.join(timeout=30)
+    assert res.stopped is None, res
+    first = read_log(tmp_path / "live.parquet").data[list(STATE)].to_numpy()[0]
+    ref0 = make_trajectory("sinusoid")(np.array([0.0]))[0]
+    np.testing.assert_allclose(first, [ref0[0], ref0[1], ref0[2], 0, 0, 0], atol=1e-9)
