@@ -381,7 +381,7 @@ def check_trained_estimator(controller, estimator: str) -> None:
             fix = "drop policy_input=estimate to give it the raw measurements it was trained on"
         elif reads and trained == "none":  # a gated residual needs the estimate, and gives it to its policy
             words = {"gate": "the gate", "blend_high": "the share's schedule"}
-            needs = [words[k] for k in reads]
+            needs = list(dict.fromkeys(words.get(k, "the share's schedule") for k in reads))
             fix = (f"{' and '.join(needs)} need{'s' if len(needs) == 1 else ''} an estimate, so the hybrid gives its "
                    "policy the estimator's")
         warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(sees)}; {fix}",

@@ -249,17 +249,10 @@ def check(spec: TuneSpec) -> None:
     from .loop import probe_source
     from .model import VesselParams
 
-    est = make_estimator(spec.estimator)
-    probe = probe_source(est)
+    probe = probe_source(make_estimator(spec.estimator))
     for corner in ("low", "high"):  # both ends of every range build a valid controller
         ctrl, _ = candidate(spec, {p.name: getattr(p, corner) for p in spec.space})
         ctrl.reset(ControlContext(VesselParams(), make_trajectory(spec.trajectories[0]), DT, spec.seed, **probe))
-        if not est.has_disturbance and getattr(ctrl, "estimate_drops", list)():  # a hybrid's "auto" settings
-            dead = [p for p in spec.space if p.setting in ("gate", "blend_high", "wander_low", "wander_high")]
-            if dead:
-                raise InputError(f"--space {dead[0].name}: the hybrid's gate and share schedule are off without a "
-                                 "disturbance estimate, so this setting would change nothing; add --estimator ekf",
-                                 argument="space")
 
 
 def evaluate(spec: TuneSpec, controller, label: str = "candidate") -> dict[str, float]:

@@ -163,6 +163,8 @@ CASES = [
      "hybrid setting policy_input must be one of trained, estimate, measurement, got 'raw'"),
     (["track", "--controller", "hybrid:blend_high=0.3", *O],
      "hybrid setting blend_high needs the estimator's disturbance estimate; run with --estimator ekf"),
+    (["track", "--controller", "hybrid:wander_low=0.5", *O],
+     "hybrid setting wander_low needs the estimator's disturbance estimate; run with --estimator ekf"),
     # files
     (["identify", "afile"], "afile is not a readable Parquet file"),
     (["track", "--vessel", "afile", *O], "vessel file afile is not valid JSON"),

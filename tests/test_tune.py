@@ -108,18 +108,18 @@ def test_a_tune_of_the_estimator_fed_nmpc_is_checked_with_the_estimators_disturb
 
 def test_the_blends_share_and_schedule_can_be_tuned():
     """hybrid's blend defaults to None (the design's own share), its gate and blend_high to "auto": each is still
-    a number tune may search, behind an estimator; without one the schedule and gate are off, and searching
-    them is refused (it would change nothing)."""
+    a number tune may search, behind an estimator; without one, each given is refused as track refuses it."""
     from asvctl.errors import InputError
     from asvctl.tune import TuneSpec, check, parse_param
 
     for space in ("blend=0:0.3", "blend_high=0.1:0.6", "gate=0.05:0.2", "wander_low=0.4:0.7"):
         check(TuneSpec("hybrid", (parse_param(space),), estimator="ekf"))
     check(TuneSpec("hybrid", (parse_param("blend=0:0.3"),)))  # the share acts without an estimate too
-    with pytest.raises(InputError, match="--space wander_low: the hybrid's gate and share schedule are off without a "
-                                         "disturbance estimate, so this setting would change nothing; add "
-                                         "--estimator ekf"):
-        check(TuneSpec("hybrid", (parse_param("wander_low=0.4:0.7"),)))
+    for space in ("wander_low=0.4:0.7", "blend_high=0.1:0.6", "gate=0.05:0.2"):  # each needs the estimate
+        setting = space.split("=")[0]
+        with pytest.raises(InputError, match=f"hybrid setting {setting} needs the estimator's disturbance estimate; "
+                                             "run with --estimator ekf"):
+            check(TuneSpec("hybrid", (parse_param(space),)))
 
 
 def test_the_nmpc_presets_derived_from_tuned_are_what_their_records_say():

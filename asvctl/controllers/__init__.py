@@ -156,7 +156,8 @@ def _hybrid(settings: HybridSettings):
         return h.BlendController(settings.policy or h.DEFAULT_BLEND_POLICY, base, share, make_controller,
                                  h.DEFAULT_GATE if gate is None else gate,
                                  share_high=h.DEFAULT_BLEND_HIGH if "blend_high" in auto else high, wander=wander,
-                                 auto=auto, policy_input=settings.policy_input)
+                                 auto=auto, policy_input=settings.policy_input,
+                                 wander_given=[k for k in ("wander_low", "wander_high") if getattr(settings, k) is not None])
     given = [k for k, unset in (("blend", None), ("blend_high", "auto"), ("wander_low", None), ("wander_high", None),
                                 ("policy_input", "trained")) if getattr(settings, k) != unset]
     if given:  # the blend's settings, on a residual policy

@@ -236,7 +236,8 @@ class BlendController(Controller):
     name = "hybrid"
 
     def __init__(self, policy, base: str, share: float, make, gate: float = 0.0, share_high: float | None = None,
-                 wander: tuple[float, float] = DEFAULT_WANDER, auto=(), policy_input: str = "trained"):
+                 wander: tuple[float, float] = DEFAULT_WANDER, auto=(), policy_input: str = "trained",
+                 wander_given=()):
         check_base(base)
         self.policy = make("drl", policy=policy)  # None: the shipped default policy
         self.base_spec, self.share, self.gate = base, float(share), float(gate)
@@ -249,6 +250,8 @@ class BlendController(Controller):
             raise PolicyError(f"hybrid setting policy_input must be one of {', '.join(POLICY_INPUTS)}, got "
                               f"{policy_input!r}")
         self.policy_input = policy_input
+        #: the wander bounds given explicitly (they read the estimate as the schedule does)
+        self.wander_given = tuple(k for k in wander_given if self.share_high is not None)
         if self.share_high is not None and not 0 <= self.wander[0] < self.wander[1]:
             raise PolicyError(f"hybrid settings wander_low and wander_high must satisfy 0 <= wander_low < "
                               f"wander_high, got {self.wander[0]:g} and {self.wander[1]:g}")
@@ -309,7 +312,7 @@ class BlendController(Controller):
     def estimate_needs(self) -> list[str]:
         """The settings given that read the estimator's disturbance estimate (not those left at "auto")."""
         return [k for k, on in (("gate", self.gate > 0), ("blend_high", self.share_high is not None))
-                if on and k not in self.auto]
+                if on and k not in self.auto] + list(self.wander_given)
 
     def estimate_drops(self) -> list[str]:
         """The settings left at "auto" that a run without a disturbance estimate turns off."""
