@@ -643,8 +643,17 @@ def _report_logs(folder: str | Path) -> dict[str, Path]:
     logs = {}
     for path in sorted(folder.glob("*.parquet")):
         logs[path.stem] = read_log(path)  # a damaged one: a one-line error naming it, before anything is written
+    from .logs import MEAS, STATE
+
+    # beside a field log (its states are what was measured), a simulated log with measured columns is also
+    # reported as measured: the same noise in both, like with like
+    fielded = any((log.meta or {}).get("field_log") for log in logs.values())
+    measured = {f"{name} (as measured)": type(log)(log.data.assign(**dict(zip(STATE, log.data[MEAS].T.to_numpy()))),
+                                                   log.meta)
+                for name, log in logs.items()
+                if fielded and not (log.meta or {}).get("field_log") and all(c in log.data for c in MEAS)}
     rows, kinds = [], []
-    for name, log in logs.items():
+    for name, log in {**logs, **measured}.items():
         with_ref = all(c in log.data for c in REF)
         d = log.data if with_ref else log.data.assign(**{c: np.nan for c in REF})
         m = log_metrics(type(log)(d, log.meta)).as_dict()
@@ -652,6 +661,8 @@ def _report_logs(folder: str | Path) -> dict[str, Path]:
         rows.append([name] + [fmt.format(m[key] * scale) if (with_ref or not needs) and (timed or key !=
                                                                                           "compute_median_s") else "–"
                               for key, _, scale, fmt, needs in LOG_COLUMNS])
+        if name in measured:
+            continue  # described with its log
         meta = log.meta or {}
         kind = ("run" if meta.get("live") else "imported" if meta.get("imported") else
                 "field log" if meta.get("field_log") else "simulated")
@@ -675,6 +686,10 @@ def _report_logs(folder: str | Path) -> dict[str, Path]:
                         "(top); the position error over time (middle); the total thrust over time (bottom)."}
     notes = [f"{len(logs)} log(s) in {folder}: " + "; ".join(kinds) + ".",
              "Metrics as compare computes them (asvctl.metrics.log_metrics, docs/metrics.md), over each whole log."]
+    if measured:
+        notes.append("A field log's states are what was measured (with its noise); a simulated log's are the true "
+                     "states. The rows '(as measured)' take a simulated log's measured columns instead, to compare "
+                     "like with like.")
     heads = ["log"] + [h for _, h, *_ in LOG_COLUMNS]
     return _write_pages(folder, f"asvctl report: {len(logs)} log(s) in {folder.name}", notes, heads, rows, figs,
                         captions)

@@ -177,3 +177,27 @@ def test_the_report_names_the_policy_files():
 def test_a_compare_without_policies_says_so(folder):
     assert runner.invoke(app, ["report", str(folder)]).exit_code == 0
     assert "Policy: none (no controller with a policy)." in (folder / "report.md").read_text()
+
+
+def test_a_simulated_log_beside_a_field_log_is_also_reported_as_measured(tmp_path):
+    """report of a folder holding a field log (states = the measurements) and a simulated one under `paper`: the
+    simulated log gets a second row over its measured columns, equal to the field log made from those same
+    measurements, and a note says why."""
+    from asvctl.controllers import make_controller
+    from asvctl.logs import MEAS, STATE, write_log
+    from asvctl.loop import run_tracking
+    from asvctl.metrics import log_metrics
+    from asvctl.trajectories import make_trajectory
+
+    log = run_tracking(make_controller("pid"), make_trajectory("sinusoid"), scenario="paper", seed=3, duration=8)
+    write_log(tmp_path / "sim.parquet", log.data, log.meta)
+    field = log.data.drop(columns=MEAS).assign(**{s: log.data[m].to_numpy() for s, m in zip(STATE, MEAS)})
+    write_log(tmp_path / "field.parquet", field, {**log.meta, "field_log": True})
+    res = runner.invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    md = (tmp_path / "report.md").read_text()
+    field_error = log_metrics(type(log)(field, log.meta)).mean_error
+    true_error = log_metrics(log).mean_error
+    assert abs(field_error - true_error) > 1e-4  # the noise makes them differ
+    assert f"| sim (as measured) | {field_error:.4f} |" in md and f"| field | {field_error:.4f} |" in md
+    assert f"| sim | {true_error:.4f} |" in md and "The rows '(as measured)' take a simulated log's measured" in md
