@@ -395,7 +395,8 @@ def serve_plant_cmd(
     stats = serve_plant(listen, plant=load_vessel(plant) if plant is not None else None, scenario=scenario,
                         seed=seed, trajectory=trajectory, duration=duration, drop=drop, latency=latency,
                         odom_key=odometry, thrust_key=thrust, wait=wait, warn=warn)
-    console.print(f"served {stats['steps']} steps: {stats['published']} odometry messages sent "
+    console.print(f"served {stats['steps']} steps (after {stats['held']} held at the start, waiting for the first "
+                  f"command): {stats['published']} odometry messages sent "
                   f"({stats['dropped_out']} dropped), {stats['received']} commands received "
                   f"({stats['dropped_in']} dropped)", markup=False, highlight=False, soft_wrap=True)
 

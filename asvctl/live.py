@@ -60,7 +60,8 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
     rng_in, rng_out = (np.random.default_rng(s) for s in np.random.SeedSequence([seed, 77]).spawn(2))  # one a thread
     inbox: deque = deque()  # (time it is delivered, thrusts)
     lock = threading.Lock()
-    stats = {"published": 0, "dropped_out": 0, "received": 0, "dropped_in": 0, "steps": 0, "crowded_steps": 0}
+    stats = {"published": 0, "dropped_out": 0, "received": 0, "dropped_in": 0, "steps": 0, "held": 0,
+             "crowded_steps": 0}
 
     def on_thrust(sample) -> None:  # Zenoh's thread
         if rng_in.random() < drop:
@@ -87,7 +88,7 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
         epoch0 = time.time_ns()
         k = 0
         deadline_wait = t0 + wait
-        while started is None or k - started <= steps:
+        while started is None or k - started < steps:
             tick = t0 + k * dt
             now = time.monotonic()
             if tick > now:
@@ -108,7 +109,9 @@ def serve_plant(listen: str, *, plant=None, scenario="calm", seed: int = 0, traj
                              "publishing there? the plant applies the newest")
             if started is not None and k > 0:  # held at its start until the first command: no drift
                 loop.step(command)  # saturated at the plant's f_max, through its actuator
-            stats["steps"] = k
+                stats["steps"] += 1  # the steps the vessel moved
+            else:
+                stats["held"] += 1  # the ticks it waited at its start
             if rng_out.random() < drop:
                 stats["dropped_out"] += 1
             else:
