@@ -113,6 +113,9 @@ def main() -> None:
     ap.add_argument("--enqueue", type=json.loads, nargs="+", default=[], metavar="JSON",
                     help="the first trials' parameters, e.g. the last search's best (then TPE as usual; with "
                          "--trials their number, just these points)")
+    ap.add_argument("--policy-input", default="trained", choices=["trained", "estimate", "measurement"],
+                    help="what the blend's policy sees (hybrid's policy_input; the results from before it existed "
+                         "were run with estimate)")
     ap.add_argument("--thrust-target", type=float, default=1.0,
                     help="the `paper` thrust ratio to the tuned NMPC a trial must stay under (0.99: a 1 %% margin)")
     ap.add_argument("--lag-best", type=float, default=None)
@@ -159,14 +162,14 @@ def main() -> None:
 
         def objective(trial) -> float:
             policy = "pool" if args.pool else trial.suggest_categorical("policy", args.policies)
-            schedule = {}
+            schedule = {"policy_input": args.policy_input}
             if policy != "none":
                 share = trial.suggest_float("blend", 0.02 if args.schedule else 0.03, 0.35)
                 gate = trial.suggest_categorical("gate", [0.0, 0.1])
                 if args.schedule:
                     low = trial.suggest_float("wander_low", 0.5, 1.0)
-                    schedule = {"share_high": trial.suggest_float("blend_high", 0.1, 1.0),
-                                "wander": (low, low + trial.suggest_float("wander_span", 0.05, 1.0))}
+                    schedule.update(share_high=trial.suggest_float("blend_high", 0.1, 1.0),
+                                    wander=(low, low + trial.suggest_float("wander_span", 0.05, 1.0)))
             r_l1 = trial.suggest_float("r_l1", 0.15, 0.7)
             q_pos = trial.suggest_float("q_pos", 50.0, 200.0, log=True)
             r_rate = trial.suggest_float("r_rate", 0.05, 0.6, log=True)

@@ -56,7 +56,8 @@ def arms(args) -> list:
     for spec in args.blend:
         w, l1, q, *policy = spec.split(":")
         policy = policy[0] if policy else "default"
-        c = BlendController(policy, f"{TUNED},r_l1={l1},q_pos={q}", float(w), make_controller)
+        c = BlendController(policy, f"{TUNED},r_l1={l1},q_pos={q}", float(w), make_controller,
+                            policy_input=args.policy_input)
         c.name = f"blend w={float(w):g} on r_l1={float(l1):g} q_pos={float(q):g}" + (
             f" policy {policy}" if policy != "default" else "")
         out.append(c)
@@ -69,6 +70,9 @@ def main() -> None:
     ap.add_argument("--q-pos", type=float, nargs="+", default=[75.456, 100, 130])
     ap.add_argument("--allocation", nargs="+", default=["plan"], choices=["plan", "least"])
     ap.add_argument("--blend", nargs="*", default=["0.075:0.35:75.456", "0.15:0.35:75.456"])
+    ap.add_argument("--policy-input", default="trained", choices=["trained", "estimate", "measurement"],
+                    help="what a blend's policy sees (hybrid's policy_input; robust_front.json was run before it "
+                         "existed, with estimate)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=2000001)
     ap.add_argument("--json", default="robust_front.json",
