@@ -363,7 +363,7 @@ def check_trained_estimator(controller, estimator: str) -> None:
             warnings.warn(f"hybrid runs without a disturbance estimate, so its {' and '.join(drops)} (left at auto) "
                           f"{'are' if len(drops) > 1 else 'is'} off; run with --estimator ekf, as docs/hybrid.md "
                           "measures it", AsvctlWarning, stacklevel=3)
-        reads = controller.estimate_needs() + (drops if estimator != "none" else [])
+        reads = controller.estimate_needs()
     meta = getattr(controller, "meta", None) or {}
     if not meta:
         return
@@ -380,9 +380,6 @@ def check_trained_estimator(controller, estimator: str) -> None:
         if policy_sees is not None and trained == "none":
             fix = "drop policy_input=estimate to give it the raw measurements it was trained on"
         elif reads and trained == "none":  # a gated residual needs the estimate, and gives it to its policy
-            words = {"gate": "the gate", "blend_high": "the share's schedule"}
-            needs = list(dict.fromkeys(words.get(k, "the share's schedule") for k in reads))
-            fix = (f"{' and '.join(needs)} need{'s' if len(needs) == 1 else ''} an estimate, so the hybrid gives its "
-                   "policy the estimator's")
+            fix = "the gate needs an estimate, so the hybrid gives its policy the estimator's"
         warnings.warn(f"{path} was trained on {seen(trained)} but this run gives it {seen(sees)}; {fix}",
                       AsvctlWarning, stacklevel=3)

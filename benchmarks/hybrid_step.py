@@ -6,8 +6,10 @@
 each track the sinusoid under `paper` behind the EKF, the arms alternating, ``--runs`` times each. Every
 run's log holds each step's feedback time (measurement to thrust: the controller's ``act``) and its whole
 step (with the NMPC's preparation of the next step). The table gives the median over the runs of each run's
-median and 99th percentile [ms], and the budget: the base's plus the policy's medians. Writes
-benchmarks/results/hybrid_step.json (or ``--json``).
+median and 99th percentile [ms], and the budget: the base's plus the policy's medians. One more run of
+`hybrid` times its parts inside its step (each wrapped in a timer here, so the sum runs above the plain step):
+the base's and the policy's steps, the base told the thrust sent, the reallocation, the wander and the gate
+[µs a step]. Writes benchmarks/results/hybrid_step.json (or ``--json``).
 """
 
 from __future__ import annotations
@@ -27,6 +29,41 @@ from asvctl.loop import run_tracking
 from asvctl.trajectories import make_trajectory
 
 ARMS = ("hybrid", "nmpc-offset-free:config=hybrid-base", "drl:policy=robust")
+
+
+def parts(duration: float) -> dict:
+    """The mean time [µs a step] of each part of one `hybrid` run's steps, each part timed where it is called."""
+    from asvctl.controllers import hybrid as h
+
+    spent: dict = {}
+
+    def timed(key, fn):
+        def run(*args):
+            tic = time.perf_counter()
+            out = fn(*args)
+            spent[key] = spent.get(key, 0.0) + time.perf_counter() - tic
+            return out
+        return run
+
+    c = make_controller("hybrid")
+    reset = c.reset
+
+    def timed_reset(ctx):
+        reset(ctx)
+        c.base.act, c.policy.act = timed("base step", c.base.act), timed("policy step", c.policy.act)
+        c.base.applied = timed("base told the thrust", c.base.applied)
+        if c._wander is not None:
+            c._wander.update = timed("wander", c._wander.update)
+
+    c.reset = timed_reset
+    saved = h.least_thrust, h._gate_factor
+    h.least_thrust, h._gate_factor = timed("reallocation", h.least_thrust), timed("gate", h._gate_factor)
+    try:
+        log = run_tracking(c, make_trajectory("sinusoid"), scenario="paper", seed=0, duration=duration,
+                           estimator="ekf")
+    finally:
+        h.least_thrust, h._gate_factor = saved
+    return {k: 1e6 * v / len(log.data) for k, v in spent.items()}
 
 
 def main() -> None:
@@ -60,8 +97,12 @@ def main() -> None:
     for a, r in rows.items():
         print(f"| {a} | {r['feedback']:.3f} | {r['feedback_p99']:.3f} | {r['step']:.3f} | {r['step_p99']:.3f} |")
     print(f"| base + policy (the budget) | {budget['feedback']:.3f} | | {budget['step']:.3f} | |")
+    inside = parts(args.duration)
+    print("\n| part of the hybrid's step | µs a step |\n| --- | --- |")
+    for k, v in inside.items():
+        print(f"| {k} | {v:.1f} |")
     out = {"command": shlex.join(["python", "benchmarks/hybrid_step.py", *sys.argv[1:]]), "runs": args.runs,
-           "duration_s": args.duration, "rows": rows, "runs_raw": times, "budget": budget,
+           "duration_s": args.duration, "rows": rows, "runs_raw": times, "budget": budget, "parts_us": inside,
            "hybrid_over_budget": {k: rows["hybrid"][k] / budget[k] for k in budget}, "wall_s": time.time() - t0}
     write_result(args.json, out)
 

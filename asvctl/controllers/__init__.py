@@ -146,18 +146,17 @@ def _hybrid(settings: HybridSettings):
         share = h.DEFAULT_SHARE if settings.blend is None else number("blend", 1.0)(settings.blend)
         base = h.DEFAULT_BLEND_BASE if settings.base is None else settings.base
         high = auto_or("blend_high", settings.blend_high, lambda v: None if v is None else number("blend_high", 1.0)(v))
-        wander = tuple(h.DEFAULT_WANDER[i] if v is None else number(k, 1e3)(v)
-                       for i, (k, v) in enumerate((("wander_low", settings.wander_low),
-                                                   ("wander_high", settings.wander_high))))
-        if high is None and settings.blend_high != "auto" and (settings.wander_low, settings.wander_high) != (None, None):
+        given = {k: number(k, 1e3)(getattr(settings, k)) for k in ("wander_low", "wander_high")
+                 if getattr(settings, k) is not None}  # the wander bounds given; the others default
+        wander = (given.get("wander_low", h.DEFAULT_WANDER[0]), given.get("wander_high", h.DEFAULT_WANDER[1]))
+        if high is None and settings.blend_high != "auto" and given:
             raise PolicyError("hybrid settings wander_low and wander_high shape the share's schedule, which "
                               "blend_high=null turns off; drop them, or give blend_high")
         auto = [k for k in ("gate", "blend_high") if getattr(settings, k) == "auto"]
         return h.BlendController(settings.policy or h.DEFAULT_BLEND_POLICY, base, share, make_controller,
                                  h.DEFAULT_GATE if gate is None else gate,
                                  share_high=h.DEFAULT_BLEND_HIGH if "blend_high" in auto else high, wander=wander,
-                                 auto=auto, policy_input=settings.policy_input,
-                                 wander_given=[k for k in ("wander_low", "wander_high") if getattr(settings, k) is not None])
+                                 auto=auto, policy_input=settings.policy_input, wander_given=list(given))
     given = [k for k, unset in (("blend", None), ("blend_high", "auto"), ("wander_low", None), ("wander_high", None),
                                 ("policy_input", "trained")) if getattr(settings, k) != unset]
     if given:  # the blend's settings, on a residual policy

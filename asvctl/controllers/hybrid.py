@@ -83,15 +83,14 @@ def check_base(base) -> None:
 def check_estimate(controller, has_estimate: bool) -> None:
     """Refuse a hybrid whose settings read the estimator's disturbance estimate (``gate``, ``blend_high``) in a
     run without one (``--estimator none``), naming the first such setting."""
-    for setting in controller.estimate_needs():
-        if not has_estimate:
-            raise PolicyError(f"hybrid setting {setting} needs the estimator's disturbance estimate; run with "
-                              f"--estimator ekf (or ukf), or drop {setting}")
+    needs = controller.estimate_needs()
+    if needs and not has_estimate:
+        raise PolicyError(f"hybrid setting {needs[0]} needs the estimator's disturbance estimate; run with "
+                          f"--estimator ekf (or ukf), or drop {needs[0]}")
 
 
-def _gate_factor(gate: float, disturbance) -> float:
-    """``min(1, |d| / gate)``, ``d`` the estimator's horizontal disturbance force estimate now."""
-    d = disturbance()
+def _gate_factor(gate: float, d) -> float:
+    """``min(1, |d| / gate)``, ``d`` the estimator's disturbance force estimate now (its horizontal part)."""
     return min(1.0, math.hypot(float(d[0]), float(d[1])) / gate)
 
 
@@ -205,7 +204,7 @@ class HybridController(HybridCore):
         # a network fast_network does not take (an exported .pt2) runs through torch
         c = self._mlp(obs) if self._mlp is not None else self._torch_forward(obs)
         if self.gate > 0:  # the correction where the estimate says there is something to correct
-            c = _gate_factor(self.gate, self._disturbance) * c
+            c = _gate_factor(self.gate, self._disturbance()) * c
         return c
 
     def estimate_needs(self) -> list[str]:
@@ -214,7 +213,8 @@ class HybridController(HybridCore):
 
     def settings(self) -> dict:
         return {"design": "residual", "policy": str(self.path), "base": self.base_spec,
-                "trained_base": self.trained_base, "scale": self.scale, "gate": self.gate, "base_settings": self.base.settings(),
+                "trained_base": self.trained_base, "scale": self.scale, "gate": self.gate,
+                "base_settings": self.base.settings(),
                 "trained": {k: self.meta.get(k) for k in ("algo", "seed", "reward", "scenario", "episodes",
                                                           "estimator")}}
 
@@ -261,9 +261,9 @@ class BlendController(Controller):
     def reset(self, ctx: ControlContext) -> None:
         super().reset(ctx)
         check_estimate(self, ctx.disturbance is not None)
-        on = ctx.disturbance is not None or not self.auto  # "auto" settings only where there is an estimate
-        self._gate = self.gate if on or "gate" not in self.auto else 0.0
-        scheduled = self.share_high is not None and (on or "blend_high" not in self.auto)
+        estimated = ctx.disturbance is not None  # the settings left at "auto" only where there is an estimate
+        self._gate = self.gate if estimated or "gate" not in self.auto else 0.0
+        scheduled = self.share_high is not None and (estimated or "blend_high" not in self.auto)
         self._wander = Wander(ctx.dt) if scheduled else None
         if self.policy_input == "measurement" and ctx.measurement is None:
             raise PolicyError("hybrid setting policy_input=measurement needs the loop's raw measurement, which "
@@ -282,12 +282,13 @@ class BlendController(Controller):
         fb = np.asarray(self.base.act(t, q), dtype=float)
         fp = np.asarray(self.policy.act(t, self.ctx.measurement() if self._raw else q), dtype=float)
         w = self.share
+        d = self.ctx.disturbance() if self._wander is not None or self._gate > 0 else None  # once a step
         if self._wander is not None:  # more of the policy where the estimate wanders as with a wrong model
             lo, hi = self.wander
-            s = min(1.0, max(0.0, (self._wander.update(self.ctx.disturbance()) - lo) / (hi - lo)))
+            s = min(1.0, max(0.0, (self._wander.update(d) - lo) / (hi - lo)))
             w += (self.share_high - w) * s
         if self._gate > 0:
-            w *= _gate_factor(self._gate, self.ctx.disturbance)
+            w *= _gate_factor(self._gate, d)
         f = saturate((1.0 - w) * fb + w * fp, self._f_max)
         if self._reallocate:
             f = least_thrust(f, self._p)
