@@ -198,6 +198,9 @@ class Verdict:
     pareto : the non-dominated ones in (mean error, mean thrust): none other is at least as good on both
     n, method : what the intervals rest on
     left_corridor : those that left the corridor in at least one run (never ``best`` while one stayed in)
+    cheaper : the others on the Pareto front that spend less mean thrust than ``best`` (the paired difference's
+        interval excluding 0), each as (name, its thrust's fraction below best's, its criterion's fraction above
+        best's): the trade-off a ranking by one criterion leaves out (none when ranking by mean thrust)
     """
 
     criterion: str
@@ -208,6 +211,7 @@ class Verdict:
     method: str
     left_corridor: tuple[str, ...] = ()
     identical_repeats: bool = False  # every controller's repeats gave the same figure: nothing random in them
+    cheaper: tuple[tuple[str, float, float], ...] = ()
 
     @property
     def deployable(self) -> bool:
@@ -216,7 +220,8 @@ class Verdict:
     def as_dict(self) -> dict:
         return {"criterion": self.criterion, "best": self.best, "ties": list(self.ties), "pareto": list(self.pareto),
                 "n": self.n, "method": self.method, "left_corridor": list(self.left_corridor),
-                "deployable": self.deployable}
+                "deployable": self.deployable,
+                "cheaper": [{"name": c, "thrust_below": t, "criterion_above": e} for c, t, e in self.cheaper]}
 
     def lines(self, short: dict | None = None) -> list[str]:
         name = (lambda c: (short or {}).get(c, c))
@@ -244,6 +249,11 @@ class Verdict:
             lines.append("  the repeats are identical (nothing random in this setting: no noise, no disturbance), so "
                          "the intervals have no width and any difference, however small, is exact")
         lines.append(f"  Pareto front of mean error vs mean thrust: {', '.join(name(p) for p in self.pareto)}")
+        if self.cheaper and self.deployable:
+            what = CRITERION_NAMES.get(self.criterion, self.criterion)
+            lines.append(f"  on the front at less thrust than {name(self.best)} (interval excluding 0): " + "; ".join(
+                f"{name(c)} ({100 * t:.1f} % less mean thrust, {100 * e:.1f} % more {what})"
+                for c, t, e in self.cheaper) + "; weigh it, or rank by --criterion mean_thrust")
         return lines
 
     def text(self, short: dict | None = None) -> str:
@@ -287,4 +297,13 @@ def verdict(runs: pd.DataFrame, criterion: str = "mean_error") -> Verdict | None
                                            for h in groups if h != g)]
     identical = all(np.ptp(v[np.isfinite(v)]) == 0 for g in groups
                     for v in [group_samples(runs, g, criterion).ravel()] if np.isfinite(v).sum() > 1)
-    return Verdict(criterion, best, tuple(ties), tuple(pareto), n, method, tuple(left), identical)
+    cheaper = []
+    if criterion != "mean_thrust" and "mean_thrust" in runs and means[best] > 0:
+        thrust = {g: float(runs.loc[runs.group == g, "mean_thrust"].mean()) for g in groups}
+        for g in pareto:
+            if g == best or g in left or thrust[g] >= thrust[best]:
+                continue
+            d = group_difference(group_samples(runs, best, "mean_thrust"), group_samples(runs, g, "mean_thrust"))
+            if d.excludes_zero:
+                cheaper.append((g, 1.0 - thrust[g] / thrust[best], means[g] / means[best] - 1.0))
+    return Verdict(criterion, best, tuple(ties), tuple(pareto), n, method, tuple(left), identical, tuple(cheaper))

@@ -54,8 +54,18 @@ def test_the_verdict_names_the_best_its_ties_and_the_pareto_front():
     assert v.best == "a" and v.ties == ("b",) and (v.n, v.method) == (4, "Student t")
     assert v.pareto == ("a", "b", "d")  # c is dominated by b
     cheap = verdict(runs, "mean_thrust")
-    assert cheap.best == "d" and cheap.ties == ()
+    assert cheap.best == "d" and cheap.ties == () and cheap.cheaper == ()  # ranked by thrust: nothing cheaper
+    noisy = _runs({"a": [(1.0, 5.0), (1.1, 3.0), (1.2, 5.0)], "b": [(1.5, 4.0), (1.6, 4.1), (1.7, 3.9)]})
+    assert verdict(noisy).cheaper == ()  # b spends less on average, but its paired interval includes 0
     assert "deploy a" in v.text() and "cannot be told apart from it" in v.text()
+    # the trade-off a ranking by error leaves out: b and d are on the front and spend less (paired, excluding 0)
+    assert [c for c, _, _ in v.cheaper] == ["b", "d"]
+    assert v.cheaper[0][1:] == pytest.approx((1 - 3.0 / 5.0, (1.05 + 1.16 + 1.13 + 1.28) / (1.0 + 1.2 + 1.1 + 1.3) - 1))
+    assert v.lines()[-1] == ("  on the front at less thrust than a (interval excluding 0): b (40.0 % less mean "
+                             "thrust, 0.4 % more mean error); d (80.0 % less mean thrust, 173.9 % more mean error); "
+                             "weigh it, or rank by --criterion mean_thrust")
+    assert v.as_dict()["cheaper"][1] == {"name": "d", "thrust_below": pytest.approx(0.8),
+                                         "criterion_above": pytest.approx(3.15 / 1.15 - 1)}
     with pytest.raises(InputError, match="unknown criterion 'speed'; use one of mean_error"):
         verdict(runs, "speed")
     assert verdict(runs[runs.controller == "a"]) is None  # one controller: nothing to choose
