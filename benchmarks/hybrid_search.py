@@ -12,8 +12,8 @@ plant under `river` (the settings of benchmarks/robust_front.py). Its score is t
 number, the largest of
 
 * the mean `paper` error over 0.95 times the tuned NMPC's (a 5 % margin, what an interval excluding 0 needs
-  on the reporting seeds),
-* the mean `paper` thrust over the tuned NMPC's,
+  on the reporting seeds; ``--error-target``),
+* the mean `paper` thrust over the tuned NMPC's (``--thrust-target`` times it: 0.99 leaves a 1 % margin),
 * the calm-water error over 1.5 times the tuned NMPC's,
 * the lag and river plants' errors over 1.1 times the best NMPC's there (``--lag-best``, ``--river-best``:
   by default the best of the NMPC grid of benchmarks/results/robust_front.json on the same seed),
@@ -24,7 +24,7 @@ benchmarks/results/hybrid_search.json (or ``--json``): every trial, the best, an
 ``--pool POLICY ...`` scores each trial over several training seeds of one recipe (their mean figures; the
 policy is then not searched), ``--workers 2`` running them in parallel processes (the search stays sequential
 and seeded). ``--schedule`` adds the share's schedule on the disturbance estimate's wander (``blend_high``,
-``wander_low``, ``wander_high``) to the space. ``--worst-trajectory`` takes the worst of the three
+``wander_low``, ``wander_high``) to the space, ``wander_low`` from ``--wander-low-min``. ``--worst-trajectory`` takes the worst of the three
 trajectories' error and thrust ratios instead of their means, and the lag and river references from the
 best of the NMPC grid and the pooled policies alone (``drl``, behind the estimator each was trained behind) on
 the same seed.
@@ -87,11 +87,11 @@ def figures(controller, seed: int, repeats: int, tmp: Path, estimator: str = "ek
 
 
 def score(f: dict, ref: dict, lag_best: float, river_best: float, worst: bool = False,
-          thrust_target: float = 1.0) -> dict:
+          thrust_target: float = 1.0, error_target: float = 0.95) -> dict:
     combine = np.max if worst else np.mean
     error = combine([f[t][0] / ref[t][0] for t in NOMINAL])
     thrust = combine([f[t][1] / ref[t][1] for t in NOMINAL])
-    parts = {"error": error / 0.95, "thrust": thrust / thrust_target, "calm": f["calm"][0] / (1.5 * ref["calm"][0]),
+    parts = {"error": error / error_target, "thrust": thrust / thrust_target, "calm": f["calm"][0] / (1.5 * ref["calm"][0]),
              "lag": f["lag"][0] / (1.1 * lag_best), "river": f["river"][0] / (1.1 * river_best)}
     return {"score": float(max(parts.values())), "parts": {k: float(v) for k, v in parts.items()},
             "error_ratio": float(error), "thrust_ratio": float(thrust)}
@@ -118,6 +118,11 @@ def main() -> None:
                          "were run with estimate)")
     ap.add_argument("--thrust-target", type=float, default=1.0,
                     help="the `paper` thrust ratio to the tuned NMPC a trial must stay under (0.99: a 1 %% margin)")
+    ap.add_argument("--error-target", type=float, default=0.95,
+                    help="the `paper` error ratio to the tuned NMPC a trial must stay under (0.95: a 5 %% margin)")
+    ap.add_argument("--wander-low-min", type=float, default=0.5,
+                    help="the least wander_low searched [N] (with --schedule; e.g. the largest `paper` wander that "
+                         "benchmarks/hybrid_wander.py measured over many selection draws)")
     ap.add_argument("--lag-best", type=float, default=None)
     ap.add_argument("--river-best", type=float, default=None)
     ap.add_argument("--json", default="hybrid_search.json",
@@ -126,6 +131,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.workers < 1:
         ap.error(f"--workers must be >= 1, got {args.workers}")
+    if not (0 < args.error_target <= 2 and 0 < args.thrust_target <= 2):
+        ap.error(f"--error-target and --thrust-target must be in (0, 2], got {args.error_target:g} and "
+                 f"{args.thrust_target:g}")
     for policy in args.pool or args.policies:  # a bad name before any run, in one line
         if policy != "none":
             try:
@@ -167,7 +175,7 @@ def main() -> None:
                 share = trial.suggest_float("blend", 0.02 if args.schedule else 0.03, 0.35)
                 gate = trial.suggest_categorical("gate", [0.0, 0.1])
                 if args.schedule:
-                    low = trial.suggest_float("wander_low", 0.5, 1.0)
+                    low = trial.suggest_float("wander_low", args.wander_low_min, max(1.0, args.wander_low_min + 0.5))
                     schedule.update(share_high=trial.suggest_float("blend_high", 0.1, 1.0),
                                     wander=(low, low + trial.suggest_float("wander_span", 0.05, 1.0)))
             r_l1 = trial.suggest_float("r_l1", 0.15, 0.7)
@@ -185,7 +193,8 @@ def main() -> None:
                     c = BlendController(policy, base, share, make_controller, gate=gate, **schedule)
                 c.name = "hybrid" if policy != "none" else "nmpc"
                 f = figures(c, args.seed, args.repeats, folder)
-            s = score(f, ref, args.lag_best, args.river_best, args.worst_trajectory, args.thrust_target)
+            s = score(f, ref, args.lag_best, args.river_best, args.worst_trajectory, args.thrust_target,
+                      args.error_target)
             trials.append({"number": trial.number, "params": trial.params, "base": base, **s, "figures": f})
             print(f"trial {trial.number:3d}  score {s['score']:.3f}  " + "  ".join(
                 f"{k} {v:.3f}" for k, v in s["parts"].items()) + f"  {trial.params}", flush=True)

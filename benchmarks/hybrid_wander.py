@@ -1,10 +1,10 @@
 """How far the EKF's disturbance estimate wanders in each setting: what the default hybrid's share schedule reads.
 
-    python benchmarks/hybrid_wander.py [--policy robust] [--share 0.04 0.3] [--repeats 3] [--seed 2000001]
+    python benchmarks/hybrid_wander.py [--policy robust] [--share 0.04 0.3] [--repeats 3] [--seed 2000001] [--base SPEC]
         [--json hybrid_wander.json]
 
 The blend (``hybrid`` with a plain policy, the gate on, no schedule: its share fixed at each ``--share``) on
-``nmpc-offset-free:config=hybrid-base`` runs behind the EKF in the settings of benchmarks/robust_front.py (the
+the hybrid's default base (``--base``; ``nmpc-offset-free:config=hybrid-base`` before this round) runs behind the EKF in the settings of benchmarks/robust_front.py (the
 three trajectories under `paper`, the sinusoid in calm water, on the 0.4 s thrust-lag plant and on the river
 plant), on the selection seed (the tune's 2000001; no reporting seed). Every step the wander of the estimate
 (:class:`asvctl.controllers.hybrid.Wander`, the product's own) is recorded; the table gives its 5th, 50th and
@@ -27,12 +27,11 @@ import numpy as np
 
 from _results import write_result
 from asvctl.controllers import make_controller
-from asvctl.controllers.hybrid import BlendController, Wander
+from asvctl.controllers.hybrid import DEFAULT_BLEND_BASE, BlendController, Wander
 from asvctl.errors import AsvctlWarning
 from asvctl.evaluate import compare
 from robust_front import SETTINGS
 
-BASE = "nmpc-offset-free:config=hybrid-base"
 SETTLED_S = 15.0
 
 
@@ -56,6 +55,7 @@ def main() -> None:
     ap.add_argument("--policy", default="robust")
     ap.add_argument("--share", type=float, nargs="+", default=[0.04, 0.3])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--base", default=DEFAULT_BLEND_BASE, help="the blend's NMPC (default: the hybrid's default base)")
     ap.add_argument("--seed", type=int, default=2000001)
     ap.add_argument("--json", default="hybrid_wander.json",
                     help="the result file: a bare name lies in benchmarks/results, a path where it says")
@@ -73,7 +73,7 @@ def main() -> None:
         for traj, scenario, plant, key in SETTINGS:
             for w in args.share:
                 Recorded.runs = []
-                c = Recorded(args.policy, BASE, w, make_controller, gate=0.1)
+                c = Recorded(args.policy, args.base, w, make_controller, gate=0.1)
                 c.name = f"blend w={w:g}"
                 res = compare([c], traj, scenario=scenario, plant=plant, seed=args.seed, estimator="ekf",
                               repeats=1 if key == "calm" else args.repeats, out_dir=Path(tmp) / f"{key}-{w}",
@@ -88,7 +88,7 @@ def main() -> None:
                 print(f"| {key} | {w:g} | {1e3 * err:.1f} | {q[0]:.2f} / {q[1]:.2f} / {q[2]:.2f} / {q[3]:.2f} | "
                       f"{early:.2f} |", flush=True)
     out = {"command": shlex.join(["python", "benchmarks/hybrid_wander.py", *sys.argv[1:]]), "seed": args.seed,
-           "repeats": args.repeats, "policy": args.policy, "base": BASE, "rows": rows, "wall_s": time.time() - t0}
+           "repeats": args.repeats, "policy": args.policy, "base": args.base, "rows": rows, "wall_s": time.time() - t0}
     write_result(args.json, out)
 
 

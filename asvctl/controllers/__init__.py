@@ -108,7 +108,7 @@ class HybridSettings:
     blend_high : the blend's share where the model looks wrong (None: no schedule, the share is ``blend``); the
         share rises linearly from ``blend`` to ``blend_high`` as the wander of the estimator's disturbance
         estimate (:class:`asvctl.controllers.hybrid.Wander`) goes from ``wander_low`` to ``wander_high`` [N]
-        (``"auto"``, the default: the blend's default schedule, 0.5542 from 0.6049 to 0.7878 N, when the run has a
+        (``"auto"``, the default: the blend's default schedule, 0.5542 from 0.70 to 0.8829 N, when the run has a
         disturbance estimate; the wander bounds default to those too)
     policy_input : what the blend's policy sees: ``trained`` (the default: the raw measurements for a policy
         trained on them, the estimate for one trained behind an estimator), ``estimate`` or ``measurement``

@@ -43,7 +43,7 @@ DEFAULT_BLEND_BASE = "nmpc-offset-free:config=hybrid-base"  # the tuned preset, 
 DEFAULT_SHARE = 0.02233
 DEFAULT_GATE = 0.1
 DEFAULT_BLEND_HIGH: float | None = 0.5542
-DEFAULT_WANDER = (0.6049, 0.7878)
+DEFAULT_WANDER = (0.70, 0.8829)
 #: what the blend's policy sees: what it was trained on (the raw measurements or the estimate), or either
 POLICY_INPUTS = ("trained", "estimate", "measurement")
 #: the time constants [s] of the disturbance estimate's wander (:class:`Wander`)
@@ -116,9 +116,10 @@ class Wander:
 
     A disturbance the model explains (wind, current, the waves of ``paper``) moves the estimate slowly or at the
     wave frequency; a model that is wrong (a thrust lag it lacks, another hull) makes it swing with the
-    controller's own motion. Measured on the selection seed (``benchmarks/hybrid_wander.py``, docs/hybrid.md):
-    at most 0.60 N under ``paper``; 5th percentiles of 0.9 N or more on the 0.4 s lag plant and 1.4 N or more
-    on the river plant (at a share of 0.3; higher at a share of 0.04); 0 in calm water.
+    controller's own motion. Measured on selection seeds (``benchmarks/hybrid_wander.py``, docs/hybrid.md):
+    at most 0.69 N under ``paper`` over 30 draws of each trajectory; 5th percentiles of 0.9 N or more on the
+    0.4 s lag plant and 1.4 N or more on the river plant (at a share of 0.3; higher at smaller shares); 0 in
+    calm water.
     """
 
     def __init__(self, dt: float):
