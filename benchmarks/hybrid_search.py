@@ -21,13 +21,13 @@ number, the largest of
 so a score below 1 meets every target on these seeds. Optuna's TPE sampler, seeded. Writes
 benchmarks/results/hybrid_search.json (or ``--json``): every trial, the best, and the command.
 
-``--pool POLICY ...`` scores each trial over several training seeds of one recipe (their mean figures; the
-policy is then not searched), ``--workers 2`` running them in parallel processes (the search stays sequential
-and seeded). ``--schedule`` adds the share's schedule on the disturbance estimate's wander (``blend_high``,
-``wander_low``, ``wander_high``) to the space, ``wander_low`` from ``--wander-low-min``. ``--worst-trajectory`` takes the worst of the three
-trajectories' error and thrust ratios instead of their means, and the lag and river references from the
-best of the NMPC grid and the pooled policies alone (``drl``, behind the estimator each was trained behind) on
-the same seed.
+``--pool POLICY ...`` scores each trial over several training seeds of one recipe (their mean figures; the policy
+is then not searched), ``--workers 2`` running them in parallel processes (the search stays sequential and seeded).
+``--schedule`` adds the share's schedule on the disturbance estimate's wander (``blend_high``, ``wander_low``,
+``wander_high``) to the space, ``wander_low`` from ``--wander-low-min``. ``--worst-trajectory`` takes the worst of
+the three trajectories' error and thrust ratios instead of their means, and the lag and river references from the
+best of the NMPC grid and the pooled policies alone (``drl``, behind the estimator each was trained behind) on the
+same seed.
 """
 
 from __future__ import annotations
@@ -91,8 +91,9 @@ def score(f: dict, ref: dict, lag_best: float, river_best: float, worst: bool = 
     combine = np.max if worst else np.mean
     error = combine([f[t][0] / ref[t][0] for t in NOMINAL])
     thrust = combine([f[t][1] / ref[t][1] for t in NOMINAL])
-    parts = {"error": error / error_target, "thrust": thrust / thrust_target, "calm": f["calm"][0] / (1.5 * ref["calm"][0]),
-             "lag": f["lag"][0] / (1.1 * lag_best), "river": f["river"][0] / (1.1 * river_best)}
+    parts = {"error": error / error_target, "thrust": thrust / thrust_target,
+             "calm": f["calm"][0] / (1.5 * ref["calm"][0]), "lag": f["lag"][0] / (1.1 * lag_best),
+             "river": f["river"][0] / (1.1 * river_best)}
     return {"score": float(max(parts.values())), "parts": {k: float(v) for k, v in parts.items()},
             "error_ratio": float(error), "thrust_ratio": float(thrust)}
 

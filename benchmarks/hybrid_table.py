@@ -44,7 +44,8 @@ def main() -> None:
                     help="controllers run on the raw measurements (no estimator) in every setting, in a compare of "
                          "their own on the same seeds: policies trained that way, as trained (means only)")
     args = ap.parse_args()
-    out: dict = {"command": shlex.join(["python", "benchmarks/hybrid_table.py", *sys.argv[1:]]), "repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
+    out: dict = {"command": shlex.join(["python", "benchmarks/hybrid_table.py", *sys.argv[1:]]),
+                 "repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
                  "hybrid": args.hybrid, "settings": {}}
     entries = resolve_policies(args.policies)
     arms = [ArmSpec(args.hybrid, f"hybrid[{e.label}]" if len(entries) > 1 else "hybrid", "hybrid",

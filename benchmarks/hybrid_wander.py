@@ -1,16 +1,16 @@
 """How far the EKF's disturbance estimate wanders in each setting: what the default hybrid's share schedule reads.
 
-    python benchmarks/hybrid_wander.py [--policy robust] [--share 0.04 0.3] [--repeats 3] [--seed 2000001] [--base SPEC]
-        [--json hybrid_wander.json]
+    python benchmarks/hybrid_wander.py [--policy robust] [--share 0.04 0.3] [--repeats 3] [--seed 2000001]
+        [--base SPEC] [--json hybrid_wander.json]
 
 The blend (``hybrid`` with a plain policy, the gate on, no schedule: its share fixed at each ``--share``) on
-the hybrid's default base (``--base``; ``nmpc-offset-free:config=hybrid-base`` before this round) runs behind the EKF in the settings of benchmarks/robust_front.py (the
-three trajectories under `paper`, the sinusoid in calm water, on the 0.4 s thrust-lag plant and on the river
-plant), on the selection seed (the tune's 2000001; no reporting seed). Every step the wander of the estimate
-(:class:`asvctl.controllers.hybrid.Wander`, the product's own) is recorded; the table gives its 5th, 50th and
-95th percentiles and its largest value after the first 15 s, and the largest in the first 15 s. A schedule
-that starts above the largest `paper` value and below the smallest lag and river values tells them apart.
-Writes benchmarks/results/hybrid_wander.json (or ``--json``).
+``--base`` (by default the hybrid's own, ``nmpc-offset-free:config=hybrid-base``) runs behind the EKF in the
+settings of benchmarks/robust_front.py (the three trajectories under `paper`, the sinusoid in calm water, on the
+0.4 s thrust-lag plant and on the river plant), on the selection seed (the tune's 2000001; no reporting seed).
+Every step the wander of the estimate (:class:`asvctl.controllers.hybrid.Wander`, the product's own) is recorded;
+the table gives its 5th, 50th and 95th percentiles and its largest value after the first 15 s, and the largest in
+the first 15 s. A schedule that starts above the largest `paper` value and below the smallest lag and river values
+tells them apart. Writes benchmarks/results/hybrid_wander.json (or ``--json``).
 """
 
 from __future__ import annotations
