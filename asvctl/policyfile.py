@@ -47,8 +47,8 @@ def load_policy(path: str | os.PathLike):
 
         why = not_a_file(path)
         raise PolicyError(f"policy file {path} {why}; pass a file written by `asvctl train`",
-                          cli_message=f"policy file {path} {why}; pass --policy with a file written by "
-                                      "`asvctl train`")
+                          cli_message=f"policy file {path} {why}; pass --policy (or policy= in a controller spec) with a "
+                                      "file written by `asvctl train`")
     extra = {META_NAME: ""}
     exported = _is_exported_program(path)
     try:

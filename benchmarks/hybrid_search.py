@@ -132,6 +132,16 @@ def main() -> None:
     args = ap.parse_args()
     if args.workers < 1:
         ap.error(f"--workers must be >= 1, got {args.workers}")
+    if args.trials < 1 or args.repeats < 1:
+        ap.error(f"--trials and --repeats must be >= 1, got {args.trials} and {args.repeats}")
+    if not 0 <= args.wander_low_min < 10:  # NaN fails too
+        ap.error(f"--wander-low-min must be a wander in [0, 10) N, got {args.wander_low_min:g}")
+    for params in args.enqueue:
+        if not isinstance(params, dict):
+            ap.error(f"--enqueue takes JSON objects of a trial's parameters, got {json.dumps(params)}")
+        if args.schedule and params.get("wander_low", args.wander_low_min) < args.wander_low_min:
+            ap.error(f"--enqueue wander_low {params['wander_low']:g} is below --wander-low-min "
+                     f"{args.wander_low_min:g}; lower the floor or the trial's wander_low")
     if not (0 < args.error_target <= 2 and 0 < args.thrust_target <= 2):
         ap.error(f"--error-target and --thrust-target must be in (0, 2], got {args.error_target:g} and "
                  f"{args.thrust_target:g}")

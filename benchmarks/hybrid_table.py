@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from asvctl.controllers import make_controller
+from asvctl.errors import AsvctlError
 from asvctl.evaluate import ArmSpec, compare, resolve_policies
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,21 +35,29 @@ SETTINGS = [("sinusoid", "paper", None, []), ("c-curve", "paper", None, []), ("l
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("policies", nargs="+")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("policies", nargs="+", help="the hybrid's policy files (training seeds of one recipe: pooled)")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--json", default="hybrid_table.json")
-    ap.add_argument("--hybrid", default="hybrid")
+    ap.add_argument("--json", default="hybrid_table.json",
+                    help="the result file in benchmarks/results (the default overwrites the committed one)")
+    ap.add_argument("--hybrid", default="hybrid", help="the hybrid's spec; each policy is given to it as policy=")
     ap.add_argument("--extra", nargs="*", default=[], help="more controllers in every setting (e.g. the blend's base)")
     ap.add_argument("--raw-extra", nargs="*", default=[],
                     help="controllers run on the raw measurements (no estimator) in every setting, in a compare of "
                          "their own on the same seeds: policies trained that way, as trained (means only)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {args.repeats}")
+    try:  # a bad file or spec in one line, before any run
+        entries = resolve_policies(args.policies)
+        for spec in [args.hybrid, *args.extra, *args.raw_extra]:
+            make_controller(spec, policy=entries[0].path) if spec.split(":")[0] == "hybrid" else make_controller(spec)
+    except AsvctlError as exc:
+        ap.error(str(exc))
     out: dict = {"command": shlex.join(["python", "benchmarks/hybrid_table.py", *sys.argv[1:]]),
                  "repeats": args.repeats, "seed": args.seed, "estimator": "ekf", "policies": args.policies,
                  "hybrid": args.hybrid, "settings": {}}
-    entries = resolve_policies(args.policies)
     arms = [ArmSpec(args.hybrid, f"hybrid[{e.label}]" if len(entries) > 1 else "hybrid", "hybrid",
                     {"policy": e.path}) for e in entries]  # one policy: its own row, no pooled group
     t0 = time.time()

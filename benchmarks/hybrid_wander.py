@@ -28,7 +28,7 @@ import numpy as np
 from _results import write_result
 from asvctl.controllers import make_controller
 from asvctl.controllers.hybrid import DEFAULT_BLEND_BASE, BlendController, Wander
-from asvctl.errors import AsvctlWarning
+from asvctl.errors import AsvctlError, AsvctlWarning
 from asvctl.evaluate import compare
 from robust_front import SETTINGS
 
@@ -64,6 +64,12 @@ def main() -> None:
         ap.error(f"--repeats must be >= 1, got {args.repeats}")
     if any(not 0 <= w <= 1 for w in args.share):
         ap.error(f"--share values must be in [0, 1], got {args.share}")
+    for option, check in (("--base", lambda: make_controller(args.base)),
+                          ("--policy", lambda: make_controller("drl", policy=args.policy))):
+        try:  # a bad name in one line, before any output
+            check()
+        except AsvctlError as exc:
+            ap.error(f"{option}: {exc}")
     warnings.filterwarnings("ignore", category=AsvctlWarning)
     t0 = time.time()
     rows = {}

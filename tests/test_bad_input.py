@@ -151,6 +151,8 @@ CASES = [
     (["track", "--controller", "hybrid:blend_high=0.3,wander_low=-1", *O], "hybrid setting wander_low must be >= 0"),
     (["track", "--controller", "hybrid:blend_high=0.3,wander_low=0.9,wander_high=0.5", *O],
      "hybrid settings wander_low and wander_high must satisfy 0 <= wander_low < wander_high, got 0.9 and 0.5"),
+    (["track", "--controller", "hybrid:blend_high=0.3,wander_low=0.9", *O],
+     "got 0.9 and 0.8829 (wander_high is its default; give both)"),
     (["track", "--controller", "hybrid:policy=hybrid,blend_high=0.3", *O],
      "hybrid setting blend_high applies to a plain policy"),
     (["track", "--controller", "hybrid:policy=hybrid,policy_input=estimate", *O],

@@ -114,7 +114,8 @@ def test_report_html_loads_all_images_in_headless_chromium(folder, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["compare", "pid", "lqr"], "error: unknown controller 'lqr'; use one of pid, excitation, nmpc, nmpc-offset-free, drl, hybrid or package.module:Class"),
     (["compare", "pid", "--trajectory", "spiral"], "error: unknown trajectory 'spiral'; use one of sinusoid, c-curve, line"),
-    (["compare", "drl", "--policy", "missing.pt"], "error: policy file missing.pt does not exist; pass --policy with a file written by `asvctl train`"),
+    (["compare", "drl", "--policy", "missing.pt"], "error: policy file missing.pt does not exist; pass --policy (or policy= in a controller spec) with a file "
+                                                    "written by `asvctl train`"),
 ])
 def test_compare_bad_input(tmp_path, args, message):
     res = runner.invoke(app, [*args, "--out", str(tmp_path / "o")])

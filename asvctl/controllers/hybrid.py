@@ -254,8 +254,10 @@ class BlendController(Controller):
         #: the wander bounds given explicitly (they read the estimate as the schedule does)
         self.wander_given = tuple(k for k in wander_given if self.share_high is not None)
         if self.share_high is not None and not 0 <= self.wander[0] < self.wander[1]:
+            unset = [k for k in ("wander_low", "wander_high") if k not in self.wander_given]
+            hint = (f" ({unset[0]} is its default; give both)" if len(unset) == 1 else "")
             raise PolicyError(f"hybrid settings wander_low and wander_high must satisfy 0 <= wander_low < "
-                              f"wander_high, got {self.wander[0]:g} and {self.wander[1]:g}")
+                              f"wander_high, got {self.wander[0]:g} and {self.wander[1]:g}{hint}")
         self.base = make(base)
         self.path, self.meta = self.policy.path, self.policy.meta  # the trained-estimator check reads them
 
