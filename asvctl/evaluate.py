@@ -446,6 +446,10 @@ def compare_many(controllers: list, trajectories: list, *, out_dir="out/compare"
         trajectories = [trajectories]
     if not trajectories:
         raise InputError("name at least one trajectory", argument="trajectory")
+    from .trajectories import make_trajectory
+
+    for t in trajectories:  # every name checked before any run: a bad second one wastes no first compare
+        make_trajectory(t, seed=kwargs.get("seed", 0))
     names = [t if isinstance(t, str) else type(t).__name__ for t in trajectories]
     folders = [file_part(n) for n in names]
     if len(set(folders)) != len(folders):

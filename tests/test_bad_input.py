@@ -147,7 +147,7 @@ CASES = [
     (["track", "--controller", "hybrid:blend_high=1.5", *O], "hybrid setting blend_high must be <= 1, got 1.5"),
     (["track", "--controller", "hybrid:gate=wide", *O], "hybrid setting gate must be a number or auto, got 'wide'"),
     (["track", "--controller", "hybrid:blend_high=most", *O],
-     "hybrid setting blend_high must be a number or auto, got 'most'"),
+     "hybrid setting blend_high must be a number, auto or null, got 'most'"),
     (["track", "--controller", "hybrid:blend_high=0.3,wander_low=-1", *O], "hybrid setting wander_low must be >= 0"),
     (["track", "--controller", "hybrid:blend_high=0.3,wander_low=0.9,wander_high=0.5", *O],
      "hybrid settings wander_low and wander_high must satisfy 0 <= wander_low < wander_high, got 0.9 and 0.5"),

@@ -202,3 +202,14 @@ def test_a_simulated_log_beside_a_field_log_is_also_reported_as_measured(tmp_pat
     assert abs(field_error - true_error) > 1e-4  # the noise makes them differ
     assert f"| sim (as measured) | {field_error:.4f} |" in md and f"| field | {field_error:.4f} |" in md
     assert f"| sim | {true_error:.4f} |" in md and "The rows '(as measured)' take a simulated log's measured" in md
+
+
+def test_a_bad_second_trajectory_is_refused_before_the_first_runs(tmp_path):
+    from asvctl.errors import InputError
+    from asvctl.evaluate import compare_many
+
+    rows = []
+    with pytest.raises(InputError, match="unknown trajectory 'nosuch'; use one of sinusoid"):
+        compare_many(["pid"], ["sinusoid", "nosuch"], repeats=1, duration=3, out_dir=tmp_path / "c",
+                     progress=rows.append)
+    assert rows == [] and not (tmp_path / "c").exists()  # no run of the first, nothing written

@@ -132,7 +132,8 @@ def _hybrid(settings: HybridSettings):
         if value == "auto":
             return None
         if isinstance(value, str):
-            raise PolicyError(f"hybrid setting {key} must be a number or auto, got {value!r}")
+            words = "a number, auto or null" if key == "blend_high" else "a number or auto"
+            raise PolicyError(f"hybrid setting {key} must be {words}, got {value!r}")
         return check(value)
 
     def number(key: str, high: float):
