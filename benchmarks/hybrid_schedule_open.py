@@ -6,7 +6,7 @@
 The default ``hybrid`` (the blend of ``--policy`` on its default base, gated, its share scheduled on the wander of
 the EKF's disturbance estimate from ``--wander`` LOW to HIGH [N]; by default the shipped bounds) runs the three
 trajectories under `paper` behind the EKF, for each base seed ``BASE:REPEATS``. Every step's wander is recorded
-(the product's own :class:`asvctl.controllers.hybrid.Wander`, read inside the blend); a step is "open" when the
+(the product's own :class:`asvctl.controllers.hybrid.Wander`, as the blend reads it); a step is "open" when the
 wander is above LOW, where the share starts to rise. The table gives, per base and trajectory, the runs in which
 the schedule opened, the share of their steps it was open, and the largest wander. Under `paper` (a model that is
 right) a well-placed LOW keeps it shut. Writes benchmarks/results/hybrid_schedule_open.json (or ``--json``).
@@ -25,30 +25,13 @@ import numpy as np
 
 from _results import write_result
 from asvctl.controllers import make_controller
-from asvctl.controllers.hybrid import DEFAULT_BLEND_BASE, DEFAULT_WANDER, BlendController
+from asvctl.controllers.hybrid import (DEFAULT_BLEND_BASE, DEFAULT_BLEND_HIGH, DEFAULT_GATE, DEFAULT_SHARE,
+                                       DEFAULT_WANDER)
 from asvctl.errors import AsvctlError, AsvctlWarning
 from asvctl.evaluate import compare
+from hybrid_wander import Recorded  # the blend, recording the wander its schedule reads (the same filter, same input)
 
 TRAJECTORIES = ("sinusoid", "c-curve", "line")
-
-
-class Watched(BlendController):
-    """The blend, recording the wander its own schedule reads at every step."""
-
-    runs: list = []
-
-    def reset(self, ctx):
-        super().reset(ctx)
-        if self._wander is not None:
-            update, record = self._wander.update, []
-            Watched.runs.append(record)
-
-            def watched(d):
-                value = update(d)
-                record.append(value)
-                return value
-
-            self._wander.update = watched
 
 
 def _base_repeats(text: str) -> tuple[int, int]:
@@ -79,7 +62,6 @@ def main() -> None:
     except AsvctlError as exc:
         ap.error(f"--policy: {exc}")
     warnings.filterwarnings("ignore", category=AsvctlWarning)
-    h = make_controller("hybrid")
     t0 = time.time()
     rows = {}
     print("| base | trajectory | runs open | steps open in those runs | largest wander [N] |")
@@ -87,13 +69,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for base, repeats in args.bases:
             for traj in TRAJECTORIES:
-                Watched.runs = []
-                c = Watched(args.policy, DEFAULT_BLEND_BASE, h.share, make_controller, gate=h.gate,
-                            share_high=h.share_high, wander=(low, high))
+                Recorded.runs = []
+                c = Recorded(args.policy, DEFAULT_BLEND_BASE, DEFAULT_SHARE, make_controller, gate=DEFAULT_GATE,
+                             share_high=DEFAULT_BLEND_HIGH, wander=(low, high))
                 c.name = "hybrid"
                 compare([c], traj, scenario="paper", seed=base, estimator="ekf", repeats=repeats,
                         out_dir=f"{tmp}/{base}-{traj}", force=True)
-                runs = [np.asarray(r) for r in Watched.runs if r]  # (the checks' probe resets run no step)
+                runs = [np.asarray(r)[:, 1] for r in Recorded.runs if r]  # (the checks' probe resets run no step)
                 opened = [r for r in runs if (r > low).any()]
                 frac = float(np.mean([np.mean(r > low) for r in opened])) if opened else 0.0
                 largest = float(max(r.max() for r in runs))

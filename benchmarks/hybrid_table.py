@@ -52,7 +52,8 @@ def main() -> None:
     try:  # a bad file or spec in one line, before any run
         entries = resolve_policies(args.policies)
         for spec in [args.hybrid, *args.extra, *args.raw_extra]:
-            make_controller(spec, policy=entries[0].path) if spec.split(":")[0] == "hybrid" else make_controller(spec)
+            given = {"policy": entries[0].path} if spec == args.hybrid else {}  # the hybrid gets each policy
+            make_controller(spec, **given)
     except AsvctlError as exc:
         ap.error(str(exc))
     out: dict = {"command": shlex.join(["python", "benchmarks/hybrid_table.py", *sys.argv[1:]]),
